@@ -1,0 +1,25 @@
+"""Errors raised by :mod:`hybrid`.
+
+Every error derives from :class:`HybridError` and from the matching built-in exception.
+"""
+
+from __future__ import annotations
+
+__all__ = ["HybridError", "HybridConfigError"]
+
+
+class HybridError(Exception):
+    """Base class of every error raised by the hybrid package."""
+
+
+class HybridConfigError(HybridError, ValueError):
+    """A model parameter or input is invalid; names the field, the value and what was expected."""
+
+    def __init__(self, field: str, value: object, expected: str) -> None:
+        self.field = field
+        self.value = value
+        self.expected = expected
+        text = repr(value)
+        if len(text) > 80:
+            text = text[:77] + "..."
+        super().__init__(f"{field} = {text}: expected {expected}")

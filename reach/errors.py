@@ -1,0 +1,25 @@
+"""Errors raised by :mod:`reach`.
+
+Every error derives from :class:`ReachError` and from the matching built-in exception.
+"""
+
+from __future__ import annotations
+
+__all__ = ["ReachError", "ReachConfigError"]
+
+
+class ReachError(Exception):
+    """Base class of every error raised by the reach package."""
+
+
+class ReachConfigError(ReachError, ValueError):
+    """A model parameter or input is invalid; names the field, the value and what was expected."""
+
+    def __init__(self, field: str, value: object, expected: str) -> None:
+        self.field = field
+        self.value = value
+        self.expected = expected
+        text = repr(value)
+        if len(text) > 80:
+            text = text[:77] + "..."
+        super().__init__(f"{field} = {text}: expected {expected}")
