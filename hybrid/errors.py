@@ -5,7 +5,7 @@ Every error derives from :class:`HybridError` and from the matching built-in exc
 
 from __future__ import annotations
 
-__all__ = ["HybridError", "HybridConfigError"]
+__all__ = ["HybridError", "HybridConfigError", "LQRDesignError"]
 
 
 class HybridError(Exception):
@@ -23,3 +23,7 @@ class HybridConfigError(HybridError, ValueError):
         if len(text) > 80:
             text = text[:77] + "..."
         super().__init__(f"{field} = {text}: expected {expected}")
+
+
+class LQRDesignError(HybridConfigError):
+    """An LQR problem has no stabilising solution (singular weight, non-stabilisable pair, ...)."""
