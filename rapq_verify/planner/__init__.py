@@ -1,0 +1,72 @@
+"""Risk-averse Q planner: entropic-risk Bellman operators, solvers and certificates.
+
+Entry point :func:`solve`; every solver returns a :class:`QResult` with its
+:class:`Certificate`. See NOTES §2 in the docs for the three objects hiding behind
+"the risk-averse cost" and why the convex program lives in exponential coordinates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Literal
+
+from ..errors import ConfigError
+from ..mdp import LocalMDP
+from ._kernel import FORMS, VARIANTS, Form, Kernel, Variant, check_alpha, check_choice
+from .convex import ConvexProgram, ConvexSettings
+from .models import PreviewSamples, draw_preview_samples, kernel_of
+from .operators import bellman, greedy
+from .policy import Plan, plan_path
+from .result import Certificate, QResult, certify
+from .value_iteration import value_iteration
+
+__all__ = [
+    "solve", "Method", "QResult", "Certificate", "certify", "Kernel", "kernel_of", "bellman", "greedy",
+    "value_iteration", "ConvexProgram", "ConvexSettings", "PreviewSamples", "draw_preview_samples",
+    "Plan", "plan_path",
+]
+
+Method = Literal["vi", "convex"]
+
+
+def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "vi",
+          variant: Variant = "nested", form: Form = "exact", rtol: float = 1e-10,
+          convex: ConvexSettings = ConvexSettings()) -> QResult:
+    """Solve the risk-averse planning problem of ``model``.
+
+    Parameters
+    ----------
+    model : LocalMDP or PreviewSamples
+        The exact model, or Algorithm 1's imagined samples of one.
+    alpha : float
+        Risk factor, ``alpha >= 0``; ``0`` is risk neutral.
+    method : {"vi", "convex"}
+        Log-space value iteration (default) or the convex program (LP when ``alpha = 0``).
+    variant : {"nested", "paper"}
+        Nested entropic risk (default) or the paper's decomposition, eq. (13).
+    form : {"exact", "relaxed"}
+        Minimum over the next action inside the expectation (exact) or the paper's
+        relaxation with one next action for all next states (Problem 2 as written).
+    rtol : float
+        Value iteration's target certificate, relative to ``||Q||_inf``.
+    convex : ConvexSettings
+        Range limit, certificate tolerance and Clarabel settings of the convex solver.
+    """
+    alpha = check_alpha(alpha)
+    check_choice("method", method, ("vi", "convex"))
+    check_choice("variant", variant, VARIANTS)
+    check_choice("form", form, FORMS)
+    t0 = time.perf_counter()
+    kernel = kernel_of(model, alpha, variant)
+    build_s = time.perf_counter() - t0
+    seed = model.seed if isinstance(model, PreviewSamples) else None
+    kind = "sampled" if isinstance(model, PreviewSamples) else "exact"
+    if method == "vi":
+        result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind)
+    else:
+        program = ConvexProgram(kernel, form, convex)
+        result = program.solve(kernel, seed=seed, model=kind)
+    timings = dict(result.timings_s)
+    timings["kernel"] = build_s
+    return dataclasses.replace(result, timings_s=timings)

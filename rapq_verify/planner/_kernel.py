@@ -1,0 +1,135 @@
+"""Compilation of a model (exact local MDP or preview samples) into operator arrays.
+
+Every Bellman operator of the planner is a function of one :class:`Kernel`: for each
+``(s, a)`` a list of ``K`` weighted successors. Writing :math:`V_n(k)` for the value of
+successor ``k`` (0 when the successor is terminal or leaves the grid):
+
+* risk averse (``alpha > 0``), with log weights :math:`w_k`,
+
+  .. math:: (TQ)(s,a) = \\frac{1}{\\alpha}\\log\\sum_k e^{w_k + \\alpha\\gamma V_n(k)};
+
+* risk neutral (``alpha = 0``), with probabilities :math:`p_k` and costs :math:`\\ell_k`,
+
+  .. math:: (TQ)(s,a) = \\sum_k p_k\\,(\\ell_k + \\gamma V_n(k)).
+
+The two variants of ``../docs`` (NOTES §2) differ only in the weights:
+
+* ``"nested"`` (object 2, default): :math:`w_k = \\log p_k + \\log\\mathbb{E}e^{\\alpha R_k}`,
+  :math:`\\ell_k = \\mathbb{E}R_k`: one expectation over the joint law of cost and next
+  state;
+* ``"paper"`` (object 3, eq. (13), (g_a)): :math:`w_k = \\log p_k + \\alpha g_a(s)` with
+  :math:`g_a(s) = \\frac1\\alpha\\log\\sum_k p_k\\mathbb{E}e^{\\alpha\\gamma R_k}`, and
+  :math:`\\ell_k = \\gamma\\,\\mathbb{E}R_k` (its ``alpha -> 0`` limit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.special import logsumexp
+
+from ..errors import ConfigError
+
+Variant = Literal["nested", "paper"]
+Form = Literal["exact", "relaxed"]
+VARIANTS = ("nested", "paper")
+FORMS = ("exact", "relaxed")
+
+
+@dataclass(frozen=True, slots=True)
+class Kernel:
+    """Arrays of one Bellman operator; see the module docstring.
+
+    ``next_state``, ``cont``, ``prob`` have shape (S, A, K); ``logw`` (``alpha > 0``) or
+    ``cost`` (``alpha = 0``) too; ``terminal`` has shape (S,). Rows of terminal states
+    are never used: their Q is 0 by definition.
+    """
+
+    next_state: np.ndarray
+    cont: np.ndarray
+    prob: np.ndarray
+    logw: np.ndarray | None
+    cost: np.ndarray | None
+    terminal: np.ndarray
+    alpha: float
+    gamma: float
+    variant: Variant
+    horizon: int | None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.prob.shape[0], self.prob.shape[1]
+
+    def step_bounds(self) -> tuple[float, float]:
+        """Bounds ``lo <= one-step certainty equivalent <= hi`` over all live entries.
+
+        For ``alpha > 0`` the certainty equivalent of entry ``k`` is
+        :math:`(w_k - \\log p_k)/\\alpha`; since a weighted log-mean-exp lies between the
+        minimum and the maximum of its terms, :math:`Q^*` lies in
+        ``[min(lo, 0), max(hi, 0)] * sum_j gamma^j``.
+        """
+        live = (self.prob > 0) & ~self.terminal[:, None, None]
+        if not live.any():
+            return 0.0, 0.0
+        if self.alpha > 0:
+            ce = (self.logw[live] - np.log(self.prob[live])) / self.alpha
+        else:
+            ce = self.cost[live]
+        return float(ce.min()), float(ce.max())
+
+    def horizon_factor(self) -> float:
+        """:math:`\\sum_{j=0}^{H} \\gamma^j` (``H`` the longest run; ``1/(1-gamma)`` if unbounded)."""
+        if self.horizon is None:
+            return 1.0 / (1.0 - self.gamma)
+        if self.gamma == 1.0:
+            return float(self.horizon + 1)
+        return (1.0 - self.gamma ** (self.horizon + 1)) / (1.0 - self.gamma)
+
+    def q_bounds(self) -> tuple[float, float]:
+        """A priori bounds on every entry of :math:`Q^*`."""
+        lo, hi = self.step_bounds()
+        factor = self.horizon_factor()
+        return min(lo, 0.0) * factor, max(hi, 0.0) * factor
+
+
+def check_alpha(alpha: object) -> float:
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.integer, np.floating)):
+        raise ConfigError("alpha", alpha, "a risk factor alpha >= 0 (a number)")
+    alpha = float(alpha)
+    if not np.isfinite(alpha) or alpha < 0:
+        raise ConfigError("alpha", alpha, "a finite risk factor alpha >= 0 (alpha = 0 is risk neutral)")
+    return alpha
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ConfigError(name, value, f"one of {list(choices)}")
+    return str(value)
+
+
+def build_kernel(next_state: np.ndarray, cont: np.ndarray, prob: np.ndarray, *,
+                 logmgf_alpha: np.ndarray | None, logmgf_alpha_gamma: np.ndarray | None,
+                 mean_cost: np.ndarray | None, terminal: np.ndarray, alpha: float, gamma: float,
+                 variant: Variant, horizon: int | None) -> Kernel:
+    """Assemble a :class:`Kernel` from per-entry cost moments.
+
+    ``logmgf_alpha[s,a,k]`` is :math:`\\log\\mathbb{E}e^{\\alpha R_k}`, ``logmgf_alpha_gamma``
+    the same at :math:`\\alpha\\gamma`, ``mean_cost`` is :math:`\\mathbb{E}R_k`; only those
+    that the variant and ``alpha`` need are read.
+    """
+    with np.errstate(divide="ignore"):
+        logp = np.log(prob)
+    logw = cost = None
+    if alpha > 0:
+        if variant == "nested":
+            logw = logp + np.where(prob > 0, logmgf_alpha, 0.0)
+        else:
+            g_alpha = logsumexp(logp + np.where(prob > 0, logmgf_alpha_gamma, 0.0), axis=2)
+            logw = logp + g_alpha[:, :, None]
+    else:
+        factor = 1.0 if variant == "nested" else gamma
+        cost = factor * np.where(prob > 0, mean_cost, 0.0)
+    return Kernel(next_state=next_state, cont=cont, prob=prob, logw=logw, cost=cost,
+                  terminal=terminal, alpha=alpha, gamma=gamma, variant=variant, horizon=horizon)

@@ -1,0 +1,247 @@
+"""The convex program of the paper's Problem 2 (eq. (25)), solved with cvxpy + Clarabel.
+
+In Q coordinates the constraint :math:`Q \\le g + \\frac1\\alpha\\log\\mathbb{E}e^{\\alpha\\gamma Q'}`
+is "affine <= convex" and not convex. After the change of variables
+:math:`U = e^{\\alpha (Q - q_0)}`, :math:`W = e^{\\alpha (V - q_0)}` (``q_0`` a global shift,
+below) it is:
+
+*exact form* (the minimum over the next action inside the expectation, via ``W``)
+
+.. math::
+
+    \\max \\sum_{s,a} \\log U(s,a) \\quad\\text{s.t.}\\quad
+    W(s) \\le U(s,a),\\qquad
+    U(s,a) \\le \\sum_k C_k\\, W(s'_k)^\\gamma + D(s,a),
+
+*relaxed form* (the paper's: one next action for all next states, every ``a'``)
+
+.. math::
+
+    U(s,a) \\le \\sum_k C_k\\, U(s'_k, a')^\\gamma + D(s,a)\\quad\\forall a',
+
+with :math:`C_k = e^{w_k + \\alpha(\\gamma - 1) q_0}` for continuing successors and
+:math:`D(s,a) = \\sum_{k\\,\\text{ends}} e^{w_k - \\alpha q_0}` for successors that end the run.
+:math:`W^\\gamma` (``0 < gamma <= 1``) is concave and :math:`\\log` is concave: power and
+exponential cones, both native in Clarabel. Any feasible ``U`` satisfies
+:math:`U \\le \\tilde T U` for a monotone contraction :math:`\\tilde T`, hence
+:math:`U \\le U^*`; the optimum is the fixed point (Proposition 3 / Corollary 1 for the
+exact form, the fixed point of the relaxed operator for the relaxed form).
+
+Risk neutral (``alpha = 0``): the linear program of de Farias & Van Roy, the same two
+forms with :math:`Q \\le \\sum_k p_k(\\ell_k + \\gamma V(s'_k))`.
+
+**Numerical range.** Exponential coordinates span :math:`e^{\\alpha(\\max Q - \\min Q)}`.
+``q_0`` centres the a-priori range :math:`[Q_{lo}, Q_{hi}]` (from
+:meth:`Kernel.q_bounds`), which is a provably equivalent rescaling (the ``C``, ``D``
+above absorb it exactly). If :math:`\\alpha(Q_{hi} - Q_{lo})` still exceeds
+``max_log_range`` the instance is refused with :class:`~rapq_verify.errors.RangeError`
+naming the range; with the paper's magnitudes (costs ``1e4``, ``alpha = 0.2``) it is
+about ``e^5700``, which no floating-point conic solver can represent. Every answer is then
+certified (:func:`~rapq_verify.planner.result.certify`); a solver status other than
+``optimal`` or a certificate above ``certificate_rtol`` raises
+:class:`~rapq_verify.errors.SolverError`. The program is built once per structure and
+re-solved through cvxpy Parameters when only costs (and safety states) change.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ConfigError, RangeError, SolverError
+from ._kernel import Form, Kernel
+from .result import QResult, finish
+
+__all__ = ["ConvexProgram", "ConvexSettings"]
+
+#: Clarabel settings used unless overridden (tighter than its defaults of 1e-8).
+CLARABEL_DEFAULTS: dict[str, float] = {}
+
+
+@dataclass(frozen=True, slots=True)
+class ConvexSettings:
+    """Settings of the convex solver.
+
+    Parameters
+    ----------
+    max_log_range : float
+        Largest :math:`\\alpha(Q_{hi} - Q_{lo})` accepted before solving (natural log of the
+        ratio between the largest and the smallest exponential coordinate).
+    certificate_rtol : float
+        Largest accepted certificate, relative to :math:`\\|Q\\|_\\infty`.
+    clarabel : tuple of (name, value)
+        Extra Clarabel settings, overriding ``CLARABEL_DEFAULTS``.
+    """
+
+    max_log_range: float = 20.0
+    certificate_rtol: float = 1e-6
+    clarabel: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_log_range, (int, float)) and 0 < self.max_log_range <= 700):
+            raise ConfigError("max_log_range", self.max_log_range, "a number in (0, 700]")
+        if not (isinstance(self.certificate_rtol, (int, float)) and 0 < self.certificate_rtol < 1):
+            raise ConfigError("certificate_rtol", self.certificate_rtol, "a relative tolerance in (0, 1)")
+
+
+class ConvexProgram:
+    """Problem 2 for one model structure, built once and re-solved through Parameters.
+
+    The structure is the successor pattern ``next_state`` (S, A, K), the discount
+    ``gamma``, the form, and whether the problem is risk averse (``alpha > 0``) or the
+    risk-neutral LP. Costs, ``alpha`` and which states are terminal are Parameters.
+
+    Parameters
+    ----------
+    kernel : Kernel
+        Any kernel of the structure; its values are not used until :meth:`solve`.
+    form : {"exact", "relaxed"}
+    settings : ConvexSettings
+    """
+
+    def __init__(self, kernel: Kernel, form: Form = "exact", settings: ConvexSettings = ConvexSettings()) -> None:
+        if form not in ("exact", "relaxed"):
+            raise ConfigError("form", form, "'exact' or 'relaxed'")
+        t0 = time.perf_counter()
+        self.form: Form = form
+        self.settings = settings
+        self.risk_averse = kernel.alpha > 0
+        self.gamma = kernel.gamma
+        self._next = np.array(kernel.next_state, copy=True)
+        n_s, n_a, n_k = kernel.next_state.shape
+        self._shape = (n_s, n_a)
+        n_sa = n_s * n_a
+        nxt = kernel.next_state.reshape(n_sa, n_k)
+        rows = np.repeat(np.arange(n_sa), n_k)
+        summer = sp.csr_matrix((np.ones(n_sa * n_k), (rows, np.arange(n_sa * n_k))), shape=(n_sa, n_sa * n_k))
+        own_state = np.repeat(np.arange(n_s), n_a)
+        self._coef = cp.Parameter(n_sa * n_k, nonneg=self.risk_averse, name="coef")
+        self._const = cp.Parameter(n_sa, nonneg=self.risk_averse, name="const")
+        g = self.gamma
+        # Every auxiliary variable is bounded above by a monotone function of U and
+        # enters the objective with a positive weight: the feasible set has a greatest
+        # element (the fixed point), which therefore is the unique optimum of any
+        # strictly increasing objective. Linear weights avoid exponential cones, and
+        # pushing the auxiliaries up removes the degenerate optimal faces that stall
+        # interior-point methods.
+        if self.risk_averse:
+            u = cp.Variable(n_sa, name="U")
+            if form == "exact":
+                w = cp.Variable(n_s, name="W")
+                zw = w if g == 1.0 else cp.Variable(n_s, name="W_pow_gamma")
+                cons = [w[own_state] <= u,
+                        u <= summer @ cp.multiply(self._coef, zw[nxt.ravel()]) + self._const]
+                aux = [w] if g == 1.0 else [w, zw]
+                if g != 1.0:
+                    cons.append(zw <= cp.power(w, g, approx=False))
+            else:
+                zu = u if g == 1.0 else cp.Variable(n_sa, name="U_pow_gamma")
+                cons = [u <= summer @ cp.multiply(self._coef, zu[(nxt * n_a + b).ravel()]) + self._const
+                        for b in range(n_a)]
+                aux = [] if g == 1.0 else [zu]
+                if g != 1.0:
+                    cons.append(zu <= cp.power(u, g, approx=False))
+        else:
+            u = cp.Variable(n_sa, name="Q")
+            if form == "exact":
+                v = cp.Variable(n_s, name="V")
+                cons = [v[own_state] <= u,
+                        u <= summer @ cp.multiply(self._coef, v[nxt.ravel()]) + self._const]
+                aux = [v]
+            else:
+                cons = [u <= summer @ cp.multiply(self._coef, u[(nxt * n_a + b).ravel()]) + self._const
+                        for b in range(n_a)]
+                aux = []
+        objective = cp.Maximize(cp.sum(u) + sum((cp.sum(x) for x in aux), start=cp.Constant(0.0)))
+        self._u = u
+        self.problem = cp.Problem(objective, cons)
+        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - a construction bug
+            raise SolverError("the program is not DPP-convex", solver=self.name, status="build")
+        self.build_s = time.perf_counter() - t0
+        self.solves = 0
+
+    @property
+    def name(self) -> str:
+        return ("convex" if self.risk_averse else "lp") + f"-{self.form}/CLARABEL"
+
+    def _check_structure(self, kernel: Kernel) -> None:
+        if (kernel.alpha > 0) != self.risk_averse or kernel.gamma != self.gamma \
+                or kernel.next_state.shape != self._next.shape or not np.array_equal(kernel.next_state, self._next):
+            raise ConfigError("kernel", "another structure",
+                              "a model with the successor pattern, gamma and alpha > 0 / = 0 this program was built for")
+
+    def _set_parameters(self, kernel: Kernel) -> float:
+        """Load ``kernel`` into the Parameters; return the shift ``q0``."""
+        term_rows = np.repeat(kernel.terminal, kernel.shape[1])
+        if not self.risk_averse:
+            coef = np.where(kernel.cont, kernel.gamma * kernel.prob, 0.0).reshape(-1, kernel.prob.shape[2])
+            const = (kernel.prob * kernel.cost).sum(axis=2).ravel()
+            coef[term_rows] = 0.0
+            const[term_rows] = 0.0
+            self._coef.value = coef.ravel()
+            self._const.value = const
+            return 0.0
+        a, g = kernel.alpha, kernel.gamma
+        lo, hi = kernel.q_bounds()
+        log_range = a * (hi - lo)
+        if not log_range <= self.settings.max_log_range:
+            raise RangeError(
+                f"alpha * (Q_max - Q_min) <= {a:g} * ({hi:.4g} - ({lo:.4g})) = {log_range:.4g}: exponential "
+                f"coordinates would span e^{log_range:.4g}, beyond the representable e^{self.settings.max_log_range:g} "
+                "(double precision and the solver's tolerance); use value iteration, or a smaller alpha or cost scale",
+                solver=self.name, log_range=log_range)
+        q0 = 0.5 * (lo + hi)
+        with np.errstate(over="ignore"):
+            coef = np.where(kernel.cont, np.exp(kernel.logw + a * (g - 1.0) * q0), 0.0)
+            const = np.where(~kernel.cont & (kernel.prob > 0), np.exp(kernel.logw - a * q0), 0.0).sum(axis=2)
+        coef = coef.reshape(-1, kernel.prob.shape[2])
+        const = const.ravel()
+        coef[term_rows] = 0.0
+        const[term_rows] = np.exp(-a * q0)
+        if not (np.all(np.isfinite(coef)) and np.all(np.isfinite(const))):
+            raise RangeError("a coefficient of the exponential-coordinate program overflows",
+                             solver=self.name, log_range=log_range)
+        self._coef.value = coef.ravel()
+        self._const.value = const
+        return q0
+
+    def solve(self, kernel: Kernel, *, seed: int | None = None, model: str = "exact") -> QResult:
+        """Solve for ``kernel`` (same structure), certify, and return the :class:`QResult`.
+
+        Raises
+        ------
+        RangeError
+            The instance's range cannot be represented (before any solve).
+        SolverError
+            Status other than ``optimal``, a non-positive or non-finite exponential
+            coordinate, or a certificate above ``settings.certificate_rtol``.
+        """
+        self._check_structure(kernel)
+        t0 = time.perf_counter()
+        q0 = self._set_parameters(kernel)
+        options = dict(CLARABEL_DEFAULTS, **dict(self.settings.clarabel))
+        try:
+            self.problem.solve(solver=cp.CLARABEL, **options)
+        except cp.error.SolverError as err:
+            raise SolverError(str(err), solver=self.name, status="solver_error") from err
+        status = self.problem.status
+        if status != cp.OPTIMAL:
+            raise SolverError("the solver did not report an optimal solution", solver=self.name, status=str(status))
+        raw = np.asarray(self._u.value, dtype=float).reshape(self._shape)
+        if self.risk_averse:
+            if not np.all(np.isfinite(raw)) or np.any(raw <= 0):
+                raise SolverError("non-positive or non-finite exponential coordinate U in the solution",
+                                  solver=self.name, status="certificate")
+            q = q0 + np.log(raw) / kernel.alpha
+        else:
+            q = raw
+        timings = {"build": self.build_s if self.solves == 0 else 0.0, "solve": time.perf_counter() - t0}
+        self.solves += 1
+        stats = self.problem.solver_stats
+        iters = int(stats.num_iters) if stats is not None and stats.num_iters is not None else 0
+        return finish(kernel, q, form=self.form, solver=self.name, status=str(status), iterations=iters,
+                      timings_s=timings, seed=seed, model=model, rtol=self.settings.certificate_rtol)
