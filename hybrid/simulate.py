@@ -16,8 +16,9 @@ is exact; :math:`\Phi, \Gamma_0, \Gamma_1, \Gamma_w` are blocks of
 :math:`\exp(M \Delta t)` for the augmented matrix :math:`M` of :math:`(x, r, \dot r, w)`
 (``scipy.linalg.expm``), cached per speed and step. The speed is constant, or falls at a
 constant deceleration down to a floor (the safety mode); while braking the lateral model is
-frozen per step at the step's starting speed rounded to :data:`SPEED_QUANTUM_MPS`
-(linear-parameter-varying, frozen-speed approximation) so the cache stays small.
+frozen per step at the step's starting speed
+(linear-parameter-varying, frozen-speed approximation), with the LQR gain scheduled on a
+grid of :data:`SPEED_QUANTUM_MPS` (a gain table, as in a real controller).
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ __all__ = [
     "speed_profile",
 ]
 
-SPEED_QUANTUM_MPS = 0.1
-"""Grid [m/s] on which the lateral model and gain are scheduled while the speed changes."""
+SPEED_QUANTUM_MPS = 0.5
+"""Grid [m/s] of the gain table used while the speed changes (gain scheduling)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,13 +76,17 @@ def discretise(tracker: LateralTracker, speed_mps: float, dt_s: float) -> Discre
         Step [s], > 0.
     """
     speed = tracker.params.check_speed(speed_mps)
-    return _discretise(tracker, speed, positive("dt_s", dt_s))
+    return _discretise_cached(tracker, speed, positive("dt_s", dt_s))
 
 
-@lru_cache(maxsize=512)
-def _discretise(tracker: LateralTracker, speed_mps: float, dt_s: float) -> Discretisation:
+@lru_cache(maxsize=256)
+def _discretise_cached(tracker: LateralTracker, speed_mps: float, dt_s: float) -> Discretisation:
+    return _discretise(tracker, speed_mps, tracker.gain(speed_mps), dt_s)
+
+
+def _discretise(tracker: LateralTracker, speed_mps: float, gain: np.ndarray, dt_s: float) -> Discretisation:
+    """Step matrices for the plant at ``speed_mps`` under the (possibly scheduled) ``gain``."""
     A, B = single_track_matrices(tracker.params, speed_mps)
-    gain = tracker.gain(speed_mps)
     M = np.zeros((10, 10))
     M[:4, :4] = A - B @ gain
     M[:4, 4] = (B @ gain)[:, 0]
@@ -204,7 +209,7 @@ def simulate_tracking(
         _propagate(d.phi, forcing, lateral)
         gains = np.broadcast_to(d.gain[0], (n + 1, 4))
     else:
-        steps = [discretise(tracker, _scheduled(params, v), dt) for v in speed[:-1]]
+        steps = [_discretise(tracker, float(v), tracker.gain(_scheduled(params, v)), dt) for v in speed[:-1]]
         for k, d in enumerate(steps):
             lateral[k + 1] = d.phi @ lateral[k] + d.gamma_ref0 * r[k] + d.gamma_ref1 * r[k + 1] + d.gamma_w @ w[k]
         gains = np.array([d.gain[0] for d in steps] + [tracker.gain(_scheduled(params, speed[-1]))[0]])

@@ -1,0 +1,157 @@
+r"""Reach tube of the LQR-tracked vehicle over a plan horizon: :math:`\mathrm{Reach}_{\mathcal H}(q_0).S_o`.
+
+For the sampled-data closed loop of :mod:`hybrid.simulate` with initial lateral states in a
+zonotope :math:`\mathcal X_0` and disturbances :math:`w_k` held constant over each step
+inside the box :math:`|w_{k,i}| \le \bar w_i`, the reachable lateral states at sample k are
+exactly the zonotope
+
+.. math::
+
+    \mathcal X_k = \bar x_k \oplus \Phi^k (\mathcal X_0 - \bar x_0)
+                   \oplus \bigoplus_{j=0}^{k-1} \Phi^{k-1-j}\,\Gamma_w \operatorname{diag}(\bar w)\,[-1, 1]^4,
+
+where :math:`\bar x_k` is the nominal trajectory from the centre of :math:`\mathcal X_0` with
+:math:`w = 0` (superposition: the loop is linear). The longitudinal position follows
+Example 1's :math:`X = X_0 + v t` exactly. The tube holds the states at the sample times
+:math:`k\,\Delta t`; an FCU that needs the motion between samples either chooses a small
+``dt_s`` or enlarges the footprint by the distance travelled in :math:`\Delta t / 2`.
+The generators are computed in one batch from the powers :math:`\Phi^i` (no order
+reduction: 4 + 4k generators at step k), so the tube is exact, not only an enclosure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hybrid._checks import array_of, positive
+from hybrid.errors import HybridConfigError
+from hybrid.lqr import LateralTracker
+from hybrid.reference import LateralReference
+from hybrid.simulate import discretise, simulate_tracking
+from hybrid.vehicle import VehicleState
+from hybrid.zonotope import Zonotope
+
+__all__ = ["ReachTube", "reach_tube"]
+
+
+@dataclass(frozen=True, slots=True)
+class ReachTube:
+    """The lateral reach tube at N + 1 sample times, with what produced it.
+
+    Parameters
+    ----------
+    time_s, x_m : ndarray, shape (N+1,)
+        Sample times [s] and longitudinal positions [m].
+    centers : ndarray, shape (N+1, 4)
+        Nominal lateral states :math:`\\bar x_k`.
+    generators : ndarray, shape (N+1, 4, p)
+        Generators of :math:`\\mathcal X_k` (zero-padded to a common p).
+    generator_counts : ndarray of int, shape (N+1,)
+        Number of meaningful generators at each sample.
+    initial : Zonotope
+        :math:`\\mathcal X_0`.
+    disturbance_bound : ndarray, shape (4,)
+        :math:`\\bar w` [units of :math:`\\dot x`].
+    speed_mps, dt_s : float
+        Speed and step the tube was computed for.
+    """
+
+    time_s: np.ndarray
+    x_m: np.ndarray
+    centers: np.ndarray
+    generators: np.ndarray
+    generator_counts: np.ndarray
+    initial: Zonotope
+    disturbance_bound: np.ndarray
+    speed_mps: float
+    dt_s: float
+
+    def at(self, k: int) -> Zonotope:
+        """:math:`\\mathcal X_k` as a :class:`Zonotope`."""
+        return Zonotope(self.centers[k], self.generators[k, :, : self.generator_counts[k]])
+
+    def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds, shape (N+1, 4), of every lateral state at every sample."""
+        radius = np.abs(self.generators).sum(axis=2)
+        return self.centers - radius, self.centers + radius
+
+    def lateral_position_bounds_m(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds [m] on :math:`Y` at every sample (with :attr:`x_m`, the tube's :math:`S_o`)."""
+        low, high = self.interval_hull()
+        return low[:, 0], high[:, 0]
+
+    def first_exit(self, lateral: np.ndarray, tol: float = 1e-6) -> int | None:
+        """Index of the first sample of ``lateral`` (N+1, 4) outside the tube, or ``None`` (witness)."""
+        states = array_of("lateral", lateral, (self.time_s.size, 4))
+        low, high = self.interval_hull()
+        slack = tol * (1.0 + np.abs(high - low))
+        for k in range(states.shape[0]):
+            if np.any(states[k] < low[k] - slack[k]) or np.any(states[k] > high[k] + slack[k]):
+                return k
+            if not self.at(k).contains(states[k], tol):
+                return k
+        return None
+
+
+def reach_tube(
+    tracker: LateralTracker,
+    reference: LateralReference,
+    initial: Zonotope,
+    x0_m: float,
+    speed_mps: float,
+    dt_s: float,
+    n_steps: int,
+    disturbance_bound: np.ndarray,
+) -> ReachTube:
+    """Reach tube of the tracked vehicle along ``reference`` over ``n_steps`` samples.
+
+    Parameters
+    ----------
+    tracker : LateralTracker
+        Vehicle model and LQR weights.
+    reference : LateralReference
+        :math:`Y_p(x)` of the plan.
+    initial : Zonotope
+        Initial lateral states :math:`\\mathcal X_0 \\subset \\mathbb R^4` (e.g. :meth:`Zonotope.box`).
+    x0_m : float
+        Initial longitudinal position [m].
+    speed_mps : float
+        Constant speed [m/s] inside the model's range.
+    dt_s : float
+        Step [s], > 0 (Example 1's plan horizon: 39 steps of 0.2 s).
+    n_steps : int
+        Number of steps N >= 1.
+    disturbance_bound : array_like, shape (4,)
+        :math:`\\bar w \\ge 0`, the bound on the additive disturbance of each state derivative.
+
+    Returns
+    -------
+    ReachTube
+    """
+    if initial.dim != 4:
+        raise HybridConfigError("initial", f"zonotope of dimension {initial.dim}", "a zonotope in R^4")
+    if not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+        raise HybridConfigError("n_steps", n_steps, "an integer >= 1")
+    n = int(n_steps)
+    w_bar = array_of("disturbance_bound", disturbance_bound, (4,))
+    if np.any(w_bar < 0.0):
+        raise HybridConfigError("disturbance_bound", disturbance_bound, "bounds >= 0")
+    dt = positive("dt_s", dt_s)
+    d = discretise(tracker, speed_mps, dt)
+    nominal = simulate_tracking(tracker, reference, VehicleState.from_lateral(x0_m, initial.center, speed_mps), n * dt, dt)
+    powers = np.empty((n + 1, 4, 4))
+    powers[0] = np.eye(4)
+    for i in range(n):
+        powers[i + 1] = d.phi @ powers[i]
+    g0 = powers @ initial.generators
+    w_gens = d.gamma_w[:, w_bar > 0.0] * w_bar[w_bar > 0.0]
+    nw = w_gens.shape[1]
+    padded = np.concatenate([powers[:n] @ w_gens, np.zeros((1, 4, nw))])
+    k, j = np.arange(n + 1)[:, None], np.arange(n)[None, :]
+    blocks = padded[np.where(j < k, k - 1 - j, n)]  # (N+1, N, 4, nw): Phi^{k-1-j} Gamma_w diag(w)
+    generators = np.concatenate([g0, blocks.transpose(0, 2, 1, 3).reshape(n + 1, 4, n * nw)], axis=2)
+    counts = initial.generators.shape[1] + nw * np.arange(n + 1)
+    return ReachTube(nominal.time_s, nominal.x_m, nominal.lateral, generators, counts, initial, w_bar,
+                     float(speed_mps), dt)
