@@ -123,25 +123,27 @@ class AlthoffLongitudinalModel:
         t = np.asarray(times_s, dtype=float).reshape((-1,) + (1,) * s0.ndim)
         a, vm = self.accel_max_mps2, self.v_max_mps
         vs = min(self.v_switch_mps, vm)
-        # braking or coasting (u <= 0): constant deceleration until standstill
-        dec = a * np.minimum(u_a, 0.0)
-        t_stop = np.where(dec < 0.0, v0 / np.where(dec < 0.0, -dec, 1.0), np.inf)
+        with np.errstate(over="ignore", divide="ignore"):  # tiny |u|: switching times become inf
+            # braking or coasting (u <= 0): constant deceleration until standstill
+            dec = a * np.minimum(u_a, 0.0)
+            t_stop = np.where(dec < 0.0, v0 / np.where(dec < 0.0, -dec, 1.0), np.inf)
+            # accelerating (u > 0): constant acceleration to v_switch, then v^2 linear in t, then the cap
+            up = np.maximum(u_a, 0.0)
+            c1 = np.where(up > 0.0, a * up, 1.0)
+            c2 = np.where(up > 0.0, a * self.v_switch_mps * up, 1.0)
+            t1 = np.where(v0 < vs, (vs - v0) / c1, 0.0)
+            v1 = np.maximum(v0, vs)
+            t2 = np.maximum(vm**2 - v1**2, 0.0) / (2.0 * c2)
         tn = np.minimum(t, t_stop)
         v_neg = np.maximum(v0 + dec * tn, 0.0)
         s_neg = v0 * tn + 0.5 * dec * tn**2
-        # accelerating (u > 0): constant acceleration to v_switch, then v^2 linear in t, then the cap
-        up = np.maximum(u_a, 0.0)
-        c1 = np.where(up > 0.0, a * up, 1.0)
-        c2 = np.where(up > 0.0, a * self.v_switch_mps * up, 1.0)
-        t1 = np.where(v0 < vs, (vs - v0) / c1, 0.0)
         ta = np.minimum(t, t1)
         v_a = v0 + c1 * ta
         s_a = v0 * ta + 0.5 * c1 * ta**2
-        v1 = np.maximum(v0, vs)
-        t2 = np.maximum(vm**2 - v1**2, 0.0) / (2.0 * c2)
         tb = np.clip(t - t1, 0.0, t2)
         v_b = np.sqrt(v1**2 + 2.0 * c2 * tb)
-        s_b = (v_b**3 - v1**3) / (3.0 * c2)
+        # (v_b^3 - v1^3) / (3 c2) without cancellation, using v_b^2 - v1^2 = 2 c2 tb
+        s_b = 2.0 * tb * (v_b**2 + v_b * v1 + v1**2) / (3.0 * np.maximum(v_b + v1, 1e-300))
         tc = np.maximum(t - t1 - t2, 0.0)
         v_pos = np.where(t > t1, v_b, v_a)
         s_pos = s_a + np.where(t > t1, s_b + v_b * tc, 0.0)

@@ -99,11 +99,11 @@ class Path:
     def __post_init__(self) -> None:
         xy = np.array(self.xy_m, dtype=float)
         if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 2 or not np.all(np.isfinite(xy)):
-            raise ReachConfigError("xy_m", self.xy_m, "an array of shape (n >= 2, 2) of finite vertices")
+            raise ReachConfigError("xy_m", f"array of shape {xy.shape}", "an array of shape (n >= 2, 2) of finite vertices")
         edges = np.diff(xy, axis=0)
         lengths = np.hypot(edges[:, 0], edges[:, 1])
         if np.any(lengths <= 0.0):
-            raise ReachConfigError("xy_m", self.xy_m, "distinct consecutive vertices")
+            raise ReachConfigError("xy_m", f"vertex {int(np.argmin(lengths)) + 1} repeats", "distinct consecutive vertices")
         s = np.concatenate([[0.0], np.cumsum(lengths)])
         edge_heading = np.unwrap(np.arctan2(edges[:, 1], edges[:, 0]))
         turn = np.diff(edge_heading)
