@@ -143,8 +143,9 @@ class ControllerModel:
 
     A move succeeds with ``p_straight_success`` (straight) or ``p_turn_success`` (left,
     right), landing in the intended row of the next column. A failed move slips to one
-    of the two rows adjacent to the intended row, with equal probability. A row off the
-    road is replaced by the nearest road row (the road edges act as walls). The paper
+    of the two rows adjacent to the intended row, with equal probability. The road
+    edges act as walls: an intended row off the road becomes the edge row, and a slip
+    off the road stays in the edge row. The paper
     (Section III) only requires turns to succeed less often than going straight.
     """
 
@@ -229,7 +230,7 @@ class Transitions:
         if p.ndim != 3 or p.shape[0] != p.shape[2]:
             raise ConfigError("transitions", p.shape, "a dense array of shape (S, A, S)")
         k = max(1, int((p != 0).sum(axis=2).max()))
-        order = np.argsort(-(p != 0), axis=2, kind="stable")[:, :, :k]
+        order = np.argsort(~(p != 0), axis=2, kind="stable")[:, :, :k]
         prob = np.take_along_axis(p, order, axis=2)
         return cls(next_state=order, prob=prob, exits=np.zeros(prob.shape, dtype=bool))
 
@@ -256,7 +257,7 @@ def grid_transitions(grid: GridSpec, controller: ControllerModel = ControllerMod
     actions = tuple(Action)
     step = np.array([a.row_step for a in actions])
     p_ok = np.array([controller.success(a) for a in actions])
-    target = rows[:, None] + step[None, :]                              # (S, A)
+    target = np.clip(rows[:, None] + step[None, :], 0, m - 1)          # (S, A)
     cand = np.stack([target, target - 1, target + 1], axis=2)           # (S, A, 3)
     prob = np.broadcast_to(np.stack([p_ok, (1 - p_ok) / 2, (1 - p_ok) / 2], axis=1)[None], cand.shape)
     cand = np.clip(cand, 0, m - 1)

@@ -137,7 +137,10 @@ class TruncatedNormal:
     def expected(self) -> float:
         """:math:`\\mathbb{E} R` of the truncated distribution."""
         a, b = self._standard_bounds()
-        return float(stats.truncnorm.mean(a, b, loc=self.mean, scale=self.std))
+        log_z = _log_ndtr_diff(b, a)
+        pdf_a = math.exp(float(stats.norm.logpdf(a)) - log_z)
+        pdf_b = math.exp(float(stats.norm.logpdf(b)) - log_z)
+        return self.mean + self.std * (pdf_a - pdf_b)
 
     def log_mgf(self, t: float) -> float:
         """Exact log moment generating function, evaluated in log space.

@@ -46,6 +46,7 @@ re-solved through cvxpy Parameters when only costs (and safety states) change.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -58,7 +59,7 @@ from .result import QResult, finish
 
 __all__ = ["ConvexProgram", "ConvexSettings"]
 
-#: Clarabel settings used unless overridden (tighter than its defaults of 1e-8).
+#: Clarabel settings used unless overridden (its own defaults: tolerances 1e-8; tighter ones stall).
 CLARABEL_DEFAULTS: dict[str, float] = {}
 
 
@@ -225,7 +226,10 @@ class ConvexProgram:
         q0 = self._set_parameters(kernel)
         options = dict(CLARABEL_DEFAULTS, **dict(self.settings.clarabel))
         try:
-            self.problem.solve(solver=cp.CLARABEL, **options)
+            with warnings.catch_warnings():
+                # the status is checked below and turned into a SolverError
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                self.problem.solve(solver=cp.CLARABEL, **options)
         except cp.error.SolverError as err:
             raise SolverError(str(err), solver=self.name, status="solver_error") from err
         status = self.problem.status
