@@ -98,7 +98,8 @@ class DriverModel:
         """Accepted speed ``v_lim(s)`` [m/s] per lateral-acceleration level at positions ``s_m``.
 
         ``v_lim^2`` is computed exactly at the path's vertices by a suffix minimum,
-        ``min_{j >= i} (a_lat rho_j + 2 b s_j) - 2 b s_i``, and interpolated linearly.
+        ``min_{j >= i} (a_lat rho_j + 2 b s_j) - 2 b s_i``, and interpolated linearly; it is
+        ``inf`` past the last curved vertex.
 
         Returns
         -------
@@ -117,8 +118,9 @@ class DriverModel:
             if not finite.any():
                 out[k] = np.inf
                 continue
-            v2 = np.where(finite, v2, np.finfo(float).max)
-            out[k] = np.sqrt(np.maximum(np.interp(s, s_path, v2), 0.0))
+            last = int(np.flatnonzero(finite)[-1])  # v2 is a suffix minimum: finite up to `last`
+            v_k = np.sqrt(np.maximum(np.interp(s, s_path[: last + 1], v2[: last + 1]), 0.0))
+            out[k] = np.where(s > s_path[last], np.inf, v_k)
         return out
 
     def p_restricted(self, path: Path, s_m: NDArray[np.float64], v_mps: NDArray[np.float64]) -> NDArray[np.float64]:
