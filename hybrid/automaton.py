@@ -145,7 +145,17 @@ class AutomatonTiming:
 
 @dataclass(frozen=True, slots=True)
 class Plan:
-    """A plan: the planner's waypoints, the reference built from them, and when it was made."""
+    """A plan: the planner's waypoints, the reference built from them, and when it was made.
+
+    Parameters
+    ----------
+    waypoints_m : ndarray, shape (N, 2)
+        The planner's waypoints :math:`(x, y)` [m].
+    reference : LateralReference
+        :math:`Y_p(x)` built from them (:func:`~hybrid.reference.reference_from_waypoints`).
+    created_s : float
+        Time [s] of the pl transition (0 for the initial plan).
+    """
 
     waypoints_m: np.ndarray
     reference: LateralReference
@@ -154,7 +164,15 @@ class Plan:
 
 @dataclass(frozen=True, slots=True)
 class FeasibilityVerdict:
-    """The feasibility check's answer; ``reason`` becomes the cause of the resulting transition."""
+    """The feasibility check's answer.
+
+    Parameters
+    ----------
+    feasible : bool
+        ``True``: :math:`\\Delta = \\neg`; ``False``: :math:`\\Delta = +`.
+    reason : str
+        Why (e.g. the first colliding cell and time); becomes part of the transitions' causes.
+    """
 
     feasible: bool
     reason: str = ""
@@ -284,7 +302,21 @@ def transition_table(timing: AutomatonTiming) -> tuple[Transition, ...]:
 
 @dataclass(frozen=True, slots=True)
 class Event:
-    """One discrete transition :math:`(q, \\ell, q')` of an execution, with its time and cause."""
+    """One discrete transition :math:`(q, \\ell, q') \\in \\mathcal D` of an execution.
+
+    Parameters
+    ----------
+    time_s : float
+        When it fired [s].
+    label : Label
+        :math:`\\ell \\in \\{env, pl, rpl\\}`.
+    transition : str
+        Name of the transition-table row that fired.
+    cause : str
+        Its guard and what the reset did (FCU verdicts, safety manoeuvre, new plan).
+    pre, post : HybridState
+        :math:`q` and :math:`q'`.
+    """
 
     time_s: float
     label: Label
@@ -298,7 +330,14 @@ class Event:
 class TrajectoryPiece:
     """One trajectory :math:`\\xi_l` of an execution: flow with constant :math:`S_k`, mode and :math:`\\Delta`.
 
-    ``samples`` holds the vehicle's time-stamped states (one sample for a zero-duration piece).
+    Parameters
+    ----------
+    start_s, end_s : float
+        Its time domain [s] (equal for a point trajectory between simultaneous transitions).
+    istate, fstate : HybridState
+        :math:`\\xi_l.istate` and :math:`\\xi_l.fstate`.
+    samples : TrackingTrajectory or None
+        Time-stamped vehicle states of the flow (``None`` for a point trajectory).
     """
 
     start_s: float
@@ -317,9 +356,16 @@ class TrajectoryPiece:
 class ExecutionFragment:
     """A closed execution fragment :math:`\\eta = \\xi_0 \\ell_1 \\xi_1 \\ldots \\ell_n \\xi_n` (Definition 1).
 
-    ``pieces`` has one more entry than ``events``; ``events[l]`` sits between ``pieces[l]``
-    and ``pieces[l + 1]``, and ``pieces[l].fstate is events[l].pre``,
-    ``events[l].post is pieces[l + 1].istate``.
+    Parameters
+    ----------
+    pieces : tuple of TrajectoryPiece
+        :math:`\\xi_0 \\ldots \\xi_n`, one more than ``events``.
+    events : tuple of Event
+        :math:`\\ell_1 \\ldots \\ell_n`; ``events[l]`` sits between ``pieces[l]`` and
+        ``pieces[l + 1]``: ``pieces[l].fstate is events[l].pre`` and
+        ``events[l].post is pieces[l + 1].istate``.
+    timing : AutomatonTiming
+        The periods the automaton ran with.
     """
 
     pieces: tuple[TrajectoryPiece, ...]
