@@ -170,7 +170,10 @@ def _expand(
     rows = np.concatenate([rows, [out]])
     cols = np.concatenate([cols, [out]])
     vals = np.concatenate([vals, [1.0]])
-    return sp.csc_array(sp.coo_array((vals, (rows, cols)), shape=(n, n)))
+    matrix = sp.csc_array(sp.coo_array((vals, (rows, cols)), shape=(n, n)))
+    matrix.sum_duplicates()
+    np.clip(matrix.data, 0.0, 1.0, out=matrix.data)  # summed shares may round to 1 + 1 ulp
+    return matrix
 
 
 def _simulation_triplets(
@@ -196,11 +199,11 @@ def _simulation_triplets(
     result = []
     for a in range(inputs.n_u):
         pair = []
-        for sel, weight in ((cells[-1:, a], 1.0 / n_samples), (cells[:, a], 1.0 / (n_samples * times.size))):
+        for sel, total in ((cells[-1:, a], n_samples), (cells[:, a], n_samples * times.size)):
             keys = start_slot[: sel.shape[0], a].ravel() * n + sel.ravel()
             uniq, counts = np.unique(keys, return_counts=True)
             slot, target = np.divmod(uniq, n)
-            pair.append((start[slot], target, counts * weight))
+            pair.append((start[slot], target, counts / total))
         result.append((pair[0], pair[1]))
     return result
 
