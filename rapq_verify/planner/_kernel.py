@@ -24,7 +24,7 @@ The two variants of ``../docs`` (NOTES §2) differ only in the weights:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -57,6 +57,26 @@ class Kernel:
     gamma: float
     variant: Variant
     horizon: int | None
+    fast_succ: np.ndarray = field(init=False, repr=False, compare=False)
+    fast_weight: np.ndarray = field(init=False, repr=False, compare=False)
+    fast_cost: np.ndarray | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        n_s = self.prob.shape[0]
+        term = self.terminal[:, None, None]
+        first = np.zeros(self.prob.shape, dtype=bool)
+        first[:, :, 0] = True
+        succ = np.where(self.cont & ~term, self.next_state, n_s)
+        if self.alpha > 0:
+            weight = np.where(term, np.where(first, 0.0, -np.inf), self.logw)
+            cost = None
+        else:
+            weight = np.where(term, first.astype(float), self.prob)
+            cost = np.where(term, 0.0, self.cost)
+        lay = lambda arr: np.ascontiguousarray(np.transpose(arr, (2, 1, 0)))  # (S, A, K) -> (K, A, S)
+        object.__setattr__(self, "fast_succ", lay(succ))
+        object.__setattr__(self, "fast_weight", lay(weight))
+        object.__setattr__(self, "fast_cost", None if cost is None else lay(weight * cost))
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -22,30 +22,41 @@ from ._kernel import Form, Kernel
 __all__ = ["bellman", "greedy"]
 
 
-def _lse_last(x: np.ndarray) -> np.ndarray:
-    top = x.max(axis=-1)
-    return top + np.log(np.exp(x - top[..., None]).sum(axis=-1))
+def _lse0(x: np.ndarray) -> np.ndarray:
+    """Log-sum-exp over axis 0 (the successor axis of the fast layout)."""
+    top = x.max(axis=0)
+    x = x - top
+    np.exp(x, out=x)
+    return top + np.log(x.sum(axis=0))
+
+
+def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarray:
+    """:math:`TQ` on the transposed layout: ``qt`` and the result have shape (A, S)."""
+    a, g = kernel.alpha, kernel.gamma
+    succ, weight = kernel.fast_succ, kernel.fast_weight
+    if form == "exact":
+        v = np.append(qt.min(axis=0), 0.0)                    # (S + 1,), sentinel value 0
+        vn = v[succ]                                          # (K, A, S)
+        if a > 0:
+            vn *= a * g
+            vn += weight
+            return _lse0(vn) / a
+        return kernel.fast_cost.sum(axis=0) + g * (weight * vn).sum(axis=0)
+    q_ext = np.concatenate([qt, np.zeros((qt.shape[0], 1))], axis=1)   # (A', S + 1)
+    qn = q_ext[:, succ]                                       # (A', K, A, S)
+    if a > 0:
+        qn *= a * g
+        qn += weight
+        top = qn.max(axis=1)
+        qn -= top[:, None]
+        np.exp(qn, out=qn)
+        return ((top + np.log(qn.sum(axis=1))) / a).min(axis=0)
+    return (kernel.fast_cost.sum(axis=0) + g * (weight * qn).sum(axis=1)).min(axis=0)
 
 
 def bellman(kernel: Kernel, q: np.ndarray, form: Form = "exact") -> np.ndarray:
     """:math:`TQ` for ``q`` of shape (S, A); rows of terminal states are 0."""
-    a, g = kernel.alpha, kernel.gamma
-    if form == "exact":
-        v = q.min(axis=1)
-        vn = np.where(kernel.cont, v[kernel.next_state], 0.0)               # (S, A, K)
-        if a > 0:
-            out = _lse_last(kernel.logw + (a * g) * vn) / a
-        else:
-            out = (kernel.prob * (kernel.cost + g * vn)).sum(axis=2)
-    else:
-        qn = np.where(kernel.cont[..., None], q[kernel.next_state], 0.0)    # (S, A, K, A')
-        if a > 0:
-            x = kernel.logw[..., None] + (a * g) * qn
-            out = (_lse_last(np.moveaxis(x, 2, 3)) / a).min(axis=2)
-        else:
-            out = (kernel.prob[..., None] * (kernel.cost[..., None] + g * qn)).sum(axis=2).min(axis=2)
-    out[kernel.terminal] = 0.0
-    return out
+    return np.ascontiguousarray(bellman_t(kernel, np.ascontiguousarray(q.T), form).T)
 
 
 def greedy(q: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import ConfigError, SolverError
 from ._kernel import Form, Kernel
-from .operators import bellman
+from .operators import bellman_t
 from .result import QResult, finish
 
 __all__ = ["value_iteration"]
@@ -35,13 +35,14 @@ def value_iteration(kernel: Kernel, *, form: Form = "exact", rtol: float = 1e-10
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
         raise ConfigError("max_iterations", max_iterations, "a positive integer")
     t0 = time.perf_counter()
-    q = np.zeros(kernel.shape) if q0 is None else np.array(q0, dtype=float)
+    qt = np.zeros(kernel.shape[::-1]) if q0 is None else np.array(np.asarray(q0, dtype=float).T)
     factor = kernel.gamma * kernel.horizon_factor()
     for it in range(1, max_iterations + 1):
-        nq = bellman(kernel, q, form)
-        step = float(np.abs(nq - q).max())
-        q = nq
-        scale = float(np.abs(q).max())
+        nqt = bellman_t(kernel, qt, form)
+        diff = nqt - qt
+        step = max(float(diff.max()), -float(diff.min()))
+        qt = nqt
+        scale = max(float(qt.max()), -float(qt.min()))
         if step * factor <= rtol * scale or step == 0.0:
             break
     else:
@@ -49,5 +50,5 @@ def value_iteration(kernel: Kernel, *, form: Form = "exact", rtol: float = 1e-10
                           f"(last step {step:.3g}, gamma = {kernel.gamma})",
                           solver="value-iteration", status="max_iterations")
     timings = {"build": 0.0, "solve": time.perf_counter() - t0}
-    return finish(kernel, q, form=form, solver="value-iteration", status="converged", iterations=it,
+    return finish(kernel, qt.T, form=form, solver="value-iteration", status="converged", iterations=it,
                   timings_s=timings, seed=seed, model=model, rtol=None)
