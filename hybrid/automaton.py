@@ -1,4 +1,4 @@
-r"""The hybrid automaton :math:`\mathcal H = \langle \mathcal Q, \Theta, \Pi, \mathcal T\rangle` of Section IV, executable.
+r"""The hybrid automaton :math:`\mathcal H = \langle \mathcal Q, \Theta, \Pi, \mathcal T\rangle` of Section IV.
 
 Hybrid state :math:`q = (S_k, S_o, \Delta)`: the environment's global state :math:`S_k`
 (opaque to this package), the vehicle state :math:`S_o` (:class:`~hybrid.vehicle.VehicleState`)
@@ -60,7 +60,7 @@ import numpy as np
 from hybrid._checks import positive, steps_of
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
-from hybrid.reference import LateralReference, reference_from_waypoints
+from hybrid.reference import LateralReference, check_accel_fraction, reference_from_waypoints
 from hybrid.safety import HoldLaneAndBrake, SafetyManoeuvre, SafetyMode
 from hybrid.simulate import TrackingTrajectory, simulate_tracking
 from hybrid.vehicle import VehicleState
@@ -448,6 +448,7 @@ class HybridAutomaton:
                 raise HybridConfigError(name, getattr(self, name), "a callable")
         if not isinstance(self.timing, AutomatonTiming):
             raise HybridConfigError("timing", self.timing, "an AutomatonTiming")
+        object.__setattr__(self, "accel_fraction", check_accel_fraction(self.accel_fraction))
         object.__setattr__(self, "transitions", transition_table(self.timing))
 
     # -- the pieces of a transition -------------------------------------------------------
@@ -463,7 +464,9 @@ class HybridAutomaton:
         if not isinstance(verdict, FeasibilityVerdict):
             raise HybridConfigError("feasibility", verdict, "a callable returning bool or FeasibilityVerdict")
         text = "feasible" if verdict.feasible else "infeasible"
-        return (Delta.NOT if verdict.feasible else Delta.PLUS), text + (f": {verdict.reason}" if verdict.reason else "")
+        if verdict.reason:
+            text += f": {verdict.reason}"
+        return (Delta.NOT if verdict.feasible else Delta.PLUS), text
 
     def _fire(self, q: HybridState, t: Transition) -> tuple[HybridState, str]:
         dt = self.timing.dt_s
@@ -503,7 +506,8 @@ class HybridAutomaton:
                                     decel_mps2=q.safety.decel_mps2, floor_mps=q.safety.floor_mps)
         run = replace(run, time_s=dt * (q.step + np.arange(steps + 1)))
         clocks = tuple(c + steps for c in q.clocks)
-        post = HybridState(q.env, run.state(steps), q.delta, q.mode, q.plan, q.safety, clocks, q.step + steps, q.verdict)
+        vehicle = run.state(steps)
+        post = HybridState(q.env, vehicle, q.delta, q.mode, q.plan, q.safety, clocks, q.step + steps, q.verdict)
         return post, run
 
     # -- execution ------------------------------------------------------------------------
@@ -512,7 +516,8 @@ class HybridAutomaton:
         self.tracker.params.check_speed(vehicle0.speed_mps, "vehicle0.speed_mps")
         plan = self._plan(env0, vehicle0, 0.0)
         delta, text = self._check(env0, vehicle0, plan)
-        return HybridState(env0, vehicle0, delta, Mode.TRACK, plan, None, (0, 0, 0), 0, f"FCU at t = 0 s on the initial plan: {text}")
+        verdict = f"FCU at t = 0 s on the initial plan: {text}"
+        return HybridState(env0, vehicle0, delta, Mode.TRACK, plan, None, (0, 0, 0), 0, verdict)
 
     def simulate(self, env0: Any, vehicle0: VehicleState, horizon_s: float) -> ExecutionFragment:
         """Run the automaton from :meth:`initial_state` for ``horizon_s`` and record the fragment.
@@ -548,13 +553,9 @@ class HybridAutomaton:
                 start, samples, q = post, None, post
             if q.step >= end:
                 break
+            # flow until the next clock guard (its flag and mode parts already hold, and flow
+            # does not change them, so a transition fires there) or until the horizon
             waits = [w for t in self.transitions if (w := t.guard.steps_until(q)) is not None]
-            steps = min([end - q.step] + [w for w in waits if w > 0])
-            q, run = self._flow(q, steps)
-            samples = run if samples is None else _join(samples, run)
+            q, samples = self._flow(q, min([end - q.step] + [w for w in waits if w > 0]))
         pieces.append(TrajectoryPiece(start.step * dt, q.step * dt, start, q, samples))
         return ExecutionFragment(tuple(pieces), tuple(events), self.timing)
-
-
-def _join(a: TrackingTrajectory, b: TrackingTrajectory) -> TrackingTrajectory:
-    return TrackingTrajectory(*(np.concatenate([getattr(a, n), getattr(b, n)[1:]]) for n in TrackingTrajectory.__slots__))

@@ -31,7 +31,8 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray | float)
 
     The problem is checked before the solver runs: ``Q`` symmetric positive semi-definite,
     ``R`` symmetric positive definite, ``(A, B)`` stabilisable and :math:`(Q^{1/2}, A)`
-    detectable (Hautus tests on every eigenvalue with :math:`\\operatorname{Re}\\lambda \\ge 0`); afterwards the closed loop
+    detectable (Hautus tests on every eigenvalue with :math:`\\operatorname{Re}\\lambda \\ge 0`);
+    afterwards the closed loop
     :math:`A - B K` must have all eigenvalues in the open left half-plane.
 
     Parameters
@@ -79,9 +80,8 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray | float)
             if _rank(np.hstack([shifted, B])) < n:
                 raise LQRDesignError("(A, B)", f"uncontrollable eigenvalue {complex(lam):.6g}", "a stabilisable pair")
             if _rank(np.vstack([shifted, q_root])) < n:
-                raise LQRDesignError(
-                    "(Q, A)", f"unweighted eigenvalue {complex(lam):.6g}", "a detectable pair (Q sees every mode with Re >= 0)"
-                )
+                expected = "a detectable pair (Q sees every mode with Re >= 0)"
+                raise LQRDesignError("(Q, A)", f"unweighted eigenvalue {complex(lam):.6g}", expected)
     try:
         gain, _, eigs = control.lqr(A, B, Q, R)
     except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:

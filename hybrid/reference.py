@@ -31,7 +31,7 @@ from hybrid._checks import array_of, finite, positive
 from hybrid.errors import HybridConfigError
 from hybrid.vehicle import SingleTrackParams
 
-__all__ = ["LateralReference", "reference_from_waypoints", "SMOOTHSTEP_PEAK_CURVATURE"]
+__all__ = ["LateralReference", "reference_from_waypoints", "check_accel_fraction", "SMOOTHSTEP_PEAK_CURVATURE"]
 
 SMOOTHSTEP_PEAK_CURVATURE = 10.0 / np.sqrt(3.0)
 """Peak of :math:`|\\sigma''|` for the quintic smoothstep on [0, 1]."""
@@ -110,13 +110,21 @@ class LateralReference:
         return float(v * v * SMOOTHSTEP_PEAK_CURVATURE * np.max(np.abs(self.delta_y_m) / self.length_m**2))
 
 
+def check_accel_fraction(accel_fraction: float) -> float:
+    """Return ``accel_fraction`` (the share of :math:`\\mu g` a reference may use), or raise unless in (0, 1]."""
+    fraction = positive("accel_fraction", accel_fraction)
+    if fraction > 1.0:
+        raise HybridConfigError("accel_fraction", accel_fraction, "a fraction of mu g in (0, 1]")
+    return fraction
+
+
 def reference_from_waypoints(
     waypoints_m: np.ndarray,
     speed_mps: float,
     params: SingleTrackParams,
     accel_fraction: float = 0.5,
 ) -> LateralReference:
-    """Build :math:`Y_p(x)` through planner waypoints, with lateral acceleration at most ``accel_fraction`` :math:`\\mu g`.
+    """Build :math:`Y_p(x)` through planner waypoints, lateral acceleration at most ``accel_fraction`` :math:`\\mu g`.
 
     Parameters
     ----------
@@ -146,10 +154,7 @@ def reference_from_waypoints(
     if np.any(np.diff(points[:, 0]) <= 0.0):
         raise HybridConfigError("waypoints_m", waypoints_m, "x strictly increasing along the plan")
     v = positive("speed_mps", speed_mps)
-    fraction = positive("accel_fraction", accel_fraction)
-    if fraction > 1.0:
-        raise HybridConfigError("accel_fraction", accel_fraction, "a fraction of mu g in (0, 1]")
-    a_lat = fraction * params.max_lateral_accel_mps2
+    a_lat = check_accel_fraction(accel_fraction) * params.max_lateral_accel_mps2
     x, y = points[:, 0], points[:, 1]
     dy = np.diff(y)
     direction = np.sign(np.where(np.abs(dy) > 1e-9, dy, 0.0))

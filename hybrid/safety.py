@@ -23,7 +23,7 @@ import numpy as np
 
 from hybrid._checks import array_of, non_negative, positive
 from hybrid.errors import HybridConfigError
-from hybrid.reference import LateralReference, reference_from_waypoints
+from hybrid.reference import LateralReference, check_accel_fraction, reference_from_waypoints
 from hybrid.vehicle import SingleTrackParams, VehicleState
 
 __all__ = ["SafetyManoeuvre", "SafetyMode", "HoldLaneAndBrake"]
@@ -89,9 +89,11 @@ class HoldLaneAndBrake:
             raise HybridConfigError("lane_centres_m", self.lane_centres_m, "at least one lane centre")
         object.__setattr__(self, "lane_centres_m", tuple(float(c) for c in centres))
         decel = positive("decel_mps2", self.decel_mps2)
-        if decel > self.params.max_lateral_accel_mps2:
-            raise HybridConfigError("decel_mps2", self.decel_mps2, f"<= mu g = {self.params.max_lateral_accel_mps2:.4g} m/s^2")
+        limit = self.params.max_lateral_accel_mps2
+        if decel > limit:
+            raise HybridConfigError("decel_mps2", self.decel_mps2, f"<= mu g = {limit:.4g} m/s^2")
         object.__setattr__(self, "decel_mps2", decel)
+        object.__setattr__(self, "accel_fraction", check_accel_fraction(self.accel_fraction))
 
     def __call__(self, env_state: Any, vehicle: VehicleState) -> SafetyManoeuvre:
         """The manoeuvre from ``vehicle``'s state; ``env_state`` is not used."""
@@ -99,7 +101,5 @@ class HoldLaneAndBrake:
         target = float(centres[np.argmin(np.abs(centres - vehicle.y_m))])
         waypoints = [[vehicle.x_m, vehicle.y_m], [vehicle.x_m + 1.0, target]]
         reference = reference_from_waypoints(waypoints, vehicle.speed_mps, self.params, self.accel_fraction)
-        return SafetyManoeuvre(
-            reference, self.decel_mps2, None,
-            f"hold lane centre y = {target:g} m, brake at {self.decel_mps2:g} m/s^2 to {self.params.min_speed_mps:g} m/s",
-        )
+        text = f"hold lane centre y = {target:g} m, brake at {self.decel_mps2:g} m/s^2 to the speed floor"
+        return SafetyManoeuvre(reference, self.decel_mps2, None, text)

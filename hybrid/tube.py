@@ -140,7 +140,8 @@ def reach_tube(
         raise HybridConfigError("disturbance_bound", disturbance_bound, "bounds >= 0")
     dt = positive("dt_s", dt_s)
     d = discretise(tracker, speed_mps, dt)
-    nominal = simulate_tracking(tracker, reference, VehicleState.from_lateral(x0_m, initial.center, speed_mps), n * dt, dt)
+    start = VehicleState.from_lateral(x0_m, initial.center, speed_mps)
+    nominal = simulate_tracking(tracker, reference, start, n * dt, dt)
     powers = np.empty((n + 1, 4, 4))
     powers[0] = np.eye(4)
     for i in range(n):

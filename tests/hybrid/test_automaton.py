@@ -208,6 +208,8 @@ def test_bad_timing(kwargs: dict, field: str) -> None:
 def test_bad_callables_and_answers() -> None:
     with pytest.raises(HybridConfigError, match="^planner = "):
         HybridAutomaton("not a planner", always_feasible)
+    with pytest.raises(HybridConfigError, match="^accel_fraction = "):
+        HybridAutomaton(straight_planner, always_feasible, accel_fraction=2.0)
     bad_fcu = HybridAutomaton(straight_planner, lambda env, vehicle, plan: "yes")
     with pytest.raises(HybridConfigError, match="^feasibility = "):
         bad_fcu.simulate(None, START, 1.0)

@@ -30,6 +30,8 @@ def test_bad_safety_parameters() -> None:
         HoldLaneAndBrake(decel_mps2=0.0)
     with pytest.raises(HybridConfigError, match="^decel_mps2 = .*mu g"):
         HoldLaneAndBrake(decel_mps2=9.0)
+    with pytest.raises(HybridConfigError, match="^accel_fraction = "):
+        HoldLaneAndBrake(accel_fraction=0.0)
     with pytest.raises(HybridConfigError, match="^lane_centres_m = "):
         HoldLaneAndBrake(lane_centres_m=())
     with pytest.raises(HybridConfigError, match="^decel_mps2 = "):

@@ -37,7 +37,8 @@ def integrate(x0: np.ndarray, w: np.ndarray) -> np.ndarray:
             ref = r[k] + (r[k + 1] - r[k]) * (t - k * DT) / DT
             return A @ z - B @ (K @ (z - np.array([ref, 0.0, 0.0, 0.0]))) + w[k]
 
-        out.append(solve_ivp(rhs, (k * DT, (k + 1) * DT), out[-1], method="DOP853", rtol=1e-10, atol=1e-12).y[:, -1])
+        step = solve_ivp(rhs, (k * DT, (k + 1) * DT), out[-1], method="DOP853", rtol=1e-10, atol=1e-12)
+        out.append(step.y[:, -1])
     return np.array(out)
 
 
@@ -60,10 +61,11 @@ def test_tube_is_tight_at_its_vertices_and_excludes_outside_starts() -> None:
     no_disturbance = reach_tube(TRACKER, REFERENCE, X0, 0.0, V0, DT, N, np.zeros(4))
     # a vertex of X_0 stays on the boundary of the undisturbed tube ...
     assert no_disturbance.at(10).norm_of(vertex[10]) == pytest.approx(1.0, abs=1e-6)
-    # ... and a start 10 % outside X_0 stays outside it at every sample (Phi is invertible)
+    # ... and a start 10 % outside X_0 stays outside it at every sample (Phi is invertible;
+    # checked up to k = 20, after which the X_0 part of the tube shrinks to ~1e-9)
     outside = integrate(X0.center + 1.1 * X0.generators @ beta0, np.zeros((N, 4)))
     assert no_disturbance.first_exit(outside) == 0
-    assert all(no_disturbance.at(k).norm_of(outside[k]) == pytest.approx(1.1, abs=1e-4) for k in (5, 10, 20))  # later the X_0 part shrinks to ~1e-9
+    assert all(no_disturbance.at(k).norm_of(outside[k]) == pytest.approx(1.1, abs=1e-4) for k in (5, 10, 20))
     # a disturbance beyond the bound leaves the tube
     pushed = integrate(X0.center, np.tile(3.0 * W_BAR, (N, 1)))
     assert TUBE.first_exit(pushed) is not None
