@@ -187,9 +187,12 @@ class StatePartition:
             raise ReachConfigError("v_mps", v_mps, f"speeds within v_range_mps = {self.v_range_mps}")
         fs = interval_fractions(self.s_edges_m, [s_lo], [s_hi])[0]
         fv = interval_fractions(self.v_edges_mps, [v_lo], [v_hi])[0]
+        p_out = 1.0 - fs.sum()
+        if p_out < 1e-12:  # rounding: the box lies inside
+            fs, p_out = fs / fs.sum(), 0.0
         p = np.zeros(self.n_cells + 1)
-        p[: self.n_cells] = np.outer(fs, fv).ravel()
-        p[self.outside] = max(0.0, 1.0 - p[: self.n_cells].sum())
+        p[: self.n_cells] = np.outer(fs, fv / fv.sum()).ravel()
+        p[self.outside] = p_out
         return p
 
     def position_marginal(self, p_cells: NDArray[np.float64]) -> NDArray[np.float64]:
