@@ -400,8 +400,8 @@ class ExecutionFragment:
         """All flow samples of the fragment joined in time order (shared end points once)."""
         runs = [p.samples for p in self.pieces if p.samples is not None]
         keep = [slice(None)] + [slice(1, None)] * (len(runs) - 1)
-        join = lambda name: np.concatenate([getattr(r, name)[s] for r, s in zip(runs, keep)])  # noqa: E731
-        return TrackingTrajectory(*(join(n) for n in TrackingTrajectory.__slots__))
+        names = TrackingTrajectory.__slots__
+        return TrackingTrajectory(*(np.concatenate([getattr(r, n)[s] for r, s in zip(runs, keep)]) for n in names))
 
 
 def _identity_env(env: Any, _: Any) -> Any:

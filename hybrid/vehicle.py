@@ -344,11 +344,14 @@ class Example2Longitudinal:
             rate = c * u / cap
             start = np.arctanh(min(v / cap, 1.0 - 1e-15))
             end = rate * dt + start
-            log_cosh = lambda y: np.logaddexp(y, -y)  # noqa: E731  (ln cosh y + ln 2)
-            return s + cap / rate * (log_cosh(end) - log_cosh(start)), cap * float(np.tanh(end))
+            return s + cap / rate * (_log_cosh(end) - _log_cosh(start)), cap * float(np.tanh(end))
         decel = -c * u
         if decel == 0.0 or v <= 0.0:
             return s + v * dt, v
         t_stop = min(dt, v / decel)
         return s + v * t_stop - 0.5 * decel * t_stop**2, max(v - decel * dt, 0.0)
 
+
+def _log_cosh(y: float) -> float:
+    """:math:`\\ln\\cosh y + \\ln 2`, without overflow (the constant cancels in differences)."""
+    return float(np.logaddexp(y, -y))

@@ -1,0 +1,1 @@
+"""Tests of the hybrid package (mirroring its modules)."""
