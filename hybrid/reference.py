@@ -18,7 +18,7 @@ lateral acceleration is :math:`v^2 |y_e - y_s| \,\sigma''_{max} / L^2`,
 so the reference never exceeds :math:`a_{lat}`; a stretched move arrives later than its
 waypoint (recorded in :attr:`LateralReference.arrival_delay_m`) and pushes later moves along.
 One forward cell of the 11 x 39 grid (3.5 m) is far too short for a 2 m lane shift at
-16.75 m/s (it would need ~290 m/s^2), so stretching is the normal case, not an edge case.
+16.75 m/s (it would need ~260 m/s^2), so stretching is the normal case, not an edge case.
 """
 
 from __future__ import annotations
