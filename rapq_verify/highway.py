@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from .errors import ConfigError
+from ._validate import positive, real
 from .mdp import ControllerModel, GridSpec, LocalMDP
 from .rewards import RewardModel, paper_reward_model
 from .safety import SafetyState
@@ -39,14 +39,10 @@ class Vehicle:
     width_m: float = 4.0
 
     def __post_init__(self) -> None:
-        for name in ("x_m", "y_m", "speed_mps", "length_m", "width_m"):
-            value = float(getattr(self, name))
-            if not np.isfinite(value):
-                raise ConfigError(f"vehicle.{name}", value, "a finite number")
-            object.__setattr__(self, name, value)
+        for name in ("x_m", "y_m", "speed_mps"):
+            object.__setattr__(self, name, real(f"vehicle.{name}", getattr(self, name)))
         for name in ("length_m", "width_m"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"vehicle.{name}", getattr(self, name), "a positive size")
+            object.__setattr__(self, name, positive(f"vehicle.{name}", getattr(self, name)))
 
 
 @dataclass(frozen=True, slots=True)

@@ -28,6 +28,7 @@ from typing import Iterable, Literal
 
 import numpy as np
 
+from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .rewards import RewardModel
 from .safety import Action, SafetyState
@@ -41,30 +42,6 @@ __all__ = [
 ]
 
 ForwardEdge = Literal["exit", "stay"]
-
-
-def _positive_int(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) <= 0:
-        raise ConfigError(name, value, "a positive integer")
-    return int(value)
-
-
-def _positive_float(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(name, value, "a positive finite number")
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise ConfigError(name, value, "a positive finite number")
-    return value
-
-
-def _probability(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(name, value, "a probability in [0, 1]")
-    value = float(value)
-    if not (0.0 <= value <= 1.0):
-        raise ConfigError(name, value, "a probability in [0, 1]")
-    return value
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,16 +72,12 @@ class GridSpec:
     x_min_m: float = -1.75
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "rows", _positive_int("grid.rows", self.rows))
-        object.__setattr__(self, "cols", _positive_int("grid.cols", self.cols))
-        object.__setattr__(self, "cell_width_m", _positive_float("grid.cell_width_m", self.cell_width_m))
-        object.__setattr__(self, "cell_length_m", _positive_float("grid.cell_length_m", self.cell_length_m))
+        object.__setattr__(self, "rows", positive_int("grid.rows", self.rows))
+        object.__setattr__(self, "cols", positive_int("grid.cols", self.cols))
+        object.__setattr__(self, "cell_width_m", positive("grid.cell_width_m", self.cell_width_m))
+        object.__setattr__(self, "cell_length_m", positive("grid.cell_length_m", self.cell_length_m))
         for name in ("y_min_m", "x_min_m"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
-                    or not math.isfinite(float(value)):
-                raise ConfigError(f"grid.{name}", value, "a finite number")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, real(f"grid.{name}", getattr(self, name)))
 
     @property
     def n_states(self) -> int:
@@ -153,8 +126,8 @@ class ControllerModel:
     p_turn_success: float = 0.8
 
     def __post_init__(self) -> None:
-        p_s = _probability("controller.p_straight_success", self.p_straight_success)
-        p_t = _probability("controller.p_turn_success", self.p_turn_success)
+        p_s = probability("controller.p_straight_success", self.p_straight_success)
+        p_t = probability("controller.p_turn_success", self.p_turn_success)
         if p_t > p_s:
             raise ConfigError("controller.p_turn_success", p_t,
                               f"a turn success probability <= p_straight_success = {p_s}")
@@ -309,7 +282,7 @@ class LocalMDP:
         if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.integer, np.floating)) \
                 or not (0.0 < float(gamma) <= 1.0):
             raise ConfigError("gamma", gamma, "a discount factor in (0, 1]")
-        object.__setattr__(self, "gamma", float(gamma))
+        object.__setattr__(self, "gamma", real("gamma", gamma))
         try:
             absorbing = frozenset(SafetyState(z) for z in self.absorbing)
         except ValueError:

@@ -31,6 +31,7 @@ from typing import Mapping, Union
 import numpy as np
 from scipy import special, stats
 
+from ._validate import real
 from .errors import ConfigError
 from .safety import SafetyState
 
@@ -41,15 +42,6 @@ __all__ = [
     "RewardModel",
     "paper_reward_model",
 ]
-
-
-def _finite(field_name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ConfigError(field_name, value, "a real number")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(field_name, value, "a finite number (not NaN or infinite)")
-    return value
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,8 +60,8 @@ class Normal:
     std: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mean", _finite("mean", self.mean))
-        std = _finite("std", self.std)
+        object.__setattr__(self, "mean", real("mean", self.mean))
+        std = real("std", self.std)
         if std < 0:
             raise ConfigError("std", std, "a standard deviation >= 0")
         object.__setattr__(self, "std", std)
@@ -106,18 +98,13 @@ class TruncatedNormal:
     high: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "mean", _finite("mean", self.mean))
-        std = _finite("std", self.std)
+        object.__setattr__(self, "mean", real("mean", self.mean))
+        std = real("std", self.std)
         if std <= 0:
             raise ConfigError("std", std, "a parent standard deviation > 0")
         object.__setattr__(self, "std", std)
         for name in ("low", "high"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-                raise ConfigError(name, value, "a real number or +-inf")
-            if math.isnan(float(value)):
-                raise ConfigError(name, value, "a number or +-inf, not NaN")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, real(name, getattr(self, name), allow_inf=True))
         if not self.low < self.high:
             raise ConfigError(
                 "low, high", (self.low, self.high), "a non-empty truncation interval low < high"
@@ -224,7 +211,7 @@ class RewardModel:
             value = getattr(self, name)
             if not isinstance(value, kind):
                 raise ConfigError(f"rewards.{name}", value, f"a {kind.__name__} distribution")
-        rho = _finite("rewards.dominance_ratio", self.dominance_ratio)
+        rho = real("rewards.dominance_ratio", self.dominance_ratio)
         if rho < 1:
             raise ConfigError("rewards.dominance_ratio", rho, "a ratio >= 1")
         m, m_hr, m_lr, g = self.un.mean, self.hr.mean, self.lr.mean, self.tg.mean
@@ -254,7 +241,7 @@ class RewardModel:
 
     def scaled(self, factor: float) -> "RewardModel":
         """The same model with every cost (means, deviations, bounds) multiplied by ``factor > 0``."""
-        factor = _finite("factor", factor)
+        factor = real("factor", factor)
         if factor <= 0:
             raise ConfigError("factor", factor, "a scale factor > 0")
 

@@ -12,7 +12,7 @@ successor ``k`` (0 when the successor is terminal or leaves the grid):
 
   .. math:: (TQ)(s,a) = \\sum_k p_k\\,(\\ell_k + \\gamma V_n(k)).
 
-The two variants of ``../docs`` (NOTES §2) differ only in the weights:
+The two variants (docs/planner.md, "three objects") differ only in the weights:
 
 * ``"nested"`` (object 2, default): :math:`w_k = \\log p_k + \\log\\mathbb{E}e^{\\alpha R_k}`,
   :math:`\\ell_k = \\mathbb{E}R_k`: one expectation over the joint law of cost and next
@@ -30,6 +30,7 @@ from typing import Literal
 import numpy as np
 from scipy.special import logsumexp
 
+from .._validate import real
 from ..errors import ConfigError
 
 Variant = Literal["nested", "paper"]
@@ -115,10 +116,8 @@ class Kernel:
 
 
 def check_alpha(alpha: object) -> float:
-    if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.integer, np.floating)):
-        raise ConfigError("alpha", alpha, "a risk factor alpha >= 0 (a number)")
-    alpha = float(alpha)
-    if not np.isfinite(alpha) or alpha < 0:
+    alpha = real("alpha", alpha)
+    if alpha < 0:
         raise ConfigError("alpha", alpha, "a finite risk factor alpha >= 0 (alpha = 0 is risk neutral)")
     return alpha
 
