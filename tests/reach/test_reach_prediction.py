@@ -9,6 +9,8 @@ import pytest
 from hypothesis import given, settings as hsettings, strategies as st
 
 from reach import (
+    AlthoffLongitudinalModel,
+    LateralStrips,
     Line,
     Participant,
     Path,
@@ -25,6 +27,8 @@ from reach import (
 )
 
 PROPS = hsettings(derandomize=True, deadline=None, max_examples=15)
+SHORT = PredictionSettings(n_steps=6)
+CAR_MATRICES = build_transition_matrices(SHORT.transition_spec(AlthoffLongitudinalModel.car()))
 
 
 @pytest.fixture(scope="module")
@@ -68,24 +72,17 @@ def test_car_leaves_through_the_outside_cell(highway_car) -> None:
 @PROPS
 @given(st.floats(0.0, 150.0), st.floats(0.0, 20.0), st.floats(0.0, 18.0), st.floats(0.0, 2.0), st.floats(0.05, 0.95))
 def test_random_participants_keep_probabilities_and_mass(s0: float, ds: float, v0: float, dv: float, w: float) -> None:
-    settings = PredictionSettings(n_steps=6)
     path = Path.from_pieces((0.0, 0.0), 0.0, [Line(201.0)])
     other = Path.from_pieces((0.0, 0.0), 1.0, [Line(201.0)])
-    from reach import AlthoffLongitudinalModel, LateralStrips
-
     part = Participant(
         "p", AlthoffLongitudinalModel.car(), Body(4.0, 2.0), LateralStrips.car(),
         (PathHypothesis("a", path, w), PathHypothesis("b", other, 1.0 - w)), (s0, s0 + ds), (v0, v0 + dv),
     )
-    chains = build_participant_chains(part, settings, MATRICES)
-    pred = predict(part, settings, chains)
+    chains = build_participant_chains(part, SHORT, CAR_MATRICES)
+    pred = predict(part, SHORT, chains)
     check_mass(pred)
     occ = occupancy(pred, RoadGrid((-10.0, 230.0), (-12.0, 12.0), 4.0, 2.0))
     assert np.all(occ.p_cell >= 0.0) and np.all(occ.p_cell <= 1.0)
-
-
-MATRICES = build_transition_matrices(PredictionSettings(n_steps=6).transition_spec(
-    __import__("reach").AlthoffLongitudinalModel.car()))
 
 
 def test_highway_occupancy_has_the_grid_shape_and_follows_the_car(highway_car) -> None:
