@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import LateralReference, reference_from_waypoints
 from hybrid.simulate import discretise, simulate_tracking, speed_profile
 from hybrid.vehicle import TABLE_II_INITIAL_STATE, SingleTrackParams, VehicleState, single_track_matrices
+
+from .oracle import integrate_loop
 
 TRACKER = LateralTracker()
 V0 = 16.75
@@ -61,18 +62,8 @@ def test_exact_discretisation_matches_an_independent_integrator() -> None:
     reference = reference_from_waypoints(lane_change_waypoints(), V0, SingleTrackParams())
     w = rng.uniform(-0.05, 0.05, size=(n, 4))
     run = simulate_tracking(TRACKER, reference, TABLE_II_INITIAL_STATE, n * dt, dt, disturbance=w)
-    A, B = single_track_matrices(SingleTrackParams(), V0)
-    K = TRACKER.gain(V0)
-    x = TABLE_II_INITIAL_STATE.lateral
-    r = run.reference_y_m
-    for k in range(n):
-        def rhs(t: float, z: np.ndarray, k: int = k) -> np.ndarray:
-            ref = r[k] + (r[k + 1] - r[k]) * (t - k * dt) / dt
-            steer = -K @ (z - np.array([ref, 0.0, 0.0, 0.0]))
-            return A @ z + B @ steer + w[k]
-
-        x = solve_ivp(rhs, (k * dt, (k + 1) * dt), x, rtol=1e-11, atol=1e-12, method="DOP853").y[:, -1]
-        np.testing.assert_allclose(run.lateral[k + 1], x, atol=1e-8)
+    expected = integrate_loop(TRACKER, V0, run.reference_y_m, TABLE_II_INITIAL_STATE.lateral, w, dt)
+    np.testing.assert_allclose(run.lateral, expected, atol=1e-8)
 
 
 def test_braking_profile_and_scheduled_gain() -> None:

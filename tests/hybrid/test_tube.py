@@ -7,14 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-from scipy.integrate import solve_ivp
 
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import reference_from_waypoints
 from hybrid.tube import reach_tube
-from hybrid.vehicle import SingleTrackParams, single_track_matrices
+from hybrid.vehicle import SingleTrackParams
 from hybrid.zonotope import Zonotope
+
+from .oracle import integrate_loop
 
 TRACKER = LateralTracker()
 V0, DT, N = 16.75, 0.2, 39  # Example 1: 39 steps of tau_env = 0.2 s
@@ -27,19 +28,8 @@ TUBE = reach_tube(TRACKER, REFERENCE, X0, 0.0, V0, DT, N, W_BAR)
 
 
 def integrate(x0: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """The sampled-data loop by scipy's DOP853: FOH reference, w held per step."""
-    A, B = single_track_matrices(SingleTrackParams(), V0)
-    K = TRACKER.gain(V0)
-    r = REFERENCE.y_m(V0 * DT * np.arange(N + 1))
-    out = [x0]
-    for k in range(N):
-        def rhs(t: float, z: np.ndarray, k: int = k) -> np.ndarray:
-            ref = r[k] + (r[k + 1] - r[k]) * (t - k * DT) / DT
-            return A @ z - B @ (K @ (z - np.array([ref, 0.0, 0.0, 0.0]))) + w[k]
-
-        step = solve_ivp(rhs, (k * DT, (k + 1) * DT), out[-1], method="DOP853", rtol=1e-10, atol=1e-12)
-        out.append(step.y[:, -1])
-    return np.array(out)
+    """The sampled-data loop by scipy's DOP853 (independent of the exact discretisation)."""
+    return integrate_loop(TRACKER, V0, REFERENCE.y_m(V0 * DT * np.arange(N + 1)), x0, w, DT)
 
 
 @settings(derandomize=True, deadline=None, max_examples=30)
