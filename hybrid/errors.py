@@ -5,7 +5,7 @@ Every error derives from :class:`HybridError` and from the matching built-in exc
 
 from __future__ import annotations
 
-__all__ = ["HybridError", "HybridConfigError", "LQRDesignError"]
+__all__ = ["HybridError", "HybridConfigError", "LQRDesignError", "MembershipError"]
 
 
 class HybridError(Exception):
@@ -27,3 +27,11 @@ class HybridConfigError(HybridError, ValueError):
 
 class LQRDesignError(HybridConfigError):
     """An LQR problem has no stabilising solution (singular weight, non-stabilisable pair, ...)."""
+
+
+class MembershipError(HybridError, RuntimeError):
+    """A zonotope-membership linear program did not solve; ``status`` is the solver's code."""
+
+    def __init__(self, message: str, status: int) -> None:
+        self.status = status
+        super().__init__(message)

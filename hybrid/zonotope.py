@@ -13,17 +13,9 @@ import numpy as np
 import scipy.optimize
 
 from hybrid._checks import array_of
-from hybrid.errors import HybridConfigError, HybridError
+from hybrid.errors import HybridConfigError, MembershipError
 
-__all__ = ["Zonotope", "MembershipError"]
-
-
-class MembershipError(HybridError, RuntimeError):
-    """The membership linear program did not solve (carries the solver ``status``)."""
-
-    def __init__(self, message: str, status: int) -> None:
-        self.status = status
-        super().__init__(message)
+__all__ = ["Zonotope"]
 
 
 @dataclass(frozen=True, slots=True)
