@@ -285,3 +285,40 @@ class PathGrid:
     def body_regions(self, body: Body) -> Regions:
         """Boxes enclosing ``body`` (heading along the path) with its centre anywhere in each cell."""
         return swept_regions(self.path, *self._cells(), body=body)
+
+    def cell_of(self, s_m: ArrayLike, d_m: ArrayLike = 0.0) -> NDArray[np.int64]:
+        """Flat cell index of path coordinates; ``-1`` outside the grid."""
+        s = np.asarray(s_m, dtype=float)
+        d = np.asarray(d_m, dtype=float)
+        col = np.floor((s - self.s_range_m[0]) / self.ds_m).astype(np.int64)
+        row = np.floor((d - self.d_range_m[0]) / self.dd_m).astype(np.int64)
+        inside = (col >= 0) & (col < self.n_s) & (row >= 0) & (row < self.n_d)
+        return np.where(inside, row * self.n_s + col, -1)
+
+    def plan_occupancy(self, s_m: ArrayLike, d_m: ArrayLike = 0.0) -> NDArray[np.float64]:
+        """Probability per cell and interval of a deterministic plan: the share of time in each cell.
+
+        Parameters
+        ----------
+        s_m : array_like, shape (n_steps, n_instants)
+            Planned arc length at equally spaced instants of every interval [m].
+        d_m : array_like, broadcastable to ``s_m``
+            Planned lateral offset [m] (default on the path).
+
+        Returns
+        -------
+        ndarray, shape (n_steps, n_d * n_s)
+            Rows sum to the share of instants inside the grid (<= 1); the ``p_ego`` input of
+            :func:`reach.collision_probability`.
+        """
+        s = np.asarray(s_m, dtype=float)
+        if s.ndim != 2 or s.shape[1] < 1:
+            raise ReachConfigError("s_m", s.shape, "shape (n_steps, n_instants)")
+        cells = self.cell_of(s, np.broadcast_to(np.asarray(d_m, dtype=float), s.shape))
+        n = self.n_d * self.n_s
+        rows = np.repeat(np.arange(s.shape[0]), s.shape[1])
+        flat = cells.ravel()
+        keep = flat >= 0
+        out = np.zeros((s.shape[0], n))
+        np.add.at(out, (rows[keep], flat[keep]), 1.0 / s.shape[1])
+        return out

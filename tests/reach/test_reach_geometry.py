@@ -103,3 +103,13 @@ def test_bad_regions_are_rejected() -> None:
         Regions(np.array([[1.0, 0.0, 0.0, 1.0]]))
     with pytest.raises(ReachConfigError, match=r"boxes_m = \(2, 1, 3\): expected finite boxes"):
         Regions(np.zeros((2, 3)))
+
+
+def test_plan_occupancy_is_the_share_of_time_per_cell() -> None:
+    grid = PathGrid(CURVED, (0.0, 40.0), (-3.0, 3.0), 4.0, 2.0)
+    p = grid.plan_occupancy(np.array([[1.0, 2.0, 5.0, 6.0], [38.0, 39.0, 41.0, 45.0]]))
+    assert p[0, 10] == 0.5 and p[0, 11] == 0.5  # middle row, columns 0 and 1
+    assert p[1, 19] == 0.5 and p[1].sum() == 0.5  # half of the instants beyond the grid
+    assert grid.cell_of(1.0, -2.5) == 0 and grid.cell_of(1.0, 3.5) == -1
+    with pytest.raises(ReachConfigError, match=r"s_m = \(3,\): expected shape \(n_steps, n_instants\)"):
+        grid.plan_occupancy(np.zeros(3))
