@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import event as record_case
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -128,6 +129,7 @@ def test_firing_laws_hold_for_any_timing(env_steps: int, n: int, safe_extra: int
     planner = CountingPlanner()
     fragment = HybridAutomaton(planner, infeasible_at(bad), timing, env_counter).simulate(0, START, horizon)
     check_fragment_structure(fragment, horizon)
+    record_case(f"rpl transitions: {min(fragment.labels.count(Label.RPL), 2)}")
     # env: exactly every tau_env, from the start, whatever else happens
     env_times = fragment.times_s(Label.ENV)
     np.testing.assert_allclose(env_times, tau_env * np.arange(1, env_times.size + 1), atol=1e-9)
