@@ -7,7 +7,7 @@ with ``Phi`` column-stochastic (``sum_j Phi_ji = 1`` for every source state ``i`
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -105,15 +105,20 @@ class MarkovChain:
 
     transition: sp.csc_array
     interval: sp.csc_array | None = None
+    _stacked: sp.csr_array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         transition = as_column_stochastic("transition", self.transition)
         object.__setattr__(self, "transition", transition)
+        blocks = [transition]
         if self.interval is not None:
             interval = as_column_stochastic("interval", self.interval)
             if interval.shape != transition.shape:
                 raise ReachConfigError("interval", interval.shape, f"shape {transition.shape} like transition")
             object.__setattr__(self, "interval", interval)
+            blocks.append(interval)
+        # one CSR mat-vec per step yields [Phi(T) p; Phi([0, T]) p]
+        object.__setattr__(self, "_stacked", sp.csr_array(sp.vstack(blocks, format="csr")))
 
     @property
     def n_states(self) -> int:
@@ -144,10 +149,12 @@ class MarkovChain:
         p_interval = None if self.interval is None else np.empty((n_steps, self.n_states))
         pruned = np.zeros(n_steps)
         p_time[0] = p
+        n = self.n_states
         for k in range(n_steps):
+            both = self._stacked @ p
             if p_interval is not None:
-                p_interval[k] = self.interval @ p
-            p = self.transition @ p
+                p_interval[k] = both[n:]
+            p = both[:n]
             if prune_below > 0.0:
                 small = p < prune_below
                 pruned[k] = float(p[small].sum())
