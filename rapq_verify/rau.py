@@ -1,0 +1,177 @@
+"""Risk assessment unit (RAU): predicted traffic -> occupancy probabilities -> safety states.
+
+The RAU of the paper (Section III-A, Fig. "cat") turns the preview into the local MDP:
+
+1. predicted traffic: here constant-velocity prediction with Gaussian uncertainty
+   (:class:`PredictedVehicle`), or the Markov-chain occupancy of :mod:`reach`;
+2. per cell and time interval, the probability that a road user occupies the cell
+   (:func:`cv_occupancy`);
+3. a safety state per cell by thresholds (:class:`RiskThresholds`, :func:`categorise`);
+4. the reward distributions follow from the safety states (:class:`~rapq_verify.rewards.RewardModel`);
+5. the high-risk set :math:`R_h` for the FCU as time-indexed cell boxes (:func:`risk_set`).
+
+**Thresholds.** The paper's caption: "considering the risk threshold :math:`0 < \\tau_p < 1`,
+the tiles with probability :math:`1 - \\tau_p` are high-risk, and the tiles with probability
+less than :math:`\\tau_p` are low-risk", and unsafe cells are the occupied ones. It leaves
+the band :math:`[\\tau_p, 1 - \\tau_p)` unassigned and does not define "occupied". We read
+"occupied" as :math:`p \\ge 1 - \\tau_p` and give the middle band the conservative state:
+
+=================================  ======
+occupancy probability ``p``         state
+=================================  ======
+``p >= 1 - tau_p``                  ``un``
+``tau_p <= p < 1 - tau_p``          ``hr``
+``p_negligible < p < tau_p``        ``lr``
+``p <= p_negligible``               ``sa``
+=================================  ======
+
+(goal and current-position cells are set by the scenario afterwards).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr
+
+from ._validate import positive, probability, real
+from .errors import ConfigError
+from .fcu import RiskSet
+from .mdp import GridSpec
+from .safety import SafetyState
+
+__all__ = ["RiskThresholds", "categorise", "PredictedVehicle", "cv_occupancy", "risk_set", "combine"]
+
+
+@dataclass(frozen=True, slots=True)
+class RiskThresholds:
+    """Occupancy-probability thresholds of the safety states (see the module docstring).
+
+    Parameters
+    ----------
+    tau_p : float
+        The paper's risk threshold, ``0 < tau_p < 0.5``.
+    p_negligible : float
+        Probabilities at or below this are safe, ``0 <= p_negligible < tau_p``.
+    """
+
+    tau_p: float = 0.1
+    p_negligible: float = 1e-3
+
+    def __post_init__(self) -> None:
+        tau = probability("thresholds.tau_p", self.tau_p)
+        if not 0.0 < tau < 0.5:
+            raise ConfigError("thresholds.tau_p", tau, "a risk threshold with 0 < tau_p < 0.5")
+        low = probability("thresholds.p_negligible", self.p_negligible)
+        if not low < tau:
+            raise ConfigError("thresholds.p_negligible", low, f"a probability below tau_p = {tau}")
+        object.__setattr__(self, "tau_p", tau)
+        object.__setattr__(self, "p_negligible", low)
+
+
+def categorise(p_occupancy: np.ndarray, thresholds: RiskThresholds = RiskThresholds()) -> np.ndarray:
+    """Safety-state codes (``int8``, same shape) of occupancy probabilities ``p_occupancy``."""
+    p = np.asarray(p_occupancy, dtype=float)
+    if not np.all(np.isfinite(p)) or np.any((p < 0) | (p > 1)):
+        bad = p[~(np.isfinite(p) & (p >= 0) & (p <= 1))].ravel()[0]
+        raise ConfigError("p_occupancy", float(bad), "probabilities in [0, 1]")
+    z = np.full(p.shape, SafetyState.SA.code, dtype=np.int8)
+    z[p > thresholds.p_negligible] = SafetyState.LR.code
+    z[p >= thresholds.tau_p] = SafetyState.HR.code
+    z[p >= 1.0 - thresholds.tau_p] = SafetyState.UN.code
+    return z
+
+
+@dataclass(frozen=True, slots=True)
+class PredictedVehicle:
+    """A road user predicted at constant velocity along ``x`` with Gaussian uncertainty.
+
+    The centre at time ``t`` (seconds after the observation) is normal with mean
+    ``(x_m + speed_mps * t, y_m)`` and standard deviations
+    ``sigma_x_m + sigma_speed_mps * t`` and ``sigma_y_m``.
+    """
+
+    x_m: float
+    y_m: float
+    speed_mps: float
+    length_m: float = 7.0
+    width_m: float = 4.0
+    sigma_x_m: float = 0.25
+    sigma_y_m: float = 0.25
+    sigma_speed_mps: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("x_m", "y_m", "speed_mps"):
+            object.__setattr__(self, name, real(f"vehicle.{name}", getattr(self, name)))
+        for name in ("length_m", "width_m", "sigma_x_m", "sigma_y_m"):
+            object.__setattr__(self, name, positive(f"vehicle.{name}", getattr(self, name)))
+        value = real("vehicle.sigma_speed_mps", self.sigma_speed_mps)
+        if value < 0:
+            raise ConfigError("vehicle.sigma_speed_mps", value, "a standard deviation >= 0")
+        object.__setattr__(self, "sigma_speed_mps", value)
+
+
+def _interval_probability(lo: np.ndarray, hi: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:
+    """P(lo <= X <= hi) for X ~ N(mean, std^2), computed on the side without cancellation."""
+    a, b = (lo - mean) / std, (hi - mean) / std
+    upper = a > 0
+    return np.where(upper, ndtr(-a) - ndtr(-b), ndtr(b) - ndtr(a))
+
+
+def cv_occupancy(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicles: tuple[PredictedVehicle, ...],
+                 ) -> np.ndarray:
+    """Occupancy probability of every cell during every time interval, shape (T, rows, cols).
+
+    Interval ``k`` is ``[times_s[k] - dt_s / 2, times_s[k] + dt_s / 2]``. A vehicle occupies a
+    cell during it when its footprint overlaps the cell at some instant, i.e. (at its
+    mean speed) when its centre lies in the cell grown by half the footprint and by the
+    distance covered in half an interval. Probabilities of several vehicles combine as
+    independent events, :math:`1 - \\prod_i (1 - p_i)`. Vectorised over intervals, rows,
+    columns; a loop over vehicles only.
+    """
+    t = np.asarray(times_s, dtype=float)
+    if t.ndim != 1 or not np.all(np.isfinite(t)):
+        raise ConfigError("times_s", t.shape, "a 1-d array of finite times")
+    dt = positive("dt_s", dt_s)
+    x_lo = grid.x_min_m + np.arange(grid.cols) * grid.cell_length_m
+    y_lo = grid.y_min_m + np.arange(grid.rows) * grid.cell_width_m
+    free = np.ones((t.size, grid.rows, grid.cols))
+    for v in vehicles:
+        sweep = 0.5 * abs(v.speed_mps) * dt
+        mean_x = v.x_m + v.speed_mps * t                              # (T,)
+        std_x = v.sigma_x_m + v.sigma_speed_mps * np.abs(t)
+        px = _interval_probability(x_lo[None, :] - v.length_m / 2 - sweep,
+                                   x_lo[None, :] + grid.cell_length_m + v.length_m / 2 + sweep,
+                                   mean_x[:, None], std_x[:, None])    # (T, cols)
+        py = _interval_probability(y_lo - v.width_m / 2, y_lo + grid.cell_width_m + v.width_m / 2,
+                                   np.full(grid.rows, v.y_m), np.full(grid.rows, v.sigma_y_m))  # (rows,)
+        free *= 1.0 - py[None, :, None] * px[:, None, :]
+    return np.clip(1.0 - free, 0.0, 1.0)
+
+
+def combine(*p_occupancy: np.ndarray) -> np.ndarray:
+    """Occupancy of independent road users combined: :math:`1 - \\prod_i (1 - p_i)`."""
+    free = np.ones(np.broadcast_shapes(*(np.shape(p) for p in p_occupancy)))
+    for p in p_occupancy:
+        free = free * (1.0 - np.asarray(p, dtype=float))
+    return np.clip(1.0 - free, 0.0, 1.0)
+
+
+def risk_set(grid: GridSpec, times_s: np.ndarray, dt_s: float, p_occupancy: np.ndarray,
+             thresholds: RiskThresholds = RiskThresholds()) -> RiskSet:
+    """The high-risk set :math:`R_h`: every (interval, cell) whose state is ``hr`` or ``un``.
+
+    Each becomes an axis-aligned box valid over ``[t_k - dt_s / 2, t_k + dt_s / 2]`` with the
+    cell's occupancy probability as its collision probability.
+    """
+    p = np.asarray(p_occupancy, dtype=float)
+    t = np.asarray(times_s, dtype=float)
+    if p.shape != (t.size, grid.rows, grid.cols):
+        raise ConfigError("p_occupancy", p.shape, f"an array of shape {(t.size, grid.rows, grid.cols)}")
+    k, r, c = np.nonzero(p >= thresholds.tau_p)
+    x0 = grid.x_min_m + c * grid.cell_length_m
+    y0 = grid.y_min_m + r * grid.cell_width_m
+    return RiskSet(t_start_s=t[k] - dt_s / 2, t_end_s=t[k] + dt_s / 2, x_min_m=x0, x_max_m=x0 + grid.cell_length_m,
+                   y_min_m=y0, y_max_m=y0 + grid.cell_width_m, p_collision=p[k, r, c],
+                   cells=np.column_stack([r, c]))
