@@ -15,15 +15,22 @@ Offline (per road-user type; cached as npz)::
 Online (per preview update; one sparse mat-vec per step and hypothesis)::
 
     prediction = predict(participant, settings, chains)
-    occ = occupancy(prediction, RoadGrid.highway())                # or a PathGrid along the ego path
-    col = collision_probability(grid.body_regions(ego_body), p_ego, [prediction, ...])
+    occ = occupancy(prediction, RoadGrid.highway(), occupancy_map=omap)   # or a PathGrid along the ego path
+    col = collision_probability(grid.body_regions(ego_body), p_ego, [prediction, ...], maps=[cmap, ...])
+
+with the geometry-only maps built once per participant and grid:
+``omap = occupancy_map(participant, settings, grid.regions())`` and
+``cmap = occupancy_map(participant, settings, grid.body_regions(ego_body))`` (both
+optional: built on the fly when omitted).
 
 Interface for the risk assessment unit
 --------------------------------------
 - :func:`occupancy` returns an :class:`Occupancy` whose ``p_cell[k, g]`` is the
-  probability that the participant's body overlaps cell ``g`` of the given grid during
-  the time interval ``[t_k, t_{k+1}]``, ``t_k = k * settings.dt_s``, ``k = 0 ..
-  n_steps - 1``; path hypotheses are weighted and summed. Cells are flat-indexed
+  probability that the participant occupies cell ``g`` of the given grid in the time
+  interval ``[t_k, t_{k+1}]``, ``t_k = k * settings.dt_s``, ``k = 0 .. n_steps - 1``:
+  the probability, at a uniformly chosen instant of the interval (the chain's
+  ``Phi([0, T])``), of being in a (position cell, lateral strip) whose swept body meets
+  ``g``; path hypotheses are weighted and summed. Cells are flat-indexed
   ``row * n_cols + col`` with rows lateral; ``Occupancy.as_grids()`` gives
   ``(n_steps,) + grid.shape``, e.g. ``(18, 11, 39)`` for :meth:`RoadGrid.highway`
   (2 m x 3.5 m cells) or ``(18, 3, 50)`` for the T-intersection's ego :class:`PathGrid`.
@@ -47,7 +54,8 @@ models       AlthoffLongitudinalModel (car, bicycle), Example2EgoModel (friction
 driver       DriverModel (input chain Gamma, priorities, curve speed limits)
 transitions  TransitionSpec, build/cache of Phi(T) and Phi([0, T]) (simulation, over-approximation)
 geometry     Regions, intersection_indicator, swept_regions, RoadGrid, PathGrid
-prediction   Participant, PathHypothesis, PredictionSettings, predict, occupancy, collision_probability
+prediction   Participant, PathHypothesis, PredictionSettings, build_participant_chains, predict
+occupancy    position_regions, OccupancyMap / occupancy_map, occupancy, collision_probability
 montecarlo   simulate_monte_carlo (the independent reference), l1_disagreement
 scenarios    t_intersection (bicycle ahead, side-road car with two weighted path hypotheses)
 """
@@ -60,20 +68,24 @@ from reach.montecarlo import l1_disagreement, simulate_monte_carlo
 from reach.models import AlthoffLongitudinalModel, Body, Example2EgoModel, LongitudinalModel
 from reach.partition import InputPartition, LateralStrips, StatePartition
 from reach.path import Arc, Line, Path
-from reach.prediction import (
+from reach.occupancy import (
     CollisionProbability,
-    HypothesisPrediction,
     Occupancy,
+    OccupancyMap,
+    collision_probability,
+    occupancy,
+    occupancy_map,
+    position_regions,
+)
+from reach.prediction import (
+    HypothesisPrediction,
     Participant,
     ParticipantChain,
     PathHypothesis,
     Prediction,
     PredictionSettings,
     build_participant_chains,
-    collision_probability,
     combined_chain,
-    occupancy,
-    position_regions,
     predict,
 )
 from reach.scenarios import TIntersection, ego_overtaking_path, t_intersection
@@ -102,6 +114,7 @@ __all__ = [
     "LongitudinalModel",
     "MarkovChain",
     "Occupancy",
+    "OccupancyMap",
     "Participant",
     "ParticipantChain",
     "Path",
@@ -131,6 +144,7 @@ __all__ = [
     "l1_disagreement",
     "load_transition_matrices",
     "occupancy",
+    "occupancy_map",
     "position_regions",
     "predict",
     "save_transition_matrices",

@@ -21,12 +21,11 @@ from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from reach._validate import check_count, check_nonnegative, check_positive, check_probability_vector
 from reach.driver import DriverModel
 from reach.errors import ReachConfigError
-from reach.geometry import PathGrid, Regions, RoadGrid, intersection_indicator, swept_regions
 from reach.markov import MarkovChain
 from reach.models import AlthoffLongitudinalModel, Body
 from reach.partition import InputPartition, LateralStrips, StatePartition
@@ -46,14 +45,9 @@ __all__ = [
     "ParticipantChain",
     "HypothesisPrediction",
     "Prediction",
-    "Occupancy",
-    "CollisionProbability",
     "combined_chain",
     "build_participant_chains",
     "predict",
-    "position_regions",
-    "occupancy",
-    "collision_probability",
 ]
 
 
@@ -396,150 +390,3 @@ def predict(
         p_interval = prop.p_interval.reshape(-1, settings.inputs.n_u, n).sum(axis=1)
         out.append(HypothesisPrediction(h, h.p_weight, p_time, p_interval, prop.pruned_mass))
     return Prediction(participant, settings, tuple(out))
-
-
-def position_regions(participant: Participant, path: Path, settings: PredictionSettings) -> Regions:
-    """Regions swept by the participant's body in every (position cell, strip) pair.
-
-    Region ``i_s * n_strips + k`` encloses the body with its centre at arc length in
-    position cell ``i_s`` and lateral deviation in strip ``k``.
-    """
-    part = settings.partition
-    d_lo, d_hi = participant.strips.bounds_m()
-    s_edges = part.s_edges_m
-    n_k = participant.strips.n_strips
-    return swept_regions(
-        path,
-        np.repeat(s_edges[:-1], n_k),
-        np.repeat(s_edges[1:], n_k),
-        np.tile(d_lo, part.n_s),
-        np.tile(d_hi, part.n_s),
-        body=participant.body,
-        n_boxes=settings.region_boxes,
-    )
-
-
-def _position_strip_probability(prediction: Prediction, h: HypothesisPrediction, kind: str) -> NDArray[np.float64]:
-    """``p(position cell) x p(strip)``: shape (n_times, n_s * n_strips)."""
-    name = "p_state_time" if kind == "time" else "p_state_interval"
-    pos = prediction.settings.partition.position_marginal(getattr(h, name))
-    strips = np.asarray(prediction.participant.strips.p_strip)
-    return (pos[:, :, None] * strips[None, None, :]).reshape(pos.shape[0], -1)
-
-
-@dataclass(frozen=True, slots=True)
-class Occupancy:
-    """Occupancy probability of grid cells by one participant, per time interval.
-
-    Attributes
-    ----------
-    participant : str
-        Participant name.
-    grid_shape : (int, int)
-        Shape of the grid (``RoadGrid.shape`` or ``PathGrid.shape``).
-    p_cell : ndarray, shape (n_steps, n_grid_cells)
-        ``p_cell[k, g]`` = probability that the participant's body (enclosed by its swept
-        region) overlaps grid cell ``g`` during ``[t_k, t_{k+1}]``; each in [0, 1]. Reshape a
-        row to ``grid_shape`` for the 2-D picture. Rows do not sum to 1 (a body covers
-        several cells).
-    """
-
-    participant: str
-    grid_shape: tuple[int, int]
-    p_cell: NDArray[np.float64]
-
-    def as_grids(self) -> NDArray[np.float64]:
-        """``p_cell`` reshaped to ``(n_steps,) + grid_shape``."""
-        return self.p_cell.reshape((-1,) + self.grid_shape)
-
-
-def occupancy(
-    prediction: Prediction, grid: RoadGrid | PathGrid, kind: Literal["time", "interval"] = "interval"
-) -> Occupancy:
-    """Occupancy of ``grid`` cells by the participant, summed over its path hypotheses.
-
-    .. math::
-
-        P(\\text{cell } g \\text{ occupied}) = \\sum_h w_h \\sum_{i_s, k}
-            p_h(i_s)\\, p_{strip}(k)\\, \\mathbb{1}[R_h(i_s, k) \\cap g \\ne \\emptyset]
-
-    with ``R_h(i_s, k)`` the region swept by the body in position cell ``i_s`` and strip ``k``
-    of path ``h`` (:func:`position_regions`).
-    """
-    if not isinstance(grid, (RoadGrid, PathGrid)):
-        raise ReachConfigError("grid", grid, "a RoadGrid or PathGrid")
-    cells = grid.regions()
-    p = 0.0
-    for h in prediction.hypotheses:
-        indicator = intersection_indicator(cells, position_regions(prediction.participant, h.hypothesis.path, prediction.settings))
-        p = p + h.p_weight * (indicator @ _position_strip_probability(prediction, h, kind).T).T
-    p_cell = np.clip(np.asarray(p), 0.0, 1.0)
-    p_cell.setflags(write=False)
-    return Occupancy(prediction.participant.name, grid.shape, p_cell)
-
-
-@dataclass(frozen=True, slots=True)
-class CollisionProbability:
-    """Collision probability between the ego's planned occupancy and the participants.
-
-    Attributes
-    ----------
-    participants : tuple of str
-        Names, in the order of the rows of ``p_collision``.
-    p_collision : ndarray, shape (n_participants, n_steps)
-        Per participant and time interval, in [0, 1].
-    p_collision_sum : ndarray, shape (n_steps,)
-        Sum over participants (the union bound used by Althoff et al.; may exceed the
-        probability of any collision, never falls below it).
-    """
-
-    participants: tuple[str, ...]
-    p_collision: NDArray[np.float64]
-    p_collision_sum: NDArray[np.float64]
-
-
-def collision_probability(
-    ego_regions: Regions,
-    p_ego: ArrayLike,
-    predictions: Sequence[Prediction],
-    kind: Literal["time", "interval"] = "interval",
-) -> CollisionProbability:
-    """Collision probability per interval with a precomputed intersection indicator.
-
-    .. math::
-
-        P_c(k) = \\sum_h w_h \\sum_{e, o} p_{ego}(k, e)\\, I(e, o)\\, p_h(k, o),
-        \\qquad I(e, o) = \\mathbb{1}[\\text{ego body in } e \\cap \\text{other body in } o \\ne \\emptyset]
-
-    The ego's cells and the participant's (position, strip) cells are treated as
-    independent, as in Althoff et al. (2009).
-
-    Parameters
-    ----------
-    ego_regions : Regions
-        Region swept by the ego's body in each ego cell (``RoadGrid.body_regions`` or
-        ``PathGrid.body_regions``).
-    p_ego : array_like, shape (n_steps, n_ego_cells)
-        Probability of the ego in each cell per interval (one-hot rows for a
-        deterministic plan); rows sum to at most 1.
-    predictions : sequence of Prediction
-        One per participant, all with the same number of steps.
-    """
-    p_e = np.asarray(p_ego, dtype=float)
-    if p_e.ndim != 2 or p_e.shape[1] != ego_regions.n_regions:
-        raise ReachConfigError("p_ego", p_e.shape, f"shape (n_steps, {ego_regions.n_regions})")
-    if np.any(p_e < 0.0) or np.any(p_e > 1.0) or np.any(p_e.sum(axis=1) > 1.0 + 1e-9):
-        raise ReachConfigError("p_ego", "entries", "probabilities in [0, 1] with rows summing to <= 1")
-    rows = []
-    for pred in predictions:
-        n_t = pred.settings.n_steps + (1 if kind == "time" else 0)
-        if p_e.shape[0] != n_t:
-            raise ReachConfigError("p_ego", p_e.shape, f"{n_t} rows (one per {kind} of {pred.participant.name!r})")
-        total = np.zeros(n_t)
-        for h in pred.hypotheses:
-            indicator = intersection_indicator(ego_regions, position_regions(pred.participant, h.hypothesis.path, pred.settings))
-            other = _position_strip_probability(pred, h, kind)
-            total += h.p_weight * np.einsum("ke,ke->k", p_e, (indicator @ other.T).T)
-        rows.append(np.clip(total, 0.0, 1.0))
-    p = np.array(rows).reshape(len(rows), -1)
-    return CollisionProbability(tuple(pr.participant.name for pr in predictions), p, p.sum(axis=0))
