@@ -115,6 +115,21 @@ def swept_regions(
     path's maximal heading rate. For fixed ``s`` the body's corners are affine in ``d``, so
     the two lateral bounds suffice. Hence the union contains the swept body.
 
+    Parameters
+    ----------
+    path : Path
+        Reference path.
+    s_lo_m, s_hi_m : array_like
+        Arc-length bounds of the cells [m].
+    d_lo_m, d_hi_m : array_like
+        Lateral bounds of the cells [m] (left positive); broadcast with the ``s`` bounds.
+    body : Body, optional
+        Body with its centre in the cell (None: the cell itself).
+    n_boxes : int
+        Boxes per cell.
+    step_m : float
+        Maximal spacing of the sample positions [m].
+
     Returns
     -------
     Regions

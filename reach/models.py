@@ -7,7 +7,7 @@ the state ``(s, v)`` (position along the path [m], speed [m/s]) at later times.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,7 +32,7 @@ class LongitudinalModel(Protocol):
         in ``s0``, ``v0`` and ``u``; required by the over-approximative matrices.
     """
 
-    exact_monotone: bool
+    exact_monotone: ClassVar[bool]
 
     def accel_mps2(self, speed_mps: ArrayLike, u: ArrayLike, radius_m: ArrayLike | None = None) -> FloatArray:
         """Tangential acceleration ``dv/dt`` [m/s^2]."""
@@ -82,14 +82,12 @@ class AlthoffLongitudinalModel:
     accel_max_mps2: float
     v_switch_mps: float
     v_max_mps: float = 20.0
-    exact_monotone: bool = True
+    exact_monotone: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         check_positive("accel_max_mps2", self.accel_max_mps2)
         check_positive("v_switch_mps", self.v_switch_mps)
         check_positive("v_max_mps", self.v_max_mps)
-        if self.exact_monotone is not True:
-            raise ReachConfigError("exact_monotone", self.exact_monotone, "True (the solution is exact)")
 
     @classmethod
     def car(cls) -> "AlthoffLongitudinalModel":
@@ -182,14 +180,12 @@ class Example2EgoModel:
     accel_max_mps2: float = 5.0
     v_ref_mps: float = 20.0
     max_step_s: float = 0.01
-    exact_monotone: bool = False
+    exact_monotone: ClassVar[bool] = False
 
     def __post_init__(self) -> None:
         check_positive("accel_max_mps2", self.accel_max_mps2)
         check_positive("v_ref_mps", self.v_ref_mps)
         check_positive("max_step_s", self.max_step_s)
-        if self.exact_monotone is not False:
-            raise ReachConfigError("exact_monotone", self.exact_monotone, "False (numerical integration)")
 
     def accel_mps2(self, speed_mps: ArrayLike, u: ArrayLike, radius_m: ArrayLike | None = None) -> FloatArray:
         """Tangential acceleration [m/s^2] after the friction-circle limit at radius ``radius_m``."""

@@ -101,6 +101,19 @@ def l1_disagreement(
     .. math:: e_k = \\sum_{h, i} |w^a_h p^a_h(k, i) - w^b_h p^b_h(k, i)|  \\in [0, 2]
 
     Both predictions must use the same participant hypotheses and partition.
+
+    Parameters
+    ----------
+    a, b : Prediction
+        E.g. the Markov chain's and the Monte Carlo simulator's prediction.
+    kind : {"interval", "time"}
+        Compare the interval distributions (``n_steps`` values) or the time points
+        (``n_steps + 1`` values).
+
+    Returns
+    -------
+    ndarray
+        ``e_k`` per step.
     """
     if a.settings.partition != b.settings.partition or len(a.hypotheses) != len(b.hypotheses):
         raise ReachConfigError("b", b.settings.partition, "a prediction on the same partition and hypotheses")

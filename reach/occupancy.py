@@ -49,6 +49,15 @@ def position_regions(participant: Participant, path: Path, settings: PredictionS
 
     Region ``i_s * n_strips + k`` encloses the body with its centre at arc length in
     position cell ``i_s`` and lateral deviation in strip ``k``.
+
+    Parameters
+    ----------
+    participant : Participant
+        Body and lateral strips.
+    path : Path
+        One of the participant's paths.
+    settings : PredictionSettings
+        Partition and ``region_boxes``.
     """
     part = settings.partition
     d_lo, d_hi = participant.strips.bounds_m()
@@ -105,7 +114,18 @@ class OccupancyMap:
 
 
 def occupancy_map(participant: Participant, settings: PredictionSettings, regions: Regions) -> OccupancyMap:
-    """Build the :class:`OccupancyMap` of ``participant`` onto ``regions`` (offline)."""
+    """Build the :class:`OccupancyMap` of ``participant`` onto ``regions`` (offline).
+
+    Parameters
+    ----------
+    participant : Participant
+        Body, strips and path hypotheses.
+    settings : PredictionSettings
+        Partition (position cells) and boxes per region.
+    regions : Regions
+        Target regions: ``grid.regions()`` for occupancy, ``grid.body_regions(ego_body)``
+        for collision probability.
+    """
     if not isinstance(regions, Regions):
         raise ReachConfigError("regions", regions, "a Regions instance")
     n_s = settings.partition.n_s

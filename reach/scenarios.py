@@ -48,6 +48,15 @@ def ego_overtaking_path(
 
     The ranges and ``length_m`` are given in the ``y`` coordinate [m] (the arc length is
     slightly longer because of the lane changes); the lateral shift is one lane width.
+
+    Parameters
+    ----------
+    length_m : float
+        Northward extent [m].
+    out_m, back_m : (float, float)
+        ``y`` ranges [m] of the lane change out to the overtaking lane and back.
+    step_m : float
+        Vertex spacing in ``y`` [m].
     """
     check_positive("length_m", length_m)
     check_positive("step_m", step_m)

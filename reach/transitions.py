@@ -272,6 +272,18 @@ def cache_key(spec: TransitionSpec, path: Path | None = None) -> str:
 
     Includes the model class and parameters, partition, inputs, step, sampling settings,
     method and a format version; the path's vertices only when the model depends on them.
+
+    Parameters
+    ----------
+    spec : TransitionSpec
+        Settings of the matrices.
+    path : Path, optional
+        The path, for models that depend on the position along it.
+
+    Returns
+    -------
+    str
+        32 hexadecimal digits.
     """
     content = {
         "format": CACHE_FORMAT,
@@ -329,7 +341,17 @@ def save_transition_matrices(matrices: TransitionMatrices, cache_dir: FsPath | s
 def load_transition_matrices(
     spec: TransitionSpec, path: Path | None = None, cache_dir: FsPath | str | None = None
 ) -> TransitionMatrices | None:
-    """Load the matrices of ``spec`` from the cache, or return None when absent or unreadable."""
+    """Load the matrices of ``spec`` from the cache, or return None when absent or unreadable.
+
+    Parameters
+    ----------
+    spec : TransitionSpec
+        Settings of the matrices (they determine the file name via :func:`cache_key`).
+    path : Path, optional
+        The path, for models that depend on the position along it.
+    cache_dir : path-like, optional
+        Cache directory (default :func:`default_cache_dir`).
+    """
     key = cache_key(spec, path)
     file = _file(cache_dir if cache_dir is not None else default_cache_dir(), key)
     n = spec.partition.n_cells + 1
@@ -355,7 +377,17 @@ def load_transition_matrices(
 def cached_transition_matrices(
     spec: TransitionSpec, path: Path | None = None, cache_dir: FsPath | str | None = None
 ) -> TransitionMatrices:
-    """Load the matrices of ``spec`` from ``cache_dir``, or build and save them."""
+    """Load the matrices of ``spec`` from ``cache_dir``, or build and save them.
+
+    Parameters
+    ----------
+    spec : TransitionSpec
+        Settings of the matrices.
+    path : Path, optional
+        The path, for models that depend on the position along it.
+    cache_dir : path-like, optional
+        Cache directory (default :func:`default_cache_dir`); the only place written.
+    """
     loaded = load_transition_matrices(spec, path, cache_dir)
     if loaded is not None:
         return loaded
