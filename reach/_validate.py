@@ -19,6 +19,7 @@ __all__ = [
     "check_probability",
     "check_probability_vector",
     "check_multiple",
+    "cell_count",
 ]
 
 PROB_ATOL = 1e-9
@@ -117,3 +118,8 @@ def check_multiple(field: str, length: float, cell: float) -> int:
             field, cell, f"a cell size that divides the range {length:g} into whole cells (ratio {ratio:.6g})"
         )
     return int(count)
+
+
+def cell_count(extent: tuple[float, float], cell: float) -> int:
+    """Number of cells of size ``cell`` in ``extent = (lo, hi)`` (validated by :func:`check_multiple`)."""
+    return round((extent[1] - extent[0]) / cell)

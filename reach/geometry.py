@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from reach._validate import check_count, check_finite, check_interval, check_multiple, check_positive
+from reach._validate import cell_count, check_count, check_finite, check_interval, check_multiple, check_positive
 from reach.errors import ReachConfigError
 from reach.models import Body
 from reach.path import Path
@@ -23,7 +23,7 @@ from reach.path import Path
 __all__ = ["Regions", "intersection_indicator", "swept_regions", "RoadGrid", "PathGrid"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class Regions:
     """``n`` regions, each a union of ``k`` axis-aligned boxes.
 
@@ -205,12 +205,12 @@ class RoadGrid:
     @property
     def n_x(self) -> int:
         """Number of columns (forward)."""
-        return round((self.x_range_m[1] - self.x_range_m[0]) / self.cell_x_m)
+        return cell_count(self.x_range_m, self.cell_x_m)
 
     @property
     def n_y(self) -> int:
         """Number of rows (lateral)."""
-        return round((self.y_range_m[1] - self.y_range_m[0]) / self.cell_y_m)
+        return cell_count(self.y_range_m, self.cell_y_m)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -235,7 +235,7 @@ class RoadGrid:
         return Regions(self.cell_boxes() + pad)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class PathGrid:
     """Grid of cells along a path: ``[s_lo, s_hi]`` x lateral ``[d_lo, d_hi]``.
 
@@ -275,12 +275,12 @@ class PathGrid:
     @property
     def n_s(self) -> int:
         """Number of cells along the path."""
-        return round((self.s_range_m[1] - self.s_range_m[0]) / self.ds_m)
+        return cell_count(self.s_range_m, self.ds_m)
 
     @property
     def n_d(self) -> int:
         """Number of cells across the path."""
-        return round((self.d_range_m[1] - self.d_range_m[0]) / self.dd_m)
+        return cell_count(self.d_range_m, self.dd_m)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -57,7 +57,7 @@ def as_column_stochastic(field: str, matrix: ArrayLike | sp.spmatrix | sp.sparra
     return csc
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class Propagation:
     """Result of :meth:`MarkovChain.propagate`.
 
@@ -85,7 +85,7 @@ class Propagation:
         return float(self.pruned_mass.sum())
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class MarkovChain:
     """A time-homogeneous Markov chain with optional time-interval matrix.
 

@@ -74,7 +74,7 @@ def position_regions(participant: Participant, path: Path, settings: PredictionS
     )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class OccupancyMap:
     """Precomputed linear maps from position distributions to target-region occupancy.
 
@@ -139,7 +139,7 @@ def occupancy_map(participant: Participant, settings: PredictionSettings, region
     return OccupancyMap(participant.name, settings, regions.n_regions, mats)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class Occupancy:
     """Occupancy probability of grid cells by one participant, per time interval.
 
@@ -198,7 +198,7 @@ def _default_map(prediction: Prediction, regions: Regions) -> OccupancyMap:
     return occupancy_map(prediction.participant, prediction.settings, regions)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class CollisionProbability:
     """Collision probability between the ego's planned occupancy and the participants.
 

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from reach._validate import (
+    cell_count,
     check_count,
     check_interval,
     check_multiple,
@@ -103,12 +104,12 @@ class StatePartition:
     @property
     def n_s(self) -> int:
         """Number of position cells."""
-        return round((self.s_range_m[1] - self.s_range_m[0]) / self.ds_m)
+        return cell_count(self.s_range_m, self.ds_m)
 
     @property
     def n_v(self) -> int:
         """Number of speed cells."""
-        return round((self.v_range_mps[1] - self.v_range_mps[0]) / self.dv_mps)
+        return cell_count(self.v_range_mps, self.dv_mps)
 
     @property
     def n_cells(self) -> int:

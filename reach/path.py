@@ -65,7 +65,7 @@ class Arc:
         return self.radius_m * self.angle_rad
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class Path:
     """A polyline with arc length, heading and curvature at its vertices.
 

@@ -51,7 +51,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class PathHypothesis:
     """One path a participant may follow, with its probability.
 
@@ -131,7 +131,7 @@ class PredictionSettings:
         )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class Participant:
     """A traffic participant: dynamics, driver, body, lateral strips, path hypotheses, initial state.
 
@@ -252,7 +252,7 @@ def combined_chain(matrices: TransitionMatrices, gamma: NDArray[np.float64]) -> 
     return MarkovChain(step, sp.csc_array(phi_interval))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class ParticipantChain:
     """Offline product for one path hypothesis: the combined Markov chain and its inputs.
 
@@ -303,7 +303,7 @@ def build_participant_chains(
     return tuple(chains)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class HypothesisPrediction:
     """Predicted state distribution of one path hypothesis.
 
@@ -333,7 +333,7 @@ class HypothesisPrediction:
         return self.p_state_time[:, -1]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class Prediction:
     """Predicted distributions of one participant over a horizon.
 

@@ -70,7 +70,7 @@ def ego_overtaking_path(
     return Path(np.stack([x, y], axis=1))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class TIntersection:
     """The T-intersection overtaking scenario.
 

@@ -112,7 +112,7 @@ class TransitionSpec:
             raise ReachConfigError("method", self.method, "'simulation' for a model without exact monotone solution")
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class TransitionMatrices:
     """Offline transition matrices of one road-user type, one pair per input cell.
 

@@ -110,3 +110,23 @@ def test_bad_monte_carlo_inputs_are_rejected(scenario) -> None:
     other = predict(scenario.bicycle, PredictionSettings(n_steps=2, partition=StatePartition(ds_m=2.5, dv_mps=1.0)))
     with pytest.raises(ReachConfigError, match=r"expected a prediction on the same partition"):
         l1_disagreement(chain, other)
+
+
+@pytest.mark.parametrize("who", ["bicycle", "highway_car"])
+def test_overapprox_chain_support_contains_every_simulated_cell(request, scenario, who: str) -> None:
+    """Sound for occupancy: every cell a Monte Carlo trajectory visits has positive over-approximated probability.
+
+    (Paths without curves: there the driver's Gamma is the same at every state of a cell.)
+    """
+    part = scenario.bicycle if who == "bicycle" else request.getfixturevalue("highway_car")
+    over = PredictionSettings(method="overapprox", prune_below=0.0)
+    sim = PredictionSettings(prune_below=0.0)
+    chain_over, chain_sim = predict(part, over), predict(part, sim)
+    mc = simulate_monte_carlo(part, sim, N_SAMPLES, SEED)
+    for kind in ("time", "interval"):
+        support = chain_over.joint(kind) > 0.0
+        assert np.all(support[mc.joint(kind) > 0.0])
+        assert np.all(support[chain_sim.joint(kind) > 0.0])
+        assert support.sum() > (chain_sim.joint(kind) > 0.0).sum()  # and strictly larger
+    for h in chain_over.hypotheses:
+        np.testing.assert_allclose(h.p_state_time.sum(axis=1), 1.0, atol=1e-12)

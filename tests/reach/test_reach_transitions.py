@@ -190,3 +190,16 @@ def test_matrices_with_wrong_columns_are_rejected() -> None:
     bad = sp.csc_array(good.phi_time[0] * 0.5)
     with pytest.raises(ReachConfigError, match=r"phi_time\[0\] = 'column 0 sums to 0.5'"):
         TransitionMatrices(spec, (bad,) + good.phi_time[1:], good.phi_interval, good.key)
+
+
+def test_interval_matrix_is_the_mean_of_the_time_point_matrices() -> None:
+    """Phi([0, T]) = (1 / (n + 1)) sum_j Phi(j T / n), j = 0..n (Phi(0) = I), for the simulation method."""
+    part = StatePartition(s_range_m=(0.0, 60.0))
+    n = 5
+    spec = TransitionSpec(MODELS["car"], part, dt_s=0.5, n_substeps=n)
+    interval = build_transition_matrices(spec).phi_interval
+    points = [build_transition_matrices(TransitionSpec(MODELS["car"], part, dt_s=0.1 * j, n_substeps=1)).phi_time
+              for j in range(1, n + 1)]
+    for a in range(6):
+        mean = (sp.eye_array(part.n_cells + 1) + sum(p[a] for p in points)) / (n + 1)
+        assert abs(mean - interval[a]).max() < 1e-12
