@@ -430,6 +430,10 @@ class HybridAutomaton:
         Vehicle model and LQR weights of the flow.
     accel_fraction : float
         Fraction of :math:`\\mu g` the plan references may use (see :mod:`hybrid.reference`).
+    flow_disturbance : callable or None
+        ``flow_disturbance(time_s, steps) -> array (steps, 4)``: the disturbance :math:`w_k`
+        added to the vehicle's lateral state derivative during a flow of ``steps``
+        integration steps starting at ``time_s`` (e.g. seeded noise); ``None``: none.
     """
 
     planner: Callable[[Any, VehicleState], np.ndarray]
@@ -440,12 +444,15 @@ class HybridAutomaton:
     safety_mode: SafetyMode = HoldLaneAndBrake()
     tracker: LateralTracker = LateralTracker()
     accel_fraction: float = 0.5
+    flow_disturbance: Callable[[float, int], np.ndarray] | None = None
     transitions: tuple[Transition, ...] = field(init=False)
 
     def __post_init__(self) -> None:
         for name in ("planner", "feasibility", "environment_update", "agent_update", "safety_mode"):
             if not callable(getattr(self, name)):
                 raise HybridConfigError(name, getattr(self, name), "a callable")
+        if self.flow_disturbance is not None and not callable(self.flow_disturbance):
+            raise HybridConfigError("flow_disturbance", self.flow_disturbance, "a callable or None")
         if not isinstance(self.timing, AutomatonTiming):
             raise HybridConfigError("timing", self.timing, "an AutomatonTiming")
         object.__setattr__(self, "accel_fraction", check_accel_fraction(self.accel_fraction))
@@ -499,10 +506,11 @@ class HybridAutomaton:
 
     def _flow(self, q: HybridState, steps: int) -> tuple[HybridState, TrackingTrajectory]:
         dt = self.timing.dt_s
+        w = None if self.flow_disturbance is None else self.flow_disturbance(q.step * dt, steps)
         if q.mode is Mode.TRACK:
-            run = simulate_tracking(self.tracker, q.plan.reference, q.vehicle, steps * dt, dt)
+            run = simulate_tracking(self.tracker, q.plan.reference, q.vehicle, steps * dt, dt, disturbance=w)
         else:
-            run = simulate_tracking(self.tracker, q.safety.reference, q.vehicle, steps * dt, dt,
+            run = simulate_tracking(self.tracker, q.safety.reference, q.vehicle, steps * dt, dt, disturbance=w,
                                     decel_mps2=q.safety.decel_mps2, floor_mps=q.safety.floor_mps)
         run = replace(run, time_s=dt * (q.step + np.arange(steps + 1)))
         clocks = tuple(c + steps for c in q.clocks)

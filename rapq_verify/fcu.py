@@ -227,6 +227,19 @@ class FeasibilityChecker:
         n_f, n_b = len(footprints), len(risk)
         if n_f == 0 or n_b == 0:
             return FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
+        # numpy pre-filter: only boxes whose space-time AABB meets some footprint's AABB
+        # (circumscribed square) are handed to FCL; the others cannot collide.
+        keep = np.nonzero(_candidates(footprints, risk).any(axis=0))[0]
+        if keep.size == 0:
+            return FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
+        sub = _subset(risk, keep)
+        result = self._check(footprints, sub)
+        pairs = result.pairs.copy()
+        pairs[:, 1] = keep[pairs[:, 1]]
+        return _result(footprints, risk, pairs, self.p_threshold)
+
+    def _check(self, footprints: Footprints, risk: RiskSet) -> FeasibilityResult:
+        n_f, n_b = len(footprints), len(risk)
         b_sizes = np.column_stack([risk.x_max_m - risk.x_min_m, risk.y_max_m - risk.y_min_m,
                                    np.maximum(risk.t_end_s - risk.t_start_s, 2 * _SLAB_S)])
         b_centres = np.column_stack([(risk.x_max_m + risk.x_min_m) / 2, (risk.y_max_m + risk.y_min_m) / 2,
@@ -255,6 +268,22 @@ class FeasibilityChecker:
         pairs = np.array(sorted(found, key=lambda fb: (footprints.t_s[fb[0]], fb[0], fb[1])),
                          dtype=np.int64).reshape(-1, 2)
         return _result(footprints, risk, pairs, self.p_threshold)
+
+
+def _candidates(footprints: Footprints, risk: RiskSet) -> np.ndarray:
+    """(T, N) mask of (footprint, box) pairs whose axis-aligned space-time bounds meet."""
+    r = 0.5 * np.hypot(footprints.length_m, footprints.width_m)[:, None]
+    t = footprints.t_s[:, None]
+    x = footprints.x_m[:, None]
+    y = footprints.y_m[:, None]
+    return ((risk.t_start_s[None, :] <= t + _SLAB_S) & (t - _SLAB_S <= risk.t_end_s[None, :])
+            & (risk.x_min_m[None, :] <= x + r) & (x - r <= risk.x_max_m[None, :])
+            & (risk.y_min_m[None, :] <= y + r) & (y - r <= risk.y_max_m[None, :]))
+
+
+def _subset(risk: RiskSet, keep: np.ndarray) -> RiskSet:
+    return RiskSet(risk.t_start_s[keep], risk.t_end_s[keep], risk.x_min_m[keep], risk.x_max_m[keep],
+                   risk.y_min_m[keep], risk.y_max_m[keep], risk.p_collision[keep], risk.cells[keep])
 
 
 def _result(footprints: Footprints, risk: RiskSet, pairs: np.ndarray, p_threshold: float) -> FeasibilityResult:

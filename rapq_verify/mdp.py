@@ -22,6 +22,7 @@ transitions and differ in their safety maps (:meth:`LocalMDP.with_safety`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Iterable, Literal
@@ -222,10 +223,17 @@ def grid_transitions(grid: GridSpec, controller: ControllerModel = ControllerMod
     Every action moves one column forward; see :class:`ControllerModel` for the rows.
     ``forward_edge`` says what a move from the last column does: ``"exit"`` leaves the
     preview (terminal, no cost), ``"stay"`` keeps the column (the row still changes).
+    The result depends on the grid's shape only and is shared (its arrays are read-only).
     """
     if forward_edge not in ("exit", "stay"):
         raise ConfigError("forward_edge", forward_edge, "'exit' or 'stay'")
-    m, n = grid.rows, grid.cols
+    if not isinstance(controller, ControllerModel):
+        raise ConfigError("controller", type(controller).__name__, "a ControllerModel")
+    return _grid_transitions(grid.rows, grid.cols, controller, forward_edge)
+
+
+@functools.lru_cache(maxsize=64)
+def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge: ForwardEdge) -> Transitions:
     rows, cols = np.divmod(np.arange(m * n), n)
     actions = tuple(Action)
     step = np.array([a.row_step for a in actions])
@@ -245,7 +253,7 @@ def grid_transitions(grid: GridSpec, controller: ControllerModel = ControllerMod
 
 @dataclass(frozen=True, slots=True)
 class LocalMDP:
-    """A local MDP: transitions, the safety state of each state, costs and discount.
+    r"""A local MDP: transitions, the safety state of each state, costs and discount.
 
     Parameters
     ----------
@@ -258,6 +266,14 @@ class LocalMDP:
     gamma : float
         Discount factor in ``(0, 1]``. ``gamma = 1`` needs every run to end: the
         non-terminal states must form no cycle (see :attr:`horizon`).
+
+    Attributes
+    ----------
+    terminal : ndarray of bool, shape (S,)
+        States whose safety state is absorbing.
+    horizon : int or None
+        For ``gamma = 1``: the longest number of steps before every run ends. For
+        ``gamma < 1`` it is not needed (certificates use :math:`1/(1-\gamma)`) and is ``None``.
     absorbing : frozenset of SafetyState
         Safety states that end a run (default ``{un, tg}``; may be empty).
     grid : GridSpec or None
@@ -304,7 +320,7 @@ class LocalMDP:
         terminal = np.isin(safety, [z.code for z in absorbing])
         terminal.setflags(write=False)
         object.__setattr__(self, "terminal", terminal)
-        horizon = _longest_run(self.transitions, terminal)
+        horizon = _longest_run(self.transitions, terminal) if self.gamma == 1.0 else None
         object.__setattr__(self, "horizon", horizon)
         if self.gamma == 1.0 and horizon is None:
             raise ConfigError(

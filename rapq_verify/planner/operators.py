@@ -59,6 +59,15 @@ def bellman(kernel: Kernel, q: np.ndarray, form: Form = "exact") -> np.ndarray:
     return np.ascontiguousarray(bellman_t(kernel, np.ascontiguousarray(q.T), form).T)
 
 
-def greedy(q: np.ndarray) -> np.ndarray:
-    """Greedy policy :math:`\\pi(s) = \\arg\\min_a Q(s, a)` (eq. (26)); ties go to the lowest action index."""
-    return np.argmin(q, axis=1)
+def greedy(q: np.ndarray, tol: float = 0.0) -> np.ndarray:
+    """Greedy policy :math:`\\pi(s) = \\arg\\min_a Q(s, a)` (eq. (26)), certified.
+
+    Actions whose Q lies within ``tol`` (plus a few rounding units) of the minimum cannot
+    be told apart: when ``Q`` is only known to within a certificate bound ``b``,
+    ``tol = 2 b``. Among those the lowest action index wins (``straight`` first: the
+    manoeuvre the low-level controller executes best), so a turn is only chosen when it
+    is provably better.
+    """
+    best = q.min(axis=1, keepdims=True)
+    slack = tol + 8 * np.finfo(float).eps * np.abs(best)
+    return np.argmax(q <= best + slack, axis=1)

@@ -44,8 +44,17 @@ class Plan:
         return self.end == "goal"
 
 
-def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps: int | None = None) -> Plan:
-    """Follow the greedy policy's intended moves (most likely successor) from ``start``."""
+def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps: int | None = None,
+              rng: np.random.Generator | None = None) -> Plan:
+    """Follow the greedy policy from ``start``.
+
+    Without ``rng`` the path takes each action's most likely successor (the intended
+    move). With ``rng`` it is one sampled run of the policy in the MDP: every move lands
+    where :math:`\\bar P(\\cdot\\mid s, a)` puts it, i.e. with the low-level controller's
+    failures (the paper's "randomness in traversing between the waypoints").
+    """
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise ConfigError("rng", rng, "a numpy.random.Generator or None")
     grid = mdp.grid
     if grid is None:
         raise ConfigError("mdp.grid", None, "a grid-world MDP (LocalMDP.on_grid) to plan waypoints on")
@@ -62,7 +71,7 @@ def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps:
         if mdp.terminal[state]:
             break
         a = int(result.policy[state])
-        k = int(np.argmax(tr.prob[state, a]))
+        k = int(np.argmax(tr.prob[state, a])) if rng is None else int(rng.choice(tr.prob.shape[2], p=tr.prob[state, a]))
         taken.append(actions[a])
         if tr.exits[state, a, k]:
             end = "exit"

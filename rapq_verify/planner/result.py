@@ -74,7 +74,8 @@ class QResult:
     q : ndarray, shape (S, A)
         Q-function (costs; terminal rows are 0).
     policy : ndarray of int, shape (S,)
-        Greedy policy, index into :class:`~rapq_verify.safety.Action` order.
+        Certified greedy policy (:func:`~rapq_verify.planner.operators.greedy` with twice the
+        certificate's bound as tolerance), index into :class:`~rapq_verify.safety.Action` order.
     values : ndarray, shape (S,)
         :math:`V(s) = \\min_a Q(s, a)`.
     certificate : Certificate
@@ -131,6 +132,6 @@ def finish(kernel: Kernel, q: np.ndarray, *, form: Form, solver: str, status: st
             "the answer is rejected", solver=solver, status="certificate")
     q = np.array(q, dtype=float)
     q[kernel.terminal] = 0.0
-    return QResult(q=q, policy=greedy(q), values=q.min(axis=1), certificate=cert, solver=solver,
+    return QResult(q=q, policy=greedy(q, 2 * cert.bound if np.isfinite(cert.bound) else 0.0), values=q.min(axis=1), certificate=cert, solver=solver,
                    status=status, alpha=kernel.alpha, gamma=kernel.gamma, variant=kernel.variant,
                    form=form, iterations=iterations, timings_s=timings_s, seed=seed, model=model)

@@ -1,0 +1,435 @@
+"""Example 1 end to end: preview -> RAU -> planner -> LQR-tracked vehicle -> FCU -> replan.
+
+One run (:func:`run_highway`) executes the hybrid automaton of :mod:`hybrid.automaton` with
+
+* **En** (every ``tau_env``): the true traffic moves (constant speed plus a seeded random
+  walk of each vehicle's speed), the RAU predicts it from the current observation
+  (:func:`rapq_verify.rau.cv_occupancy`) over the preview and builds :math:`R_h`;
+* **planner** (``pl`` every ``n tau_env``, and after every ``rpl``): the local MDP of the
+  ego-centred 11 x 39 space-time grid (column ``c`` is reached ``c * 3.5 m / v`` from now),
+  solved by the risk-averse planner, its greedy path as waypoints;
+* **FCU** (at every env transition and on every new plan): the LQR-tracked closed loop
+  from the current state along the plan's reference, sampled every ``fcu_dt_s``, as ego
+  footprints, and optionally the reach tube of the tracked vehicle, checked against
+  :math:`R_h` with FCL (:class:`rapq_verify.fcu.FeasibilityChecker`);
+* the safety mode of :mod:`hybrid.safety` (hold the lane and brake) for ``tau_safe`` after
+  an infeasible plan, then a replan.
+
+Randomness (all from one seed): the traffic's speed walk and a lateral disturbance of the
+ego; with ``n_samples`` set, also the planner's imagined samples (Algorithm 1).
+:func:`run_many` repeats runs with independent seeds and reports the ego path's mean and
+[10 %, 90 %] band, collisions with the actual vehicles (exact footprints) and clearances.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+import hybrid
+from hybrid import AutomatonTiming, FeasibilityVerdict, HybridAutomaton, VehicleState, Zonotope
+
+from ._validate import positive, positive_int, probability, real
+from .errors import ConfigError
+from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet, overlaps_exact
+from .highway import HighwayScenario, Vehicle, paper_highway
+from .mdp import GridSpec, LocalMDP
+from .planner import QResult, draw_preview_samples, plan_path, solve
+from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy, risk_set
+from .safety import SafetyState
+
+__all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
+           "highway_local_mdp"]
+
+
+@dataclass(frozen=True, slots=True)
+class HighwaySettings:
+    """Settings of an Example 1 run (defaults: the paper's, NOTES §3).
+
+    Parameters
+    ----------
+    alpha : float
+        Risk factor (0: risk neutral).
+    horizon_s : float
+        Simulated time (12 s).
+    tau_env_s, n_plan, tau_safe_s, dt_s : float, int, float, float
+        Environment period, plan period in env periods (:math:`\\tau_{pl} = n\\tau_{env}`),
+        safety-mode duration, integration step.
+    fcu_dt_s : float
+        Sampling of the tracked footprint (:math:`\\tau_{FCU} \\ll \\tau_{env}`).
+    fcu_horizon_s : float
+        How far ahead the FCU checks the tracked plan.
+    p_threshold : float
+        :math:`\\Delta = +` when an overlap with :math:`R_h` has a larger collision probability.
+    check_tube : bool
+        Also check the reach tube of the tracked vehicle (initial-state and disturbance
+        bounds below) against :math:`R_h`.
+    tube_initial_m, tube_disturbance : float, tuple
+        Half-width of the initial lateral-position box and the disturbance bound :math:`\\bar w`.
+    speed_walk_mps : float
+        Standard deviation of each vehicle's speed change per ``tau_env`` (true traffic).
+    lateral_noise : float
+        Standard deviation of the ego's yaw-rate disturbance [rad/s^2].
+    n_samples : int or None
+        Algorithm 1's imagined samples per (s, a); ``None``: the exact model.
+    slip_execution : bool
+        The waypoints handed to the tracker are one sampled run of the greedy policy in
+        the local MDP (each move succeeds with the controller's success probability,
+        else slips to a neighbouring row): the paper's "randomness in traversing between
+        the waypoints". ``False``: the intended moves.
+    thresholds : RiskThresholds
+    """
+
+    alpha: float = 0.2
+    horizon_s: float = 12.0
+    tau_env_s: float = 0.2
+    n_plan: int = 39
+    tau_safe_s: float = 0.4
+    dt_s: float = 0.02
+    fcu_dt_s: float = 0.05
+    fcu_horizon_s: float = 4.0
+    p_threshold: float = 0.1
+    check_tube: bool = True
+    tube_initial_m: float = 0.05
+    tube_disturbance: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.02)
+    speed_walk_mps: float = 0.15
+    lateral_noise: float = 0.05
+    n_samples: int | None = None
+    slip_execution: bool = True
+    thresholds: RiskThresholds = RiskThresholds()
+
+    def __post_init__(self) -> None:
+        a = real("alpha", self.alpha)
+        if a < 0:
+            raise ConfigError("alpha", a, "a risk factor >= 0")
+        for name in ("horizon_s", "tau_env_s", "tau_safe_s", "dt_s", "fcu_dt_s", "fcu_horizon_s", "tube_initial_m"):
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
+        positive_int("n_plan", self.n_plan)
+        probability("p_threshold", self.p_threshold)
+        for name in ("speed_walk_mps", "lateral_noise"):
+            if real(name, getattr(self, name)) < 0:
+                raise ConfigError(name, getattr(self, name), "a standard deviation >= 0")
+        if self.n_samples is not None:
+            positive_int("n_samples", self.n_samples)
+        if len(self.tube_disturbance) != 4 or any(real("tube_disturbance", w) < 0 for w in self.tube_disturbance):
+            raise ConfigError("tube_disturbance", self.tube_disturbance, "four bounds >= 0")
+
+    def timing(self) -> AutomatonTiming:
+        return AutomatonTiming(tau_env_s=self.tau_env_s, tau_pl_s=self.n_plan * self.tau_env_s,
+                               tau_safe_s=self.tau_safe_s, dt_s=self.dt_s)
+
+
+@dataclass(frozen=True, slots=True)
+class PlanRecord:
+    """One plan: when, the planner's result (with certificate), its cells and end."""
+
+    time_s: float
+    result: QResult
+    cells: tuple[tuple[int, int], ...]
+    end: str
+    solve_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class FcuRecord:
+    """One feasibility check: when, on which plan, the nominal and the tube verdicts."""
+
+    time_s: float
+    plan_created_s: float
+    nominal: FeasibilityResult
+    tube: FeasibilityResult | None
+    n_risk_boxes: int
+    check_s: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.nominal.feasible and (self.tube is None or self.tube.feasible)
+
+
+@dataclass(slots=True)
+class _Env:
+    """S_k: the true traffic, the latest prediction and its high-risk set (mutable scratch of one run)."""
+
+    time_s: float
+    x_m: np.ndarray
+    y_m: np.ndarray
+    speed_mps: np.ndarray
+    risk: RiskSet = field(default_factory=RiskSet.empty)
+    rau_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class HighwayRun:
+    """The outcome of one Example 1 run.
+
+    Attributes
+    ----------
+    seed : int
+    time_s, x_m, y_m, yaw_rad, speed_mps : ndarray, shape (T,)
+        The executed ego trajectory (every integration step).
+    traffic_x_m, traffic_y_m : ndarray, shape (T, V)
+        The actual vehicles at the same times.
+    events : tuple of (time_s, label, cause)
+        The automaton's transitions (env, pl, rpl) with their causes.
+    plans : tuple of PlanRecord
+    fcu : tuple of FcuRecord
+    collided : bool
+        The ego's footprint met an actual vehicle's (exact geometry).
+    first_collision_s : float or None
+    min_clearance_m : float
+        Smallest separating-axis gap between the ego and any vehicle over the run.
+    timings_s : dict
+        Seconds spent in RAU, planning and FCU, and in total.
+    """
+
+    seed: int
+    settings: HighwaySettings
+    time_s: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    yaw_rad: np.ndarray
+    speed_mps: np.ndarray
+    traffic_x_m: np.ndarray
+    traffic_y_m: np.ndarray
+    events: tuple[tuple[float, str, str], ...]
+    plans: tuple[PlanRecord, ...]
+    fcu: tuple[FcuRecord, ...]
+    collided: bool
+    first_collision_s: float | None
+    min_clearance_m: float
+    timings_s: dict
+
+    def replan_times_s(self) -> np.ndarray:
+        """Times of the rpl transitions."""
+        return np.array([t for t, label, _ in self.events if label == "rpl"])
+
+    def first_infeasible(self) -> FcuRecord | None:
+        """The first FCU check that set Delta = +."""
+        return next((r for r in self.fcu if not r.feasible), None)
+
+
+def highway_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
+                      vehicles: tuple[PredictedVehicle, ...]) -> tuple[GridSpec, np.ndarray, np.ndarray, float]:
+    """The ego-centred space-time grid and its occupancy ``p[k, row, col]``.
+
+    Column ``c`` is centred ``c`` cells ahead of the ego and reached after ``c * dt_col``;
+    returns the grid, ``p`` (cell during interval ``k``), the interval centres relative to
+    now and the column period ``dt_col = cell_length / speed``.
+    """
+    base = scenario.grid
+    grid = GridSpec(rows=base.rows, cols=base.cols, cell_width_m=base.cell_width_m, cell_length_m=base.cell_length_m,
+                    y_min_m=base.y_min_m, x_min_m=ego_x_m - base.cell_length_m / 2)
+    dt_col = grid.cell_length_m / speed_mps
+    times = dt_col * np.arange(grid.cols)
+    return grid, cv_occupancy(grid, times, dt_col, vehicles), times, dt_col
+
+
+def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float, speed_mps: float,
+                      vehicles: tuple[PredictedVehicle, ...], thresholds: RiskThresholds,
+                      ) -> tuple[LocalMDP, tuple[int, int]]:
+    """The ego-centred local MDP at one instant, from predicted traffic, and the ego's cell.
+
+    The MDP reads the occupancy's space-time diagonal (cell ``(row, c)`` during interval
+    ``c``); road-edge rows are at least ``lr``; the last column's lane centres are the goal.
+    """
+    grid, p, _times, _dt = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles)
+    diag = p[np.arange(grid.cols), :, np.arange(grid.cols)].T                       # (rows, cols)
+    z = categorise(diag, thresholds)
+    for row in scenario.edge_rows:
+        z[row, z[row] == SafetyState.SA.code] = SafetyState.LR.code
+    goal = np.zeros(z.shape, dtype=bool)
+    goal[list(scenario.goal_rows), -1] = True
+    z[goal & (z == SafetyState.SA.code)] = SafetyState.TG.code
+    row = min(max(int(np.floor((ego_y_m - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
+    z[row, 0] = SafetyState.CP.code
+    mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma, controller=scenario.controller)
+    return mdp, (row, 0)
+
+
+def _predicted(env: _Env, scenario: HighwayScenario) -> tuple[PredictedVehicle, ...]:
+    return tuple(PredictedVehicle(x_m=float(x) , y_m=float(y), speed_mps=float(v), length_m=veh.length_m,
+                                  width_m=veh.width_m)
+                 for x, y, v, veh in zip(env.x_m, env.y_m, env.speed_mps, scenario.vehicles))
+
+
+def _footprints_of(run: hybrid.TrackingTrajectory, t0: float, every: int, length_m: float, width_m: float) -> Footprints:
+    idx = np.arange(0, run.time_s.size, every)
+    lateral = run.lateral[idx]
+    return Footprints(t_s=t0 + run.time_s[idx], x_m=run.x_m[idx], y_m=lateral[:, 0], yaw_rad=lateral[:, 1],
+                      length_m=length_m, width_m=width_m)
+
+
+def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettings = HighwaySettings(),
+                seed: int = 0, ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> HighwayRun:
+    """One seeded Example 1 run of the hybrid automaton; see the module docstring."""
+    scenario = paper_highway() if scenario is None else scenario
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ConfigError("seed", seed, "an integer seed")
+    rng = np.random.default_rng(int(seed))
+    timing = settings.timing()
+    tracker = hybrid.LateralTracker()
+    checker = FeasibilityChecker(settings.p_threshold)
+    plans: list[PlanRecord] = []
+    checks: list[FcuRecord] = []
+    clock = {"rau": 0.0, "plan": 0.0, "fcu": 0.0}
+    every = max(1, int(round(settings.fcu_dt_s / settings.dt_s)))
+    veh = scenario.vehicles
+    env0 = _Env(0.0, np.array([v.x_m for v in veh]), np.array([v.y_m for v in veh]),
+                np.array([v.speed_mps for v in veh]))
+
+    def assess(env: _Env, ego: VehicleState) -> None:
+        t0 = time.perf_counter()
+        grid, p, times, dt_col = highway_occupancy(scenario, ego.x_m, ego.speed_mps, _predicted(env, scenario))
+        rs = risk_set(grid, env.time_s + times, dt_col, p, settings.thresholds)
+        env.risk = rs
+        clock["rau"] += time.perf_counter() - t0
+
+    def environment_update(env: _Env, time_s: float) -> _Env:
+        steps = int(round((time_s - env.time_s) / settings.tau_env_s))
+        if steps > 0:
+            dt = time_s - env.time_s
+            walk = rng.normal(0.0, settings.speed_walk_mps, size=env.speed_mps.shape) if settings.speed_walk_mps else 0.0
+            moving = env.speed_mps != 0.0
+            speed = np.where(moving, env.speed_mps + walk, 0.0)
+            env = _Env(time_s, env.x_m + 0.5 * (env.speed_mps + speed) * dt, env.y_m, speed)
+        return env
+
+    def agent_update(env: _Env, ego: VehicleState) -> _Env:
+        assess(env, ego)
+        return env
+
+    def planner(env: _Env, ego: VehicleState) -> np.ndarray:
+        t0 = time.perf_counter()
+        mdp, cell = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, _predicted(env, scenario),
+                                      settings.thresholds)
+        model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
+        result = solve(model, settings.alpha)
+        path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None)
+        solve_s = time.perf_counter() - t0
+        clock["plan"] += solve_s
+        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s))
+        points = np.array(path.waypoints_m, dtype=float)
+        points[0] = (ego.x_m, ego.y_m)
+        return points
+
+    def feasibility(env: _Env, ego: VehicleState, plan: hybrid.Plan) -> FeasibilityVerdict:
+        t0 = time.perf_counter()
+        run = hybrid.simulate_tracking(tracker, plan.reference, ego, settings.fcu_horizon_s, settings.dt_s)
+        nominal = checker.check(_footprints_of(run, env.time_s, every, ego_length_m, ego_width_m), env.risk)
+        tube_result = None
+        if settings.check_tube:
+            n = int(round(settings.fcu_horizon_s / settings.fcu_dt_s))
+            start = Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
+            tube = hybrid.reach_tube(tracker, plan.reference, start, ego.x_m, ego.speed_mps, settings.fcu_dt_s, n,
+                                     np.array(settings.tube_disturbance))
+            lo, hi = tube.interval_hull()
+            yaw = np.maximum(np.abs(lo[:, 1]), np.abs(hi[:, 1]))
+            # the hull of the rotated bodies over the tube's states: an axis-aligned box per sample
+            width = (hi[:, 0] - lo[:, 0]) + ego_length_m * np.sin(np.minimum(yaw, np.pi / 2)) + ego_width_m
+            length = ego_length_m + ego_width_m * np.sin(np.minimum(yaw, np.pi / 2)) + tube.speed_mps * settings.fcu_dt_s
+            fp = Footprints(t_s=env.time_s + tube.time_s, x_m=tube.x_m, y_m=(lo[:, 0] + hi[:, 0]) / 2,
+                            yaw_rad=np.zeros_like(yaw), length_m=length, width_m=width)
+            tube_result = checker.check(fp, env.risk)
+        record = FcuRecord(env.time_s, plan.created_s, nominal, tube_result, len(env.risk), time.perf_counter() - t0)
+        clock["fcu"] += record.check_s
+        checks.append(record)
+        if record.feasible:
+            return FeasibilityVerdict(True, f"no overlap above p = {settings.p_threshold:g} "
+                                            f"({nominal.n_overlaps} low-probability overlaps)")
+        bad = nominal if not nominal.feasible else tube_result
+        w = bad.witness
+        which = "tracked footprint" if bad is nominal else "reach tube"
+        return FeasibilityVerdict(False, f"{which} meets R_h at t = {w.time_s:.2f} s in cell {w.cell} "
+                                         f"with p = {w.p_collision:.3f} > {settings.p_threshold:g}")
+
+    ego0 = hybrid.TABLE_II_INITIAL_STATE
+    t_start = time.perf_counter()
+    def flow_disturbance(_time_s: float, steps: int) -> np.ndarray:
+        w = np.zeros((steps, 4))
+        w[:, 3] = rng.normal(0.0, settings.lateral_noise, steps)
+        return w
+
+    automaton = HybridAutomaton(planner=planner, feasibility=feasibility, timing=timing,
+                                environment_update=environment_update, agent_update=agent_update, tracker=tracker,
+                                flow_disturbance=flow_disturbance if settings.lateral_noise > 0 else None)
+    assess(env0, ego0)
+    fragment = automaton.simulate(env0, ego0, settings.horizon_s)
+    total = time.perf_counter() - t_start
+    samples = fragment.samples()
+    # actual traffic at every sample: integrate the recorded env states piecewise
+    env_times = np.array([0.0] + [e.time_s for e in fragment.events if e.label.value == "env"])
+    env_states = [env0] + [e.post.env for e in fragment.events if e.label.value == "env"]
+    idx = np.clip(np.searchsorted(env_times, samples.time_s, side="right") - 1, 0, len(env_states) - 1)
+    tx = np.array([env_states[i].x_m + env_states[i].speed_mps * (t - env_states[i].time_s)
+                   for i, t in zip(idx, samples.time_s)])
+    ty = np.array([env_states[i].y_m for i in idx])
+    collided, first, clearance = _contacts(samples, tx, ty, scenario, ego_length_m, ego_width_m)
+    events = tuple((e.time_s, e.label.value, e.cause) for e in fragment.events)
+    return HighwayRun(seed=int(seed), settings=settings, time_s=samples.time_s, x_m=samples.x_m,
+                      y_m=samples.lateral[:, 0], yaw_rad=samples.lateral[:, 1], speed_mps=samples.speed_mps,
+                      traffic_x_m=tx, traffic_y_m=ty, events=events, plans=tuple(plans), fcu=tuple(checks),
+                      collided=collided, first_collision_s=first, min_clearance_m=clearance,
+                      timings_s=dict(clock, total=total))
+
+
+def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,
+              width_m: float) -> tuple[bool, float | None, float]:
+    """Exact footprint contacts with the actual vehicles and the smallest separating-axis gap."""
+    lengths = np.array([v.length_m for v in scenario.vehicles])
+    widths = np.array([v.width_m for v in scenario.vehicles])
+    yaw = samples.lateral[:, 1]
+    dx = tx - samples.x_m[:, None]
+    dy = ty - samples.lateral[:, 0][:, None]
+    c, s = np.abs(np.cos(yaw))[:, None], np.abs(np.sin(yaw))[:, None]
+    cs, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    hl, hw = length_m / 2, width_m / 2
+    bx, by = lengths[None, :] / 2, widths[None, :] / 2
+    gaps = np.stack([
+        np.abs(dx) - (bx + hl * c + hw * s),
+        np.abs(dy) - (by + hl * s + hw * c),
+        np.abs(dx * cs + dy * sn) - (hl + bx * c + by * s),
+        np.abs(-dx * sn + dy * cs) - (hw + bx * s + by * c),
+    ])
+    gap = gaps.max(axis=0)                          # (T, V): > 0 separated, <= 0 overlapping
+    hit = gap <= 0
+    first = float(samples.time_s[np.argmax(hit.any(axis=1))]) if hit.any() else None
+    return bool(hit.any()), first, float(gap.min())
+
+
+@dataclass(frozen=True, slots=True)
+class HighwayRuns:
+    """N independent runs and their statistics.
+
+    Attributes
+    ----------
+    runs : tuple of HighwayRun
+    time_s : ndarray, shape (T,)
+    y_mean_m, y_q10_m, y_q90_m : ndarray, shape (T,)
+        Mean and [10 %, 90 %] quantile band of the ego's lateral position across runs.
+    lateral_spread_m : float
+        Width of the band averaged over time.
+    """
+
+    runs: tuple[HighwayRun, ...]
+    time_s: np.ndarray
+    y_mean_m: np.ndarray
+    y_q10_m: np.ndarray
+    y_q90_m: np.ndarray
+    lateral_spread_m: float
+
+    @property
+    def collisions(self) -> int:
+        return sum(r.collided for r in self.runs)
+
+
+def run_many(n_runs: int = 10, seed: int = 0, settings: HighwaySettings = HighwaySettings(),
+             scenario: HighwayScenario | None = None) -> HighwayRuns:
+    """``n_runs`` independent runs with seeds ``seed, seed + 1, ...`` and their band statistics."""
+    n = positive_int("n_runs", n_runs)
+    runs = tuple(run_highway(scenario, settings, seed + i) for i in range(n))
+    y = np.vstack([r.y_m for r in runs])
+    q10, q90 = np.quantile(y, [0.1, 0.9], axis=0)
+    return HighwayRuns(runs=runs, time_s=runs[0].time_s, y_mean_m=y.mean(axis=0), y_q10_m=q10, y_q90_m=q90,
+                       lateral_spread_m=float(np.mean(q90 - q10)))
