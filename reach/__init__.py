@@ -6,22 +6,29 @@ and scipy only; never imports :mod:`hybrid` or :mod:`rapq_verify`.
 
 Pipeline
 --------
-Offline (per road-user type; cached as npz)::
+Offline, per road-user type (matrices cached as npz) and per participant and grid
+(geometry-only occupancy maps); online, per preview update, one sparse mat-vec per step
+and path hypothesis. This example is executed by the test suite:
 
-    spec = TransitionSpec(AlthoffLongitudinalModel.car(), StatePartition(), InputPartition(), dt_s=0.5)
-    matrices = cached_transition_matrices(spec, cache_dir=...)     # Phi^a(T), Phi^a([0, T])
-    chains = build_participant_chains(participant, settings, matrices)  # + driver Gamma per path
-
-Online (per preview update; one sparse mat-vec per step and hypothesis)::
-
-    prediction = predict(participant, settings, chains)
-    occ = occupancy(prediction, RoadGrid.highway(), occupancy_map=omap)   # or a PathGrid along the ego path
-    col = collision_probability(grid.body_regions(ego_body), p_ego, [prediction, ...], maps=[cmap, ...])
-
-with the geometry-only maps built once per participant and grid:
-``omap = occupancy_map(participant, settings, grid.regions())`` and
-``cmap = occupancy_map(participant, settings, grid.body_regions(ego_body))`` (both
-optional: built on the fly when omitted).
+>>> import numpy as np
+>>> from reach import *
+>>> scene = t_intersection(p_turn_right=0.5, p_turn_left=0.5)
+>>> settings = PredictionSettings()                       # 40 x 10 cells, 6 inputs, 18 x 0.5 s
+>>> spec = settings.transition_spec(scene.side_car.model)
+>>> matrices = build_transition_matrices(spec)            # or cached_transition_matrices(spec, cache_dir=...)
+>>> chains = build_participant_chains(scene.side_car, settings, matrices)   # + driver Gamma per path
+>>> grid = RoadGrid.highway()                             # or scene.ego_grid, a PathGrid along the ego path
+>>> omap = occupancy_map(scene.side_car, settings, grid.regions())
+>>> ego_regions = scene.ego_grid.body_regions(scene.ego_body)
+>>> cmap = occupancy_map(scene.side_car, settings, ego_regions)
+>>> prediction = predict(scene.side_car, settings, chains)                   # online
+>>> occupancy(prediction, grid, occupancy_map=omap).as_grids().shape
+(18, 11, 39)
+>>> s_plan = 16.0 * 0.1 * np.arange(18 * 5).reshape(18, 5)  # ego at 16 m/s along its path
+>>> p_ego = scene.ego_grid.plan_occupancy(s_plan)
+>>> risk = collision_probability(ego_regions, p_ego, [prediction], maps=[cmap])
+>>> risk.p_collision.shape, bool(0.0 <= risk.p_collision.min() <= risk.p_collision.max() <= 1.0)
+((1, 18), True)
 
 Interface for the risk assessment unit
 --------------------------------------

@@ -1,4 +1,4 @@
-"""Road users, their Markov chains, predictions, occupancy and collision probability.
+"""Road users, their Markov chains and their predicted state distributions.
 
 Online, one participant hypothesis is a single sparse mat-vec per step on the combined
 state-input vector ``p[alpha * N + i]`` (``N = n_cells + 1``):

@@ -52,3 +52,10 @@ def test_errors_are_typed() -> None:
 def test_models_and_results_are_frozen(name: str) -> None:
     params = getattr(reach, name).__dataclass_params__
     assert params.frozen, f"{name} is mutable"
+
+
+def test_package_example_runs() -> None:
+    import doctest
+
+    result = doctest.testmod(reach, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted >= 10 and result.failed == 0
