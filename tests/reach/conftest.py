@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from reach import (
@@ -14,7 +13,6 @@ from reach import (
     Path,
     PathHypothesis,
     PredictionSettings,
-    StatePartition,
     TIntersection,
     t_intersection,
 )
@@ -43,15 +41,3 @@ def highway_car() -> Participant:
         initial_s_m=(25.0, 30.0),
         initial_v_mps=(2.0, 4.0),
     )
-
-
-def refined(ds_m: float, dv_mps: float) -> PredictionSettings:
-    """Default settings on a finer (s, v) partition."""
-    return PredictionSettings(partition=StatePartition(ds_m=ds_m, dv_mps=dv_mps))
-
-
-def coarse_positions(p_cells: np.ndarray, partition: StatePartition, bin_m: float = 10.0) -> np.ndarray:
-    """Position marginal of (..., n_cells + 1) aggregated to bins of ``bin_m`` metres."""
-    pos = partition.position_marginal(p_cells)
-    factor = round(bin_m / partition.ds_m)
-    return pos.reshape(*pos.shape[:-1], -1, factor).sum(axis=-1)

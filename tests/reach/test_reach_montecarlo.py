@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import coarse_positions, refined
+from reach_helpers import coarse_positions, refined
 from reach import PredictionSettings, ReachConfigError, StatePartition, l1_disagreement, predict, simulate_monte_carlo
 
 N_SAMPLES = 100_000
