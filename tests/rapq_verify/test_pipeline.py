@@ -1,0 +1,86 @@
+"""Example 1 end to end: the paper's judged figures, automaton timing, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rapq_verify.errors import ConfigError
+from rapq_verify.highway import HighwayScenario, Vehicle, paper_highway
+from rapq_verify.mdp import GridSpec
+from rapq_verify.pipeline import HighwaySettings, run_highway, run_many
+
+
+@pytest.fixture(scope="module")
+def averse():
+    return run_many(10, seed=0, settings=HighwaySettings(alpha=0.2))
+
+
+@pytest.fixture(scope="module")
+def neutral():
+    return run_many(10, seed=0, settings=HighwaySettings(alpha=0.0))
+
+
+def test_no_collision_in_any_of_ten_runs(averse, neutral) -> None:
+    for runs in (averse, neutral):
+        assert runs.collisions == 0
+        assert all(r.min_clearance_m > 0 for r in runs.runs)
+
+
+def test_fcu_detects_an_infeasible_plan_and_a_replan_follows(averse) -> None:
+    for run in averse.runs:
+        first = run.first_infeasible()
+        assert first is not None
+        labels = [(t, label) for t, label, _ in run.events if label in ("rpl", "pl")]
+        rpl = next(t for t, label in labels if label == "rpl")
+        assert rpl == pytest.approx(first.time_s)
+        # the replan (pl after the safety mode) follows tau_safe later
+        assert any(label == "pl" and t == pytest.approx(rpl + run.settings.tau_safe_s) for t, label in labels)
+        w = (first.nominal if not first.nominal.feasible else first.tube).witness
+        assert w.p_collision > run.settings.p_threshold and w.time_s >= first.time_s
+
+
+def test_risk_averse_spread_is_smaller_than_risk_neutral(averse, neutral) -> None:
+    assert averse.lateral_spread_m < neutral.lateral_spread_m
+    assert np.all(averse.y_q10_m <= averse.y_mean_m + 1e-9) and np.all(averse.y_mean_m <= averse.y_q90_m + 1e-9)
+
+
+def test_env_fires_every_tau_env_and_plans_are_certified(averse) -> None:
+    run = averse.runs[0]
+    env = np.array([t for t, label, _ in run.events if label == "env"])
+    assert np.allclose(np.diff(env), run.settings.tau_env_s)
+    assert env[0] == pytest.approx(run.settings.tau_env_s) and env[-1] == pytest.approx(run.settings.horizon_s)
+    assert all(p.result.certificate.relative <= 1e-8 for p in run.plans)
+    assert len(run.fcu) >= env.size  # an FCU check at every env transition and on every new plan
+
+
+def test_same_seed_same_run_and_another_seed_differs() -> None:
+    a, b, c = run_highway(seed=3), run_highway(seed=3), run_highway(seed=4)
+    assert np.array_equal(a.y_m, b.y_m) and a.events == b.events
+    assert not np.array_equal(a.y_m, c.y_m)
+
+
+def test_end_to_end_on_a_small_grid() -> None:
+    grid = GridSpec(rows=7, cols=24, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-7.0, x_min_m=-1.75)
+    scenario = HighwayScenario(grid=grid, ego_x_m=0.0, ego_y_m=1.0, ego_speed_mps=16.75,
+                               vehicles=(Vehicle(60.0, 0.0, 0.0),), rewards=paper_highway().rewards, gamma=0.3,
+                               alpha=0.2, goal_rows=(1, 3, 5), edge_rows=(0, 6))
+    run = run_highway(scenario, HighwaySettings(horizon_s=8.0, n_plan=24, fcu_horizon_s=3.0), seed=1)
+    assert not run.collided and run.min_clearance_m > 0
+    assert run.x_m[-1] > 60.0 + 10.0
+    # it passed the static obstacle at x = 60 m beside it, not through it
+    at = np.argmin(np.abs(run.x_m - 60.0))
+    assert abs(run.y_m[at]) > 2.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(alpha=-1.0), r"alpha = -1\.0"),
+    (dict(tau_env_s=0.0), r"tau_env_s = 0\.0"),
+    (dict(n_plan=0), r"n_plan = 0"),
+    (dict(p_threshold=1.5), r"p_threshold = 1\.5"),
+    (dict(n_samples=0), r"n_samples = 0"),
+    (dict(speed_walk_mps=-0.1), r"speed_walk_mps = -0\.1"),
+])
+def test_bad_settings(kwargs, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        HighwaySettings(**kwargs)
