@@ -211,11 +211,17 @@ def _simulation_triplets(
 def _box_triplets(
     part: StatePartition, start: NDArray[np.int64], s_lo: NDArray, s_hi: NDArray, v_lo: NDArray, v_hi: NDArray
 ) -> tuple[NDArray, NDArray, NDArray]:
-    """Triplets of the volume fractions of boxes (one per start cell) over the cells."""
+    """Triplets of the volume fractions of boxes (one per start cell) over the cells.
+
+    The boxes are enlarged by :data:`OVERAPPROX_BLOAT`, except below the start cell's own
+    position (positions never decrease) and outside the speed range (speeds are clipped
+    into it, as by :meth:`StatePartition.cell_of`).
+    """
     v_range = part.v_range_mps
     v_lo = np.clip(v_lo - OVERAPPROX_BLOAT, *v_range)
     v_hi = np.clip(v_hi + OVERAPPROX_BLOAT, *v_range)
-    fs = interval_fractions(part.s_edges_m, s_lo - OVERAPPROX_BLOAT, s_hi + OVERAPPROX_BLOAT)
+    s_floor = part.bounds()[0][start]
+    fs = interval_fractions(part.s_edges_m, np.maximum(s_lo - OVERAPPROX_BLOAT, s_floor), s_hi + OVERAPPROX_BLOAT)
     fv = interval_fractions(part.v_edges_mps, v_lo, v_hi)
     frac = np.einsum("ks,kv->ksv", fs, fv).reshape(start.size, part.n_cells)
     full = np.concatenate([frac, np.clip(1.0 - frac.sum(axis=1, keepdims=True), 0.0, None)], axis=1)
