@@ -48,7 +48,8 @@ def simulate_monte_carlo(
     -------
     Prediction
         ``method = "monte_carlo"``; each hypothesis' distributions are conditional on the
-        hypothesis and ``p_weight`` is its share of the samples. ``pruned_mass`` is zero.
+        hypothesis (all zero if it drew no sample) and ``p_weight`` is its share of the
+        samples. ``pruned_mass`` is zero.
     """
     participant.check_against(settings)
     n_samples = check_count("n_samples", n_samples)
