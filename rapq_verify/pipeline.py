@@ -36,12 +36,12 @@ from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet, overlaps_exact
 from .highway import HighwayScenario, Vehicle, paper_highway
 from .mdp import GridSpec, LocalMDP
-from .planner import QResult, draw_preview_samples, plan_path, solve
+from .planner import Plan, QResult, draw_preview_samples, plan_path, solve
 from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy, risk_set
 from .safety import SafetyState
 
 __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
-           "highway_local_mdp"]
+           "highway_occupancy", "highway_local_mdp", "assess_risk", "plan_waypoints", "check_plan"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -261,6 +261,53 @@ def _footprints_of(run: hybrid.TrackingTrajectory, t0: float, every: int, length
                       length_m=length_m, width_m=width_m)
 
 
+def assess_risk(scenario: HighwayScenario, settings: HighwaySettings, time_s: float, ego: VehicleState,
+                vehicles: tuple[PredictedVehicle, ...]) -> RiskSet:
+    """RAU: the high-risk set :math:`R_h` (absolute times) of the preview seen from ``ego`` at ``time_s``."""
+    grid, p, times, dt_col = highway_occupancy(scenario, ego.x_m, ego.speed_mps, vehicles)
+    return risk_set(grid, time_s + times, dt_col, p, settings.thresholds)
+
+
+def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
+                   vehicles: tuple[PredictedVehicle, ...], rng: np.random.Generator,
+                   ) -> tuple[np.ndarray, QResult, Plan]:
+    """Planner: the local MDP, its risk-averse solution and the waypoints from the ego's position."""
+    mdp, cell = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
+    model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
+    result = solve(model, settings.alpha)
+    path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None)
+    points = np.array(path.waypoints_m, dtype=float)
+    points[0] = (ego.x_m, ego.y_m)
+    return points, result, path
+
+
+def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
+               time_s: float, ego: VehicleState, reference: hybrid.LateralReference, risk: RiskSet,
+               ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> tuple[FeasibilityResult, FeasibilityResult | None]:
+    """FCU: the tracked footprint and (optionally) the reach tube over ``fcu_horizon_s`` against ``risk``.
+
+    The tube's footprint per sample is the axis-aligned hull of the ego body over the
+    tube's interval hull of lateral position and yaw, lengthened by the distance covered
+    in one sample (the tube is exact at the samples only).
+    """
+    every = max(1, int(round(settings.fcu_dt_s / settings.dt_s)))
+    run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.dt_s)
+    nominal = checker.check(_footprints_of(run, time_s, every, ego_length_m, ego_width_m), risk)
+    if not settings.check_tube:
+        return nominal, None
+    n = int(round(settings.fcu_horizon_s / settings.fcu_dt_s))
+    start = Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
+    tube = hybrid.reach_tube(tracker, reference, start, ego.x_m, ego.speed_mps, settings.fcu_dt_s, n,
+                             np.array(settings.tube_disturbance))
+    lo, hi = tube.interval_hull()
+    sin_yaw = np.sin(np.minimum(np.maximum(np.abs(lo[:, 1]), np.abs(hi[:, 1])), np.pi / 2))
+    width = (hi[:, 0] - lo[:, 0]) + ego_length_m * sin_yaw + ego_width_m
+    length = ego_length_m + ego_width_m * sin_yaw + tube.speed_mps * settings.fcu_dt_s
+    fp = Footprints(t_s=time_s + tube.time_s, x_m=tube.x_m, y_m=(lo[:, 0] + hi[:, 0]) / 2,
+                    yaw_rad=np.zeros_like(sin_yaw), length_m=length, width_m=width)
+    return nominal, checker.check(fp, risk)
+
+
 def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettings = HighwaySettings(),
                 seed: int = 0, ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> HighwayRun:
     """One seeded Example 1 run of the hybrid automaton; see the module docstring."""
@@ -274,16 +321,13 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     plans: list[PlanRecord] = []
     checks: list[FcuRecord] = []
     clock = {"rau": 0.0, "plan": 0.0, "fcu": 0.0}
-    every = max(1, int(round(settings.fcu_dt_s / settings.dt_s)))
     veh = scenario.vehicles
     env0 = _Env(0.0, np.array([v.x_m for v in veh]), np.array([v.y_m for v in veh]),
                 np.array([v.speed_mps for v in veh]))
 
     def assess(env: _Env, ego: VehicleState) -> None:
         t0 = time.perf_counter()
-        grid, p, times, dt_col = highway_occupancy(scenario, ego.x_m, ego.speed_mps, _predicted(env, scenario))
-        rs = risk_set(grid, env.time_s + times, dt_col, p, settings.thresholds)
-        env.risk = rs
+        env.risk = assess_risk(scenario, settings, env.time_s, ego, _predicted(env, scenario))
         clock["rau"] += time.perf_counter() - t0
 
     def environment_update(env: _Env, time_s: float) -> _Env:
@@ -302,36 +346,16 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
 
     def planner(env: _Env, ego: VehicleState) -> np.ndarray:
         t0 = time.perf_counter()
-        mdp, cell = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, _predicted(env, scenario),
-                                      settings.thresholds)
-        model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
-        result = solve(model, settings.alpha)
-        path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None)
+        points, result, path = plan_waypoints(scenario, settings, ego, _predicted(env, scenario), rng)
         solve_s = time.perf_counter() - t0
         clock["plan"] += solve_s
         plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s))
-        points = np.array(path.waypoints_m, dtype=float)
-        points[0] = (ego.x_m, ego.y_m)
         return points
 
     def feasibility(env: _Env, ego: VehicleState, plan: hybrid.Plan) -> FeasibilityVerdict:
         t0 = time.perf_counter()
-        run = hybrid.simulate_tracking(tracker, plan.reference, ego, settings.fcu_horizon_s, settings.dt_s)
-        nominal = checker.check(_footprints_of(run, env.time_s, every, ego_length_m, ego_width_m), env.risk)
-        tube_result = None
-        if settings.check_tube:
-            n = int(round(settings.fcu_horizon_s / settings.fcu_dt_s))
-            start = Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
-            tube = hybrid.reach_tube(tracker, plan.reference, start, ego.x_m, ego.speed_mps, settings.fcu_dt_s, n,
-                                     np.array(settings.tube_disturbance))
-            lo, hi = tube.interval_hull()
-            yaw = np.maximum(np.abs(lo[:, 1]), np.abs(hi[:, 1]))
-            # the hull of the rotated bodies over the tube's states: an axis-aligned box per sample
-            width = (hi[:, 0] - lo[:, 0]) + ego_length_m * np.sin(np.minimum(yaw, np.pi / 2)) + ego_width_m
-            length = ego_length_m + ego_width_m * np.sin(np.minimum(yaw, np.pi / 2)) + tube.speed_mps * settings.fcu_dt_s
-            fp = Footprints(t_s=env.time_s + tube.time_s, x_m=tube.x_m, y_m=(lo[:, 0] + hi[:, 0]) / 2,
-                            yaw_rad=np.zeros_like(yaw), length_m=length, width_m=width)
-            tube_result = checker.check(fp, env.risk)
+        nominal, tube_result = check_plan(checker, tracker, settings, env.time_s, ego, plan.reference, env.risk,
+                                          ego_length_m, ego_width_m)
         record = FcuRecord(env.time_s, plan.created_s, nominal, tube_result, len(env.risk), time.perf_counter() - t0)
         clock["fcu"] += record.check_s
         checks.append(record)

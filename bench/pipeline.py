@@ -1,0 +1,88 @@
+"""End-to-end benchmark: one Example 1 replan cycle (RAU + plan + FCU) and whole runs.
+
+Prints medians of repeated runs and ratios against the baseline measured in the same
+run: the parts of the replan cycle against the whole cycle, and the 12 s Example 1 run
+against the time it simulates (real-time factor). Usage: ``python bench/pipeline.py [--repeats N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+# bench/hybrid.py and bench/reach.py would shadow the packages of the same names
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np  # noqa: E402
+
+import hybrid  # noqa: E402
+from rapq_verify.fcu import FeasibilityChecker  # noqa: E402
+from rapq_verify.highway import paper_highway  # noqa: E402
+from rapq_verify.pipeline import HighwaySettings, assess_risk, check_plan, plan_waypoints, run_highway  # noqa: E402
+from rapq_verify.rau import PredictedVehicle  # noqa: E402
+
+
+def _median_s(fn, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=20)
+    args = parser.parse_args()
+    scenario = paper_highway()
+    settings = HighwaySettings()
+    ego = hybrid.TABLE_II_INITIAL_STATE
+    vehicles = tuple(PredictedVehicle(v.x_m, v.y_m, v.speed_mps, v.length_m, v.width_m) for v in scenario.vehicles)
+    tracker = hybrid.LateralTracker()
+    checker = FeasibilityChecker(settings.p_threshold)
+    rng = np.random.default_rng(0)
+
+    def rau():
+        return assess_risk(scenario, settings, 0.0, ego, vehicles)
+
+    def plan():
+        return plan_waypoints(scenario, settings, ego, vehicles, rng)
+
+    risk = rau()
+    points, _, _ = plan()
+    reference = hybrid.reference_from_waypoints(points, ego.speed_mps, tracker.params)
+
+    def fcu():
+        return check_plan(checker, tracker, settings, 0.0, ego, reference, risk)
+
+    def cycle():
+        r = rau()
+        p, _, _ = plan()
+        ref = hybrid.reference_from_waypoints(p, ego.speed_mps, tracker.params)
+        return check_plan(checker, tracker, settings, 0.0, ego, ref, r)
+
+    run_highway(seed=0)  # warm-up
+    t_rau, t_plan, t_fcu = (_median_s(f, args.repeats * 5) for f in (rau, plan, fcu))
+    t_cycle = _median_s(cycle, args.repeats * 5)
+    seeds = iter(range(10**6))
+    t_run = _median_s(lambda: run_highway(seed=next(seeds), settings=settings), args.repeats)
+
+    rows = [
+        ("RAU (occupancy 39 x 11 x 39, R_h)", t_rau, t_rau / t_cycle, ""),
+        ("plan (local MDP + VI + certificate + path)", t_plan, t_plan / t_cycle, ""),
+        ("FCU (tracked footprint + reach tube, FCL)", t_fcu, t_fcu / t_cycle, f"{len(risk)} R_h boxes"),
+        ("replan cycle: RAU + plan + FCU", t_cycle, 1.0, "target <= 10 ms"),
+        ("Example 1 run, 12 s, alpha 0.2", t_run, t_run / 12.0, "x real time; target <= 0.5 s"),
+    ]
+    print(f"pipeline benchmark: medians of {args.repeats}-{args.repeats * 5} repeats")
+    print(f"{'what':46s} {'median':>11s} {'ratio':>8s}  note")
+    for name, t, ratio, note in rows:
+        print(f"{name:46s} {t * 1e3:8.2f} ms {ratio:8.3f}  {note}")
+
+
+if __name__ == "__main__":
+    main()
