@@ -100,8 +100,8 @@ def main() -> None:
 
     print("\nchain vs Monte Carlo at equal accuracy (reference: Monte Carlo with "
           f"{N_REF:,} samples; accuracy = mean L1 per step)\n")
-    print(f"| {'participant':<10} | {'cells':<12} | {'chain L1':>8} | {'chain ms':>8} | {'MC N':>7} | {'MC L1':>6} | {'MC ms':>8} | {'MC/chain':>8} |")
-    print(f"|{'-' * 12}|{'-' * 14}|{'-' * 10}|{'-' * 10}|{'-' * 9}|{'-' * 8}|{'-' * 10}|{'-' * 10}|")
+    print(f"| {'participant':<11} | {'cells':<12} | {'chain L1':>8} | {'chain ms':>8} | {'MC N':>7} | {'MC L1':>6} | {'MC ms':>8} | {'MC/chain':>8} |")
+    print(f"|{'-' * 13}|{'-' * 14}|{'-' * 10}|{'-' * 10}|{'-' * 9}|{'-' * 8}|{'-' * 10}|{'-' * 10}|")
     for ds, dv in ((5.0, 2.0), (2.5, 1.0)):
         st = PredictionSettings(partition=StatePartition(ds_m=ds, dv_mps=dv))
         for part in scenario.participants:
@@ -115,7 +115,7 @@ def main() -> None:
                 n *= 2
                 mc_err = float(np.mean([l1_disagreement(simulate_monte_carlo(part, st, n, s), ref).mean() for s in range(N_SEEDS)]))
             t_mc = median_s(lambda: simulate_monte_carlo(part, st, n, 0), 11)
-            print(f"| {part.name:<10} | {f'{ds:g}m x {dv:g}m/s':<12} | {chain_err:>8.3f} | {1e3 * t_chain:>8.2f} | {n:>7} | "
+            print(f"| {part.name:<11} | {f'{ds:g}m x {dv:g}m/s':<12} | {chain_err:>8.3f} | {1e3 * t_chain:>8.2f} | {n:>7} | "
                   f"{mc_err:>6.3f} | {1e3 * t_mc:>8.2f} | {t_mc / t_chain:>8.2f} |")
 
     print(f"\nL1 disagreement per time step, chain vs Monte Carlo ({N_MC_AGREEMENT:,} samples, seed 2026), "
