@@ -66,14 +66,15 @@ def test_paper_grid_is_constructible_from_its_parameters() -> None:
     # vehicle 2 (x = 56 + 2.6 t) meets column c at t = 0.2 c s: columns 18-20
     assert (z[4:7, 18:21] == SafetyState.UN.code).all() and not (z[4:7, 17] == SafetyState.UN.code).any()
     assert z[8, 38] == SafetyState.TG.code and z[5, 38] == SafetyState.TG.code
-    assert mdp.horizon == 38  # every run leaves the 39 columns within 38 steps
+    assert mdp.horizon is None  # not needed for gamma < 1
+    assert mdp.with_gamma(1.0).horizon == 38  # every run leaves the 39 columns within 38 steps
 
 
 def test_horizon_detects_cycles_and_terminal_cells() -> None:
     grid = GridSpec(rows=3, cols=3)
     z = np.full((3, 3), "sa", dtype=object)
-    stay = LocalMDP.on_grid(grid, z, paper_reward_model(), 0.5, forward_edge="stay")
-    assert stay.horizon is None
+    with pytest.raises(ConfigError, match="contain a cycle"):
+        LocalMDP.on_grid(grid, z, paper_reward_model(), 1.0, forward_edge="stay")
     z[:, 2] = "tg"
     ended = LocalMDP.on_grid(grid, z, paper_reward_model(), 1.0, forward_edge="stay")
     assert ended.horizon == 1
