@@ -6,11 +6,9 @@ are the road edges), each cell 2 m wide and 3.5 m long: 0.2 s of travel at 16.75
 ego reaches it ``c * 0.2 s`` from now, so a vehicle occupies cell ``(r, c)`` when its
 predicted footprint at that time overlaps the cell (constant-velocity prediction).
 
-:func:`static_safety_map` is the deterministic categorisation used before the risk
-assessment unit exists: occupied cells are ``un``; cells within ``hr_margin_cells``
-(Chebyshev distance) of an occupied cell are ``hr``, within ``lr_margin_cells`` ``lr``;
-road-edge rows are ``lr``; the goal is the last column's lane centres (``tg``); the ego's
-cell is ``cp``.
+:func:`highway_local_mdp` builds the local MDP from the risk assessment unit's
+occupancy (:mod:`rapq_verify.rau`): safety states by thresholds, road-edge rows at least
+``lr``, the last column's lane centres the goal (``tg``), the ego's cell ``cp``.
 """
 
 from __future__ import annotations
@@ -18,14 +16,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from ._validate import positive, real
 from .mdp import ControllerModel, GridSpec, LocalMDP
+from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy
 from .rewards import RewardModel, paper_reward_model
 from .safety import SafetyState
 
-__all__ = ["Vehicle", "HighwayScenario", "paper_highway", "static_safety_map"]
+__all__ = ["Vehicle", "HighwayScenario", "paper_highway", "highway_occupancy", "highway_local_mdp"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,8 +58,6 @@ class HighwayScenario:
     controller: ControllerModel = ControllerModel()
     goal_rows: tuple[int, ...] = (2, 5, 8)
     edge_rows: tuple[int, ...] = (0, 10)
-    hr_margin_cells: int = 1
-    lr_margin_cells: int = 2
 
     @property
     def dt_col_s(self) -> float:
@@ -72,10 +68,14 @@ class HighwayScenario:
         """The ego's cell (column 0 is centred on the ego)."""
         return self.grid.cell_at(self.ego_x_m, self.ego_y_m)
 
-    def mdp(self) -> LocalMDP:
-        """The local MDP of the road ahead."""
-        safety = static_safety_map(self)
-        return LocalMDP.on_grid(self.grid, safety, self.rewards, self.gamma, controller=self.controller)
+    def predicted(self) -> tuple[PredictedVehicle, ...]:
+        """The vehicles as the RAU predicts them (constant velocity, default uncertainty)."""
+        return tuple(PredictedVehicle(v.x_m, v.y_m, v.speed_mps, v.length_m, v.width_m) for v in self.vehicles)
+
+    def mdp(self, thresholds: RiskThresholds = RiskThresholds()) -> LocalMDP:
+        """The local MDP of the road ahead at t = 0, built by the RAU (:func:`highway_local_mdp`)."""
+        return highway_local_mdp(self, self.ego_x_m, self.ego_y_m, self.ego_speed_mps, self.predicted(),
+                                 thresholds)[0]
 
 
 def paper_highway(rewards: RewardModel | None = None) -> HighwayScenario:
@@ -91,28 +91,39 @@ def paper_highway(rewards: RewardModel | None = None) -> HighwayScenario:
                            gamma=0.3, alpha=0.2)
 
 
-def static_safety_map(scenario: HighwayScenario) -> np.ndarray:
-    """Safety map (rows, cols) of :class:`SafetyState` codes; see the module docstring."""
-    grid = scenario.grid
-    cols = np.arange(grid.cols)
-    t_s = (grid.x_min_m + (cols + 0.5) * grid.cell_length_m - scenario.ego_x_m) / scenario.ego_speed_mps
-    x_lo = grid.x_min_m + cols * grid.cell_length_m
-    y_lo = grid.y_min_m + np.arange(grid.rows) * grid.cell_width_m
-    occupied = np.zeros((grid.rows, grid.cols), dtype=bool)
-    for v in scenario.vehicles:
-        x_c = v.x_m + v.speed_mps * t_s                                   # (cols,)
-        in_x = (x_c + v.length_m / 2 > x_lo) & (x_c - v.length_m / 2 < x_lo + grid.cell_length_m)
-        in_y = (v.y_m + v.width_m / 2 > y_lo) & (v.y_m - v.width_m / 2 < y_lo + grid.cell_width_m)
-        occupied |= in_y[:, None] & in_x[None, :]
-    z = np.full(occupied.shape, SafetyState.SA.code, dtype=np.int8)
-    for rows in scenario.edge_rows:
-        z[rows, :] = SafetyState.LR.code
-    if occupied.any():
-        near = lambda k: ndimage.binary_dilation(occupied, structure=np.ones((3, 3)), iterations=k) if k > 0 else occupied
-        z[near(scenario.lr_margin_cells)] = SafetyState.LR.code
-        z[near(scenario.hr_margin_cells)] = SafetyState.HR.code
-    z[list(scenario.goal_rows), -1] = SafetyState.TG.code
-    z[occupied] = SafetyState.UN.code
-    row, col = scenario.start_cell()
-    z[row, col] = SafetyState.CP.code
-    return z
+def highway_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
+                      vehicles: tuple[PredictedVehicle, ...]) -> tuple[GridSpec, np.ndarray, np.ndarray, float]:
+    """The ego-centred space-time grid and its occupancy ``p[k, row, col]``.
+
+    Column ``c`` is centred ``c`` cells ahead of the ego and reached after ``c * dt_col``;
+    returns the grid, ``p`` (cell during interval ``k``), the interval centres relative to
+    now and the column period ``dt_col = cell_length / speed``.
+    """
+    base = scenario.grid
+    grid = GridSpec(rows=base.rows, cols=base.cols, cell_width_m=base.cell_width_m, cell_length_m=base.cell_length_m,
+                    y_min_m=base.y_min_m, x_min_m=ego_x_m - base.cell_length_m / 2)
+    dt_col = grid.cell_length_m / speed_mps
+    times = dt_col * np.arange(grid.cols)
+    return grid, cv_occupancy(grid, times, dt_col, vehicles), times, dt_col
+
+
+def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float, speed_mps: float,
+                      vehicles: tuple[PredictedVehicle, ...], thresholds: RiskThresholds,
+                      ) -> tuple[LocalMDP, tuple[int, int]]:
+    """The ego-centred local MDP at one instant, from predicted traffic, and the ego's cell.
+
+    The MDP reads the occupancy's space-time diagonal (cell ``(row, c)`` during interval
+    ``c``); road-edge rows are at least ``lr``; the last column's lane centres are the goal.
+    """
+    grid, p, _times, _dt = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles)
+    diag = p[np.arange(grid.cols), :, np.arange(grid.cols)].T                       # (rows, cols)
+    z = categorise(diag, thresholds)
+    for row in scenario.edge_rows:
+        z[row, z[row] == SafetyState.SA.code] = SafetyState.LR.code
+    goal = np.zeros(z.shape, dtype=bool)
+    goal[list(scenario.goal_rows), -1] = True
+    z[goal & (z == SafetyState.SA.code)] = SafetyState.TG.code
+    row = min(max(int(np.floor((ego_y_m - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
+    z[row, 0] = SafetyState.CP.code
+    mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma, controller=scenario.controller)
+    return mdp, (row, 0)

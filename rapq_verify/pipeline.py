@@ -34,7 +34,7 @@ from hybrid import AutomatonTiming, FeasibilityVerdict, HybridAutomaton, Vehicle
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet, overlaps_exact
-from .highway import HighwayScenario, Vehicle, paper_highway
+from .highway import HighwayScenario, highway_local_mdp, highway_occupancy, paper_highway
 from .mdp import GridSpec, LocalMDP
 from .planner import Plan, QResult, draw_preview_samples, plan_path, solve
 from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy, risk_set
@@ -208,44 +208,6 @@ class HighwayRun:
     def first_infeasible(self) -> FcuRecord | None:
         """The first FCU check that set Delta = +."""
         return next((r for r in self.fcu if not r.feasible), None)
-
-
-def highway_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
-                      vehicles: tuple[PredictedVehicle, ...]) -> tuple[GridSpec, np.ndarray, np.ndarray, float]:
-    """The ego-centred space-time grid and its occupancy ``p[k, row, col]``.
-
-    Column ``c`` is centred ``c`` cells ahead of the ego and reached after ``c * dt_col``;
-    returns the grid, ``p`` (cell during interval ``k``), the interval centres relative to
-    now and the column period ``dt_col = cell_length / speed``.
-    """
-    base = scenario.grid
-    grid = GridSpec(rows=base.rows, cols=base.cols, cell_width_m=base.cell_width_m, cell_length_m=base.cell_length_m,
-                    y_min_m=base.y_min_m, x_min_m=ego_x_m - base.cell_length_m / 2)
-    dt_col = grid.cell_length_m / speed_mps
-    times = dt_col * np.arange(grid.cols)
-    return grid, cv_occupancy(grid, times, dt_col, vehicles), times, dt_col
-
-
-def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float, speed_mps: float,
-                      vehicles: tuple[PredictedVehicle, ...], thresholds: RiskThresholds,
-                      ) -> tuple[LocalMDP, tuple[int, int]]:
-    """The ego-centred local MDP at one instant, from predicted traffic, and the ego's cell.
-
-    The MDP reads the occupancy's space-time diagonal (cell ``(row, c)`` during interval
-    ``c``); road-edge rows are at least ``lr``; the last column's lane centres are the goal.
-    """
-    grid, p, _times, _dt = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles)
-    diag = p[np.arange(grid.cols), :, np.arange(grid.cols)].T                       # (rows, cols)
-    z = categorise(diag, thresholds)
-    for row in scenario.edge_rows:
-        z[row, z[row] == SafetyState.SA.code] = SafetyState.LR.code
-    goal = np.zeros(z.shape, dtype=bool)
-    goal[list(scenario.goal_rows), -1] = True
-    z[goal & (z == SafetyState.SA.code)] = SafetyState.TG.code
-    row = min(max(int(np.floor((ego_y_m - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
-    z[row, 0] = SafetyState.CP.code
-    mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma, controller=scenario.controller)
-    return mdp, (row, 0)
 
 
 def _predicted(env: _Env, scenario: HighwayScenario) -> tuple[PredictedVehicle, ...]:

@@ -65,7 +65,9 @@ def test_paper_grid_is_constructible_from_its_parameters() -> None:
     assert not (z[2:5, 6] == SafetyState.UN.code).any() and not (z[2:5, 10] == SafetyState.UN.code).any()
     # vehicle 2 (x = 56 + 2.6 t) meets column c at t = 0.2 c s: columns 18-20
     assert (z[4:7, 18:21] == SafetyState.UN.code).all() and not (z[4:7, 17] == SafetyState.UN.code).any()
-    assert z[8, 38] == SafetyState.TG.code and z[5, 38] == SafetyState.TG.code
+    assert z[5, 38] == SafetyState.TG.code
+    # the RAU sees vehicle 4 (x = 157.5 - 2.6 t, y = -6) reach the last columns of rows 1-3 (p >= tau_p)
+    assert (z[1:4, 37:] == SafetyState.HR.code).all() and z[2, 38] != SafetyState.TG.code
     assert mdp.horizon is None  # not needed for gamma < 1
     assert mdp.with_gamma(1.0).horizon == 38  # every run leaves the 39 columns within 38 steps
 

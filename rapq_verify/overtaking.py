@@ -1,0 +1,855 @@
+"""The paper's Example 2: overtaking a bicycle before a T-intersection (NOTES §4).
+
+The ego drives north along its lane; a bicycle rides ahead of it at the right edge of the
+lane; a car comes from a side road at ``y = 150 m`` and either turns right into the
+overtaking (oncoming) lane or left across it into the ego's lane (two weighted path
+hypotheses). The road users come from :func:`reach.t_intersection` and are predicted by
+:mod:`reach`'s Markov chains (Althoff et al. 2009). Three ego policies are run on the
+same prediction and compared Althoff style (collision probability per interval):
+
+``planner``
+    The risk-averse preview planner in a receding-horizon loop: at every environment
+    update (every ``tau_env_s``) the RAU categorises the predicted conflict probability of
+    the next ``preview_s`` seconds on a two-lane grid, a local MDP is built and solved
+    (:func:`rapq_verify.planner.solve`), and the first move of the greedy plan chooses the
+    lane.
+``always_overtake``
+    Althoff's fixed manoeuvre: a lane change left over ``s = 20..60 m`` and back over
+    ``s = 85..125 m`` (:func:`reach.ego_overtaking_path`), full throttle.
+``never_overtake``
+    Stays in its lane and follows the bicycle at a safe gap.
+
+Coordinates
+-----------
+``s`` [m] is the progress along the ego lane's centre line (``x = 1.75 m``, heading north,
+so ``s = y``); ``d`` [m] is the lateral offset, left positive: the ego lane's centre is
+``d = 0``, the overtaking lane's ``d = 3.5``. The :class:`reach.PathGrid` along the lane's
+centre line (``ds = grid_ds_m``, ``dd = grid_dd_m``, rows centred on both lane centres)
+serves both the RAU and the evaluation: for every cell it holds the probability that a
+participant meets the ego's body with its centre in the cell (the participant's
+occupancy of :meth:`reach.PathGrid.body_regions`), per prediction interval.
+
+Ego model
+---------
+Longitudinal: the paper's model (:class:`reach.Example2EgoModel`)
+:math:`\\dot s = v`, :math:`\\dot v = 5 (1 - (v/20)^2) u` (``u > 0``), ``5 u`` (``u <= 0``),
+with the friction circle :math:`\\sqrt{a_N^2 + a_T^2} \\le 5` where :math:`a_N` is the
+lateral acceleration of the lane change; input ``u`` piecewise constant over
+``control_dt_s``, integrated by Heun's method. The input is full throttle unless the ego
+is behind the bicycle in the ego lane, where a car-following law (intelligent driver
+model interaction term, Treiber et al. 2000) against a conservative bicycle position
+(its ``p_lead_quantile`` lower quantile under the prediction) caps it; the input is the
+largest of ``n_inputs`` levels in ``[-1, 1]`` whose acceleration does not exceed the
+wanted one.
+
+Lateral (planner): a lane change is a cosine blend of one lane width over
+``lane_change_s`` seconds, committed once begun (re-plans during it keep the target).
+Its peak lateral acceleration :math:`\\pi^2 w / (2 T^2)` must stay inside the friction
+circle. The always-overtake baseline follows Althoff's path geometrically (its curvature
+gives :math:`a_N = v^2 / \\rho(s)`).
+
+Ego speed: the paper's ``v(0) = 5 m/s`` is the default (it belongs to the ego model the
+paper gives for this example, with its 10 s horizon); Althoff's scenario drives the ego
+at about 16 m/s with a different, constant-speed ego — ``ego_speed_mps = 16`` runs that
+variant.
+
+Local MDP (planner)
+-------------------
+Two rows (row 0 the ego lane, row 1 the overtaking lane; the road edges act as walls,
+:class:`rapq_verify.mdp.ControllerModel`) and ``plan_columns`` columns; column ``c`` is
+the time interval ``[t + c dt_c, t + (c + 1) dt_c]``, ``dt_c = preview_s / plan_columns``,
+and the place the ego reaches during it when driving freely (full throttle), as in the
+highway's space-time grid. The probability of cell ``(row, c)`` is the largest combined
+conflict probability (:func:`rapq_verify.rau.combine` over the participants) of the fine
+cells at the lane's centre over that stretch and the prediction intervals meeting that
+time interval; :func:`rapq_verify.rau.categorise` gives its safety state. The overtaking
+lane is the oncoming lane: its cells are at least low risk. The last column of the ego
+lane is the goal (unless it is high risk or unsafe); column 0 holds the ego (``cp``). A
+lane change is one column step of the MDP (the MDP's abstraction); the evaluation
+accounts for the whole transit.
+
+The prediction has no observation model (no realised traffic is revealed during the
+run), so the RAU's Markov-chain prediction over ``horizon_s + preview_s`` is propagated
+once at the start of the run (one sparse mat-vec per step) and every environment update
+reads its preview window from it; the categorisation, MDP and plan are redone at every
+update.
+
+Evaluation
+----------
+Per prediction interval ``k`` (``[k T, (k + 1) T]``, ``T = prediction_dt_s``) the ego's
+share of time in every grid cell (:meth:`reach.PathGrid.plan_occupancy` at the control
+instants) goes into :func:`reach.collision_probability` with each participant; the sum
+over participants is Althoff's figure. Progress is ``s`` at ``horizon_s``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+from types import MappingProxyType
+from typing import Literal, Mapping
+
+import numpy as np
+
+import reach
+
+from ._validate import positive, positive_int, probability, real
+from .errors import ConfigError
+from .mdp import ControllerModel, GridSpec, LocalMDP
+from .planner import plan_path, solve
+from .rau import RiskThresholds, categorise, combine
+from .rewards import RewardModel, paper_reward_model
+from .safety import SafetyState
+
+__all__ = [
+    "Policy",
+    "POLICIES",
+    "OvertakingConfig",
+    "OvertakingModel",
+    "build_overtaking",
+    "Event",
+    "PolicyRun",
+    "OvertakingResult",
+    "run_overtaking",
+]
+
+Policy = Literal["planner", "always_overtake", "never_overtake"]
+POLICIES: tuple[Policy, ...] = ("planner", "always_overtake", "never_overtake")
+
+LANE_WIDTH_M = 3.5
+"""Lane width [m] (:mod:`reach.scenarios`)."""
+EGO_LANE_X_M = 1.75
+"""``x`` of the ego lane's centre line [m] (:mod:`reach.scenarios`)."""
+ROAD_LENGTH_M = 200.0
+"""Length of the ego's grid along the lane [m] (the participants' partition)."""
+
+_EPS = 1e-9
+
+
+def _interval(field_name: str, value: object, *, low: float = 0.0) -> tuple[float, float]:
+    try:
+        lo, hi = value  # type: ignore[misc]
+    except (TypeError, ValueError):
+        raise ConfigError(field_name, value, "an interval (lo, hi)") from None
+    lo, hi = real(field_name, lo), real(field_name, hi)
+    if not low <= lo < hi:
+        raise ConfigError(field_name, value, f"an interval {low:g} <= lo < hi")
+    return lo, hi
+
+
+def _multiple(field_name: str, value: float, step_name: str, step: float) -> int:
+    n = round(value / step)
+    if n < 1 or abs(n * step - value) > 1e-9 * max(1.0, value):
+        raise ConfigError(field_name, value, f"a positive multiple of {step_name} = {step:g}")
+    return n
+
+
+@dataclass(frozen=True, slots=True)
+class OvertakingConfig:
+    """Settings of Example 2 (the paper's parameters by default, NOTES §4).
+
+    Parameters
+    ----------
+    preview_s : float
+        Preview horizon of the planner [s] (paper: 3).
+    tau_env_s : float
+        Environment update period: one RAU + plan per update [s] (paper: 0.45).
+    gamma : float
+        Discount factor in (0, 1) (paper: 0.22).
+    alpha : float
+        Risk factor ``>= 0`` (paper: 0.25).
+    horizon_s : float
+        Length of the run [s] (paper: 10).
+    ego_speed_mps : float
+        Initial ego speed [m/s], in ``[0, 20]`` (paper: 5; module docstring).
+    ego_length_m, ego_width_m : float
+        Ego body [m] (3.5 x 2).
+    bicycle_length_m, bicycle_width_m : float
+        Bicycle body [m] (2 x 1).
+    car_length_m, car_width_m : float
+        Side-road car body [m] (2 x 2).
+    p_turn_right, p_turn_left : float
+        Weights of the side-road car's hypotheses (into the overtaking lane / ahead of the
+        ego); they sum to 1.
+    prediction_dt_s : float
+        Step of the Markov chains and the evaluation intervals [s] (Althoff: 0.5).
+    plan_columns : int
+        Columns of the local MDP over the preview.
+    control_dt_s : float
+        Ego input period and integration step [s]; divides ``tau_env_s`` and
+        ``prediction_dt_s``.
+    lane_change_s : float
+        Duration of the planner's lane change [s].
+    overtake_out_m, overtake_back_m : (float, float)
+        Always-overtake's lane change left and back, in ``s`` [m] (Althoff: 20-60, 85-125).
+    follow_gap_m : float
+        Standstill gap to the bicycle [m].
+    follow_headway_s : float
+        Time headway to the bicycle [s].
+    follow_decel_mps2 : float
+        Braking deceleration assumed by the safe-speed following law [m/s^2].
+    follow_relax_s : float
+        Relaxation time of the following law towards its safe speed [s].
+    p_lead_quantile : float
+        The bicycle position followed is this lower quantile of its prediction, in (0, 0.5).
+    n_inputs : int
+        Input levels in ``[-1, 1]`` (>= 2).
+    grid_ds_m, grid_dd_m : float
+        Cell size of the grid along the ego lane [m].
+    thresholds : RiskThresholds
+        Safety-state thresholds of the RAU.
+    controller : ControllerModel
+        Success probabilities of the MDP's moves.
+    rewards : RewardModel
+        Cost distributions per safety state.
+    method : {"vi", "convex"}
+        Planner solver.
+    """
+
+    preview_s: float = 3.0
+    tau_env_s: float = 0.45
+    gamma: float = 0.22
+    alpha: float = 0.25
+    horizon_s: float = 10.0
+    ego_speed_mps: float = 5.0
+    ego_length_m: float = 3.5
+    ego_width_m: float = 2.0
+    bicycle_length_m: float = 2.0
+    bicycle_width_m: float = 1.0
+    car_length_m: float = 2.0
+    car_width_m: float = 2.0
+    p_turn_right: float = 0.5
+    p_turn_left: float = 0.5
+    prediction_dt_s: float = 0.5
+    plan_columns: int = 6
+    control_dt_s: float = 0.05
+    lane_change_s: float = 2.5
+    overtake_out_m: tuple[float, float] = (20.0, 60.0)
+    overtake_back_m: tuple[float, float] = (85.0, 125.0)
+    follow_gap_m: float = 4.0
+    follow_headway_s: float = 1.0
+    follow_decel_mps2: float = 3.0
+    follow_relax_s: float = 0.5
+    p_lead_quantile: float = 0.01
+    n_inputs: int = 41
+    grid_ds_m: float = 1.0
+    grid_dd_m: float = 0.25
+    thresholds: RiskThresholds = RiskThresholds()
+    controller: ControllerModel = ControllerModel()
+    rewards: RewardModel = field(default_factory=paper_reward_model)
+    method: Literal["vi", "convex"] = "vi"
+
+    def __post_init__(self) -> None:
+        for name in ("preview_s", "tau_env_s", "horizon_s", "ego_length_m", "ego_width_m", "bicycle_length_m",
+                     "bicycle_width_m", "car_length_m", "car_width_m", "prediction_dt_s", "control_dt_s",
+                     "lane_change_s", "follow_gap_m", "follow_headway_s", "follow_decel_mps2",
+                     "follow_relax_s", "grid_ds_m", "grid_dd_m"):
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
+        gamma = real("gamma", self.gamma)
+        if not 0.0 < gamma < 1.0:
+            raise ConfigError("gamma", self.gamma, "a discount factor in (0, 1)")
+        object.__setattr__(self, "gamma", gamma)
+        alpha = real("alpha", self.alpha)
+        if alpha < 0.0:
+            raise ConfigError("alpha", self.alpha, "a risk factor >= 0")
+        object.__setattr__(self, "alpha", alpha)
+        speed = real("ego_speed_mps", self.ego_speed_mps)
+        if not 0.0 <= speed <= 20.0:
+            raise ConfigError("ego_speed_mps", self.ego_speed_mps, "an initial speed in [0, 20] m/s (the model's v_ref)")
+        object.__setattr__(self, "ego_speed_mps", speed)
+        p_r = probability("p_turn_right", self.p_turn_right)
+        p_l = probability("p_turn_left", self.p_turn_left)
+        if abs(p_r + p_l - 1.0) > 1e-9:
+            raise ConfigError("p_turn_left", self.p_turn_left, f"1 - p_turn_right = {1.0 - p_r:g} (weights sum to 1)")
+        object.__setattr__(self, "p_turn_right", p_r)
+        object.__setattr__(self, "p_turn_left", p_l)
+        q = probability("p_lead_quantile", self.p_lead_quantile)
+        if not 0.0 < q < 0.5:
+            raise ConfigError("p_lead_quantile", self.p_lead_quantile, "a lower quantile in (0, 0.5)")
+        object.__setattr__(self, "p_lead_quantile", q)
+        object.__setattr__(self, "plan_columns", positive_int("plan_columns", self.plan_columns))
+        n_u = positive_int("n_inputs", self.n_inputs)
+        if n_u < 2:
+            raise ConfigError("n_inputs", self.n_inputs, "at least 2 input levels")
+        object.__setattr__(self, "n_inputs", n_u)
+        if self.tau_env_s > self.preview_s:
+            raise ConfigError("tau_env_s", self.tau_env_s, f"an update period <= preview_s = {self.preview_s:g}")
+        if self.preview_s > self.horizon_s:
+            raise ConfigError("preview_s", self.preview_s, f"a preview <= horizon_s = {self.horizon_s:g}")
+        _multiple("tau_env_s", self.tau_env_s, "control_dt_s", self.control_dt_s)
+        _multiple("prediction_dt_s", self.prediction_dt_s, "control_dt_s", self.control_dt_s)
+        _multiple("horizon_s", self.horizon_s, "prediction_dt_s", self.prediction_dt_s)
+        peak = math.pi**2 * LANE_WIDTH_M / (2.0 * self.lane_change_s**2)
+        if peak >= 5.0:
+            raise ConfigError("lane_change_s", self.lane_change_s,
+                              f"a lane change whose peak lateral acceleration {peak:.3g} m/s^2 stays inside "
+                              "the friction circle (5 m/s^2): lane_change_s > 1.86 s")
+        out = _interval("overtake_out_m", self.overtake_out_m)
+        back = _interval("overtake_back_m", self.overtake_back_m)
+        if not (out[1] <= back[0] and back[1] < ROAD_LENGTH_M):
+            raise ConfigError("overtake_back_m", self.overtake_back_m,
+                              f"an interval after overtake_out_m = {out} and before {ROAD_LENGTH_M:g} m")
+        object.__setattr__(self, "overtake_out_m", out)
+        object.__setattr__(self, "overtake_back_m", back)
+        for name, cls in (("thresholds", RiskThresholds), ("controller", ControllerModel), ("rewards", RewardModel)):
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(name, getattr(self, name), f"a {cls.__name__}")
+        if self.method not in ("vi", "convex"):
+            raise ConfigError("method", self.method, "'vi' or 'convex'")
+        _multiple("grid_dd_m", LANE_WIDTH_M / 2.0, "grid_dd_m", self.grid_dd_m)
+        _multiple("grid_ds_m", ROAD_LENGTH_M, "grid_ds_m", self.grid_ds_m)
+
+    @property
+    def n_updates(self) -> int:
+        """Number of environment updates (one at ``t = 0`` and every ``tau_env_s`` before ``horizon_s``)."""
+        return math.ceil(self.horizon_s / self.tau_env_s - _EPS)
+
+    @property
+    def n_intervals(self) -> int:
+        """Evaluation intervals over the run."""
+        return round(self.horizon_s / self.prediction_dt_s)
+
+    @property
+    def n_prediction_steps(self) -> int:
+        """Steps of the prediction: the run plus one preview."""
+        return math.ceil((self.horizon_s + self.preview_s) / self.prediction_dt_s - _EPS)
+
+    @property
+    def n_control_steps(self) -> int:
+        """Control steps over the run."""
+        return round(self.horizon_s / self.control_dt_s)
+
+
+@dataclass(frozen=True, slots=True)
+class OvertakingModel:
+    """Offline products of Example 2: participants, chains, grid and its conflict maps, MDP template.
+
+    Build with :func:`build_overtaking`; everything here is independent of the run.
+
+    Attributes
+    ----------
+    config : OvertakingConfig
+    scenario : reach.TIntersection
+        With the config's bodies and hypothesis weights.
+    settings : reach.PredictionSettings
+    chains : tuple of tuple of reach.ParticipantChain
+        Per participant (bicycle, side car), per hypothesis.
+    grid : reach.PathGrid
+        Along the ego lane's centre line.
+    ego_regions : reach.Regions
+        ``grid.body_regions(ego body)``.
+    conflict_maps : tuple of reach.OccupancyMap
+        Per participant, onto ``ego_regions``.
+    lane_rows : (int, int)
+        Grid rows holding the centres of the ego lane and the overtaking lane.
+    overtaking_path : reach.Path
+        Althoff's overtaking path (always-overtake).
+    mdp : LocalMDP
+        Template of the local MDP (its safety map is replaced at every update).
+    free_time_s, free_s_m, free_speed_mps : ndarray
+        Free-driving (full throttle, straight) profile of the ego model from standstill,
+        the planner's nominal longitudinal motion.
+    """
+
+    config: OvertakingConfig
+    scenario: reach.TIntersection
+    settings: reach.PredictionSettings
+    chains: tuple[tuple[reach.ParticipantChain, ...], ...]
+    grid: reach.PathGrid
+    ego_regions: reach.Regions
+    conflict_maps: tuple[reach.OccupancyMap, ...]
+    lane_rows: tuple[int, int]
+    overtaking_path: reach.Path
+    mdp: LocalMDP
+    ego_model: reach.Example2EgoModel
+    free_time_s: np.ndarray = field(repr=False)
+    free_s_m: np.ndarray = field(repr=False)
+    free_speed_mps: np.ndarray = field(repr=False)
+
+
+def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
+                     cache_dir: FsPath | str | None = None, use_cache: bool = True) -> OvertakingModel:
+    """Offline: participants, Markov chains (cached transition matrices), grid, conflict maps, MDP.
+
+    Parameters
+    ----------
+    config : OvertakingConfig
+    cache_dir : path-like, optional
+        Cache of the transition matrices (default :func:`reach.default_cache_dir`).
+    use_cache : bool
+        Load/save the matrices through the cache (default) or build them in memory.
+    """
+    if not isinstance(config, OvertakingConfig):
+        raise ConfigError("config", config, "an OvertakingConfig")
+    base = reach.t_intersection(p_turn_right=config.p_turn_right, p_turn_left=config.p_turn_left)
+    bicycle = dataclasses.replace(base.bicycle, body=reach.Body(config.bicycle_length_m, config.bicycle_width_m))
+    side_car = dataclasses.replace(base.side_car, body=reach.Body(config.car_length_m, config.car_width_m))
+    ego_body = reach.Body(config.ego_length_m, config.ego_width_m)
+    scenario = dataclasses.replace(base, ego_body=ego_body, bicycle=bicycle, side_car=side_car)
+    settings = reach.PredictionSettings(dt_s=config.prediction_dt_s, n_steps=config.n_prediction_steps)
+    chains = tuple(reach.build_participant_chains(p, settings, cache_dir=cache_dir, use_cache=use_cache)
+                   for p in scenario.participants)
+    lane = reach.Path.from_pieces((EGO_LANE_X_M, 0.0), math.pi / 2, [reach.Line(ROAD_LENGTH_M + 1.0)])
+    dd = config.grid_dd_m
+    d_lo = -LANE_WIDTH_M / 2.0 - dd / 2.0
+    n_rows = round((LANE_WIDTH_M * 1.5 - d_lo) / dd + 0.5)
+    grid = reach.PathGrid(lane, (0.0, ROAD_LENGTH_M), (d_lo, d_lo + n_rows * dd), config.grid_ds_m, dd)
+    ego_regions = grid.body_regions(ego_body)
+    maps = tuple(reach.occupancy_map(p, settings, ego_regions) for p in scenario.participants)
+    rows = (int(grid.cell_of(0.0, 0.0)) // grid.n_s, int(grid.cell_of(0.0, LANE_WIDTH_M)) // grid.n_s)
+    path = reach.ego_overtaking_path(out_m=config.overtake_out_m, back_m=config.overtake_back_m)
+    spec = GridSpec(rows=2, cols=config.plan_columns, cell_width_m=LANE_WIDTH_M,
+                    cell_length_m=config.preview_s / config.plan_columns, y_min_m=-LANE_WIDTH_M / 2.0, x_min_m=0.0)
+    blank = np.full((2, config.plan_columns), SafetyState.SA.code, dtype=np.int8)
+    mdp = LocalMDP.on_grid(spec, blank, config.rewards, config.gamma, controller=config.controller)
+    ego_model = reach.Example2EgoModel()
+    t_free, s_free, v_free = _free_profile(ego_model, config)
+    for arr in (t_free, s_free, v_free):
+        arr.setflags(write=False)
+    return OvertakingModel(config=config, scenario=scenario, settings=settings, chains=chains, grid=grid,
+                           ego_regions=ego_regions, conflict_maps=maps, lane_rows=rows, overtaking_path=path,
+                           mdp=mdp, ego_model=ego_model, free_time_s=t_free, free_s_m=s_free,
+                           free_speed_mps=v_free)
+
+
+def _free_profile(model: reach.Example2EgoModel, config: OvertakingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Full-throttle straight run from standstill, long enough to reach 99.9% of v_ref (offline)."""
+    dt = config.control_dt_s
+    t, s, v = [0.0], [0.0], [0.0]
+    limit = 0.999 * model.v_ref_mps
+    while v[-1] < limit and len(t) < 1_000_000:
+        s_new, v_new = _heun(model, s[-1], v[-1], 1.0, math.inf, dt)
+        t.append(t[-1] + dt)
+        s.append(s_new)
+        v.append(v_new)
+    return np.array(t), np.array(s), np.array(v)
+
+
+def _heun(model: reach.Example2EgoModel, s: float, v: float, u: float, radius: float, dt: float) -> tuple[float, float]:
+    """One step of Heun's method for the ego model with constant input ``u`` and radius."""
+    a1 = float(model.accel_mps2(v, u, radius))
+    v_pred = max(v + a1 * dt, 0.0)
+    a2 = float(model.accel_mps2(v_pred, u, radius))
+    v_new = max(v + 0.5 * (a1 + a2) * dt, 0.0)
+    return s + 0.5 * (v + v_new) * dt, v_new
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """One re-plan of the planner.
+
+    Attributes
+    ----------
+    time_s : float
+        Time of the environment update [s].
+    kind : {"env", "pl"}
+        ``"env"``: the update kept the lane; ``"pl"``: the plan starts a lane change.
+    cause : str
+        Why (the decision and the risk that drove it).
+    lane : int
+        Lane targeted after the update (0 ego lane, 1 overtaking lane).
+    plan_end : str
+        How the greedy plan ends (:class:`rapq_verify.planner.Plan`).
+    expected_cost : float
+        Risk-averse cost-to-go of the ego's cell.
+    """
+
+    time_s: float
+    kind: Literal["env", "pl"]
+    cause: str
+    lane: int
+    plan_end: str
+    expected_cost: float
+
+
+@dataclass(frozen=True, slots=True)
+class PolicyRun:
+    """The ego's run under one policy and its Althoff-style risk.
+
+    Attributes
+    ----------
+    policy : {"planner", "always_overtake", "never_overtake"}
+    times_s : ndarray, shape (n_control_steps + 1,)
+    s_m, d_m, speed_mps : ndarray, same shape
+        Progress along the ego lane, lateral offset (left positive), speed.
+    p_collision : ndarray, shape (n_participants, n_intervals)
+        Collision probability per participant and evaluation interval, in [0, 1].
+    p_collision_sum : ndarray, shape (n_intervals,)
+        Summed over the participants (Althoff et al. 2009).
+    progress_m : float
+        ``s`` at the end of the run [m].
+    timings_s : Mapping[str, float]
+        Wall-clock seconds: ``"simulate"`` (incl. RAU and plans for the planner),
+        ``"evaluate"``.
+    """
+
+    policy: Policy
+    times_s: np.ndarray
+    s_m: np.ndarray
+    d_m: np.ndarray
+    speed_mps: np.ndarray
+    p_collision: np.ndarray
+    p_collision_sum: np.ndarray
+    progress_m: float
+    timings_s: Mapping[str, float] = field(compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("times_s", "s_m", "d_m", "speed_mps", "p_collision", "p_collision_sum"):
+            arr = np.array(getattr(self, name), dtype=float, copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "timings_s", MappingProxyType(dict(self.timings_s)))
+
+    @property
+    def max_p_collision(self) -> float:
+        """Largest summed collision probability over the intervals."""
+        return float(self.p_collision_sum.max())
+
+
+@dataclass(frozen=True, slots=True)
+class OvertakingResult:
+    """Example 2 run: the three policies on one prediction.
+
+    Attributes
+    ----------
+    config : OvertakingConfig
+    interval_start_s, interval_end_s : ndarray, shape (n_intervals,)
+        Evaluation intervals [s].
+    participants : tuple of str
+        Rows of every ``PolicyRun.p_collision``.
+    runs : Mapping[str, PolicyRun]
+        By policy name (:data:`POLICIES`).
+    events : tuple of Event
+        The planner's re-plans, one per environment update.
+    timings_s : Mapping[str, float]
+        ``"rau"`` (prediction, conflict maps, categorisation), ``"plan"`` (MDPs, solves,
+        plans), ``"planner_total"`` (the planner's whole closed loop incl. the ego's
+        motion), ``"baselines"``, ``"evaluate"`` and ``"total"``.
+    """
+
+    config: OvertakingConfig
+    interval_start_s: np.ndarray
+    interval_end_s: np.ndarray
+    participants: tuple[str, ...]
+    runs: Mapping[str, PolicyRun]
+    events: tuple[Event, ...]
+    timings_s: Mapping[str, float] = field(compare=False)
+
+    def __post_init__(self) -> None:
+        for name in ("interval_start_s", "interval_end_s"):
+            arr = np.array(getattr(self, name), dtype=float, copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "runs", MappingProxyType(dict(self.runs)))
+        object.__setattr__(self, "timings_s", MappingProxyType(dict(self.timings_s)))
+
+    def p_collision_sum(self, policy: Policy) -> np.ndarray:
+        """Summed collision probability per interval of ``policy``."""
+        return self._run(policy).p_collision_sum
+
+    def progress_m(self, policy: Policy) -> float:
+        """Progress of ``policy`` at the end of the run [m]."""
+        return self._run(policy).progress_m
+
+    def _run(self, policy: str) -> PolicyRun:
+        if policy not in self.runs:
+            raise ConfigError("policy", policy, f"one of {sorted(self.runs)}")
+        return self.runs[policy]
+
+
+@dataclass(frozen=True, slots=True)
+class _Prediction:
+    """The RAU's view of the traffic for one run (from one Markov-chain propagation)."""
+
+    predictions: tuple[reach.Prediction, ...]
+    conflict: np.ndarray      # (n_steps, n_d, n_s): combined conflict probability per ego-centre cell
+    lead_time_s: np.ndarray   # (n_steps + 1,)
+    lead_rear_m: np.ndarray   # conservative rear of the bicycle at the time points
+
+
+def _rau_predict(model: OvertakingModel) -> _Prediction:
+    """Markov-chain prediction, conflict per cell and interval, and the bicycle's conservative position."""
+    sc, st, grid = model.scenario, model.settings, model.grid
+    preds = tuple(reach.predict(p, st, c) for p, c in zip(sc.participants, model.chains))
+    conflict = combine(*(m.apply(p) for m, p in zip(model.conflict_maps, preds))).reshape((-1,) + grid.shape)
+    conflict.setflags(write=False)
+    part = st.partition
+    pos = sum(h.p_weight * part.position_marginal(h.p_state_time) for h in preds[0].hypotheses)
+    cdf = np.concatenate([np.zeros((pos.shape[0], 1)), np.cumsum(pos, axis=1)], axis=1)
+    q, edges = model.config.p_lead_quantile, part.s_edges_m
+    lead = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
+    times = st.dt_s * np.arange(st.n_steps + 1)
+    return _Prediction(preds, conflict, times, lead - 0.5 * sc.bicycle.body.length_m)
+
+
+def _lead(rau: _Prediction, t: float) -> tuple[float, float]:
+    """Conservative rear position [m] and speed [m/s] of the bicycle at time ``t``."""
+    times, rear = rau.lead_time_s, rau.lead_rear_m
+    k = min(int(t / times[1]), times.size - 2)
+    return float(np.interp(t, times, rear)), max((rear[k + 1] - rear[k]) / (times[k + 1] - times[k]), 0.0)
+
+
+def _wanted_accel(cfg: OvertakingConfig, s: float, v: float, t: float, rau: _Prediction) -> float:
+    """Acceleration allowed by the safe-speed following law behind the bicycle (``inf``: free).
+
+    Gipps-type safe speed: the largest speed from which braking at ``follow_decel_mps2``
+    after the headway ``follow_headway_s`` stops ``follow_gap_m`` behind the bicycle's
+    conservative rear (itself braking from its speed ``v_l``),
+
+    .. math::
+
+        v_{safe} = -b T + \\sqrt{b^2 T^2 + v_l^2 + 2 b (g - g_0)},
+
+    relaxed over ``follow_relax_s``: :math:`a = (v_{safe} - v) / T_r`. Free when the ego is
+    ahead of that rear.
+    """
+    rear, v_lead = _lead(rau, t)
+    if s > rear:
+        return math.inf
+    gap = rear - (s + 0.5 * cfg.ego_length_m) - cfg.follow_gap_m
+    b, h = cfg.follow_decel_mps2, cfg.follow_headway_s
+    v_safe = -b * h + math.sqrt(max(b * b * h * h + v_lead * v_lead + 2.0 * b * gap, 0.0))
+    return (v_safe - v) / cfg.follow_relax_s
+
+
+class _Ego:
+    """The ego's sampled state and its step under the ego model (shared by the three policies)."""
+
+    def __init__(self, model: OvertakingModel) -> None:
+        cfg = model.config
+        self.model = model.ego_model
+        self.dt = cfg.control_dt_s
+        self.levels = np.linspace(-1.0, 1.0, cfg.n_inputs)
+        n = cfg.n_control_steps + 1
+        self.t = np.arange(n) * cfg.control_dt_s
+        self.s = np.zeros(n)
+        self.d = np.zeros(n)
+        self.v = np.zeros(n)
+        self.v[0] = cfg.ego_speed_mps
+
+    def step(self, i: int, a_wanted: float, a_normal: float, d_next: float) -> None:
+        """Advance from instant ``i`` with the largest input level whose acceleration is <= ``a_wanted``."""
+        s, v = self.s[i], self.v[i]
+        radius = v * v / a_normal if a_normal > 1e-12 else math.inf
+        u = 1.0
+        if a_wanted != math.inf:
+            acc = self.model.accel_mps2(v, self.levels, radius)
+            ok = np.nonzero(acc <= a_wanted)[0]
+            u = float(self.levels[ok[-1]]) if ok.size else -1.0
+        self.s[i + 1], self.v[i + 1] = _heun(self.model, s, v, u, radius, self.dt)
+        self.d[i + 1] = d_next
+
+
+def _lane_change(d_from: float, d_to: float, tau: np.ndarray | float, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cosine lane change: offset [m] and |lateral acceleration| [m/s^2] ``tau`` seconds after its start."""
+    x = np.clip(np.asarray(tau, dtype=float) / duration, 0.0, 1.0)
+    d = d_from + (d_to - d_from) * 0.5 * (1.0 - np.cos(np.pi * x))
+    acc = abs(d_to - d_from) * 0.5 * (np.pi / duration) ** 2 * np.abs(np.cos(np.pi * x))
+    return d, np.where((x > 0.0) & (x < 1.0), acc, 0.0)
+
+
+def _free_positions(model: OvertakingModel, s: float, v: float, dt_ahead: np.ndarray) -> np.ndarray:
+    """Nominal (free-driving, full-throttle, straight) positions ``dt_ahead`` seconds ahead of state (s, v)."""
+    t_tab, s_tab, v_tab = model.free_time_s, model.free_s_m, model.free_speed_mps
+    tau0 = float(np.interp(v, v_tab, t_tab))
+    ahead = tau0 + dt_ahead
+    base = np.interp(np.minimum(ahead, t_tab[-1]), t_tab, s_tab) + np.maximum(ahead - t_tab[-1], 0.0) * v_tab[-1]
+    return s + base - float(np.interp(tau0, t_tab, s_tab))
+
+
+@dataclass(frozen=True, slots=True)
+class _Decision:
+    lane: int
+    kind: str
+    cause: str
+    plan_end: str
+    expected_cost: float
+
+
+class _Planner:
+    """One environment update of the planner: RAU -> local MDP -> plan -> feasibility check."""
+
+    def __init__(self, model: OvertakingModel, rau: _Prediction) -> None:
+        self.model, self.rau, self.cfg = model, rau, model.config
+        cfg = self.cfg
+        self.dt_c = cfg.preview_s / cfg.plan_columns
+        self.check_tau = np.arange(1, round(cfg.preview_s / cfg.control_dt_s) + 1) * cfg.control_dt_s
+        self.rows = np.array(model.lane_rows)
+        self.t_rau = 0.0
+        self.t_plan = 0.0
+
+    def lane_map(self, t: float, s: float, v: float, lane: int) -> tuple[np.ndarray, np.ndarray]:
+        """Conflict probability and safety codes of the (2, plan_columns) lane grid at one update."""
+        cfg, grid, conflict = self.cfg, self.model.grid, self.rau.conflict
+        n = cfg.plan_columns
+        edges_t = t + self.dt_c * np.arange(n + 1)
+        pos = _free_positions(self.model, s, v, edges_t - t)
+        n_steps, _, n_s = conflict.shape
+        k0 = np.minimum(np.floor(edges_t[:-1] / cfg.prediction_dt_s + _EPS).astype(int), n_steps - 1)
+        k1 = np.minimum(np.maximum(np.ceil(edges_t[1:] / cfg.prediction_dt_s - _EPS).astype(int), k0 + 1), n_steps)
+        j0 = np.clip(np.floor((pos[:-1] - grid.s_range_m[0]) / grid.ds_m).astype(int), 0, n_s - 1)
+        j1 = np.clip(np.floor((pos[1:] - grid.s_range_m[0]) / grid.ds_m).astype(int) + 1, j0 + 1, n_s)
+        p = np.empty((2, n))
+        for c in range(n):
+            p[:, c] = conflict[k0[c]:k1[c], self.rows, j0[c]:j1[c]].max(axis=(0, 2))
+        z = categorise(p, cfg.thresholds)
+        over = z[1]
+        over[over == SafetyState.SA.code] = SafetyState.LR.code
+        if z[0, -1] in (SafetyState.SA.code, SafetyState.LR.code):
+            z[0, -1] = SafetyState.TG.code
+        z[lane, 0] = SafetyState.CP.code
+        return p, z
+
+    def check(self, t: float, s: float, v: float, d_from: float, lane_to: int) -> tuple[float, float, float, float]:
+        """Feasibility of a manoeuvre over the preview: largest conflict on the tracked path and where.
+
+        The ego starts towards ``lane_to`` now (a cosine lane change, or keeping its lane);
+        longitudinally it drives freely, capped behind the bicycle's conservative position
+        while in the ego lane. Returns ``(p_max, t_s, s_m, d_m)`` of the worst sample.
+        """
+        cfg, grid, conflict = self.cfg, self.model.grid, self.rau.conflict
+        tau = self.check_tau
+        d, _ = _lane_change(d_from, LANE_WIDTH_M * lane_to, tau, cfg.lane_change_s)
+        s_path = _free_positions(self.model, s, v, tau)
+        rear = np.interp(t + tau, self.rau.lead_time_s, self.rau.lead_rear_m)
+        if s <= float(np.interp(t, self.rau.lead_time_s, self.rau.lead_rear_m)):
+            cap = rear - 0.5 * cfg.ego_length_m - cfg.follow_gap_m
+            s_path = np.where(d < LANE_WIDTH_M / 2.0, np.maximum(np.minimum(s_path, cap), s), s_path)
+        n_steps = conflict.shape[0]
+        k = np.minimum(np.floor((t + tau - 0.5 * cfg.control_dt_s) / cfg.prediction_dt_s).astype(int), n_steps - 1)
+        cells = grid.cell_of(s_path, d)
+        inside = cells >= 0
+        p = np.zeros(tau.size)
+        flat = conflict.reshape(n_steps, -1)
+        p[inside] = flat[k[inside], cells[inside]]
+        i = int(np.argmax(p))
+        return float(p[i]), float(t + tau[i]), float(s_path[i]), float(d[i])
+
+    def decide(self, t: float, s: float, v: float, d: float, lane: int) -> _Decision:
+        """RAU, MDP, plan; the plan's lane change is checked and replanned when it meets R_h."""
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        p, z = self.lane_map(t, s, v, lane)
+        t1 = time.perf_counter()
+        mdp = self.model.mdp.with_safety(z)
+        result = solve(mdp, cfg.alpha, method=cfg.method)
+        plan = plan_path(mdp, result, (lane, 0))
+        wanted = plan.cells[1][0] if len(plan.cells) > 1 else lane
+        t2 = time.perf_counter()
+        self.t_rau += t1 - t0
+        kind, cause = "env", f"keep lane {lane}: next-column conflict {p[lane, 1]:.3g}"
+        if wanted != lane:
+            kind = "pl"
+            cause = f"change to lane {wanted}: next-column conflict {p[wanted, 1]:.3g} against {p[lane, 1]:.3g}"
+        chosen = self.check(t, s, v, d, wanted)
+        if chosen[0] >= cfg.thresholds.tau_p:
+            other = 1 - wanted
+            alternative = self.check(t, s, v, d, other)
+            if alternative[0] < chosen[0]:
+                p_w, t_w, s_w, d_w = chosen
+                kind = "rpl"
+                cause = (f"lane {wanted} meets R_h (p = {p_w:.3g} at t = {t_w:.2f} s, s = {s_w:.1f} m, "
+                         f"d = {d_w:.2f} m); replanned to lane {other} (p = {alternative[0]:.3g})")
+                wanted = other
+        self.t_plan += time.perf_counter() - t2 + t2 - t1
+        return _Decision(wanted, kind, cause, plan.end, plan.expected_cost)
+
+
+def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[Event, ...], float, float]:
+    """The receding-horizon loop: a decision at every environment update, lane changes committed."""
+    cfg = model.config
+    ego = _Ego(model)
+    planner = _Planner(model, rau)
+    per_update = round(cfg.tau_env_s / cfg.control_dt_s)
+    events: list[Event] = []
+    lane = 0
+    lc_start, d_from = -math.inf, 0.0
+    for i in range(cfg.n_control_steps):
+        t = float(ego.t[i])
+        if i % per_update == 0:
+            if t - lc_start < cfg.lane_change_s - _EPS:
+                events.append(Event(t, "env", f"lane change to lane {lane} in progress", lane, "committed", math.nan))
+            else:
+                dec = planner.decide(t, ego.s[i], ego.v[i], ego.d[i], lane)
+                if dec.lane != lane:
+                    lane, lc_start, d_from = dec.lane, t, float(ego.d[i])
+                events.append(Event(t, dec.kind, dec.cause, lane, dec.plan_end, dec.expected_cost))
+        d_now, a_n = _lane_change(d_from, LANE_WIDTH_M * lane, t - lc_start, cfg.lane_change_s)
+        d_next, _ = _lane_change(d_from, LANE_WIDTH_M * lane, t + cfg.control_dt_s - lc_start, cfg.lane_change_s)
+        a_w = _wanted_accel(cfg, ego.s[i], ego.v[i], t, rau) if float(d_now) < LANE_WIDTH_M / 2.0 else math.inf
+        ego.step(i, a_w, float(a_n), float(d_next))
+    return ego, tuple(events), planner.t_rau, planner.t_plan
+
+
+def _run_never(model: OvertakingModel, rau: _Prediction) -> _Ego:
+    """Never overtake: the ego lane, following the bicycle at a safe gap."""
+    ego = _Ego(model)
+    for i in range(model.config.n_control_steps):
+        ego.step(i, _wanted_accel(model.config, ego.s[i], ego.v[i], float(ego.t[i]), rau), 0.0, 0.0)
+    return ego
+
+
+def _run_always(model: OvertakingModel) -> _Ego:
+    """Althoff's fixed manoeuvre at full throttle; ``sigma`` is the arc length along his path."""
+    cfg, path = model.config, model.overtaking_path
+    ego = _Ego(model)
+    sigma, v = 0.0, cfg.ego_speed_mps
+    for i in range(cfg.n_control_steps):
+        sigma, v = _heun(model.ego_model, sigma, v, 1.0, float(path.radius_m(sigma)), cfg.control_dt_s)
+        xy = path.point(sigma)
+        ego.s[i + 1], ego.d[i + 1], ego.v[i + 1] = xy[1], EGO_LANE_X_M - xy[0], v
+    return ego
+
+
+def _evaluate(model: OvertakingModel, rau: _Prediction, ego: _Ego) -> reach.CollisionProbability:
+    """Althoff-style collision probability of the ego's run per evaluation interval."""
+    cfg, grid = model.config, model.grid
+    per = round(cfg.prediction_dt_s / cfg.control_dt_s)
+    n_int = cfg.n_intervals
+    p_ego = np.zeros((cfg.n_prediction_steps, grid.n_d * grid.n_s))
+    p_ego[:n_int] = grid.plan_occupancy(ego.s[:-1].reshape(n_int, per), ego.d[:-1].reshape(n_int, per))
+    return reach.collision_probability(model.ego_regions, p_ego, rau.predictions, maps=model.conflict_maps)
+
+
+def run_overtaking(model: OvertakingModel) -> OvertakingResult:
+    """Run Example 2: the planner's receding-horizon loop and both baselines on one prediction.
+
+    Deterministic in ``model``; returns data only (timings are wall-clock measurements).
+    """
+    if not isinstance(model, OvertakingModel):
+        raise ConfigError("model", model, "an OvertakingModel from build_overtaking")
+    cfg = model.config
+    n_int = cfg.n_intervals
+    t_start = time.perf_counter()
+    rau = _rau_predict(model)
+    t_predict = time.perf_counter() - t_start
+    t0 = time.perf_counter()
+    planner, events, t_rau, t_plan = _run_planner(model, rau)
+    t_planner = time.perf_counter() - t0
+    egos: dict[str, tuple[_Ego, float]] = {"planner": (planner, t_planner)}
+    t1 = time.perf_counter()
+    egos["always_overtake"] = (_run_always(model), time.perf_counter() - t1)
+    t2 = time.perf_counter()
+    egos["never_overtake"] = (_run_never(model, rau), time.perf_counter() - t2)
+    t_baselines = time.perf_counter() - t1
+    runs: dict[str, PolicyRun] = {}
+    t_eval_all = 0.0
+    for name in POLICIES:
+        ego, t_sim = egos[name]
+        t_e = time.perf_counter()
+        col = _evaluate(model, rau, ego)
+        t_eval = time.perf_counter() - t_e
+        t_eval_all += t_eval
+        runs[name] = PolicyRun(policy=name, times_s=ego.t, s_m=ego.s, d_m=ego.d, speed_mps=ego.v,
+                               p_collision=col.p_collision[:, :n_int], p_collision_sum=col.p_collision_sum[:n_int],
+                               progress_m=float(ego.s[-1]), timings_s={"simulate": t_sim, "evaluate": t_eval})
+    total = time.perf_counter() - t_start
+    starts = cfg.prediction_dt_s * np.arange(n_int)
+    timings = {"rau": t_predict + t_rau, "plan": t_plan, "planner_total": t_predict + t_planner,
+               "baselines": t_baselines, "evaluate": t_eval_all, "total": total}
+    return OvertakingResult(config=cfg, interval_start_s=starts, interval_end_s=starts + cfg.prediction_dt_s,
+                            participants=tuple(p.name for p in model.scenario.participants), runs=runs,
+                            events=events, timings_s=timings)
