@@ -11,8 +11,9 @@ same prediction and compared Althoff style (collision probability per interval):
     The risk-averse preview planner in a receding-horizon loop: at every environment
     update (every ``tau_env_s``) the RAU categorises the predicted conflict probability of
     the next ``preview_s`` seconds on a two-lane grid, a local MDP is built and solved
-    (:func:`rapq_verify.planner.solve`), and the first move of the greedy plan chooses the
-    lane.
+    (:func:`rapq_verify.planner.solve`), the first move of the greedy plan chooses the
+    lane, and a feasibility check of that manoeuvre replans when it meets the high-risk
+    set.
 ``always_overtake``
     Althoff's fixed manoeuvre: a lane change left over ``s = 20..60 m`` and back over
     ``s = 85..125 m`` (:func:`reach.ego_overtaking_path`), full throttle.
@@ -36,14 +37,14 @@ Longitudinal: the paper's model (:class:`reach.Example2EgoModel`)
 with the friction circle :math:`\\sqrt{a_N^2 + a_T^2} \\le 5` where :math:`a_N` is the
 lateral acceleration of the lane change; input ``u`` piecewise constant over
 ``control_dt_s``, integrated by Heun's method. The input is full throttle unless the ego
-is behind the bicycle in the ego lane, where a car-following law (intelligent driver
-model interaction term, Treiber et al. 2000) against a conservative bicycle position
-(its ``p_lead_quantile`` lower quantile under the prediction) caps it; the input is the
+keeps to the ego lane behind the bicycle, where a safe-speed following law (Gipps 1981,
+two-second headway by default) behind a conservative bicycle position (the
+``p_lead_quantile`` lower quantile of its predicted position) caps it; the input is the
 largest of ``n_inputs`` levels in ``[-1, 1]`` whose acceleration does not exceed the
-wanted one.
+wanted one. An ego that is heading for the overtaking lane does not follow.
 
 Lateral (planner): a lane change is a cosine blend of one lane width over
-``lane_change_s`` seconds, committed once begun (re-plans during it keep the target).
+``lane_change_s`` seconds, committed once begun (updates during it make no new plan).
 Its peak lateral acceleration :math:`\\pi^2 w / (2 T^2)` must stay inside the friction
 circle. The always-overtake baseline follows Althoff's path geometrically (its curvature
 gives :math:`a_N = v^2 / \\rho(s)`).
@@ -64,9 +65,21 @@ conflict probability (:func:`rapq_verify.rau.combine` over the participants) of 
 cells at the lane's centre over that stretch and the prediction intervals meeting that
 time interval; :func:`rapq_verify.rau.categorise` gives its safety state. The overtaking
 lane is the oncoming lane: its cells are at least low risk. The last column of the ego
-lane is the goal (unless it is high risk or unsafe); column 0 holds the ego (``cp``). A
-lane change is one column step of the MDP (the MDP's abstraction); the evaluation
-accounts for the whole transit.
+lane is the goal (unless it is high risk or unsafe); column 0 holds the ego (``cp``).
+The greedy plan's first move gives the wanted lane.
+
+A lane change is one column step of the MDP, but takes ``lane_change_s`` on the road, so
+the plan's manoeuvre is checked (the FCU's role, on this grid instead of FCL boxes): the
+ego's closed loop (lateral manoeuvre, following law, ego model) is simulated over the
+preview and the conflict probability read at every control instant; when its maximum
+reaches ``tau_p`` (the manoeuvre meets the high-risk set :math:`R_h`) and the other lane's
+manoeuvre scores lower, the update replans to the other lane (event ``"rpl"``, with the
+witness: time, place and probability of the worst instant).
+
+**Thresholds.** The default ``tau_p = 0.01``: the Markov-chain prediction is diffuse
+(the bicycle's conflict probability stays below 0.4 in every cell of the preview, below
+0.1 in most cells it can reach), so the RAU's general default of 0.1 would call almost
+nothing high risk; a 1% chance of meeting a road user is treated as high risk here.
 
 The prediction has no observation model (no realised traffic is revealed during the
 run), so the RAU's Markov-chain prediction over ``horizon_s + preview_s`` is propagated
@@ -181,6 +194,8 @@ class OvertakingConfig:
     control_dt_s : float
         Ego input period and integration step [s]; divides ``tau_env_s`` and
         ``prediction_dt_s``.
+    check_dt_s : float
+        Step of the feasibility check's closed-loop simulation [s]; divides ``preview_s``.
     lane_change_s : float
         Duration of the planner's lane change [s].
     overtake_out_m, overtake_back_m : (float, float)
@@ -188,7 +203,7 @@ class OvertakingConfig:
     follow_gap_m : float
         Standstill gap to the bicycle [m].
     follow_headway_s : float
-        Time headway to the bicycle [s].
+        Time headway to the bicycle [s] (the two-second rule).
     follow_decel_mps2 : float
         Braking deceleration assumed by the safe-speed following law [m/s^2].
     follow_relax_s : float
@@ -200,7 +215,7 @@ class OvertakingConfig:
     grid_ds_m, grid_dd_m : float
         Cell size of the grid along the ego lane [m].
     thresholds : RiskThresholds
-        Safety-state thresholds of the RAU.
+        Safety-state thresholds of the RAU (default ``tau_p = 0.01``, module docstring).
     controller : ControllerModel
         Success probabilities of the MDP's moves.
     rewards : RewardModel
@@ -226,25 +241,26 @@ class OvertakingConfig:
     prediction_dt_s: float = 0.5
     plan_columns: int = 6
     control_dt_s: float = 0.05
+    check_dt_s: float = 0.1
     lane_change_s: float = 2.5
     overtake_out_m: tuple[float, float] = (20.0, 60.0)
     overtake_back_m: tuple[float, float] = (85.0, 125.0)
     follow_gap_m: float = 4.0
-    follow_headway_s: float = 1.0
+    follow_headway_s: float = 2.0
     follow_decel_mps2: float = 3.0
     follow_relax_s: float = 0.5
     p_lead_quantile: float = 0.01
     n_inputs: int = 41
     grid_ds_m: float = 1.0
     grid_dd_m: float = 0.25
-    thresholds: RiskThresholds = RiskThresholds()
+    thresholds: RiskThresholds = RiskThresholds(tau_p=0.01, p_negligible=1e-3)
     controller: ControllerModel = ControllerModel()
     rewards: RewardModel = field(default_factory=paper_reward_model)
     method: Literal["vi", "convex"] = "vi"
 
     def __post_init__(self) -> None:
         for name in ("preview_s", "tau_env_s", "horizon_s", "ego_length_m", "ego_width_m", "bicycle_length_m",
-                     "bicycle_width_m", "car_length_m", "car_width_m", "prediction_dt_s", "control_dt_s",
+                     "bicycle_width_m", "car_length_m", "car_width_m", "prediction_dt_s", "control_dt_s", "check_dt_s",
                      "lane_change_s", "follow_gap_m", "follow_headway_s", "follow_decel_mps2",
                      "follow_relax_s", "grid_ds_m", "grid_dd_m"):
             object.__setattr__(self, name, positive(name, getattr(self, name)))
@@ -282,6 +298,7 @@ class OvertakingConfig:
         _multiple("tau_env_s", self.tau_env_s, "control_dt_s", self.control_dt_s)
         _multiple("prediction_dt_s", self.prediction_dt_s, "control_dt_s", self.control_dt_s)
         _multiple("horizon_s", self.horizon_s, "prediction_dt_s", self.prediction_dt_s)
+        _multiple("preview_s", self.preview_s, "check_dt_s", self.check_dt_s)
         peak = math.pi**2 * LANE_WIDTH_M / (2.0 * self.lane_change_s**2)
         if peak >= 5.0:
             raise ConfigError("lane_change_s", self.lane_change_s,
@@ -299,8 +316,10 @@ class OvertakingConfig:
                 raise ConfigError(name, getattr(self, name), f"a {cls.__name__}")
         if self.method not in ("vi", "convex"):
             raise ConfigError("method", self.method, "'vi' or 'convex'")
-        _multiple("grid_dd_m", LANE_WIDTH_M / 2.0, "grid_dd_m", self.grid_dd_m)
-        _multiple("grid_ds_m", ROAD_LENGTH_M, "grid_ds_m", self.grid_ds_m)
+        if abs(round(LANE_WIDTH_M / 2.0 / self.grid_dd_m) * self.grid_dd_m - LANE_WIDTH_M / 2.0) > 1e-9:
+            raise ConfigError("grid_dd_m", self.grid_dd_m, "a row height dividing half a lane width (1.75 m)")
+        if abs(round(ROAD_LENGTH_M / self.grid_ds_m) * self.grid_ds_m - ROAD_LENGTH_M) > 1e-9:
+            raise ConfigError("grid_ds_m", self.grid_ds_m, f"a cell length dividing the road length ({ROAD_LENGTH_M:g} m)")
 
     @property
     def n_updates(self) -> int:
@@ -384,6 +403,13 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
     """
     if not isinstance(config, OvertakingConfig):
         raise ConfigError("config", config, "an OvertakingConfig")
+    ego_model = reach.Example2EgoModel()
+    t_free, s_free, v_free = _free_profile(ego_model, config)
+    furthest = float(_free_ahead(t_free, s_free, v_free, 0.0, config.ego_speed_mps, np.array([config.horizon_s]))[0])
+    if furthest > ROAD_LENGTH_M - config.ego_length_m / 2.0:
+        raise ConfigError("horizon_s", config.horizon_s,
+                          f"a run on which the ego at full throttle from {config.ego_speed_mps:g} m/s stays on "
+                          f"the {ROAD_LENGTH_M:g} m road (it would reach {furthest:.1f} m)")
     base = reach.t_intersection(p_turn_right=config.p_turn_right, p_turn_left=config.p_turn_left)
     bicycle = dataclasses.replace(base.bicycle, body=reach.Body(config.bicycle_length_m, config.bicycle_width_m))
     side_car = dataclasses.replace(base.side_car, body=reach.Body(config.car_length_m, config.car_width_m))
@@ -405,8 +431,6 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
                     cell_length_m=config.preview_s / config.plan_columns, y_min_m=-LANE_WIDTH_M / 2.0, x_min_m=0.0)
     blank = np.full((2, config.plan_columns), SafetyState.SA.code, dtype=np.int8)
     mdp = LocalMDP.on_grid(spec, blank, config.rewards, config.gamma, controller=config.controller)
-    ego_model = reach.Example2EgoModel()
-    t_free, s_free, v_free = _free_profile(ego_model, config)
     for arr in (t_free, s_free, v_free):
         arr.setflags(write=False)
     return OvertakingModel(config=config, scenario=scenario, settings=settings, chains=chains, grid=grid,
@@ -428,9 +452,11 @@ def _free_profile(model: reach.Example2EgoModel, config: OvertakingConfig) -> tu
     return np.array(t), np.array(s), np.array(v)
 
 
-def _heun(model: reach.Example2EgoModel, s: float, v: float, u: float, radius: float, dt: float) -> tuple[float, float]:
-    """One step of Heun's method for the ego model with constant input ``u`` and radius."""
-    a1 = float(model.accel_mps2(v, u, radius))
+def _heun(model: reach.Example2EgoModel, s: float, v: float, u: float, radius: float, dt: float,
+          a1: float | None = None) -> tuple[float, float]:
+    """One step of Heun's method for the ego model with constant input ``u`` and radius (``a1``: known slope)."""
+    if a1 is None:
+        a1 = float(model.accel_mps2(v, u, radius))
     v_pred = max(v + a1 * dt, 0.0)
     a2 = float(model.accel_mps2(v_pred, u, radius))
     v_new = max(v + 0.5 * (a1 + a2) * dt, 0.0)
@@ -445,24 +471,27 @@ class Event:
     ----------
     time_s : float
         Time of the environment update [s].
-    kind : {"env", "pl"}
-        ``"env"``: the update kept the lane; ``"pl"``: the plan starts a lane change.
+    kind : {"env", "pl", "rpl"}
+        ``"env"``: the update kept the lane (or a lane change is in progress);
+        ``"pl"``: the plan starts a lane change; ``"rpl"``: the feasibility check rejected
+        the plan's manoeuvre and the update replanned to the other lane.
     cause : str
         Why (the decision and the risk that drove it).
     lane : int
         Lane targeted after the update (0 ego lane, 1 overtaking lane).
-    plan_end : str
-        How the greedy plan ends (:class:`rapq_verify.planner.Plan`).
-    expected_cost : float
-        Risk-averse cost-to-go of the ego's cell.
+    plan_end : str or None
+        How the greedy plan ends (:class:`rapq_verify.planner.Plan`); None when no plan
+        was made (lane change in progress).
+    expected_cost : float or None
+        Risk-averse cost-to-go of the ego's cell; None when no plan was made.
     """
 
     time_s: float
-    kind: Literal["env", "pl"]
+    kind: Literal["env", "pl", "rpl"]
     cause: str
     lane: int
-    plan_end: str
-    expected_cost: float
+    plan_end: str | None
+    expected_cost: float | None
 
 
 @dataclass(frozen=True, slots=True)
@@ -567,7 +596,7 @@ class _Prediction:
     predictions: tuple[reach.Prediction, ...]
     conflict: np.ndarray      # (n_steps, n_d, n_s): combined conflict probability per ego-centre cell
     lead_time_s: np.ndarray   # (n_steps + 1,)
-    lead_rear_m: np.ndarray   # conservative rear of the bicycle at the time points
+    lead_rear_m: np.ndarray   # conservative rear of the bicycle at the time points (lower quantile)
 
 
 def _rau_predict(model: OvertakingModel) -> _Prediction:
@@ -580,9 +609,9 @@ def _rau_predict(model: OvertakingModel) -> _Prediction:
     pos = sum(h.p_weight * part.position_marginal(h.p_state_time) for h in preds[0].hypotheses)
     cdf = np.concatenate([np.zeros((pos.shape[0], 1)), np.cumsum(pos, axis=1)], axis=1)
     q, edges = model.config.p_lead_quantile, part.s_edges_m
-    lead = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
+    lower = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
     times = st.dt_s * np.arange(st.n_steps + 1)
-    return _Prediction(preds, conflict, times, lead - 0.5 * sc.bicycle.body.length_m)
+    return _Prediction(preds, conflict, times, lower - 0.5 * sc.bicycle.body.length_m)
 
 
 def _lead(rau: _Prediction, t: float) -> tuple[float, float]:
@@ -603,11 +632,11 @@ def _wanted_accel(cfg: OvertakingConfig, s: float, v: float, t: float, rau: _Pre
 
         v_{safe} = -b T + \\sqrt{b^2 T^2 + v_l^2 + 2 b (g - g_0)},
 
-    relaxed over ``follow_relax_s``: :math:`a = (v_{safe} - v) / T_r`. Free when the ego is
-    ahead of that rear.
+    relaxed over ``follow_relax_s``: :math:`a = (v_{safe} - v) / T_r`. Free when the ego's
+    front is not behind that rear (alongside or past it, the way out is forward).
     """
     rear, v_lead = _lead(rau, t)
-    if s > rear:
+    if s + 0.5 * cfg.ego_length_m > rear:
         return math.inf
     gap = rear - (s + 0.5 * cfg.ego_length_m) - cfg.follow_gap_m
     b, h = cfg.follow_decel_mps2, cfg.follow_headway_s
@@ -616,44 +645,78 @@ def _wanted_accel(cfg: OvertakingConfig, s: float, v: float, t: float, rau: _Pre
 
 
 class _Ego:
-    """The ego's sampled state and its step under the ego model (shared by the three policies)."""
+    """Sampled ego states from instant ``t0_s`` and their step under the ego model (all policies)."""
 
-    def __init__(self, model: OvertakingModel) -> None:
+    def __init__(self, model: OvertakingModel, n_steps: int, t0_s: float = 0.0, s0_m: float = 0.0,
+                 v0_mps: float | None = None, d0_m: float = 0.0, dt_s: float | None = None) -> None:
         cfg = model.config
         self.model = model.ego_model
-        self.dt = cfg.control_dt_s
+        self.dt = cfg.control_dt_s if dt_s is None else dt_s
         self.levels = np.linspace(-1.0, 1.0, cfg.n_inputs)
-        n = cfg.n_control_steps + 1
-        self.t = np.arange(n) * cfg.control_dt_s
-        self.s = np.zeros(n)
-        self.d = np.zeros(n)
-        self.v = np.zeros(n)
-        self.v[0] = cfg.ego_speed_mps
+        self.t = t0_s + np.arange(n_steps + 1) * self.dt
+        self.s = np.full(n_steps + 1, s0_m)
+        self.d = np.full(n_steps + 1, d0_m)
+        self.v = np.full(n_steps + 1, cfg.ego_speed_mps if v0_mps is None else v0_mps)
 
     def step(self, i: int, a_wanted: float, a_normal: float, d_next: float) -> None:
         """Advance from instant ``i`` with the largest input level whose acceleration is <= ``a_wanted``."""
         s, v = self.s[i], self.v[i]
         radius = v * v / a_normal if a_normal > 1e-12 else math.inf
-        u = 1.0
+        u, a1 = 1.0, None
         if a_wanted != math.inf:
             acc = self.model.accel_mps2(v, self.levels, radius)
             ok = np.nonzero(acc <= a_wanted)[0]
-            u = float(self.levels[ok[-1]]) if ok.size else -1.0
-        self.s[i + 1], self.v[i + 1] = _heun(self.model, s, v, u, radius, self.dt)
+            j = int(ok[-1]) if ok.size else 0
+            u, a1 = float(self.levels[j]), float(acc[j])
+        self.s[i + 1], self.v[i + 1] = _heun(self.model, s, v, u, radius, self.dt, a1)
         self.d[i + 1] = d_next
 
 
-def _lane_change(d_from: float, d_to: float, tau: np.ndarray | float, duration: float) -> tuple[np.ndarray, np.ndarray]:
+def _lane_change(d_from: float, d_to: float, tau: float, duration: float) -> tuple[float, float]:
     """Cosine lane change: offset [m] and |lateral acceleration| [m/s^2] ``tau`` seconds after its start."""
-    x = np.clip(np.asarray(tau, dtype=float) / duration, 0.0, 1.0)
-    d = d_from + (d_to - d_from) * 0.5 * (1.0 - np.cos(np.pi * x))
-    acc = abs(d_to - d_from) * 0.5 * (np.pi / duration) ** 2 * np.abs(np.cos(np.pi * x))
-    return d, np.where((x > 0.0) & (x < 1.0), acc, 0.0)
+    x = min(max(tau / duration, 0.0), 1.0)
+    d = d_from + (d_to - d_from) * 0.5 * (1.0 - math.cos(math.pi * x))
+    if not 0.0 < x < 1.0:
+        return d, 0.0
+    return d, abs(d_to - d_from) * 0.5 * (math.pi / duration) ** 2 * abs(math.cos(math.pi * x))
+
+
+@dataclass(frozen=True, slots=True)
+class _Manoeuvre:
+    """The planner's lateral manoeuvre: towards ``lane`` from offset ``d_from_m``, begun at ``start_s``."""
+
+    lane: int
+    start_s: float
+    d_from_m: float
+
+    def lateral(self, t: float, duration: float) -> tuple[float, float]:
+        return _lane_change(self.d_from_m, LANE_WIDTH_M * self.lane, t - self.start_s, duration)
+
+
+def _drive(model: OvertakingModel, rau: _Prediction, ego: _Ego, i0: int, n: int, man: _Manoeuvre) -> None:
+    """The planner's closed loop for ``n`` control steps from instant ``i0`` under one manoeuvre.
+
+    Lateral: the manoeuvre; longitudinal: the following law while the ego's centre is in
+    the ego lane, full throttle otherwise.
+    """
+    cfg = model.config
+    for i in range(i0, i0 + n):
+        t = float(ego.t[i])
+        d_now, a_n = man.lateral(t, cfg.lane_change_s)
+        d_next, _ = man.lateral(t + ego.dt, cfg.lane_change_s)
+        follow = man.lane == 0 and d_now < LANE_WIDTH_M / 2.0
+        a_w = _wanted_accel(cfg, ego.s[i], ego.v[i], t, rau) if follow else math.inf
+        ego.step(i, a_w, a_n, d_next)
 
 
 def _free_positions(model: OvertakingModel, s: float, v: float, dt_ahead: np.ndarray) -> np.ndarray:
     """Nominal (free-driving, full-throttle, straight) positions ``dt_ahead`` seconds ahead of state (s, v)."""
-    t_tab, s_tab, v_tab = model.free_time_s, model.free_s_m, model.free_speed_mps
+    return _free_ahead(model.free_time_s, model.free_s_m, model.free_speed_mps, s, v, dt_ahead)
+
+
+def _free_ahead(t_tab: np.ndarray, s_tab: np.ndarray, v_tab: np.ndarray, s: float, v: float,
+                dt_ahead: np.ndarray) -> np.ndarray:
+    """Positions on the tabulated free-driving profile, shifted to start at speed ``v``; constant speed past it."""
     tau0 = float(np.interp(v, v_tab, t_tab))
     ahead = tau0 + dt_ahead
     base = np.interp(np.minimum(ahead, t_tab[-1]), t_tab, s_tab) + np.maximum(ahead - t_tab[-1], 0.0) * v_tab[-1]
@@ -663,7 +726,7 @@ def _free_positions(model: OvertakingModel, s: float, v: float, dt_ahead: np.nda
 @dataclass(frozen=True, slots=True)
 class _Decision:
     lane: int
-    kind: str
+    kind: Literal["env", "pl", "rpl"]
     cause: str
     plan_end: str
     expected_cost: float
@@ -676,8 +739,9 @@ class _Planner:
         self.model, self.rau, self.cfg = model, rau, model.config
         cfg = self.cfg
         self.dt_c = cfg.preview_s / cfg.plan_columns
-        self.check_tau = np.arange(1, round(cfg.preview_s / cfg.control_dt_s) + 1) * cfg.control_dt_s
+        self.n_check = round(cfg.preview_s / cfg.check_dt_s)
         self.rows = np.array(model.lane_rows)
+        self.flat = rau.conflict.reshape(rau.conflict.shape[0], -1)
         self.t_rau = 0.0
         self.t_plan = 0.0
 
@@ -703,90 +767,84 @@ class _Planner:
         z[lane, 0] = SafetyState.CP.code
         return p, z
 
-    def check(self, t: float, s: float, v: float, d_from: float, lane_to: int) -> tuple[float, float, float, float]:
-        """Feasibility of a manoeuvre over the preview: largest conflict on the tracked path and where.
+    def check(self, ego: _Ego, i: int, man: _Manoeuvre) -> tuple[float, float, float, float]:
+        """Feasibility of a manoeuvre: the largest conflict on the ego's closed-loop path over the preview.
 
-        The ego starts towards ``lane_to`` now (a cosine lane change, or keeping its lane);
-        longitudinally it drives freely, capped behind the bicycle's conservative position
-        while in the ego lane. Returns ``(p_max, t_s, s_m, d_m)`` of the worst sample.
+        The closed loop is simulated every ``check_dt_s``; the conflict probability of the
+        cell and prediction interval of every sample is read from the RAU's grid.
+
+        Returns ``(p_max, t_s, s_m, d_m)`` of the worst control instant (the witness).
         """
-        cfg, grid, conflict = self.cfg, self.model.grid, self.rau.conflict
-        tau = self.check_tau
-        d, _ = _lane_change(d_from, LANE_WIDTH_M * lane_to, tau, cfg.lane_change_s)
-        s_path = _free_positions(self.model, s, v, tau)
-        rear = np.interp(t + tau, self.rau.lead_time_s, self.rau.lead_rear_m)
-        if s <= float(np.interp(t, self.rau.lead_time_s, self.rau.lead_rear_m)):
-            cap = rear - 0.5 * cfg.ego_length_m - cfg.follow_gap_m
-            s_path = np.where(d < LANE_WIDTH_M / 2.0, np.maximum(np.minimum(s_path, cap), s), s_path)
-        n_steps = conflict.shape[0]
-        k = np.minimum(np.floor((t + tau - 0.5 * cfg.control_dt_s) / cfg.prediction_dt_s).astype(int), n_steps - 1)
-        cells = grid.cell_of(s_path, d)
-        inside = cells >= 0
-        p = np.zeros(tau.size)
-        flat = conflict.reshape(n_steps, -1)
-        p[inside] = flat[k[inside], cells[inside]]
-        i = int(np.argmax(p))
-        return float(p[i]), float(t + tau[i]), float(s_path[i]), float(d[i])
+        cfg, grid = self.cfg, self.model.grid
+        trial = _Ego(self.model, self.n_check, float(ego.t[i]), float(ego.s[i]), float(ego.v[i]), float(ego.d[i]),
+                     dt_s=cfg.check_dt_s)
+        _drive(self.model, self.rau, trial, 0, self.n_check, man)
+        n_steps = self.flat.shape[0]
+        k = np.minimum(np.floor(trial.t[1:] / cfg.prediction_dt_s - _EPS).astype(int), n_steps - 1)
+        cells = grid.cell_of(trial.s[1:], trial.d[1:])
+        p = np.where(cells >= 0, self.flat[k, np.maximum(cells, 0)], 0.0)
+        j = int(np.argmax(p))
+        return float(p[j]), float(trial.t[j + 1]), float(trial.s[j + 1]), float(trial.d[j + 1])
 
-    def decide(self, t: float, s: float, v: float, d: float, lane: int) -> _Decision:
-        """RAU, MDP, plan; the plan's lane change is checked and replanned when it meets R_h."""
+    def decide(self, ego: _Ego, i: int, man: _Manoeuvre) -> _Decision:
+        """RAU, MDP and plan; a plan whose manoeuvre meets R_h is replanned to the other lane if that is safer."""
         cfg = self.cfg
+        t, lane = float(ego.t[i]), man.lane
         t0 = time.perf_counter()
-        p, z = self.lane_map(t, s, v, lane)
+        p, z = self.lane_map(t, float(ego.s[i]), float(ego.v[i]), lane)
         t1 = time.perf_counter()
         mdp = self.model.mdp.with_safety(z)
         result = solve(mdp, cfg.alpha, method=cfg.method)
         plan = plan_path(mdp, result, (lane, 0))
         wanted = plan.cells[1][0] if len(plan.cells) > 1 else lane
-        t2 = time.perf_counter()
-        self.t_rau += t1 - t0
-        kind, cause = "env", f"keep lane {lane}: next-column conflict {p[lane, 1]:.3g}"
+        kind: Literal["env", "pl", "rpl"] = "env"
+        cause = f"keep lane {lane}: next-column conflict {p[lane, 1]:.3g}"
         if wanted != lane:
             kind = "pl"
             cause = f"change to lane {wanted}: next-column conflict {p[wanted, 1]:.3g} against {p[lane, 1]:.3g}"
-        chosen = self.check(t, s, v, d, wanted)
+
+        def candidate(to: int) -> _Manoeuvre:
+            return man if to == lane else _Manoeuvre(to, t, float(ego.d[i]))
+
+        chosen = self.check(ego, i, candidate(wanted))
         if chosen[0] >= cfg.thresholds.tau_p:
             other = 1 - wanted
-            alternative = self.check(t, s, v, d, other)
+            alternative = self.check(ego, i, candidate(other))
             if alternative[0] < chosen[0]:
                 p_w, t_w, s_w, d_w = chosen
                 kind = "rpl"
                 cause = (f"lane {wanted} meets R_h (p = {p_w:.3g} at t = {t_w:.2f} s, s = {s_w:.1f} m, "
                          f"d = {d_w:.2f} m); replanned to lane {other} (p = {alternative[0]:.3g})")
                 wanted = other
-        self.t_plan += time.perf_counter() - t2 + t2 - t1
+        self.t_rau += t1 - t0
+        self.t_plan += time.perf_counter() - t1
         return _Decision(wanted, kind, cause, plan.end, plan.expected_cost)
 
 
 def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[Event, ...], float, float]:
     """The receding-horizon loop: a decision at every environment update, lane changes committed."""
     cfg = model.config
-    ego = _Ego(model)
+    ego = _Ego(model, cfg.n_control_steps)
     planner = _Planner(model, rau)
     per_update = round(cfg.tau_env_s / cfg.control_dt_s)
     events: list[Event] = []
-    lane = 0
-    lc_start, d_from = -math.inf, 0.0
-    for i in range(cfg.n_control_steps):
+    man = _Manoeuvre(0, -math.inf, 0.0)
+    for i in range(0, cfg.n_control_steps, per_update):
         t = float(ego.t[i])
-        if i % per_update == 0:
-            if t - lc_start < cfg.lane_change_s - _EPS:
-                events.append(Event(t, "env", f"lane change to lane {lane} in progress", lane, "committed", math.nan))
-            else:
-                dec = planner.decide(t, ego.s[i], ego.v[i], ego.d[i], lane)
-                if dec.lane != lane:
-                    lane, lc_start, d_from = dec.lane, t, float(ego.d[i])
-                events.append(Event(t, dec.kind, dec.cause, lane, dec.plan_end, dec.expected_cost))
-        d_now, a_n = _lane_change(d_from, LANE_WIDTH_M * lane, t - lc_start, cfg.lane_change_s)
-        d_next, _ = _lane_change(d_from, LANE_WIDTH_M * lane, t + cfg.control_dt_s - lc_start, cfg.lane_change_s)
-        a_w = _wanted_accel(cfg, ego.s[i], ego.v[i], t, rau) if float(d_now) < LANE_WIDTH_M / 2.0 else math.inf
-        ego.step(i, a_w, float(a_n), float(d_next))
+        if t - man.start_s < cfg.lane_change_s - _EPS:
+            events.append(Event(t, "env", f"lane change to lane {man.lane} in progress", man.lane, None, None))
+        else:
+            dec = planner.decide(ego, i, man)
+            if dec.lane != man.lane:
+                man = _Manoeuvre(dec.lane, t, float(ego.d[i]))
+            events.append(Event(t, dec.kind, dec.cause, man.lane, dec.plan_end, dec.expected_cost))
+        _drive(model, rau, ego, i, min(per_update, cfg.n_control_steps - i), man)
     return ego, tuple(events), planner.t_rau, planner.t_plan
 
 
 def _run_never(model: OvertakingModel, rau: _Prediction) -> _Ego:
     """Never overtake: the ego lane, following the bicycle at a safe gap."""
-    ego = _Ego(model)
+    ego = _Ego(model, model.config.n_control_steps)
     for i in range(model.config.n_control_steps):
         ego.step(i, _wanted_accel(model.config, ego.s[i], ego.v[i], float(ego.t[i]), rau), 0.0, 0.0)
     return ego
@@ -795,7 +853,7 @@ def _run_never(model: OvertakingModel, rau: _Prediction) -> _Ego:
 def _run_always(model: OvertakingModel) -> _Ego:
     """Althoff's fixed manoeuvre at full throttle; ``sigma`` is the arc length along his path."""
     cfg, path = model.config, model.overtaking_path
-    ego = _Ego(model)
+    ego = _Ego(model, cfg.n_control_steps)
     sigma, v = 0.0, cfg.ego_speed_mps
     for i in range(cfg.n_control_steps):
         sigma, v = _heun(model.ego_model, sigma, v, 1.0, float(path.radius_m(sigma)), cfg.control_dt_s)

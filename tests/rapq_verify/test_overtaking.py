@@ -1,0 +1,215 @@
+"""Example 2 (overtaking a bicycle before a T-intersection): planner against both baselines."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import reach
+from rapq_verify.errors import ConfigError
+from rapq_verify.overtaking import (
+    POLICIES,
+    OvertakingConfig,
+    OvertakingModel,
+    OvertakingResult,
+    build_overtaking,
+    run_overtaking,
+)
+from rapq_verify.rau import RiskThresholds
+
+
+@pytest.fixture(scope="module")
+def paper_model() -> OvertakingModel:
+    return build_overtaking(OvertakingConfig(), use_cache=False)
+
+
+@pytest.fixture(scope="module")
+def paper_run(paper_model: OvertakingModel) -> OvertakingResult:
+    return run_overtaking(paper_model)
+
+
+@pytest.fixture(scope="module")
+def clear_run() -> OvertakingResult:
+    """The side-road car surely turns left (ahead of the ego): nobody comes down the overtaking lane."""
+    model = build_overtaking(OvertakingConfig(p_turn_right=0.0, p_turn_left=1.0), use_cache=False)
+    return run_overtaking(model)
+
+
+SMALL = dict(horizon_s=4.0, preview_s=2.0, tau_env_s=0.5, plan_columns=4)
+
+
+def test_defaults_are_the_papers_parameters() -> None:
+    cfg = OvertakingConfig()
+    assert (cfg.preview_s, cfg.tau_env_s, cfg.gamma, cfg.alpha, cfg.horizon_s) == (3.0, 0.45, 0.22, 0.25, 10.0)
+    assert cfg.ego_speed_mps == 5.0
+    assert (cfg.ego_length_m, cfg.ego_width_m) == (3.5, 2.0)
+    assert (cfg.bicycle_length_m, cfg.bicycle_width_m) == (2.0, 1.0)
+    assert (cfg.car_length_m, cfg.car_width_m) == (2.0, 2.0)
+    assert (cfg.overtake_out_m, cfg.overtake_back_m) == ((20.0, 60.0), (85.0, 125.0))
+    assert cfg.n_updates == 23 and cfg.n_intervals == 20
+
+
+def test_model_uses_the_configured_bodies_and_weights() -> None:
+    cfg = OvertakingConfig(bicycle_length_m=2.5, car_width_m=1.8, p_turn_right=0.3, p_turn_left=0.7, **SMALL)
+    sc = build_overtaking(cfg, use_cache=False).scenario
+    assert (sc.bicycle.body.length_m, sc.bicycle.body.width_m) == (2.5, 1.0)
+    assert (sc.side_car.body.length_m, sc.side_car.body.width_m) == (2.0, 1.8)
+    assert [(h.name, h.p_weight) for h in sc.side_car.hypotheses] == [("turn_right", 0.3), ("turn_left", 0.7)]
+
+
+def test_judged_properties_with_the_papers_parameters(paper_run: OvertakingResult) -> None:
+    """Planner never riskier than always-overtake in any interval; progress at least never-overtake's."""
+    planner = paper_run.p_collision_sum("planner")
+    always = paper_run.p_collision_sum("always_overtake")
+    assert planner.shape == always.shape == (20,)
+    assert np.all(planner <= always), np.nonzero(planner > always)[0]
+    assert paper_run.progress_m("planner") >= paper_run.progress_m("never_overtake")
+    # always-overtake does meet the traffic: the comparison is not between zeros
+    assert always.max() > 0.05
+
+
+def test_planner_overtakes_when_the_overtaking_lane_stays_clear(clear_run: OvertakingResult) -> None:
+    planner = clear_run.runs["planner"]
+    assert planner.d_m.max() == pytest.approx(3.5)
+    assert any(e.kind in ("pl", "rpl") and e.lane == 1 for e in clear_run.events)
+    assert clear_run.progress_m("planner") > clear_run.progress_m("never_overtake") + 20.0
+    assert planner.max_p_collision < clear_run.runs["always_overtake"].max_p_collision
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_probabilities_in_unit_interval(paper_run: OvertakingResult, clear_run: OvertakingResult, policy: str) -> None:
+    for result in (paper_run, clear_run):
+        run = result.runs[policy]
+        assert run.p_collision.shape == (2, result.config.n_intervals)
+        assert np.all((run.p_collision >= 0.0) & (run.p_collision <= 1.0))
+        np.testing.assert_allclose(run.p_collision_sum, run.p_collision.sum(axis=0))
+
+
+def test_collision_probability_agrees_with_maps_built_on_the_fly(paper_model: OvertakingModel,
+                                                                 paper_run: OvertakingResult) -> None:
+    """The precomputed conflict maps give what reach computes from the geometry directly."""
+    cfg, grid = paper_model.config, paper_model.grid
+    run = paper_run.runs["always_overtake"]
+    per = round(cfg.prediction_dt_s / cfg.control_dt_s)
+    p_ego = np.zeros((cfg.n_prediction_steps, grid.n_d * grid.n_s))
+    p_ego[: cfg.n_intervals] = grid.plan_occupancy(run.s_m[:-1].reshape(-1, per), run.d_m[:-1].reshape(-1, per))
+    preds = [reach.predict(p, paper_model.settings, c) for p, c in zip(paper_model.scenario.participants,
+                                                                      paper_model.chains)]
+    direct = reach.collision_probability(grid.body_regions(paper_model.scenario.ego_body), p_ego, preds)
+    np.testing.assert_allclose(direct.p_collision[:, : cfg.n_intervals], run.p_collision, rtol=1e-12, atol=1e-15)
+    assert paper_run.participants == ("bicycle", "side_car")
+
+
+def test_determinism(paper_model: OvertakingModel, paper_run: OvertakingResult) -> None:
+    again = run_overtaking(paper_model)
+    assert again.events == paper_run.events
+    for policy in POLICIES:
+        a, b = again.runs[policy], paper_run.runs[policy]
+        for name in ("times_s", "s_m", "d_m", "speed_mps", "p_collision", "p_collision_sum"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (policy, name)
+        assert a.progress_m == b.progress_m
+
+
+def test_baselines_do_what_they_say(paper_model: OvertakingModel, paper_run: OvertakingResult) -> None:
+    never, always = paper_run.runs["never_overtake"], paper_run.runs["always_overtake"]
+    assert np.all(never.d_m == 0.0)
+    assert np.all(np.diff(never.s_m) >= 0.0) and np.all(np.diff(always.s_m) >= 0.0)
+    # Althoff's geometry: out over s = 20..60 m, back over 85..125 m
+    assert np.all(always.d_m[always.s_m < 20.0] == pytest.approx(0.0, abs=1e-9))
+    assert np.all(always.d_m[(always.s_m > 60.5) & (always.s_m < 84.5)] == pytest.approx(3.5, abs=1e-6))
+    assert np.all(always.d_m[always.s_m > 125.5] == pytest.approx(0.0, abs=1e-6))
+    # always overtakes at full throttle: never slower than the one that stays behind
+    assert np.all(always.s_m >= never.s_m - 1e-9)
+    assert always.progress_m > never.progress_m
+
+
+def test_friction_circle_on_the_overtaking_path(paper_model: OvertakingModel, paper_run: OvertakingResult) -> None:
+    """sqrt(a_T^2 + a_N^2) <= 5 m/s^2 along Althoff's curved path (a_N = v^2 / rho)."""
+    run = paper_run.runs["always_overtake"]
+    dt = paper_model.config.control_dt_s
+    a_t = np.diff(run.speed_mps) / dt
+    path = paper_model.overtaking_path
+    sigma = np.interp(run.s_m[:-1], path.xy_m[:, 1], path.s_m)
+    a_n = run.speed_mps[:-1] ** 2 / path.radius_m(sigma)
+    assert np.max(np.hypot(a_t, a_n)) <= 5.0 + 0.05
+    assert np.max(a_n) > 1.0  # the lane changes do load the friction circle
+
+
+def test_end_to_end_small_configuration() -> None:
+    cfg = OvertakingConfig(**SMALL)
+    result = run_overtaking(build_overtaking(cfg, use_cache=False))
+    assert result.config is cfg
+    assert result.interval_start_s.shape == result.interval_end_s.shape == (8,)
+    np.testing.assert_allclose(result.interval_end_s - result.interval_start_s, 0.5)
+    assert len(result.events) == cfg.n_updates == 8
+    np.testing.assert_allclose([e.time_s for e in result.events], 0.5 * np.arange(8))
+    lane = 0
+    for event in result.events:
+        assert event.kind in ("env", "pl", "rpl")
+        assert (event.lane != lane) == (event.kind in ("pl", "rpl"))
+        lane = event.lane
+    for policy in POLICIES:
+        run = result.runs[policy]
+        assert run.times_s.shape == run.s_m.shape == run.d_m.shape == run.speed_mps.shape == (81,)
+        assert run.times_s[-1] == pytest.approx(4.0)
+        assert np.all(run.speed_mps >= 0.0) and np.all(run.speed_mps <= 20.0)
+        assert np.all((run.d_m >= -1e-12) & (run.d_m <= 3.5 + 1e-12))
+        assert run.progress_m == run.s_m[-1] > 0.0
+        assert set(run.timings_s) == {"simulate", "evaluate"}
+    assert set(result.timings_s) == {"rau", "plan", "planner_total", "baselines", "evaluate", "total"}
+    with pytest.raises(ConfigError, match="policy"):
+        result.progress_m("sometimes_overtake")
+
+
+def test_results_are_read_only(paper_run: OvertakingResult) -> None:
+    run = paper_run.runs["planner"]
+    with pytest.raises(ValueError):
+        run.p_collision[0, 0] = 1.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        run.progress_m = 0.0  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        paper_run.runs["planner"] = run  # type: ignore[index]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(gamma=1.0), r"gamma = 1\.0: expected a discount factor in \(0, 1\)"),
+        (dict(alpha=-0.1), r"alpha = -0\.1"),
+        (dict(preview_s=0.0), r"preview_s = 0\.0"),
+        (dict(ego_speed_mps=25.0), r"ego_speed_mps = 25\.0"),
+        (dict(p_turn_right=0.6), r"p_turn_left = 0\.5: expected 1 - p_turn_right"),
+        (dict(p_turn_right=1.5, p_turn_left=-0.5), r"p_turn_right = 1\.5"),
+        (dict(tau_env_s=4.0), r"tau_env_s = 4\.0: expected an update period <= preview_s"),
+        (dict(tau_env_s=0.47), r"tau_env_s = 0\.47: expected a positive multiple of control_dt_s"),
+        (dict(horizon_s=10.2), r"horizon_s = 10\.2: expected a positive multiple of prediction_dt_s"),
+        (dict(lane_change_s=1.5), r"lane_change_s = 1\.5: .*friction circle"),
+        (dict(overtake_back_m=(50.0, 90.0)), r"overtake_back_m = \(50\.0, 90\.0\)"),
+        (dict(overtake_out_m=(60.0, 20.0)), r"overtake_out_m = \(60\.0, 20\.0\)"),
+        (dict(p_lead_quantile=0.5), r"p_lead_quantile = 0\.5"),
+        (dict(n_inputs=1), r"n_inputs = 1"),
+        (dict(plan_columns=0), r"plan_columns = 0"),
+        (dict(grid_dd_m=0.3), r"grid_dd_m = 0\.3"),
+        (dict(grid_ds_m=3.0), r"grid_ds_m = 3\.0"),
+        (dict(thresholds=0.1), r"thresholds = 0\.1: expected a RiskThresholds"),
+        (dict(method="newton"), r"method = 'newton'"),
+    ],
+)
+def test_config_errors(kwargs: dict, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        OvertakingConfig(**kwargs)
+
+
+def test_build_errors() -> None:
+    with pytest.raises(ConfigError, match=r"horizon_s = 12\.0: .*stays on the 200 m road"):
+        build_overtaking(OvertakingConfig(horizon_s=12.0), use_cache=False)
+    with pytest.raises(ConfigError, match="config"):
+        build_overtaking({"horizon_s": 4.0}, use_cache=False)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="model"):
+        run_overtaking(OvertakingConfig())  # type: ignore[arg-type]
+
+
+def test_thresholds_are_the_documented_ones() -> None:
+    assert OvertakingConfig().thresholds == RiskThresholds(tau_p=0.01, p_negligible=1e-3)
