@@ -87,12 +87,27 @@ once at the start of the run (one sparse mat-vec per step) and every environment
 reads its preview window from it; the categorisation, MDP and plan are redone at every
 update.
 
+The paper's ``N_k = 1000`` imagined samples (Algorithm 1) are not drawn: the local MDP's
+transition probabilities and cost distributions are known, so it is solved exactly
+(log-space value iteration with its certificate by default).
+
 Evaluation
 ----------
 Per prediction interval ``k`` (``[k T, (k + 1) T]``, ``T = prediction_dt_s``) the ego's
 share of time in every grid cell (:meth:`reach.PathGrid.plan_occupancy` at the control
 instants) goes into :func:`reach.collision_probability` with each participant; the sum
 over participants is Althoff's figure. Progress is ``s`` at ``horizon_s``.
+
+Usage
+-----
+::
+
+    model = build_overtaking(OvertakingConfig())   # offline: chains (cached matrices), maps, MDP
+    result = run_overtaking(model)                 # online: RAU, plans, baselines, evaluation
+    result.p_collision_sum("planner"), result.progress_m("never_overtake"), result.events
+
+The result keeps its config; its timings are wall-clock seconds per module (RAU, plan,
+the planner's closed loop, baselines, evaluation, total). Nothing is printed or written.
 """
 
 from __future__ import annotations
@@ -368,6 +383,8 @@ class OvertakingModel:
         Althoff's overtaking path (always-overtake).
     mdp : LocalMDP
         Template of the local MDP (its safety map is replaced at every update).
+    ego_model : reach.Example2EgoModel
+        The paper's ego longitudinal model with its friction circle.
     free_time_s, free_s_m, free_speed_mps : ndarray
         Free-driving (full throttle, straight) profile of the ego model from standstill,
         the planner's nominal longitudinal motion.
@@ -494,9 +511,9 @@ class Event:
     expected_cost: float | None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class PolicyRun:
-    """The ego's run under one policy and its Althoff-style risk.
+    """The ego's run under one policy and its Althoff-style risk (arrays read-only; compare with numpy).
 
     Attributes
     ----------
@@ -523,7 +540,7 @@ class PolicyRun:
     p_collision: np.ndarray
     p_collision_sum: np.ndarray
     progress_m: float
-    timings_s: Mapping[str, float] = field(compare=False)
+    timings_s: Mapping[str, float]
 
     def __post_init__(self) -> None:
         for name in ("times_s", "s_m", "d_m", "speed_mps", "p_collision", "p_collision_sum"):
@@ -538,9 +555,9 @@ class PolicyRun:
         return float(self.p_collision_sum.max())
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class OvertakingResult:
-    """Example 2 run: the three policies on one prediction.
+    """Example 2 run: the three policies on one prediction (compare runs array by array).
 
     Attributes
     ----------
@@ -565,7 +582,7 @@ class OvertakingResult:
     participants: tuple[str, ...]
     runs: Mapping[str, PolicyRun]
     events: tuple[Event, ...]
-    timings_s: Mapping[str, float] = field(compare=False)
+    timings_s: Mapping[str, float]
 
     def __post_init__(self) -> None:
         for name in ("interval_start_s", "interval_end_s"):
