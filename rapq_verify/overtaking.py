@@ -138,6 +138,7 @@ __all__ = [
     "OvertakingConfig",
     "OvertakingModel",
     "build_overtaking",
+    "CheckWitness",
     "Event",
     "PolicyRun",
     "OvertakingResult",
@@ -481,6 +482,28 @@ def _heun(model: reach.Example2EgoModel, s: float, v: float, u: float, radius: f
 
 
 @dataclass(frozen=True, slots=True)
+class CheckWitness:
+    """The worst instant of a manoeuvre's feasibility check over the preview.
+
+    Attributes
+    ----------
+    lane : int
+        Lane the checked manoeuvre heads for.
+    p_conflict : float
+        Largest conflict probability on the ego's closed-loop path (the RAU's combined
+        conflict of the cell and prediction interval of that instant), in [0, 1].
+    time_s, s_m, d_m : float
+        Time, progress and lateral offset of that instant.
+    """
+
+    lane: int
+    p_conflict: float
+    time_s: float
+    s_m: float
+    d_m: float
+
+
+@dataclass(frozen=True, slots=True)
 class Event:
     """One re-plan of the planner.
 
@@ -501,14 +524,20 @@ class Event:
         was made (lane change in progress).
     expected_cost : float or None
         Risk-averse cost-to-go of the ego's cell; None when no plan was made.
+    check : CheckWitness or None
+        Feasibility check of the manoeuvre taken; None when no plan was made.
+    rejected : CheckWitness or None
+        For ``"rpl"``: the check of the plan's manoeuvre that met the high-risk set.
     """
 
     time_s: float
     kind: Literal["env", "pl", "rpl"]
     cause: str
     lane: int
-    plan_end: str | None
-    expected_cost: float | None
+    plan_end: str | None = None
+    expected_cost: float | None = None
+    check: CheckWitness | None = None
+    rejected: CheckWitness | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -747,6 +776,8 @@ class _Decision:
     cause: str
     plan_end: str
     expected_cost: float
+    check: CheckWitness
+    rejected: CheckWitness | None
 
 
 class _Planner:
@@ -784,13 +815,13 @@ class _Planner:
         z[lane, 0] = SafetyState.CP.code
         return p, z
 
-    def check(self, ego: _Ego, i: int, man: _Manoeuvre) -> tuple[float, float, float, float]:
+    def check(self, ego: _Ego, i: int, man: _Manoeuvre) -> CheckWitness:
         """Feasibility of a manoeuvre: the largest conflict on the ego's closed-loop path over the preview.
 
         The closed loop is simulated every ``check_dt_s``; the conflict probability of the
         cell and prediction interval of every sample is read from the RAU's grid.
 
-        Returns ``(p_max, t_s, s_m, d_m)`` of the worst control instant (the witness).
+        Returns the worst sample (the witness).
         """
         cfg, grid = self.cfg, self.model.grid
         trial = _Ego(self.model, self.n_check, float(ego.t[i]), float(ego.s[i]), float(ego.v[i]), float(ego.d[i]),
@@ -801,7 +832,7 @@ class _Planner:
         cells = grid.cell_of(trial.s[1:], trial.d[1:])
         p = np.where(cells >= 0, self.flat[k, np.maximum(cells, 0)], 0.0)
         j = int(np.argmax(p))
-        return float(p[j]), float(trial.t[j + 1]), float(trial.s[j + 1]), float(trial.d[j + 1])
+        return CheckWitness(man.lane, float(p[j]), float(trial.t[j + 1]), float(trial.s[j + 1]), float(trial.d[j + 1]))
 
     def decide(self, ego: _Ego, i: int, man: _Manoeuvre) -> _Decision:
         """RAU, MDP and plan; a plan whose manoeuvre meets R_h is replanned to the other lane if that is safer."""
@@ -823,19 +854,18 @@ class _Planner:
         def candidate(to: int) -> _Manoeuvre:
             return man if to == lane else _Manoeuvre(to, t, float(ego.d[i]))
 
-        chosen = self.check(ego, i, candidate(wanted))
-        if chosen[0] >= cfg.thresholds.tau_p:
-            other = 1 - wanted
-            alternative = self.check(ego, i, candidate(other))
-            if alternative[0] < chosen[0]:
-                p_w, t_w, s_w, d_w = chosen
-                kind = "rpl"
-                cause = (f"lane {wanted} meets R_h (p = {p_w:.3g} at t = {t_w:.2f} s, s = {s_w:.1f} m, "
-                         f"d = {d_w:.2f} m); replanned to lane {other} (p = {alternative[0]:.3g})")
-                wanted = other
+        chosen, rejected = self.check(ego, i, candidate(wanted)), None
+        if chosen.p_conflict >= cfg.thresholds.tau_p:
+            alternative = self.check(ego, i, candidate(1 - wanted))
+            if alternative.p_conflict < chosen.p_conflict:
+                kind, rejected = "rpl", chosen
+                cause = (f"lane {wanted} meets R_h (p = {chosen.p_conflict:.3g} at t = {chosen.time_s:.2f} s, "
+                         f"s = {chosen.s_m:.1f} m, d = {chosen.d_m:.2f} m); replanned to lane "
+                         f"{alternative.lane} (p = {alternative.p_conflict:.3g})")
+                wanted, chosen = alternative.lane, alternative
         self.t_rau += t1 - t0
         self.t_plan += time.perf_counter() - t1
-        return _Decision(wanted, kind, cause, plan.end, plan.expected_cost)
+        return _Decision(wanted, kind, cause, plan.end, plan.expected_cost, chosen, rejected)
 
 
 def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[Event, ...], float, float]:
@@ -849,12 +879,13 @@ def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[
     for i in range(0, cfg.n_control_steps, per_update):
         t = float(ego.t[i])
         if t - man.start_s < cfg.lane_change_s - _EPS:
-            events.append(Event(t, "env", f"lane change to lane {man.lane} in progress", man.lane, None, None))
+            events.append(Event(t, "env", f"lane change to lane {man.lane} in progress", man.lane))
         else:
             dec = planner.decide(ego, i, man)
             if dec.lane != man.lane:
                 man = _Manoeuvre(dec.lane, t, float(ego.d[i]))
-            events.append(Event(t, dec.kind, dec.cause, man.lane, dec.plan_end, dec.expected_cost))
+            events.append(Event(t, dec.kind, dec.cause, man.lane, dec.plan_end, dec.expected_cost, dec.check,
+                                dec.rejected))
         _drive(model, rau, ego, i, min(per_update, cfg.n_control_steps - i), man)
     return ego, tuple(events), planner.t_rau, planner.t_plan
 

@@ -17,7 +17,7 @@ from rapq_verify.overtaking import (
     build_overtaking,
     run_overtaking,
 )
-from rapq_verify.rau import RiskThresholds
+from rapq_verify.rau import RiskThresholds, combine
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +35,12 @@ def clear_run() -> OvertakingResult:
     """The side-road car surely turns left (ahead of the ego): nobody comes down the overtaking lane."""
     model = build_overtaking(OvertakingConfig(p_turn_right=0.0, p_turn_left=1.0), use_cache=False)
     return run_overtaking(model)
+
+
+@pytest.fixture(scope="module")
+def fast_model() -> OvertakingModel:
+    """Althoff's ego speed (16 m/s): the planner wants to overtake and the check replans."""
+    return build_overtaking(OvertakingConfig(ego_speed_mps=16.0), use_cache=False)
 
 
 SMALL = dict(horizon_s=4.0, preview_s=2.0, tau_env_s=0.5, plan_columns=4)
@@ -76,6 +82,11 @@ def test_planner_overtakes_when_the_overtaking_lane_stays_clear(clear_run: Overt
     assert any(e.kind in ("pl", "rpl") and e.lane == 1 for e in clear_run.events)
     assert clear_run.progress_m("planner") > clear_run.progress_m("never_overtake") + 20.0
     assert planner.max_p_collision < clear_run.runs["always_overtake"].max_p_collision
+    # the lateral motion follows the decision: in the overtaking lane one lane change later
+    cfg = clear_run.config
+    start = next(e.time_s for e in clear_run.events if e.lane == 1)
+    i = round((start + cfg.lane_change_s) / cfg.control_dt_s)
+    assert planner.d_m[i] == pytest.approx(3.5) and planner.d_m[round(start / cfg.control_dt_s)] == 0.0
 
 
 @pytest.mark.parametrize("policy", POLICIES)
@@ -213,3 +224,31 @@ def test_build_errors() -> None:
 
 def test_thresholds_are_the_documented_ones() -> None:
     assert OvertakingConfig().thresholds == RiskThresholds(tau_p=0.01, p_negligible=1e-3)
+
+
+def test_feasibility_witnesses_match_the_conflict_grid(fast_model: OvertakingModel) -> None:
+    """Every check's witness is the conflict probability of its instant's cell, recomputed from reach."""
+    result = run_overtaking(fast_model)
+    cfg, grid = fast_model.config, fast_model.grid
+    preds = [reach.predict(p, fast_model.settings, c) for p, c in zip(fast_model.scenario.participants,
+                                                                     fast_model.chains)]
+    regions = grid.body_regions(fast_model.scenario.ego_body)
+    conflict = combine(*(reach.occupancy_map(p, fast_model.settings, regions).apply(pr)
+                         for p, pr in zip(fast_model.scenario.participants, preds)))
+    replans = [e for e in result.events if e.kind == "rpl"]
+    assert replans, "the 16 m/s run exercises the replan"
+    planned = [e for e in result.events if e.check is not None]
+    assert len(planned) >= len(replans)
+    for event in planned:
+        for witness in (event.check, event.rejected):
+            if witness is None:
+                continue
+            k = int(np.floor(witness.time_s / cfg.prediction_dt_s - 1e-9))
+            cell = int(grid.cell_of(witness.s_m, witness.d_m))
+            assert witness.p_conflict == pytest.approx(conflict[k, cell], rel=1e-12, abs=1e-15)
+            assert event.time_s < witness.time_s <= event.time_s + cfg.preview_s + 1e-9
+        assert event.check.lane == event.lane
+    for event in replans:
+        assert event.rejected.lane != event.lane
+        assert event.rejected.p_conflict >= cfg.thresholds.tau_p > 0.0
+        assert event.check.p_conflict < event.rejected.p_conflict
