@@ -235,7 +235,8 @@ class OvertakingConfig:
     controller : ControllerModel
         Success probabilities of the MDP's moves.
     rewards : RewardModel
-        Cost distributions per safety state.
+        Cost distributions per safety state (the paper gives none for Example 2: its
+        Example 1 costs, :func:`rapq_verify.rewards.paper_reward_model`).
     method : {"vi", "convex"}
         Planner solver.
     """
@@ -336,6 +337,36 @@ class OvertakingConfig:
             raise ConfigError("grid_dd_m", self.grid_dd_m, "a row height dividing half a lane width (1.75 m)")
         if abs(round(ROAD_LENGTH_M / self.grid_ds_m) * self.grid_ds_m - ROAD_LENGTH_M) > 1e-9:
             raise ConfigError("grid_ds_m", self.grid_ds_m, f"a cell length dividing the road length ({ROAD_LENGTH_M:g} m)")
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, object]) -> "OvertakingConfig":
+        """Build from a mapping (e.g. a parsed TOML table); unknown keys are errors.
+
+        ``thresholds`` and ``controller`` may be mappings of their fields, ``rewards`` a
+        mapping for :meth:`RewardModel.from_mapping`; intervals may be lists.
+        """
+        if not isinstance(data, Mapping):
+            raise ConfigError("config", data, "a mapping of OvertakingConfig fields")
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ConfigError(unknown[0], data[unknown[0]], f"one of the OvertakingConfig fields {names}")
+        kwargs = dict(data)
+        nested = {"thresholds": RiskThresholds, "controller": ControllerModel}
+        for name, kind in nested.items():
+            if isinstance(kwargs.get(name), Mapping):
+                sub = dict(kwargs[name])
+                allowed = [f.name for f in dataclasses.fields(kind)]
+                extra = sorted(set(sub) - set(allowed))
+                if extra:
+                    raise ConfigError(f"{name}.{extra[0]}", sub[extra[0]], f"one of {allowed}")
+                kwargs[name] = kind(**sub)
+        if isinstance(kwargs.get("rewards"), Mapping):
+            kwargs["rewards"] = RewardModel.from_mapping(kwargs["rewards"])  # type: ignore[arg-type]
+        for name in ("overtake_out_m", "overtake_back_m"):
+            if isinstance(kwargs.get(name), list):
+                kwargs[name] = tuple(kwargs[name])  # type: ignore[arg-type]
+        return cls(**kwargs)  # type: ignore[arg-type]
 
     @property
     def n_updates(self) -> int:

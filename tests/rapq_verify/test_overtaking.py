@@ -252,3 +252,16 @@ def test_feasibility_witnesses_match_the_conflict_grid(fast_model: OvertakingMod
         assert event.rejected.lane != event.lane
         assert event.rejected.p_conflict >= cfg.thresholds.tau_p > 0.0
         assert event.check.p_conflict < event.rejected.p_conflict
+
+
+def test_config_from_mapping_rejects_unknown_keys() -> None:
+    cfg = OvertakingConfig.from_mapping({"alpha": 0.0, "overtake_out_m": [25.0, 60.0],
+                                         "thresholds": {"tau_p": 0.05, "p_negligible": 0.0}})
+    assert cfg.alpha == 0.0 and cfg.overtake_out_m == (25.0, 60.0)
+    assert cfg.thresholds == RiskThresholds(tau_p=0.05, p_negligible=0.0)
+    with pytest.raises(ConfigError, match=r"^preveiw_s = 3\.0: expected one of the OvertakingConfig fields"):
+        OvertakingConfig.from_mapping({"preveiw_s": 3.0})
+    with pytest.raises(ConfigError, match=r"thresholds\.tau = 0\.1"):
+        OvertakingConfig.from_mapping({"thresholds": {"tau": 0.1}})
+    with pytest.raises(ConfigError, match=r"gamma = 2\.0"):
+        OvertakingConfig.from_mapping({"gamma": 2.0})
