@@ -389,7 +389,7 @@ class OvertakingConfig:
         return round(self.horizon_s / self.control_dt_s)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class OvertakingModel:
     """Offline products of Example 2: participants, chains, grid and its conflict maps, MDP template.
 
@@ -632,7 +632,7 @@ class OvertakingResult:
         The planner's re-plans, one per environment update.
     timings_s : Mapping[str, float]
         ``"rau"`` (prediction, conflict maps, categorisation), ``"plan"`` (MDPs, solves,
-        plans), ``"planner_total"`` (the planner's whole closed loop incl. the ego's
+        plans, feasibility checks), ``"planner_total"`` (the planner's whole closed loop incl. the ego's
         motion), ``"baselines"``, ``"evaluate"`` and ``"total"``.
     """
 
