@@ -71,15 +71,23 @@ The greedy plan's first move gives the wanted lane.
 A lane change is one column step of the MDP, but takes ``lane_change_s`` on the road, so
 the plan's manoeuvre is checked (the FCU's role, on this grid instead of FCL boxes): the
 ego's closed loop (lateral manoeuvre, following law, ego model) is simulated over the
-preview and the conflict probability read at every control instant; when its maximum
+preview and the conflict probability read every ``check_dt_s``; when its maximum
 reaches ``tau_p`` (the manoeuvre meets the high-risk set :math:`R_h`) and the other lane's
 manoeuvre scores lower, the update replans to the other lane (event ``"rpl"``, with the
 witness: time, place and probability of the worst instant).
 
 **Thresholds.** The default ``tau_p = 0.01``: the Markov-chain prediction is diffuse
-(the bicycle's conflict probability stays below 0.4 in every cell of the preview, below
-0.1 in most cells it can reach), so the RAU's general default of 0.1 would call almost
-nothing high risk; a 1% chance of meeting a road user is treated as high risk here.
+(from 2 s on, more than half of the lane-centre cells the bicycle can reach have a
+conflict probability below 0.1, and the ego's preview meets the bicycle through those
+cells first), so with the RAU's general default of 0.1 the planner would see the bicycle
+as low risk until it is a column or two ahead; a 1% chance of meeting a road user is
+treated as high risk here.
+
+**Grid rows.** The rows are ``grid_dd_m = 0.25 m`` high and centred on the lane centres.
+With 0.5 m rows the cell of an ego at its lane centre reaches to ``d = 0.25 m``, and
+:func:`reach.swept_regions`' margins (isotropic, ``h/2`` plus the path's largest
+curvature term) make its body region touch (by 7 mm) the region of the car coming down
+the overtaking lane, although the bodies are 0.25 m apart even at the cell's edge.
 
 The prediction has no observation model (no realised traffic is revealed during the
 run), so the RAU's Markov-chain prediction over ``horizon_s + preview_s`` is propagated
