@@ -12,8 +12,9 @@ One run (:func:`run_highway`) executes the hybrid automaton of :mod:`hybrid.auto
   from the current state along the plan's reference, sampled every ``fcu_dt_s``, as ego
   footprints, and optionally the reach tube of the tracked vehicle, checked against
   :math:`R_h` with FCL (:class:`rapq_verify.fcu.FeasibilityChecker`);
-* the safety mode of :mod:`hybrid.safety` (hold the lane and brake) for ``tau_safe`` after
-  an infeasible plan, then a replan.
+* the safety mode (:func:`safest_lane_manoeuvre`: hold the lane centre whose braking run
+  meets :math:`R_h` least, and brake) for ``tau_safe`` after an infeasible plan, then a
+  replan.
 
 Randomness (all from one seed): the traffic's speed walk and a lateral disturbance of the
 ego; with ``n_samples`` set, also the planner's imagined samples (Algorithm 1).
@@ -41,7 +42,7 @@ from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy, ris
 from .safety import SafetyState
 
 __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
-           "highway_occupancy", "highway_local_mdp", "assess_risk", "plan_waypoints", "check_plan"]
+           "assess_risk", "plan_waypoints", "check_plan", "safest_lane_manoeuvre"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,7 +87,7 @@ class HighwaySettings:
     horizon_s: float = 12.0
     tau_env_s: float = 0.2
     n_plan: int = 39
-    tau_safe_s: float = 0.4
+    tau_safe_s: float = 1.0
     dt_s: float = 0.02
     fcu_dt_s: float = 0.05
     fcu_horizon_s: float = 4.0
@@ -270,6 +271,33 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     return nominal, checker.check(fp, risk)
 
 
+def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
+                          time_s: float, ego: VehicleState, risk: RiskSet, lane_centres_m: tuple[float, ...],
+                          ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> hybrid.SafetyManoeuvre:
+    """Safety mode: hold a lane centre and brake, choosing the lane whose manoeuvre meets :math:`R_h` least.
+
+    Each candidate is :class:`hybrid.HoldLaneAndBrake` towards one lane centre; its braking,
+    tracked trajectory over ``fcu_horizon_s`` is checked with the FCU. The lane with the
+    smallest violation probability wins (then fewer overlaps, then the nearest lane). The
+    nearest-lane default of :mod:`hybrid.safety` can steer into oncoming traffic; this
+    one cannot choose a lane whose braking run the FCU sees as riskier than another's.
+    """
+    every = max(1, int(round(settings.fcu_dt_s / settings.dt_s)))
+    best = None
+    for centre in lane_centres_m:
+        manoeuvre = hybrid.HoldLaneAndBrake(lane_centres_m=(centre,), params=tracker.params)(None, ego)
+        run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, settings.fcu_horizon_s, settings.dt_s,
+                                       decel_mps2=manoeuvre.decel_mps2, floor_mps=manoeuvre.floor_mps)
+        verdict = checker.check(_footprints_of(run, time_s, every, ego_length_m, ego_width_m), risk)
+        key = (verdict.p_violation, verdict.n_overlaps, abs(centre - ego.y_m))
+        if best is None or key < best[0]:
+            best = (key, manoeuvre, verdict)
+    (p, n, _), manoeuvre, _ = best
+    return hybrid.SafetyManoeuvre(manoeuvre.reference, manoeuvre.decel_mps2, manoeuvre.floor_mps,
+                                  f"{manoeuvre.description} (safest of {len(lane_centres_m)} lanes: "
+                                  f"largest R_h probability {p:.3f}, {n} overlaps)")
+
+
 def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettings = HighwaySettings(),
                 seed: int = 0, ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> HighwayRun:
     """One seeded Example 1 run of the hybrid automaton; see the module docstring."""
@@ -332,13 +360,19 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
 
     ego0 = hybrid.TABLE_II_INITIAL_STATE
     t_start = time.perf_counter()
+    def safety_mode(env: _Env, ego: VehicleState) -> hybrid.SafetyManoeuvre:
+        return safest_lane_manoeuvre(checker, tracker, settings, env.time_s, ego, env.risk, lane_centres,
+                                     ego_length_m, ego_width_m)
+
     def flow_disturbance(_time_s: float, steps: int) -> np.ndarray:
         w = np.zeros((steps, 4))
         w[:, 3] = rng.normal(0.0, settings.lateral_noise, steps)
         return w
 
+    lane_centres = tuple(scenario.grid.centre_m(r, 0)[1] for r in scenario.goal_rows)
     automaton = HybridAutomaton(planner=planner, feasibility=feasibility, timing=timing,
                                 environment_update=environment_update, agent_update=agent_update, tracker=tracker,
+                                safety_mode=safety_mode,
                                 flow_disturbance=flow_disturbance if settings.lateral_noise > 0 else None)
     assess(env0, ego0)
     fragment = automaton.simulate(env0, ego0, settings.horizon_s)

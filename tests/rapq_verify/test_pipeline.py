@@ -51,7 +51,10 @@ def test_env_fires_every_tau_env_and_plans_are_certified(averse) -> None:
     assert np.allclose(np.diff(env), run.settings.tau_env_s)
     assert env[0] == pytest.approx(run.settings.tau_env_s) and env[-1] == pytest.approx(run.settings.horizon_s)
     assert all(p.result.certificate.relative <= 1e-8 for p in run.plans)
-    assert len(run.fcu) >= env.size  # an FCU check at every env transition and on every new plan
+    # every env transition runs the FCU on the tracked plan (or records it idle in safety mode)
+    causes = [c for _, label, c in run.events if label == "env"]
+    assert all("FCU at t" in c or "FCU idle in safety mode" in c for c in causes)
+    assert len(run.fcu) == sum("FCU at t" in c for c in causes) + len(run.plans)
 
 
 def test_same_seed_same_run_and_another_seed_differs() -> None:
@@ -61,16 +64,18 @@ def test_same_seed_same_run_and_another_seed_differs() -> None:
 
 
 def test_end_to_end_on_a_small_grid() -> None:
-    grid = GridSpec(rows=7, cols=24, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-7.0, x_min_m=-1.75)
-    scenario = HighwayScenario(grid=grid, ego_x_m=0.0, ego_y_m=1.0, ego_speed_mps=16.75,
-                               vehicles=(Vehicle(60.0, 0.0, 0.0),), rewards=paper_highway().rewards, gamma=0.3,
-                               alpha=0.2, goal_rows=(1, 3, 5), edge_rows=(0, 6))
-    run = run_highway(scenario, HighwaySettings(horizon_s=8.0, n_plan=24, fcu_horizon_s=3.0), seed=1)
-    assert not run.collided and run.min_clearance_m > 0
-    assert run.x_m[-1] > 60.0 + 10.0
-    # it passed the static obstacle at x = 60 m beside it, not through it
-    at = np.argmin(np.abs(run.x_m - 60.0))
-    assert abs(run.y_m[at]) > 2.0
+    # a shorter preview (24 columns, 84 m) and one static obstacle in the ego's lane
+    grid = GridSpec(rows=11, cols=24, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-11.0, x_min_m=-1.75)
+    scenario = HighwayScenario(grid=grid, ego_x_m=0.0, ego_y_m=0.0, ego_speed_mps=16.75,
+                               vehicles=(Vehicle(80.0, 0.0, 0.0),), rewards=paper_highway().rewards, gamma=0.3,
+                               alpha=0.2)
+    for seed in (0, 1):
+        run = run_highway(scenario, HighwaySettings(horizon_s=10.0, n_plan=24, fcu_horizon_s=3.0), seed=seed)
+        assert not run.collided and run.min_clearance_m > 0
+        assert run.x_m[-1] > 120.0
+        # it passed the obstacle beside it (|y| > 2 m + 1 m of ego half-width), not through it
+        at = np.argmin(np.abs(run.x_m - 80.0))
+        assert abs(run.y_m[at]) > 3.0
 
 
 @pytest.mark.parametrize("kwargs, match", [
