@@ -1,8 +1,9 @@
 """End-to-end benchmark: one Example 1 replan cycle (RAU + plan + FCU) and whole runs.
 
 Prints medians of repeated runs and ratios against the baseline measured in the same
-run: the parts of the replan cycle against the whole cycle, and the 12 s Example 1 run
-against the time it simulates (real-time factor). Usage: ``python bench/pipeline.py [--repeats N]``.
+run: the parts of the replan cycle against the whole cycle, the 12 s Example 1 run
+against the time it simulates (real-time factor), and the 10 s Example 2 run against the
+paper's reported 1.719 s (MATLAB, i7 1.9 GHz). Usage: ``python bench/pipeline.py [--repeats N]``.
 """
 
 from __future__ import annotations
@@ -78,6 +79,13 @@ def main() -> None:
         ("replan cycle: RAU + plan + FCU", t_cycle, 1.0, "target <= 10 ms"),
         ("Example 1 run, 12 s, alpha 0.2", t_run, t_run / 12.0, "x real time; target <= 0.5 s"),
     ]
+    from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking  # noqa: PLC0415
+
+    model = build_overtaking(OvertakingConfig())  # offline: participants, cached chains, grid
+    run_overtaking(model)
+    t2 = _median_s(lambda: run_overtaking(model), args.repeats)
+    rows.append(("Example 2 run, 10 s (RAU, plans, baselines)", t2, t2 / 1.719,
+                 "x paper's 1.719 s; target <= 0.17 s"))
     print(f"pipeline benchmark: medians of {args.repeats}-{args.repeats * 5} repeats")
     print(f"{'what':46s} {'median':>11s} {'ratio':>8s}  note")
     for name, t, ratio, note in rows:

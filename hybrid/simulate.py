@@ -84,6 +84,16 @@ def _discretise_cached(tracker: LateralTracker, speed_mps: float, dt_s: float) -
     return _discretise(tracker, speed_mps, tracker.gain(speed_mps), dt_s)
 
 
+@lru_cache(maxsize=8192)
+def _discretise_braking(tracker: LateralTracker, speed_mps: float, scheduled_mps: float, dt_s: float) -> Discretisation:
+    """A braking step: the plant at the exact ``speed_mps`` under the gain scheduled at ``scheduled_mps``.
+
+    Cached: runs that brake from the same speed with the same step (e.g. candidate
+    manoeuvres compared by a safety mode) share their matrices.
+    """
+    return _discretise(tracker, speed_mps, tracker.gain(scheduled_mps), dt_s)
+
+
 def _discretise(tracker: LateralTracker, speed_mps: float, gain: np.ndarray, dt_s: float) -> Discretisation:
     """Step matrices for the plant at ``speed_mps`` under the (possibly scheduled) ``gain``."""
     A, B = single_track_matrices(tracker.params, speed_mps)
@@ -209,7 +219,7 @@ def simulate_tracking(
         _propagate(d.phi, forcing, lateral)
         gains = np.broadcast_to(d.gain[0], (n + 1, 4))
     else:
-        steps = [_discretise(tracker, float(v), tracker.gain(_scheduled(params, v)), dt) for v in speed[:-1]]
+        steps = [_discretise_braking(tracker, float(v), _scheduled(params, v), dt) for v in speed[:-1]]
         for k, d in enumerate(steps):
             lateral[k + 1] = d.phi @ lateral[k] + d.gamma_ref0 * r[k] + d.gamma_ref1 * r[k + 1] + d.gamma_w @ w[k]
         gains = np.array([d.gain[0] for d in steps] + [tracker.gain(_scheduled(params, speed[-1]))[0]])

@@ -149,9 +149,9 @@ class FcuRecord:
         return self.nominal.feasible and (self.tube is None or self.tube.feasible)
 
 
-@dataclass(slots=True)
+@dataclass(frozen=True, slots=True)
 class _Env:
-    """S_k: the true traffic, the latest prediction and its high-risk set (mutable scratch of one run)."""
+    """S_k: the true traffic and the high-risk set of its latest prediction."""
 
     time_s: float
     x_m: np.ndarray
@@ -277,18 +277,18 @@ def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTr
     """Safety mode: hold a lane centre and brake, choosing the lane whose manoeuvre meets :math:`R_h` least.
 
     Each candidate is :class:`hybrid.HoldLaneAndBrake` towards one lane centre; its braking,
-    tracked trajectory over ``fcu_horizon_s`` is checked with the FCU. The lane with the
+    tracked trajectory over ``fcu_horizon_s`` (simulated at the FCU's sampling step) is
+    checked with the FCU. The lane with the
     smallest violation probability wins (then fewer overlaps, then the nearest lane). The
     nearest-lane default of :mod:`hybrid.safety` can steer into oncoming traffic; this
     one cannot choose a lane whose braking run the FCU sees as riskier than another's.
     """
-    every = max(1, int(round(settings.fcu_dt_s / settings.dt_s)))
     best = None
     for centre in lane_centres_m:
         manoeuvre = hybrid.HoldLaneAndBrake(lane_centres_m=(centre,), params=tracker.params)(None, ego)
-        run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, settings.fcu_horizon_s, settings.dt_s,
+        run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, settings.fcu_horizon_s, settings.fcu_dt_s,
                                        decel_mps2=manoeuvre.decel_mps2, floor_mps=manoeuvre.floor_mps)
-        verdict = checker.check(_footprints_of(run, time_s, every, ego_length_m, ego_width_m), risk)
+        verdict = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
         key = (verdict.p_violation, verdict.n_overlaps, abs(centre - ego.y_m))
         if best is None or key < best[0]:
             best = (key, manoeuvre, verdict)
@@ -315,10 +315,11 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     env0 = _Env(0.0, np.array([v.x_m for v in veh]), np.array([v.y_m for v in veh]),
                 np.array([v.speed_mps for v in veh]))
 
-    def assess(env: _Env, ego: VehicleState) -> None:
+    def assess(env: _Env, ego: VehicleState) -> _Env:
         t0 = time.perf_counter()
-        env.risk = assess_risk(scenario, settings, env.time_s, ego, _predicted(env, scenario))
+        risk = assess_risk(scenario, settings, env.time_s, ego, _predicted(env, scenario))
         clock["rau"] += time.perf_counter() - t0
+        return replace(env, risk=risk)
 
     def environment_update(env: _Env, time_s: float) -> _Env:
         steps = int(round((time_s - env.time_s) / settings.tau_env_s))
@@ -331,8 +332,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
         return env
 
     def agent_update(env: _Env, ego: VehicleState) -> _Env:
-        assess(env, ego)
-        return env
+        return assess(env, ego)
 
     def planner(env: _Env, ego: VehicleState) -> np.ndarray:
         t0 = time.perf_counter()
@@ -374,7 +374,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
                                 environment_update=environment_update, agent_update=agent_update, tracker=tracker,
                                 safety_mode=safety_mode,
                                 flow_disturbance=flow_disturbance if settings.lateral_noise > 0 else None)
-    assess(env0, ego0)
+    env0 = assess(env0, ego0)
     fragment = automaton.simulate(env0, ego0, settings.horizon_s)
     total = time.perf_counter() - t_start
     samples = fragment.samples()
