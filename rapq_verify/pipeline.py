@@ -12,8 +12,8 @@ One run (:func:`run_highway`) executes the hybrid automaton of :mod:`hybrid.auto
   from the current state along the plan's reference, sampled every ``fcu_dt_s``, as ego
   footprints, and optionally the reach tube of the tracked vehicle, checked against
   :math:`R_h` with FCL (:class:`rapq_verify.fcu.FeasibilityChecker`);
-* the safety mode (:func:`safest_lane_manoeuvre`: hold the lane centre whose braking run
-  meets :math:`R_h` least, and brake) for ``tau_safe`` after an infeasible plan, then a
+* the safety mode (:func:`safest_lane_manoeuvre`: hold the lane centre, braking or not,
+  whose run meets :math:`R_h` least) for ``tau_safe`` after an infeasible plan, then a
   replan.
 
 Randomness (all from one seed): the traffic's speed walk and a lateral disturbance of the
@@ -274,27 +274,32 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
 def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
                           time_s: float, ego: VehicleState, risk: RiskSet, lane_centres_m: tuple[float, ...],
                           ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> hybrid.SafetyManoeuvre:
-    """Safety mode: hold a lane centre and brake, choosing the lane whose manoeuvre meets :math:`R_h` least.
+    """Safety mode: hold a lane centre, braking or not, whichever manoeuvre meets :math:`R_h` least.
 
-    Each candidate is :class:`hybrid.HoldLaneAndBrake` towards one lane centre; its braking,
-    tracked trajectory over ``fcu_horizon_s`` (simulated at the FCU's sampling step) is
-    checked with the FCU. The lane with the
-    smallest violation probability wins (then fewer overlaps, then the nearest lane). The
-    nearest-lane default of :mod:`hybrid.safety` can steer into oncoming traffic; this
-    one cannot choose a lane whose braking run the FCU sees as riskier than another's.
+    The candidates are :class:`hybrid.HoldLaneAndBrake` towards each lane centre, and the
+    same lateral move at constant speed. Each one's tracked trajectory over
+    ``fcu_horizon_s`` (simulated at the FCU's sampling step) is checked with the FCU; the
+    smallest violation probability wins, then fewer overlaps, then braking, then the
+    nearest lane. The nearest-lane default of :mod:`hybrid.safety` can steer into, or
+    brake to a crawl in front of, oncoming traffic (at the speed floor the car can
+    hardly move sideways); this one picks what the FCU sees as least risky.
     """
     best = None
     for centre in lane_centres_m:
-        manoeuvre = hybrid.HoldLaneAndBrake(lane_centres_m=(centre,), params=tracker.params)(None, ego)
-        run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, settings.fcu_horizon_s, settings.fcu_dt_s,
-                                       decel_mps2=manoeuvre.decel_mps2, floor_mps=manoeuvre.floor_mps)
-        verdict = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
-        key = (verdict.p_violation, verdict.n_overlaps, abs(centre - ego.y_m))
-        if best is None or key < best[0]:
-            best = (key, manoeuvre, verdict)
-    (p, n, _), manoeuvre, _ = best
+        braking = hybrid.HoldLaneAndBrake(lane_centres_m=(centre,), params=tracker.params)(None, ego)
+        coasting = hybrid.SafetyManoeuvre(braking.reference, 0.0, None,
+                                          f"hold lane centre y = {centre:g} m at constant speed")
+        for rank, manoeuvre in enumerate((braking, coasting)):
+            run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, settings.fcu_horizon_s,
+                                           settings.fcu_dt_s, decel_mps2=manoeuvre.decel_mps2,
+                                           floor_mps=manoeuvre.floor_mps)
+            verdict = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
+            key = (verdict.p_violation, verdict.n_overlaps, rank, abs(centre - ego.y_m))
+            if best is None or key < best[0]:
+                best = (key, manoeuvre)
+    (p, n, _, _), manoeuvre = best
     return hybrid.SafetyManoeuvre(manoeuvre.reference, manoeuvre.decel_mps2, manoeuvre.floor_mps,
-                                  f"{manoeuvre.description} (safest of {len(lane_centres_m)} lanes: "
+                                  f"{manoeuvre.description} (least risky of {2 * len(lane_centres_m)} manoeuvres: "
                                   f"largest R_h probability {p:.3f}, {n} overlaps)")
 
 
