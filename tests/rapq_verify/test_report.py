@@ -1,0 +1,358 @@
+"""Verification report: JSON round trip, determinism, self-contained HTML, verdicts with witnesses, atomic writes."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rapq_verify import report as rpt
+from rapq_verify.errors import ConfigError
+from rapq_verify.highway import Vehicle, paper_highway
+from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking
+from rapq_verify.pipeline import HighwaySettings, run_many
+
+SHORT = 3.0
+
+
+def highway_results(seed: int, scenario=None) -> dict:
+    return {"averse": run_many(2, seed, HighwaySettings(horizon_s=SHORT), scenario),
+            "neutral": run_many(2, seed, HighwaySettings(alpha=0.0, horizon_s=SHORT), scenario)}
+
+
+def without_timings(report: dict) -> str:
+    return rpt.report_json({k: v for k, v in report.items() if k != "timings"})
+
+
+@pytest.fixture(scope="module")
+def highway() -> dict:
+    return rpt.build_report(None, highway_results(0))
+
+
+@pytest.fixture(scope="module")
+def overtaking_result():
+    return run_overtaking(build_overtaking(OvertakingConfig()))
+
+
+@pytest.fixture(scope="module")
+def overtaking(overtaking_result) -> dict:
+    return rpt.build_report(None, {"overtaking": overtaking_result})
+
+
+@pytest.fixture(scope="module")
+def written(highway, overtaking, tmp_path_factory) -> dict[str, Path]:
+    out = {}
+    for name, report in (("highway", highway), ("overtaking", overtaking)):
+        out[name] = tmp_path_factory.mktemp(name) / "nested" / "out"   # created by write_report
+        rpt.write_report(out[name], report)
+    return out
+
+
+# ------------------------------------------------------------------------------------ JSON data
+
+@pytest.mark.parametrize("kind", ["highway", "overtaking"])
+def test_json_round_trips(kind, written, highway, overtaking) -> None:
+    report = {"highway": highway, "overtaking": overtaking}[kind]
+    text = (written[kind] / "report.json").read_text(encoding="utf-8")
+    assert text == rpt.report_json(report)
+    loaded = rpt.load_report(written[kind])
+    assert loaded == report
+    assert rpt.report_json(loaded) == text
+    # strict JSON: no NaN/Infinity tokens, keys sorted
+    json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard constant {c}"))
+    assert list(loaded) == sorted(loaded)
+
+
+def test_contents_of_the_highway_report(highway) -> None:
+    assert highway["schema_version"] == rpt.SCHEMA_VERSION
+    assert (highway["kind"], highway["name"]) == ("highway", "highway")
+    assert highway["seeds"] == {"averse": [0, 1], "neutral": [0, 1]}
+    assert set(highway["packages"]) == set(rpt.PACKAGES)
+    assert highway["packages"]["numpy"] == np.__version__
+    resolved = highway["config"]["resolved"]
+    assert highway["config"]["scenario_file"] is None
+    assert resolved["settings"]["averse"]["alpha"] == 0.2 and resolved["settings"]["neutral"]["alpha"] == 0.0
+    assert resolved["settings"]["averse"]["horizon_s"] == SHORT
+    assert resolved["settings"]["averse"]["thresholds"]["tau_p"] > 0
+    assert resolved["road_scenario_source"] == "paper_highway()"
+    assert set(highway["figures"]) == {"road", "paths", "collision_probability", "events"}
+    road = highway["figures"]["road"]
+    assert np.array(road["safety"]).shape == (11, 39) and road["safety"][5][38] == "tg"
+    paths = highway["figures"]["paths"]["averse"]
+    n = len(paths["time_s"])
+    assert len(paths["y_q10_m"]) == len(paths["y_q90_m"]) == len(paths["runs"][0]["y_m"]) == n
+    assert np.all(np.array(paths["y_q10_m"]) <= np.array(paths["y_q90_m"]))
+    assert highway["verdict"]["status"] == "verified" and highway["verdict"]["witness"] is None
+    # every figure's time-independent part holds no wall-clock measurement
+    assert "solve_s" not in rpt.report_json(highway["figures"]) and "check_s" not in without_timings(highway)
+    assert set(highway["timings"]["mean_per_run"]["averse"]) == {"rau", "plan", "fcu", "total"}
+
+
+def test_certificates_one_per_plan(highway) -> None:
+    certs = highway["certificates"]
+    n_plans = sum(len(r["plans"]) for v in highway["figures"]["paths"].values() for r in v["runs"])
+    assert len(certs) == n_plans > 0
+    for c in certs:
+        assert {"time_s", "solver", "status", "residual", "bound", "relative"} <= set(c)
+        assert c["solver"] == "value-iteration" and c["status"] == "converged"
+        assert 0 <= c["residual"] <= c["bound"] and c["relative"] <= 1e-8
+
+
+def test_floats_have_fixed_significant_digits(highway, overtaking) -> None:
+    def floats(x):
+        if isinstance(x, float):
+            yield x
+        elif isinstance(x, dict):
+            for v in x.values():
+                yield from floats(v)
+        elif isinstance(x, list):
+            for v in x:
+                yield from floats(v)
+
+    values = list(floats(highway)) + list(floats(overtaking))
+    assert len(values) > 1000
+    assert all(float(f"{v:.{rpt.SIGNIFICANT_DIGITS}g}") == v for v in values)
+
+
+# ----------------------------------------------------------------------------------- determinism
+
+def test_same_seeds_give_byte_identical_json_outside_timings(highway) -> None:
+    again = rpt.build_report(None, highway_results(0))
+    assert without_timings(again) == without_timings(highway)
+    assert again["timings"].keys() == highway["timings"].keys()
+
+
+def test_same_seed_in_another_process_gives_the_same_bytes(highway) -> None:
+    code = ("import sys; sys.path.insert(0, %r)\n"
+            "from test_report import highway_results, without_timings\n"
+            "from rapq_verify.report import build_report\n"
+            "sys.stdout.write(without_timings(build_report(None, highway_results(0))))\n") % str(Path(__file__).parent)
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=120)
+    assert out.stdout == without_timings(highway)
+
+
+def test_overtaking_report_is_reproducible(overtaking) -> None:
+    again = rpt.build_report(None, {"overtaking": run_overtaking(build_overtaking(OvertakingConfig()))})
+    assert without_timings(again) == without_timings(overtaking)
+
+
+def test_another_seed_changes_the_stochastic_figures(highway) -> None:
+    other = rpt.build_report(None, highway_results(5))
+    assert other["seeds"]["averse"] == [5, 6]
+    for variant in ("averse", "neutral"):
+        a, b = highway["figures"]["paths"][variant], other["figures"]["paths"][variant]
+        assert a["y_mean_m"] != b["y_mean_m"] and a["runs"][0]["y_m"] != b["runs"][0]["y_m"]
+    # the road at t = 0 does not depend on the seed
+    assert other["figures"]["road"]["safety"] == highway["figures"]["road"]["safety"]
+
+
+# -------------------------------------------------------------------------------------- the HTML
+
+@pytest.mark.parametrize("kind, n_figures", [("highway", 6), ("overtaking", 5)])
+def test_html_is_self_contained_with_every_figure(kind, n_figures, written) -> None:
+    text = (written[kind] / "report.html").read_text(encoding="utf-8")
+    assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
+    refs = re.findall(r"""(?:src|href)\s*=\s*["']([^"']*)["']""", text)
+    assert refs and all(r.startswith("data:image/png;base64,") for r in refs), [r[:40] for r in refs]
+    assert "<script" not in text and "@import" not in text and "url(" not in text
+    assert text.count("<img ") == text.count("data:image/png;base64,") == n_figures
+    report = rpt.load_report(written[kind])
+    figures = rpt.draw_figures(report)
+    assert len(figures) == n_figures
+    for key, title, _fig, alt in figures:
+        assert f"id='fig-{key}'" in text and title.replace("'", "&#x27;") in text
+        assert alt.startswith("axes: ") and re.search(r"\[(s|m|-)\]", alt), alt
+
+
+_CATEGORICAL = {"module", "run (variant, seed)", "lane"}
+
+
+@pytest.mark.parametrize("kind", ["highway", "overtaking"])
+def test_every_axis_is_labelled_with_units(kind, highway, overtaking) -> None:
+    report = {"highway": highway, "overtaking": overtaking}[kind]
+    for key, title, fig, _alt in rpt.draw_figures(report):
+        assert title and fig.get_suptitle() == title
+        plots = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+        assert plots, key
+        xlabels = [ax.get_xlabel() for ax in plots if ax.get_xlabel()]
+        assert xlabels, key          # stacked panels share the bottom one's x label
+        for label in xlabels + [ax.get_ylabel() for ax in plots]:
+            assert label in _CATEGORICAL or re.search(r"\[[^\]]+\]", label), (key, label)
+        for ax in fig.axes:
+            if ax.get_label() == "<colorbar>":
+                assert re.search(r"\[-\]", ax.get_ylabel()), key
+
+
+def test_rerender_from_json_alone(written) -> None:
+    for kind, out in written.items():
+        html = rpt.render_html(rpt.load_report(out))
+        original = (out / "report.html").read_text(encoding="utf-8")
+        assert html.count("<img ") == original.count("<img ")
+        assert re.sub(r"base64,[^'\"]+", "", html) == re.sub(r"base64,[^'\"]+", "", original)
+
+
+def test_figures_drawn_from_the_dict_only(highway) -> None:
+    # a dict that went through JSON text (no result objects anywhere) draws every figure
+    report = json.loads(rpt.report_json(highway))
+    assert [key for key, *_ in rpt.draw_figures(report)] == [
+        "road", "paths", "averse_vs_neutral", "collision_probability", "events", "timings"]
+
+
+# -------------------------------------------------------------------------------------- verdicts
+
+def test_a_vehicle_overlapping_the_ego_at_t0_is_a_violation_with_a_witness(tmp_path) -> None:
+    base = paper_highway()
+    scenario = dataclasses.replace(base, vehicles=(Vehicle(0.0, 1.0, 16.75),) + base.vehicles[1:])
+    results = highway_results(3, scenario)
+    assert all(r.collided for runs in results.values() for r in runs.runs)
+    report = rpt.build_report(scenario, results)
+    verdict = report["verdict"]
+    assert verdict["status"] == "violated"
+    w = verdict["witness"]
+    assert (w["type"], w["variant"], w["seed"], w["time_s"]) == ("collision", "averse", 3, 0.0)
+    assert w["ego"]["x_m"] == pytest.approx(0.0) and w["ego"]["y_m"] == pytest.approx(1.0)
+    assert w["nearest_vehicle"] == 0 and w["vehicles"][0] == {"index": 0, "x_m": 0.0, "y_m": 1.0}
+    assert w["min_clearance_m"] < 0
+    first = verdict["first_infeasible"]
+    assert first["time_s"] == 0.0 and first["p_violation"] > first["p_threshold"]
+    assert first["witness"]["p_collision"] > first["p_threshold"] and len(first["witness"]["cell"]) == 2
+    # the scenario passed as scenario_file is recorded and drives the road figure
+    assert report["config"]["resolved"]["road_scenario_source"] == "scenario_file"
+    assert report["figures"]["road"]["vehicles"][0]["x_m"] == 0.0
+    assert report["config"]["scenario_file"]["vehicles"][0] == {
+        "x_m": 0.0, "y_m": 1.0, "speed_mps": 16.75, "length_m": 7.0, "width_m": 4.0}
+    rpt.write_report(tmp_path, report)
+    text = (tmp_path / "report.html").read_text(encoding="utf-8")
+    assert "Verdict: <b>VIOLATED</b>" in text and "Witness of the violation" in text
+    assert text.index("VIOLATED") < text.index("<img ")
+
+
+def test_overtaking_verdicts(overtaking, overtaking_result) -> None:
+    verdict = overtaking["verdict"]
+    assert verdict["status"] == "verified" and verdict["witness"] is None
+    assert "tau_p = 0.01" in verdict["property"]
+    # the planner driving the always-overtake run exceeds tau_p: violated, witness = first such interval
+    runs = dict(overtaking_result.runs)
+    runs["planner"] = dataclasses.replace(runs["always_overtake"], policy="planner")
+    bad = rpt.build_report(None, {"overtaking": dataclasses.replace(overtaking_result, runs=runs)})
+    w = bad["verdict"]["witness"]
+    p = runs["planner"].p_collision_sum
+    k = int(np.argmax(p > 0.01))
+    assert bad["verdict"]["status"] == "violated"
+    assert (w["interval"], w["interval_start_s"]) == (k, k * 0.5)
+    assert w["p_collision_sum"] == pytest.approx(p[k], rel=1e-7) and w["p_collision_sum"] > 0.01
+    assert set(w["p_collision"]) == {"bicycle", "side_car"}
+    assert w["ego"]["s_m"] == pytest.approx(np.interp(k * 0.5, runs["planner"].times_s, runs["planner"].s_m))
+
+
+def test_overtaking_contents(overtaking) -> None:
+    fig = overtaking["figures"]
+    assert set(fig["paths"]) == {"planner", "always_overtake", "never_overtake"}
+    prob = fig["collision_probability"]
+    assert len(prob["interval_start_s"]) == 20 and prob["participants"] == ["bicycle", "side_car"]
+    assert all(len(v["p_collision_sum"]) == 20 for v in prob["policies"].values())
+    assert len(fig["events"]) == OvertakingConfig().n_updates
+    for window in fig["road"]["windows"]:
+        p = np.array(window["p_conflict_max"])
+        assert p.ndim == 2 and np.all((p >= 0) & (p <= 1)) and p.max() > 0.1
+    assert overtaking["config"]["resolved"]["overtaking"]["alpha"] == 0.25
+    assert overtaking["certificates"] == []
+    assert set(overtaking["timings"]["modules"]) == {"rau", "plan", "planner_total", "baselines", "evaluate", "total"}
+
+
+class _Mode(enum.Enum):
+    FAST = "fast"
+
+
+@dataclasses.dataclass(frozen=True)
+class _ScenarioFile:
+    name: str
+    path: Path
+    mode: _Mode
+    window_s: tuple[float, float]
+    weights: np.ndarray
+    table: dict
+
+
+def test_scenario_file_recorded_as_data(overtaking_result) -> None:
+    cfg = _ScenarioFile("t-intersection", Path("scenarios/overtaking.toml"), _Mode.FAST, (0.1, 1 / 3),
+                        np.array([0.5, 0.25]), {_Mode.FAST: object()})
+    report = rpt.build_report(cfg, {"overtaking": overtaking_result})
+    assert report["name"] == "t-intersection"
+    assert report["config"]["scenario_file"] == {
+        "name": "t-intersection", "path": "scenarios/overtaking.toml", "mode": "fast",
+        "window_s": [0.1, 0.33333333], "weights": [0.5, 0.25], "table": {"fast": {"type": "builtins.object"}}}
+
+
+# ------------------------------------------------------------------------------------ error paths
+
+@pytest.mark.parametrize("results, match", [
+    ({}, r"results = \{\}"),
+    ([1, 2], r"results = \[1, 2\]"),
+    ({"averse": 1.0}, r"results = \{'averse': 'float'\}"),
+    ({"planner": None}, r"results = \{'planner': 'NoneType'\}"),
+])
+def test_bad_results(results, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        rpt.build_report(None, results)
+
+
+def test_load_report_errors(tmp_path) -> None:
+    with pytest.raises(ConfigError, match=r"report\.json = 'missing'"):
+        rpt.load_report(tmp_path)
+    (tmp_path / "report.json").write_text("{not json", encoding="utf-8")
+    with pytest.raises(ConfigError, match="JSONDecodeError"):
+        rpt.load_report(tmp_path)
+    (tmp_path / "report.json").write_text('{"schema_version": 99}', encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"schema_version = 99: expected schema version 1"):
+        rpt.load_report(tmp_path)
+
+
+# --------------------------------------------------------------------------------- atomic writes
+
+def test_a_failing_renderer_leaves_no_report(highway, tmp_path, monkeypatch) -> None:
+    def broken(_report):
+        raise RuntimeError("injected renderer failure")
+
+    monkeypatch.setattr(rpt, "render_html", broken)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="injected renderer failure"):
+        rpt.write_report(out, highway)
+    assert list(out.iterdir()) == []
+
+
+def test_a_failure_midway_keeps_nothing_partial(highway, tmp_path, monkeypatch) -> None:
+    calls = []
+    real_replace = rpt.os.replace
+
+    def replace_then_fail(src, dst):
+        calls.append(Path(dst).name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # as a SIGINT between the two renames
+        real_replace(src, dst)
+
+    monkeypatch.setattr(rpt.os, "replace", replace_then_fail)
+    with pytest.raises(KeyboardInterrupt):
+        rpt.write_report(tmp_path, highway)
+    assert calls == ["report.json", "report.html"]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_rewrite_keeps_the_previous_report(overtaking, written, monkeypatch) -> None:
+    out = written["overtaking"]
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    def disk_full(_report):
+        raise OSError("injected: no space left on device")
+
+    monkeypatch.setattr(rpt, "render_html", disk_full)
+    with pytest.raises(OSError, match="no space left"):
+        rpt.write_report(out, overtaking)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(before) == ["report.html", "report.json"]
