@@ -1,0 +1,483 @@
+"""Scenario files: TOML mapped onto the typed, frozen configs of the two examples.
+
+A scenario file holds what a run needs and nothing else; every key is checked:
+
+.. code-block:: toml
+
+    kind = "highway"            # or "overtaking"
+    name = "highway"
+    description = "one line shown by `rapq-verify scenarios`"
+    seed = 0                    # integer >= 0: first seed of the runs
+    runs = 10                   # integer >= 1 (overtaking: 1, it is deterministic)
+    alpha = 0.2                 # risk factor >= 0 of the planner
+
+    # kind = "highway": Example 1 (HighwayScenario + HighwaySettings)
+    [grid]        # GridSpec: rows, cols, cell_width_m, cell_length_m, y_min_m, x_min_m
+    [ego]         # x_m, y_m, speed_mps: the runs' initial state (Table II), (0, 1) m at 16.75 m/s
+    [[vehicles]]  # Vehicle: x_m, y_m, speed_mps, length_m, width_m (one table per vehicle)
+    [mdp]         # gamma, goal_rows, edge_rows
+    [controller]  # ControllerModel: p_straight_success, p_turn_success
+    [rewards]     # RewardModel: dominance_ratio, and [rewards.sa|un|tg] (mean, std),
+                  # [rewards.hr|lr] (mean, std, low, high)
+    [thresholds]  # RiskThresholds: tau_p, p_negligible
+    [settings]    # HighwaySettings without alpha and thresholds (n_samples optional)
+
+    # kind = "overtaking": Example 2
+    [overtaking]  # OvertakingConfig without alpha, with [overtaking.thresholds],
+                  # [overtaking.controller] and [overtaking.rewards.*] as above
+
+Every field is required except those whose type admits ``None`` (``settings.n_samples``:
+omitted means the exact model, TOML having no null). An unknown key, a missing field, a
+value of the wrong type, NaN or infinity, an out-of-range value or unparsable TOML raise
+:class:`ScenarioFileError`, whose one-line message names the file and the dotted key::
+
+    highway.toml: vehicles[2].speed_mps = 'fast': expected a number
+
+The keys of each table are the fields of its dataclass, read from the dataclass itself,
+so the file format follows the configs. The shipped files (:data:`SHIPPED`) are the
+paper's two scenarios with exactly the defaults of :func:`~rapq_verify.highway.paper_highway`,
+:class:`~rapq_verify.pipeline.HighwaySettings` and :class:`~rapq_verify.overtaking.OvertakingConfig`.
+
+:func:`parse` and :func:`from_mapping` are pure; :func:`load` reads the file that
+:func:`resolve` finds. Laws: ``from_mapping(sf.to_mapping(), sf.source) == sf``, and
+``load(name)`` for a shipped name equals the paper's configuration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import re
+import tomllib
+import types
+import typing
+from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
+from os import PathLike
+from pathlib import Path
+from typing import Any, Callable, Literal, Mapping, NoReturn
+
+import hybrid
+
+from .errors import ConfigError
+from .highway import HighwayScenario, Vehicle
+from .mdp import ControllerModel, GridSpec
+from .overtaking import OvertakingConfig
+from .pipeline import HighwaySettings
+from .rau import RiskThresholds
+from .rewards import RewardModel
+
+__all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse",
+           "from_mapping", "shipped"]
+
+Kind = Literal["highway", "overtaking"]
+KINDS: tuple[Kind, ...] = ("highway", "overtaking")
+SHIPPED: tuple[str, ...] = ("highway", "overtaking")
+"""Names of the scenario files shipped in :mod:`rapq_verify.scenarios`."""
+
+
+class ScenarioFileError(ConfigError):
+    """A scenario file is unreadable, not TOML, or does not describe a valid scenario.
+
+    Parameters
+    ----------
+    file : str
+        The file (as given, or the shipped file's path).
+    field : str
+        Dotted key inside the file (``vehicles[2].speed_mps``); ``line N`` for TOML syntax.
+    value : object
+        The offending value.
+    expected : str
+        What would have been accepted.
+    """
+
+    def __init__(self, file: str, field: str, value: object, expected: str) -> None:
+        super().__init__(field, value, expected)
+        self.file = file
+        self.args = (f"{file}: {self.args[0]}",)
+
+
+class _Missing:
+    def __repr__(self) -> str:
+        return "(missing)"
+
+
+_MISSING: Any = _Missing()
+
+
+@dataclass(frozen=True, slots=True)
+class ScenarioFile:
+    """A scenario as a file describes it, with the configs it maps onto.
+
+    Attributes
+    ----------
+    kind : {"highway", "overtaking"}
+    name, description : str
+    seed : int
+        First seed of the runs (``seed, seed + 1, ...``); recorded for Example 2, which
+        draws no random numbers.
+    runs : int
+        Independent runs (Example 1); 1 for Example 2 (one prediction, three policies).
+    alpha : float
+        Risk factor of the planner; equal to the ``alpha`` of the configs below.
+    source : str
+        Where the scenario was read from.
+    highway, settings : HighwayScenario, HighwaySettings or None
+        Example 1's scenario and run settings (``kind = "highway"``).
+    overtaking : OvertakingConfig or None
+        Example 2's configuration (``kind = "overtaking"``).
+    """
+
+    kind: Kind
+    name: str
+    description: str
+    seed: int
+    runs: int
+    alpha: float
+    source: str
+    highway: HighwayScenario | None = None
+    settings: HighwaySettings | None = None
+    overtaking: OvertakingConfig | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ConfigError("kind", self.kind, f"one of {list(KINDS)}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError("seed", self.seed, "an integer seed >= 0")
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise ConfigError("runs", self.runs, "an integer number of runs >= 1")
+        if isinstance(self.alpha, bool) or not isinstance(self.alpha, (int, float)) \
+                or not math.isfinite(self.alpha) or self.alpha < 0:
+            raise ConfigError("alpha", self.alpha, "a finite risk factor >= 0")
+        object.__setattr__(self, "alpha", float(self.alpha))
+        if self.kind == "highway":
+            if not (isinstance(self.highway, HighwayScenario) and isinstance(self.settings, HighwaySettings)
+                    and self.overtaking is None):
+                raise ConfigError("highway", self.highway, "a HighwayScenario and HighwaySettings (and no overtaking)")
+            alphas = (self.highway.alpha, self.settings.alpha)
+        else:
+            if not (isinstance(self.overtaking, OvertakingConfig) and self.highway is None and self.settings is None):
+                raise ConfigError("overtaking", self.overtaking, "an OvertakingConfig (and no highway)")
+            if self.runs != 1:
+                raise ConfigError("runs", self.runs, "1 (Example 2 is deterministic: one prediction, three policies)")
+            alphas = (self.overtaking.alpha,)
+        if any(a != self.alpha for a in alphas):
+            raise ConfigError("alpha", alphas, f"the scenario's alpha = {self.alpha:g} in every config")
+
+    def with_overrides(self, *, runs: int | None = None, alpha: float | None = None,
+                       seed: int | None = None) -> "ScenarioFile":
+        """A new scenario with ``runs``, ``alpha`` (into every config) or ``seed`` replaced."""
+        runs = self.runs if runs is None else runs
+        seed = self.seed if seed is None else seed
+        if alpha is None:
+            return dataclasses.replace(self, runs=runs, seed=seed)
+        if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or alpha < 0:
+            raise ConfigError("alpha", alpha, "a finite risk factor >= 0")
+        alpha = float(alpha)
+        if self.kind == "highway":
+            return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
+                                       highway=dataclasses.replace(self.highway, alpha=alpha),
+                                       settings=dataclasses.replace(self.settings, alpha=alpha))
+        return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
+                                   overtaking=dataclasses.replace(self.overtaking, alpha=alpha))
+
+    def attribute(self, err: ConfigError) -> "ScenarioFileError":
+        """``err``, raised by a config of this scenario while running it, named by its key in the file.
+
+        (Some checks need the run's products, e.g. that Example 2's ego stays on the road.)
+        """
+        field = err.field
+        if field == "alpha" or isinstance(err, ScenarioFileError):
+            key = field
+        elif self.kind == "overtaking":
+            key = f"overtaking.{field}"
+        elif field.split(".")[0] in {f.name for f in dataclasses.fields(HighwaySettings)}:
+            key = f"settings.{field}"
+        else:
+            key = {"gamma": "mdp.gamma"}.get(field, field)
+        return ScenarioFileError(self.source, key, err.value, err.expected)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The scenario in the file's layout: JSON- and TOML-ready (lists, numbers, strings)."""
+        out: dict[str, Any] = {"kind": self.kind, "name": self.name, "description": self.description,
+                               "seed": self.seed, "runs": self.runs, "alpha": self.alpha}
+        if self.kind == "overtaking":
+            out["overtaking"] = _plain(self.overtaking, exclude=("alpha",))
+            return out
+        hw = self.highway
+        out["grid"] = _plain(hw.grid)
+        out["ego"] = _plain(_Ego(hw.ego_x_m, hw.ego_y_m, hw.ego_speed_mps))
+        out["vehicles"] = [_plain(v) for v in hw.vehicles]
+        out["mdp"] = _plain(_Mdp(hw.gamma, hw.goal_rows, hw.edge_rows))
+        out["controller"] = _plain(hw.controller)
+        out["rewards"] = _plain(hw.rewards)
+        out["thresholds"] = _plain(self.settings.thresholds)
+        out["settings"] = _plain(self.settings, exclude=("alpha", "thresholds"))
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class _Ego:
+    """The ``[ego]`` table of a highway file."""
+
+    x_m: float
+    y_m: float
+    speed_mps: float
+
+    def __post_init__(self) -> None:
+        if not self.speed_mps > 0:
+            raise ConfigError("ego.speed_mps", self.speed_mps, "a forward speed > 0 m/s (the grid's time base)")
+
+
+@dataclass(frozen=True, slots=True)
+class _Mdp:
+    """The ``[mdp]`` table of a highway file (the local MDP's remaining parameters)."""
+
+    gamma: float
+    goal_rows: tuple[int, ...]
+    edge_rows: tuple[int, ...]
+
+
+_TOP = ("kind", "name", "description", "seed", "runs", "alpha")
+_HIGHWAY_TABLES = ("grid", "ego", "vehicles", "mdp", "controller", "rewards", "thresholds", "settings")
+
+
+# --- reading -----------------------------------------------------------------------------
+
+def resolve(scenario: str | PathLike[str]) -> Traversable | Path:
+    """The file of a shipped scenario name (:data:`SHIPPED`), or ``scenario`` as a path.
+
+    A shipped name wins over a file of the same name in the working directory (write
+    ``./highway`` for that file). Raises :class:`ScenarioFileError` for neither.
+    """
+    text = str(scenario)
+    if text in SHIPPED:
+        return resources.files("rapq_verify.scenarios").joinpath(f"{text}.toml")
+    path = Path(text)
+    if not path.is_file():
+        raise ScenarioFileError(text, "scenario", text,
+                                f"a shipped scenario ({', '.join(SHIPPED)}) or the path of a TOML file")
+    return path
+
+
+def load(scenario: str | PathLike[str]) -> ScenarioFile:
+    """Read and :func:`parse` the scenario file that :func:`resolve` finds."""
+    file = resolve(scenario)
+    source = str(file)
+    try:
+        data = file.read_bytes()
+    except OSError as err:
+        raise ScenarioFileError(source, "file", source, f"a readable file ({err.strerror or err})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioFileError(source, "file", data[max(err.start - 10, 0):err.end + 10],
+                                "UTF-8 text (TOML)") from None
+    return parse(text, source)
+
+
+def shipped() -> tuple[ScenarioFile, ...]:
+    """The shipped scenario files, in the order of :data:`SHIPPED`."""
+    return tuple(load(name) for name in SHIPPED)
+
+
+_AT = re.compile(r"\s*\(at (?:line (\d+), column (\d+)|end of document)\)")
+
+
+def parse(text: str, source: str) -> ScenarioFile:
+    """The scenario described by the TOML ``text`` read from ``source`` (pure)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        message = str(err)
+        at = _AT.search(message)
+        what = _AT.sub("", message)
+        lines = text.splitlines() or [""]
+        if at is not None and at.group(1):
+            n, where = int(at.group(1)), f" at column {at.group(2)}"
+        else:
+            n, where = len(lines), " at the end of the file"
+        line = lines[n - 1].strip() if n <= len(lines) else ""
+        raise ScenarioFileError(source, f"line {n}", line, f"valid TOML ({what}{where})") from None
+    return from_mapping(data, source)
+
+
+def from_mapping(data: Mapping[str, Any], source: str) -> ScenarioFile:
+    """The scenario described by a parsed TOML document (pure); ``source`` names it in errors."""
+    r = _Reader(source)
+    if not isinstance(data, Mapping):
+        r.fail("", data, "a TOML document (a table)")
+    kind = data.get("kind", _MISSING)
+    if kind not in KINDS:
+        r.fail("kind", kind, " or ".join(repr(k) for k in KINDS))
+    tables = _HIGHWAY_TABLES if kind == "highway" else ("overtaking",)
+    r.keys(data, "", _TOP + tables)
+    top = {"name": str, "description": str, "seed": int, "runs": int, "alpha": float}
+    head = {key: r.value(tp, data[key], key) for key, tp in top.items()}
+    if not head["name"].strip():
+        r.fail("name", head["name"], "a non-empty name")
+    if head["seed"] < 0:
+        r.fail("seed", head["seed"], "an integer seed >= 0")
+    if head["runs"] < 1:
+        r.fail("runs", head["runs"], "an integer number of runs >= 1")
+    alpha = head["alpha"]
+    if alpha < 0:
+        r.fail("alpha", alpha, "a risk factor >= 0")
+    if kind == "overtaking":
+        if head["runs"] != 1:
+            r.fail("runs", head["runs"], "1 (Example 2 is deterministic: one prediction, three policies)")
+        config = r.dataclass(OvertakingConfig, data["overtaking"], "overtaking", fixed={"alpha": ("alpha", alpha)})
+        return ScenarioFile(kind=kind, source=source, overtaking=config, **head)
+    grid = r.dataclass(GridSpec, data["grid"], "grid")
+    ego = r.dataclass(_Ego, data["ego"], "ego")
+    start = hybrid.TABLE_II_INITIAL_STATE                # run_highway starts every run from this state
+    for name in ("x_m", "y_m", "speed_mps"):
+        if getattr(ego, name) != getattr(start, name):
+            r.fail(f"ego.{name}", getattr(ego, name),
+                   f"{getattr(start, name)!r}, the run's initial state (hybrid.TABLE_II_INITIAL_STATE; "
+                   "run_highway takes no other)")
+    vehicles = r.value(tuple[Vehicle, ...], data["vehicles"], "vehicles")
+    if not vehicles:
+        r.fail("vehicles", [], "at least one [[vehicles]] table")
+    mdp = r.dataclass(_Mdp, data["mdp"], "mdp")
+    for name in ("goal_rows", "edge_rows"):
+        rows = getattr(mdp, name)
+        if not rows or any(not 0 <= row < grid.rows for row in rows):
+            r.fail(f"mdp.{name}", list(rows), f"one or more rows in [0, {grid.rows}) (grid.rows = {grid.rows})")
+    controller = r.dataclass(ControllerModel, data["controller"], "controller")
+    rewards = r.dataclass(RewardModel, data["rewards"], "rewards")
+    thresholds = r.dataclass(RiskThresholds, data["thresholds"], "thresholds")
+    settings = r.dataclass(HighwaySettings, data["settings"], "settings",
+                           fixed={"alpha": ("alpha", alpha), "thresholds": ("thresholds", thresholds)})
+    scenario = HighwayScenario(grid=grid, ego_x_m=ego.x_m, ego_y_m=ego.y_m, ego_speed_mps=ego.speed_mps,
+                               vehicles=vehicles, rewards=rewards, gamma=mdp.gamma, alpha=alpha,
+                               controller=controller, goal_rows=mdp.goal_rows, edge_rows=mdp.edge_rows)
+    # the local MDP at t = 0 checks what the dataclasses leave open (gamma, the ego on the grid)
+    keys = {"gamma": "mdp.gamma", "point": "ego", "cell": "ego"}
+    r.attempt(lambda field: keys.get(field, field), scenario.mdp, thresholds)
+    return ScenarioFile(kind=kind, source=source, highway=scenario, settings=settings, **head)
+
+
+class _Reader:
+    """Type-directed conversion of TOML values, every error naming ``source`` and the key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, value: object, expected: str) -> NoReturn:
+        raise ScenarioFileError(self.source, key or "(document)", value, expected)
+
+    def attempt(self, key_of: Callable[[str], str], fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
+        """``fn(*args, **kwargs)``, a :class:`ConfigError` re-raised under the file key ``key_of(field)``."""
+        try:
+            return fn(*args, **kwargs)
+        except ScenarioFileError:
+            raise
+        except ConfigError as err:
+            self.fail(key_of(err.field), err.value, err.expected)
+
+    def keys(self, table: Mapping[str, Any], path: str, allowed: tuple[str, ...],
+             optional: frozenset[str] = frozenset()) -> None:
+        """No key outside ``allowed``, every key of ``allowed`` but the ``optional`` ones present."""
+        for key in sorted(set(table) - set(allowed)):
+            close = difflib.get_close_matches(key, allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            where = f"[{path}]" if path else "the top level"
+            self.fail(_join(path, key), table[key], f"one of the keys of {where}: {', '.join(allowed)}{hint}")
+        for key in allowed:
+            if key not in table and key not in optional:
+                self.fail(_join(path, key), _MISSING, "a value (the key is required)")
+
+    def dataclass(self, cls: type, table: object, path: str,
+                  fixed: Mapping[str, tuple[str, Any]] | None = None) -> Any:
+        """``cls`` from the TOML table at ``path``; ``fixed`` fields come from elsewhere (their file key, value)."""
+        fixed = dict(fixed or {})
+        if not isinstance(table, dict):
+            self.fail(path, table, f"a table ([{path}])")
+        hints = typing.get_type_hints(cls)
+        fields = [f for f in dataclasses.fields(cls) if f.init and f.name not in fixed]
+        optional = frozenset(f.name for f in fields if _optional(hints[f.name]) is not None)
+        self.keys(table, path, tuple(f.name for f in fields), optional)
+        kwargs = {name: value for name, (_key, value) in fixed.items()}
+        for f in fields:
+            if f.name in table:
+                tp = hints[f.name]
+                kwargs[f.name] = self.value(_optional(tp) or tp, table[f.name], _join(path, f.name))
+            else:
+                kwargs[f.name] = None
+        names = {f.name for f in dataclasses.fields(cls)}
+
+        def key_of(field: str) -> str:
+            parts = field.split(".")
+            if parts[0] in fixed:
+                return fixed[parts[0]][0]
+            for start in (0, 1):                       # "gamma", or "grid.rows" / "rewards.hr.mean"
+                if len(parts) > start and parts[start] in names:
+                    return _join(path, ".".join(parts[start:]))
+            return path
+
+        return self.attempt(key_of, cls, **kwargs)
+
+    def value(self, tp: Any, value: object, key: str) -> Any:
+        """``value`` converted to the type ``tp`` (a scalar, a tuple, a Literal or a dataclass)."""
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+        if tp is bool:
+            if not isinstance(value, bool):
+                self.fail(key, value, "true or false")
+            return value
+        if tp is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(key, value, "an integer")
+            return value
+        if tp is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                self.fail(key, value, "a number")
+            if not math.isfinite(value):
+                self.fail(key, value, "a finite number (not NaN or infinite)")
+            return float(value)
+        if tp is str:
+            if not isinstance(value, str):
+                self.fail(key, value, "a string")
+            return value
+        if origin is Literal:
+            if value not in args or not isinstance(value, str):
+                self.fail(key, value, " or ".join(repr(a) for a in args))
+            return value
+        if origin is tuple:
+            if not isinstance(value, list):
+                self.fail(key, value, "an array")
+            if len(args) == 2 and args[1] is Ellipsis:
+                kinds = (args[0],) * len(value)
+            else:
+                if len(value) != len(args):
+                    self.fail(key, value, f"an array of {len(args)} values")
+                kinds = args
+            return tuple(self.value(t, v, f"{key}[{i}]") for i, (t, v) in enumerate(zip(kinds, value)))
+        if dataclasses.is_dataclass(tp):
+            return self.dataclass(tp, value, key)
+        raise TypeError(f"scenario files cannot hold a {tp!r} ({key})")  # pragma: no cover - a config type
+
+
+def _optional(tp: Any) -> Any:
+    """``X`` for ``X | None`` (``Optional[X]``), else None."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0]
+    return None
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _plain(obj: Any, exclude: tuple[str, ...] = ()) -> Any:
+    """A config as plain data in the file's layout (dataclass -> dict, tuple -> list, None omitted)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+                if f.init and f.name not in exclude and getattr(obj, f.name) is not None}
+    if isinstance(obj, tuple):
+        return [_plain(v) for v in obj]
+    return obj
