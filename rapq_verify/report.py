@@ -854,17 +854,24 @@ def _fig_overtaking_paths(fig: Figure, report: Mapping[str, Any]) -> str:
 
 def _fig_overtaking_probability(fig: Figure, report: Mapping[str, Any]) -> str:
     data = report["figures"]["collision_probability"]
-    ax = fig.add_subplot()
+    ax_lin, ax_log = fig.subplots(1, 2)
     start, end = _arr(data["interval_start_s"]), _arr(data["interval_end_s"])
     edges = np.append(start, end[-1])
+    floor = 1e-6
     for name, run in data["policies"].items():
         p = _arr(run["p_collision_sum"])
-        ax.stairs(p, edges, baseline=None, **_policy(name))
-    ax.axhline(data["tau_p"], color="0.2", ls="--", lw=1, label=f"τ_p = {data['tau_p']:g}")
-    ax.set_xlabel("time t [s]")
-    ax.set_ylabel("collision probability per interval [-]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9)
+        ax_lin.stairs(p, edges, baseline=None, **_policy(name))
+        ax_log.stairs(np.maximum(p, floor), edges, baseline=None, **_policy(name))
+    for ax in (ax_lin, ax_log):
+        ax.axhline(data["tau_p"], color="0.2", ls="--", lw=1, label=f"τ_p = {data['tau_p']:g}")
+        ax.set_xlabel("time t [s]")
+        ax.set_ylabel("collision probability per interval [-]")
+        ax.grid(alpha=0.3)
+    ax_log.set_yscale("log")
+    ax_log.set_ylim(floor, 1.0)
+    ax_lin.set_title("linear scale", fontsize=10)
+    ax_log.set_title(f"log scale (values below {floor:g} drawn at {floor:g})", fontsize=10)
+    ax_lin.legend(fontsize=9)
     return ("Collision probability over time (summed over " + ", ".join(data["participants"])
             + "): planner against always and never overtake")
 
