@@ -1,31 +1,90 @@
 """Command-line interface: ``rapq-verify`` (also ``python -m rapq_verify``).
 
-Exit codes: 0 success, 1 a safety property violated (the plan ends in an unsafe cell),
-2 bad input or solver failure.
+Commands
+--------
+``plan``
+    Plan on the paper's 11 x 39 highway grid at t = 0 and print the certificate.
+``scenarios``
+    List the shipped scenario files (:mod:`rapq_verify.scenarios`).
+``run SCENARIO|FILE [--runs N] [--alpha A] [--seed S] [--out DIR] [--rrd PATH]``
+    Run a scenario file (:mod:`rapq_verify.scenario_files`): Example 1 at its ``alpha``
+    and risk neutral (``alpha = 0``) for comparison, or Example 2's planner and both
+    baselines; write the report (``--out``) and the Rerun recording (``--rrd``).
+``report DIR``
+    Re-render ``DIR/report.html`` from ``DIR/report.json``.
+
+Exit codes: 0 verified, 1 a safety property violated, 2 bad input or solver failure.
+For ``plan`` "violated" means the plan ends in an unsafe cell; for ``run`` see
+:func:`verdict`. Bad input prints one line ``rapq-verify: error: ...`` on stderr and
+writes nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
-from typing import Sequence
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, NoReturn, Sequence, TextIO
 
 import numpy as np
 
 from . import __version__
-from .errors import VerifyError
+from .errors import ConfigError, VerifyError
 from .highway import paper_highway
+from .overtaking import POLICIES, OvertakingResult, build_overtaking, run_overtaking
+from .pipeline import HighwayRuns, run_many
 from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 from .safety import SafetyState
+from .scenario_files import SHIPPED, ScenarioFile, load, shipped
 
-__all__ = ["main"]
+__all__ = ["main", "Verdict", "verdict", "run_scenario"]
 
 _SYMBOL = {SafetyState.SA: ".", SafetyState.UN: "X", SafetyState.HR: "H", SafetyState.LR: "l",
            SafetyState.TG: "G", SafetyState.CP: "C"}
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``rapq-verify: error: ...``) and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"rapq-verify: error: {message} (see '{self.prog} --help')\n")
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not a number of runs >= 1")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is not a seed >= 0")
+    return value
+
+
+def _alpha(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{value:g} is not a finite risk factor >= 0")
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rapq-verify", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="rapq-verify", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"rapq-verify {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     plan = sub.add_parser(
@@ -45,6 +104,29 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--samples", type=int, default=None,
                       help="solve Algorithm 1's sampled model with this many samples per (s, a)")
     plan.add_argument("--seed", type=int, default=0, help="seed of the preview samples (with --samples)")
+    sub.add_parser("scenarios", help="list the shipped scenario files",
+                   description="List the scenario files shipped with rapq-verify (names for 'rapq-verify run') "
+                               "with their descriptions.")
+    run = sub.add_parser(
+        "run", help="run a scenario file and write its report and recording",
+        description="Run a scenario: Example 1 (highway) at the file's alpha and risk neutral (alpha = 0) for "
+                    "comparison, over N independent runs; Example 2 (overtaking) with the planner and both "
+                    "baselines. Exit 0 verified, 1 a safety property violated (Example 1: a collision in any "
+                    "run; Example 2: the planner's collision probability in an interval exceeds the "
+                    "high-risk threshold tau_p), 2 bad input or solver failure.")
+    run.add_argument("scenario", metavar="SCENARIO|FILE",
+                     help=f"a shipped scenario ({', '.join(SHIPPED)}; see 'rapq-verify scenarios') or a TOML file")
+    run.add_argument("--runs", type=_count, default=None, help="independent runs (default: the file's runs)")
+    run.add_argument("--alpha", type=_alpha, default=None, help="risk factor alpha >= 0 (default: the file's alpha)")
+    run.add_argument("--seed", type=_seed, default=None,
+                     help="first seed; run i uses seed + i (default: the file's seed)")
+    run.add_argument("--out", metavar="DIR", default=None,
+                     help="write DIR/report.html and DIR/report.json (default: no report)")
+    run.add_argument("--rrd", metavar="PATH", default=None, help="write a Rerun recording to PATH (.rrd)")
+    report = sub.add_parser("report", help="re-render a run's HTML report from its report.json",
+                            description="Re-render DIR/report.html from DIR/report.json, written by "
+                                        "'rapq-verify run ... --out DIR'.")
+    report.add_argument("dir", metavar="DIR", help="the --out directory of a run")
     return parser
 
 
@@ -85,16 +167,214 @@ def _plan(args: argparse.Namespace) -> int:
     return 1 if plan.end == "unsafe" else 0
 
 
+@dataclass(frozen=True, slots=True)
+class Verdict:
+    """The outcome of a scenario run.
+
+    Attributes
+    ----------
+    code : int
+        The exit code: 0 verified, 1 a safety property violated, 2 a plan not certified.
+    summary : str
+        One line: what was checked and, for a violation, its witness.
+    """
+
+    code: int
+    summary: str
+
+
+def verdict(scenario: ScenarioFile, results: Mapping[str, Any]) -> Verdict:
+    """Judge a run's results against its scenario (the property :mod:`rapq_verify.report` states).
+
+    Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``): violated (1) when the
+    ego's footprint met an actual vehicle's (exact geometry) in any run of either
+    variant; otherwise verified (0) when every plan carries a finite certificate, a
+    solver failure (2) when one does not. Example 2 (``{"overtaking": OvertakingResult}``):
+    violated when the planner's summed collision probability (Althoff et al. 2009)
+    exceeds the RAU's high-risk threshold ``tau_p`` in some evaluation interval; its plans
+    are certified by the solver, which raises otherwise.
+    """
+    if scenario.kind == "highway":
+        variants: dict[str, HighwayRuns] = {}
+        for name, runs in results.items():        # alpha = 0: "averse" and "neutral" are the same runs
+            if not any(runs is seen for seen in variants.values()):
+                variants[name] = runs
+        hits = [(r.first_collision_s, name, r.seed) for name, runs in variants.items() for r in runs.runs if r.collided]
+        if hits:
+            t, name, seed = min(hits, key=lambda h: (math.inf if h[0] is None else h[0], h[1], h[2]))
+            return Verdict(1, f"violated: collision at t = {t:.2f} s in the risk {name} run with seed {seed} "
+                              f"({_n(len(hits), 'colliding run')})")
+        plans = [(name, r.seed, p) for name, runs in variants.items() for r in runs.runs for p in r.plans]
+        bad = next(((name, seed, p) for name, seed, p in plans if not np.isfinite(p.result.certificate.bound)), None)
+        if bad is not None:
+            name, seed, plan = bad
+            return Verdict(2, f"solver failure: the plan at t = {plan.time_s:.2f} s of the risk {name} run with "
+                              f"seed {seed} has no finite certificate ({plan.result.solver} [{plan.result.status}])")
+        n_runs = sum(len(runs.runs) for runs in variants.values())
+        return Verdict(0, f"verified: no collision in {_n(n_runs, 'run')}, {_n(len(plans), 'plan')} certified")
+    result: OvertakingResult = results["overtaking"]
+    tau = result.config.thresholds.tau_p
+    p = result.p_collision_sum("planner")
+    over = np.nonzero(p > tau)[0]
+    if over.size:
+        k = int(over[0])
+        return Verdict(1, f"violated: the planner's collision probability {p[k]:.3g} > tau_p = {tau:g} in "
+                          f"[{result.interval_start_s[k]:g}, {result.interval_end_s[k]:g}] s")
+    return Verdict(0, f"verified: the planner's collision probability stays <= tau_p = {tau:g} "
+                      f"(largest {float(p.max()):.3g}) in all {p.size} intervals")
+
+
+def _n(count: int, noun: str) -> str:
+    return f"{count} {noun}" + ("" if count == 1 else "s")
+
+
+class _Progress:
+    """A progress bar on ``stream``, drawn only when it is a terminal."""
+
+    def __init__(self, total: int, stream: TextIO, width: int = 24) -> None:
+        self.total, self.stream, self.width, self.done = total, stream, width, 0
+        self.enabled = stream.isatty()
+        self.t0 = time.perf_counter()
+
+    def start(self, label: str) -> None:
+        """Show that the next step, ``label``, is running."""
+        if self.enabled:
+            filled = self.width * self.done // self.total
+            bar = "#" * filled + "-" * (self.width - filled)
+            self.stream.write(f"\r[{bar}] {self.done}/{self.total} {time.perf_counter() - self.t0:5.1f} s  {label}\033[K")
+            self.stream.flush()
+
+    def advance(self) -> None:
+        self.done += 1
+        if self.enabled and self.done == self.total:
+            self.stream.write(f"\r[{'#' * self.width}] {self.total}/{self.total} "
+                              f"{time.perf_counter() - self.t0:5.1f} s  done\033[K\n")
+            self.stream.flush()
+
+
+def run_scenario(scenario: ScenarioFile, on_step: Callable[[str], None] = lambda label: None,
+                 on_done: Callable[[], None] = lambda: None) -> dict[str, Any]:
+    """Run ``scenario``; the results as the report and the recording take them.
+
+    Example 1: ``{"averse": run_many(...) at alpha, "neutral": run_many(...) at alpha = 0}``
+    (the same object when ``alpha = 0``); Example 2: ``{"overtaking": run_overtaking(...)}``.
+    ``on_step(label)`` is called before each step and ``on_done()`` after it.
+    """
+    if scenario.kind == "highway":
+        n = scenario.runs
+        on_step(f"risk averse, alpha = {scenario.alpha:g}: {_n(n, 'run')}")
+        averse = run_many(n, scenario.seed, scenario.settings, scenario.highway)
+        on_done()
+        if scenario.alpha == 0.0:
+            return {"averse": averse, "neutral": averse}
+        neutral_file = scenario.with_overrides(alpha=0.0)
+        on_step(f"risk neutral, alpha = 0: {_n(n, 'run')}")
+        neutral = run_many(n, scenario.seed, neutral_file.settings, neutral_file.highway)
+        on_done()
+        return {"averse": averse, "neutral": neutral}
+    on_step("prediction: Markov chains and conflict maps")
+    model = build_overtaking(scenario.overtaking)
+    on_done()
+    on_step("planner and baselines")
+    result = run_overtaking(model)
+    on_done()
+    return {"overtaking": result}
+
+
+def _steps(scenario: ScenarioFile) -> int:
+    return 2 if scenario.kind == "overtaking" or scenario.alpha != 0.0 else 1
+
+
+class _BadInput(Exception):
+    """Bad input found by the CLI itself (paths); one line."""
+
+
+def _scenarios(_args: argparse.Namespace) -> int:
+    files = shipped()
+    width = max(len(f.name) for f in files)
+    for f in files:
+        print(f"{f.name:<{width}}  {f.description}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    scenario = load(args.scenario)
+    try:
+        scenario = scenario.with_overrides(runs=args.runs, alpha=args.alpha, seed=args.seed)
+    except ConfigError as err:
+        raise _BadInput(f"--{err.field} = {err.value!r}: expected {err.expected} ({scenario.source})") from None
+    out = None if args.out is None else Path(args.out)
+    rrd = None if args.rrd is None else Path(args.rrd)
+    if out is not None and out.exists() and not out.is_dir():
+        raise _BadInput(f"--out {out}: expected a directory (it is a file)")
+    if rrd is not None and (rrd.is_dir() or not rrd.parent.is_dir()):
+        raise _BadInput(f"--rrd {rrd}: expected a file path in an existing directory")
+    progress = _Progress(_steps(scenario), sys.stderr)
+    try:
+        results = run_scenario(scenario, progress.start, progress.advance)
+    except ConfigError as err:
+        raise scenario.attribute(err) from None
+    judged = verdict(scenario, results)
+    print(f"rapq-verify {__version__}: scenario {scenario.name} ({scenario.kind}) from {scenario.source}")
+    print(f"  seed {scenario.seed}, runs {scenario.runs}, alpha {scenario.alpha:g}")
+    for line in _summary(scenario, results):
+        print("  " + line)
+    if out is not None:
+        from .report import build_report, write_report   # matplotlib loads only when a report is written
+
+        write_report(out, build_report(scenario, results))
+        print(f"report: {out / 'report.html'} and {out / 'report.json'}")
+    if rrd is not None:
+        from .recording import write_recording           # rerun loads only when a recording is written
+
+        write_recording(rrd, scenario, results)
+        print(f"recording: {rrd}")
+    print(judged.summary)
+    return judged.code
+
+
+def _summary(scenario: ScenarioFile, results: Mapping[str, Any]) -> list[str]:
+    if scenario.kind == "highway":
+        lines = []
+        for key, alpha in (("averse", scenario.alpha), ("neutral", 0.0)):
+            runs: HighwayRuns = results[key]
+            plans = [p for r in runs.runs for p in r.plans]
+            worst = max(p.result.certificate.relative for p in plans)
+            clearance = min(r.min_clearance_m for r in runs.runs)
+            replans = sum(len(r.replan_times_s()) for r in runs.runs)
+            lines.append(f"risk {key} (alpha {alpha:g}): {runs.collisions}/{len(runs.runs)} runs collide, "
+                         f"smallest clearance {clearance:.2f} m, lateral spread {runs.lateral_spread_m:.3f} m, "
+                         f"{len(plans)} plans ({replans} replans), largest relative certificate {worst:.1e}")
+        return lines
+    result: OvertakingResult = results["overtaking"]
+    return [f"{policy}: largest collision probability per interval {result.runs[policy].max_p_collision:.4f}, "
+            f"progress {result.progress_m(policy):.1f} m" for policy in POLICIES]
+
+
+def _report(args: argparse.Namespace) -> int:
+    from .report import load_report, write_report
+
+    out = Path(args.dir)
+
+    write_report(out, load_report(out))
+    print(f"report: {out / 'report.html'}")
+    return 0
+
+
+_COMMANDS = {"plan": _plan, "scenarios": _scenarios, "run": _run, "report": _report}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
-    args = _parser().parse_args(argv)
     try:
-        if args.command == "plan":
-            return _plan(args)
-    except VerifyError as err:
-        print(f"rapq-verify: error: {err}", file=sys.stderr)
+        args = _parser().parse_args(argv)
+    except SystemExit as done:               # --help, --version, or a usage error (one line, code 2)
+        return done.code if isinstance(done.code, int) else 2
+    try:
+        return _COMMANDS[args.command](args)
+    except (VerifyError, _BadInput) as err:
+        print("rapq-verify: error: " + " ".join(str(err).split()), file=sys.stderr)
         return 2
-    return 2  # pragma: no cover - argparse requires a command
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+import io
+import json
 import re
 import subprocess
 import sys
+from importlib import resources
 from pathlib import Path
 
-from rapq_verify.cli import main
+import numpy as np
+import pytest
+
+from rapq_verify.cli import Verdict, _Progress, main, run_scenario, verdict
+from rapq_verify.overtaking import OvertakingResult
+from rapq_verify.rau import RiskThresholds
+from rapq_verify.scenario_files import SHIPPED, load, shipped
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -52,3 +62,194 @@ def test_readme_holds_exactly_two_setup_commands_that_ci_runs() -> None:
     assert len(commands) == 2
     assert "rapq-verify plan" in commands[0] and "pytest" in commands[1]
     assert "README.md" in (ROOT / ".ci" / "run").read_text()
+
+
+# --- scenarios, run, report -------------------------------------------------------------------
+
+HIGHWAY_TEXT = resources.files("rapq_verify.scenarios").joinpath("highway.toml").read_text()
+OVERTAKING_TEXT = resources.files("rapq_verify.scenarios").joinpath("overtaking.toml").read_text()
+
+
+def _edit(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+# (kind, file text, the key the one error line must name)
+MALFORMED = [
+    ("unknown key", _edit(HIGHWAY_TEXT, "dt_s = 0.02\n", "dt_s = 0.02\ndt = 0.02\n"), "settings.dt"),
+    ("wrong type", _edit(HIGHWAY_TEXT, "speed_mps = -2.6", 'speed_mps = "fast"'), "vehicles[2].speed_mps"),
+    ("missing field", _edit(HIGHWAY_TEXT, "fcu_dt_s = 0.05\n", ""), "settings.fcu_dt_s"),
+    ("NaN", _edit(HIGHWAY_TEXT, "lateral_noise = 0.05", "lateral_noise = nan"), "settings.lateral_noise"),
+    ("infinity", _edit(HIGHWAY_TEXT, "horizon_s = 12.0", "horizon_s = inf"), "settings.horizon_s"),
+    ("probability", _edit(HIGHWAY_TEXT, "p_threshold = 0.1", "p_threshold = 1.5"), "settings.p_threshold"),
+    ("unparsable", _edit(HIGHWAY_TEXT, "speed_mps = 16.75", "speed_mps = fast"),
+     f"line {HIGHWAY_TEXT.splitlines().index('speed_mps = 16.75') + 1} = 'speed_mps = fast': expected valid TOML"),
+    ("overtaking wrong type", _edit(OVERTAKING_TEXT, 'method = "vi"', "method = 3"), "overtaking.method"),
+    ("overtaking probability", _edit(OVERTAKING_TEXT, "p_turn_right = 0.5", "p_turn_right = -0.5"),
+     "overtaking.p_turn_right"),
+    ("overtaking off the road", _edit(OVERTAKING_TEXT, "ego_speed_mps = 5.0", "ego_speed_mps = 20.0"),
+     "overtaking.horizon_s"),
+]
+
+
+def _one_error_line(err: str, start: str) -> None:
+    assert err.count("\n") == 1 and err.endswith("\n"), err
+    assert err.startswith(start), err
+
+
+@pytest.mark.parametrize(("kind", "text", "key"), MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: Path, capsys, kind: str,
+                                                                    text: str, key: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    out, rrd = tmp_path / "out", tmp_path / "run.rrd"
+    assert main(["run", str(path), "--runs", "1", "--out", str(out), "--rrd", str(rrd)]) == 2
+    captured = capsys.readouterr()
+    _one_error_line(captured.err, f"rapq-verify: error: {path}: {key} ")
+    assert captured.out == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+@pytest.mark.parametrize(("argv", "start"), [
+    (["run", "nowhere.toml"], "rapq-verify: error: nowhere.toml: scenario = 'nowhere.toml': expected a shipped"),
+    (["run", "highway", "--runs", "0"], "rapq-verify: error: argument --runs: 0 is not a number of runs >= 1"),
+    (["run", "highway", "--runs", "two"], "rapq-verify: error: argument --runs: 'two' is not an integer"),
+    (["run", "highway", "--alpha", "-1"], "rapq-verify: error: argument --alpha: -1 is not a finite risk factor"),
+    (["run", "highway", "--alpha", "nan"], "rapq-verify: error: argument --alpha: nan is not a finite risk factor"),
+    (["run", "highway", "--seed", "-3"], "rapq-verify: error: argument --seed: -3 is not a seed >= 0"),
+    (["run", "overtaking", "--runs", "2"], "rapq-verify: error: --runs = 2: expected 1 (Example 2 is deterministic"),
+    (["run"], "rapq-verify: error: the following arguments are required: SCENARIO|FILE"),
+    (["launch"], "rapq-verify: error: argument command: invalid choice: 'launch'"),
+])
+def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, capsys, argv: list[str], start: str) -> None:
+    out = tmp_path / "out"
+    assert main(argv + ["--out", str(out)] if argv[0] == "run" and len(argv) > 1 else argv) == 2
+    captured = capsys.readouterr()
+    _one_error_line(captured.err, start)
+    assert not out.exists()
+
+
+def test_bad_output_paths_exit_2_before_running(tmp_path: Path, capsys) -> None:
+    a_file = tmp_path / "taken"
+    a_file.write_text("")
+    assert main(["run", "overtaking", "--out", str(a_file)]) == 2
+    _one_error_line(capsys.readouterr().err, f"rapq-verify: error: --out {a_file}: expected a directory")
+    missing = tmp_path / "no" / "such" / "run.rrd"
+    assert main(["run", "overtaking", "--rrd", str(missing)]) == 2
+    _one_error_line(capsys.readouterr().err, f"rapq-verify: error: --rrd {missing}: expected a file path")
+    assert main(["report", str(tmp_path / "empty")]) == 2
+    _one_error_line(capsys.readouterr().err, f"rapq-verify: error: {tmp_path / 'empty' / 'report.json'} = 'missing'")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]
+
+
+def test_scenarios_lists_the_shipped_files_with_descriptions(capsys) -> None:
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == list(SHIPPED)
+    for line, sf in zip(lines, shipped()):
+        assert line.endswith(sf.description) and sf.description.startswith(("Example 1", "Example 2"))
+
+
+@pytest.mark.parametrize("command", [[], ["plan"], ["scenarios"], ["run"], ["report"]])
+def test_every_command_has_help(capsys, command: list[str]) -> None:
+    assert main(command + ["--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: {' '.join(['rapq-verify'] + command)}")
+    if command == ["run"]:
+        assert all(flag in out for flag in ("--runs", "--alpha", "--seed", "--out", "--rrd", "SCENARIO|FILE"))
+
+
+def test_run_overtaking_is_verified_and_silent_on_a_non_terminal_stderr(capsys) -> None:
+    assert main(["run", "overtaking"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    assert "planner: largest collision probability per interval" in captured.out
+    assert captured.out.splitlines()[-1].startswith("verified: the planner's collision probability stays <= tau_p = 0.01")
+
+
+def test_run_highway_compares_risk_averse_with_risk_neutral(capsys) -> None:
+    assert main(["run", "highway", "--runs", "1", "--seed", "3"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    out = captured.out
+    assert "seed 3, runs 1, alpha 0.2" in out
+    assert "risk averse (alpha 0.2): 0/1 runs collide" in out and "risk neutral (alpha 0): 0/1 runs collide" in out
+    assert out.splitlines()[-1].startswith("verified: no collision in 2 runs")
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bar_draws_on_a_terminal_only() -> None:
+    terminal, pipe = _Terminal(), io.StringIO()
+    for stream in (terminal, pipe):
+        bar = _Progress(2, stream, width=10)
+        for label in ("prediction", "planner"):
+            bar.start(label)
+            bar.advance()
+    text = terminal.getvalue()
+    assert "[----------] 0/2" in text and "prediction" in text and "[#####-----] 1/2" in text
+    assert text.endswith("\n") and "[##########] 2/2" in text
+    assert pipe.getvalue() == ""
+
+
+def test_run_scenario_reports_each_step() -> None:
+    steps: list[str] = []
+    done: list[int] = []
+    results = run_scenario(load("overtaking"), steps.append, lambda: done.append(len(steps)))
+    assert steps == ["prediction: Markov chains and conflict maps", "planner and baselines"] and done == [1, 2]
+    assert set(results) == {"overtaking"} and verdict(load("overtaking"), results).code == 0
+
+
+@pytest.fixture(scope="module")
+def neutral_run():
+    sf = load("highway").with_overrides(runs=1, alpha=0.0)
+    return sf, run_scenario(sf)
+
+
+def test_verdict_of_example_1(neutral_run) -> None:
+    sf, results = neutral_run
+    assert results["averse"] is results["neutral"]          # alpha = 0: one set of runs, judged once
+    assert verdict(sf, results) == Verdict(0, "verified: no collision in 1 run, "
+                                              f"{len(results['averse'].runs[0].plans)} plans certified")
+    run = results["averse"].runs[0]
+    crashed = dataclasses.replace(results["averse"], runs=(dataclasses.replace(run, collided=True,
+                                                                               first_collision_s=4.2),))
+    judged = verdict(sf, {"averse": results["averse"], "neutral": crashed})
+    assert judged.code == 1 and judged.summary.startswith("violated: collision at t = 4.20 s in the risk neutral run")
+    plan = run.plans[0]
+    broken = dataclasses.replace(plan.result, certificate=dataclasses.replace(plan.result.certificate, bound=np.inf))
+    uncertified = dataclasses.replace(run, plans=(dataclasses.replace(plan, result=broken),) + run.plans[1:])
+    runs = dataclasses.replace(results["averse"], runs=(uncertified,))
+    assert verdict(sf, {"averse": runs, "neutral": runs}).code == 2
+
+
+def test_verdict_of_example_2_names_the_interval() -> None:
+    sf = load("overtaking")
+    result = run_scenario(sf)["overtaking"]
+    strict = dataclasses.replace(result.config, thresholds=RiskThresholds(tau_p=1e-3, p_negligible=1e-4))
+    stricter = OvertakingResult(config=strict, interval_start_s=result.interval_start_s,
+                                interval_end_s=result.interval_end_s, participants=result.participants,
+                                runs=result.runs, events=result.events, timings_s=result.timings_s)
+    judged = verdict(sf, {"overtaking": stricter})
+    k = int(np.argmax(result.p_collision_sum("planner") > 1e-3))
+    assert judged.code == 1
+    assert judged.summary.endswith(f"> tau_p = 0.001 in [{result.interval_start_s[k]:g}, "
+                                   f"{result.interval_end_s[k]:g}] s")
+
+
+@pytest.mark.parametrize("argv", [["highway", "--runs", "2"], ["overtaking"]], ids=["highway", "overtaking"])
+def test_run_writes_the_report_and_report_rerenders_it(tmp_path: Path, capsys, argv: list[str]) -> None:
+    out = tmp_path / "out"
+    assert main(["run", *argv, "--out", str(out)]) == 0
+    assert capsys.readouterr().err == ""
+    report = json.loads((out / "report.json").read_text())
+    assert report["verdict"]["status"] == "verified" and report["kind"] == argv[0]   # agrees with the exit code
+    assert report["config"]["scenario_file"]["name"] == argv[0]
+    (out / "report.html").unlink()
+    assert main(["report", str(out)]) == 0
+    assert (out / "report.html").read_text().lstrip().lower().startswith("<!doctype html")
+    assert capsys.readouterr().out == f"report: {out / 'report.html'}\n"
