@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import fcl
 import numpy as np
 
-from ._validate import positive, probability
+from ._validate import probability
 from .errors import ConfigError
 
 __all__ = ["RiskSet", "Footprints", "Witness", "FeasibilityResult", "FeasibilityChecker", "overlaps_exact"]

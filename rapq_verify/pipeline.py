@@ -34,12 +34,10 @@ from hybrid import AutomatonTiming, FeasibilityVerdict, HybridAutomaton, Vehicle
 
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
-from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet, overlaps_exact
+from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from .highway import HighwayScenario, highway_local_mdp, highway_occupancy, paper_highway
-from .mdp import GridSpec, LocalMDP
 from .planner import Plan, QResult, draw_preview_samples, plan_path, solve
-from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy, risk_set
-from .safety import SafetyState
+from .rau import PredictedVehicle, RiskThresholds, risk_set
 
 __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
            "assess_risk", "plan_waypoints", "check_plan", "safest_lane_manoeuvre"]
@@ -158,7 +156,6 @@ class _Env:
     y_m: np.ndarray
     speed_mps: np.ndarray
     risk: RiskSet = field(default_factory=RiskSet.empty)
-    rau_s: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,7 +209,7 @@ class HighwayRun:
 
 
 def _predicted(env: _Env, scenario: HighwayScenario) -> tuple[PredictedVehicle, ...]:
-    return tuple(PredictedVehicle(x_m=float(x) , y_m=float(y), speed_mps=float(v), length_m=veh.length_m,
+    return tuple(PredictedVehicle(x_m=float(x), y_m=float(y), speed_mps=float(v), length_m=veh.length_m,
                                   width_m=veh.width_m)
                  for x, y, v, veh in zip(env.x_m, env.y_m, env.speed_mps, scenario.vehicles))
 

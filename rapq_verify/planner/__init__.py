@@ -11,7 +11,6 @@ import dataclasses
 import time
 from typing import Literal
 
-from ..errors import ConfigError
 from ..mdp import LocalMDP
 from ._kernel import FORMS, VARIANTS, Form, Kernel, Variant, check_alpha, check_choice
 from .convex import ConvexProgram, ConvexSettings

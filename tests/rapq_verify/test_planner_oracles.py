@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rapq_verify.mdp import LocalMDP, Transitions
-from rapq_verify.planner import ConvexSettings, solve
+from rapq_verify.planner import solve
 from rapq_verify.rewards import Normal, RewardModel, TruncatedNormal
 from rapq_verify.safety import SafetyState as Z
 
