@@ -1,0 +1,390 @@
+"""Rerun recordings: every file passes ``rerun rrd verify`` and reads back to the runs it records."""
+
+from __future__ import annotations
+
+import inspect
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from rapq_verify import recording
+from rapq_verify.errors import ConfigError
+from rapq_verify.highway import highway_occupancy, paper_highway
+from rapq_verify.mdp import LocalMDP
+from rapq_verify.overtaking import OvertakingConfig, OvertakingResult, build_overtaking, run_overtaking
+from rapq_verify.pipeline import HighwayRuns, HighwaySettings, assess_risk, run_highway, run_many
+from rapq_verify.planner import solve
+from rapq_verify.recording import EGO_LENGTH_M, EGO_WIDTH_M, run_path, write_recording
+from rapq_verify.safety import SafetyState
+
+import hybrid
+
+RERUN = Path(sys.executable).parent / "rerun"
+SMALL_OVERTAKING = dict(horizon_s=4.0, preview_s=2.0, tau_env_s=0.5, plan_columns=4)
+
+
+@pytest.fixture(scope="module")
+def highway() -> dict[str, HighwayRuns]:
+    return {"averse": run_many(2, settings=HighwaySettings(horizon_s=3.0)),
+            "neutral": run_many(2, settings=HighwaySettings(horizon_s=3.0, alpha=0.0))}
+
+
+@pytest.fixture(scope="module")
+def highway_with_replan() -> dict[str, HighwayRuns]:
+    """Seed 0 up to just past its first replan (t = 3.8 s: the FCU finds the plan infeasible)."""
+    return {"averse": run_many(1, settings=HighwaySettings(horizon_s=4.2)),
+            "neutral": run_many(1, settings=HighwaySettings(horizon_s=4.2, alpha=0.0))}
+
+
+@pytest.fixture(scope="module")
+def overtaking() -> OvertakingResult:
+    return run_overtaking(build_overtaking(OvertakingConfig(**SMALL_OVERTAKING), use_cache=False))
+
+
+@pytest.fixture(scope="module")
+def highway_file(tmp_path_factory: pytest.TempPathFactory, highway: dict[str, HighwayRuns]) -> Path:
+    path = tmp_path_factory.mktemp("highway") / "run.rrd"
+    write_recording(path, None, highway)
+    return path
+
+
+@pytest.fixture(scope="module")
+def highway_chunks(highway_file: Path) -> dict[str, list[pa.RecordBatch]]:
+    return _read(highway_file)
+
+
+def _verify(path: Path) -> None:
+    done = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "verified without error" in done.stderr
+
+
+def _read(path: Path) -> dict[str, list[pa.RecordBatch]]:
+    chunks: dict[str, list[pa.RecordBatch]] = defaultdict(list)
+    for chunk in RrdReader(path).store().stream():
+        chunks[chunk.entity_path].append(chunk.to_record_batch())
+    return chunks
+
+
+def _temporal(batches: list[pa.RecordBatch], component: str) -> tuple[np.ndarray, np.ndarray, list]:
+    """``(sim_time [s], step, values)`` of every row holding ``component``, in time order."""
+    t, step, values = [], [], []
+    for rb in batches:
+        if component in rb.schema.names and "sim_time" in rb.schema.names:
+            t.append(rb.column("sim_time").cast(pa.int64()).to_numpy() / 1e9)
+            step.append(rb.column("step").to_numpy())
+            values += rb.column(component).to_pylist()
+    assert t, f"no temporal {component}"
+    t_all, step_all = np.concatenate(t), np.concatenate(step)
+    order = np.argsort(t_all, kind="stable")
+    return t_all[order], step_all[order], [values[i] for i in order]
+
+
+def _static(batches: list[pa.RecordBatch], component: str) -> list:
+    """The static value (all instances) of ``component``."""
+    for rb in batches:
+        if component in rb.schema.names and "sim_time" not in rb.schema.names:
+            (row,) = rb.column(component).to_pylist()
+            return row
+    raise AssertionError(f"no static {component}")
+
+
+def _at(batches: list[pa.RecordBatch], component: str, time_s: float) -> object:
+    t, _step, values = _temporal(batches, component)
+    i = int(np.argmin(np.abs(t - time_s)))
+    assert abs(t[i] - time_s) < 1e-9
+    return values[i]
+
+
+def _image(batches: list[pa.RecordBatch], archetype: str, time_s: float, dtype: type) -> np.ndarray:
+    fmt = _at(batches, f"{archetype}:format", time_s)[0]
+    data = bytes(_at(batches, f"{archetype}:buffer", time_s)[0])
+    image = np.frombuffer(data, dtype=dtype).reshape(fmt["height"], fmt["width"], -1)
+    return image[..., 0] if image.shape[-1] == 1 else image
+
+
+# ------------------------------------------------------------------------------------------------------ Example 1
+
+
+def test_highway_file_passes_rerun_verify(highway_file: Path) -> None:
+    _verify(highway_file)
+
+
+def test_highway_entities_exist(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+    expected = {"/road/lane_lines", "/road/edges", "/scenario", "/bands/averse/y_mean_m", "/bands/neutral/y_q90_m"}
+    for mode, runs in highway.items():
+        for run in runs.runs:
+            base = run_path(mode, run.seed)
+            expected |= {f"{base}/{e}" for e in (
+                "ego", "traffic", "tracked", "plan/waypoints", "plan/path", "grid/safety", "grid/occupancy",
+                "grid/occupancy/p", "occupancy_now", "rh", "fcu/witness_cells", "fcu/witness_ego", "events",
+                "series/y_m", "series/yaw_rad", "series/speed_mps", "series/p_violation", "series/p_violation_tube")}
+    assert expected <= set(highway_chunks), sorted(expected - set(highway_chunks))
+
+
+def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+    for mode, runs in highway.items():
+        for run in runs.runs:
+            base = run_path(mode, run.seed)
+            t, step, centres = _temporal(highway_chunks[f"{base}/ego"], "Boxes2D:centers")
+            np.testing.assert_allclose(t, run.time_s, atol=1e-9)
+            np.testing.assert_array_equal(step, np.arange(run.time_s.size))
+            xy = np.array(centres, dtype=np.float32)[:, 0, :]
+            np.testing.assert_array_equal(xy, np.column_stack([run.x_m, run.y_m]).astype(np.float32))
+            assert _static(highway_chunks[f"{base}/ego"], "Boxes2D:half_sizes") == [[EGO_LENGTH_M / 2, EGO_WIDTH_M / 2]]
+            _t, _s, traffic = _temporal(highway_chunks[f"{base}/traffic"], "Boxes2D:centers")
+            traffic = np.array(traffic, dtype=np.float32)                        # (T, V, 2)
+            np.testing.assert_array_equal(traffic[..., 0], run.traffic_x_m.astype(np.float32))
+            np.testing.assert_array_equal(traffic[..., 1], run.traffic_y_m.astype(np.float32))
+            _t, _s, y = _temporal(highway_chunks[f"{base}/series/y_m"], "Scalars:scalars")
+            np.testing.assert_array_equal(np.array(y)[:, 0], run.y_m)
+
+
+def test_tracked_path_grows_to_the_whole_trajectory(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+    run = highway["averse"].runs[0]
+    t, _s, strips = _temporal(highway_chunks[f"{run_path('averse', run.seed)}/tracked"], "LineStrips2D:strips")
+    assert t[-1] == pytest.approx(run.time_s[-1])
+    assert [len(s[0]) for s in strips] == sorted(len(s[0]) for s in strips)
+    np.testing.assert_array_equal(np.array(strips[-1][0], dtype=np.float32),
+                                  np.column_stack([run.x_m, run.y_m]).astype(np.float32))
+
+
+def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+    """The recorded map, solved again, gives the values of the planner's own QResult."""
+    scenario = paper_highway()
+    for mode, runs in highway.items():
+        run = runs.runs[0]
+        chunks = highway_chunks[f"{run_path(mode, run.seed)}/grid/safety"]
+        for plan in run.plans:
+            z = _image(chunks, "SegmentationImage", plan.time_s, np.uint8)
+            assert z.shape == (scenario.grid.rows, scenario.grid.cols)
+            i = int(np.argmin(np.abs(run.time_s - plan.time_s)))
+            x_min, y_min, _z = _at(chunks, "Transform3D:translation", plan.time_s)[0]
+            assert (x_min, y_min) == pytest.approx((run.x_m[i] - scenario.grid.cell_length_m / 2, scenario.grid.y_min_m),
+                                                   abs=1e-4)
+            assert _at(chunks, "Transform3D:scale", plan.time_s)[0] == [scenario.grid.cell_length_m,
+                                                                        scenario.grid.cell_width_m, 1.0]
+            assert z[plan.cells[0]] == SafetyState.CP.code
+            mdp = LocalMDP.on_grid(scenario.grid, z.astype(np.int8), scenario.rewards, scenario.gamma,
+                                   controller=scenario.controller)
+            np.testing.assert_allclose(solve(mdp, run.settings.alpha).values, plan.result.values, rtol=1e-12)
+
+
+def test_waypoints_are_the_plans_cells(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+    grid = paper_highway().grid
+    run = highway["averse"].runs[1]
+    plan = run.plans[0]
+    points = np.array(_at(highway_chunks[f"{run_path('averse', run.seed)}/plan/waypoints"], "Points2D:positions",
+                          plan.time_s))
+    assert points.shape == (len(plan.cells), 2)
+    i = int(np.argmin(np.abs(run.time_s - plan.time_s)))
+    np.testing.assert_allclose(points[0], (run.x_m[i], run.y_m[i]), atol=1e-4)
+    rows = np.array([r for r, _c in plan.cells[1:]])
+    np.testing.assert_allclose(points[1:, 1], grid.y_min_m + (rows + 0.5) * grid.cell_width_m, atol=1e-5)
+    np.testing.assert_allclose(np.diff(points[1:, 0]), grid.cell_length_m, atol=1e-4)
+
+
+def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+    """At t = 0 the traffic is the scenario's: an oracle independent of the recording's read-back of it."""
+    scenario = paper_highway()
+    settings = highway["averse"].runs[0].settings
+    ego = hybrid.TABLE_II_INITIAL_STATE
+    grid, p, _times, _dt = highway_occupancy(scenario, ego.x_m, ego.speed_mps, scenario.predicted())
+    base = run_path("averse", 0)
+    p_read = _image(highway_chunks[f"{base}/grid/occupancy/p"], "Image", 0.0, np.float32)
+    expected = p[np.arange(grid.cols), :, np.arange(grid.cols)].T
+    np.testing.assert_array_equal(p_read, expected.astype(np.float32))
+    rgba = _image(highway_chunks[f"{base}/grid/occupancy"], "Image", 0.0, np.uint8)
+    assert rgba.shape == (grid.rows, grid.cols, 4)
+    visible = expected > settings.thresholds.p_negligible
+    assert visible.any() and not visible.all()
+    np.testing.assert_array_equal(rgba[..., 3] > 0, visible)
+    assert np.all(np.diff(rgba[..., 3][visible][np.argsort(expected[visible])].astype(int)) >= 0)
+    risk = assess_risk(scenario, settings, 0.0, ego, scenario.predicted())
+    now = (risk.t_start_s < settings.tau_env_s) & (risk.t_end_s > 0.0)
+    centres = np.array(_at(highway_chunks[f"{base}/rh"], "Boxes2D:centers", 0.0))
+    assert len(centres) == int(now.sum()) > 0
+    want = np.column_stack([(risk.x_min_m + risk.x_max_m)[now] / 2, (risk.y_min_m + risk.y_max_m)[now] / 2])
+    np.testing.assert_allclose(centres, want, atol=1e-4)
+
+
+def test_events_hold_the_automatons_transitions(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+    run = highway["neutral"].runs[0]
+    t, _s, text = _temporal(highway_chunks[f"{run_path('neutral', run.seed)}/events"], "TextLog:text")
+    for time_s, label, cause in run.events:
+        assert f"{label}: {cause}" in [x[0] for x, tt in zip(text, t) if abs(tt - time_s) < 1e-9]
+    assert sum(x[0].startswith("plan: ") for x in text) == len(run.plans)
+
+
+def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: dict[str, HighwayRuns]) -> None:
+    run = highway_with_replan["averse"].runs[0]
+    bad = run.first_infeasible()
+    assert bad is not None and bad.time_s < run.time_s[-1]
+    path = tmp_path / "replan.rrd"
+    write_recording(path, None, highway_with_replan)
+    _verify(path)
+    chunks = _read(path)
+    base = run_path("averse", run.seed)
+    cells = np.array(_at(chunks[f"{base}/fcu/witness_cells"], "Boxes2D:centers", bad.time_s))
+    egos = np.array(_at(chunks[f"{base}/fcu/witness_ego"], "Points2D:positions", bad.time_s))
+    witnesses = [r.witness for r in (bad.nominal, bad.tube) if r is not None and r.witness is not None]
+    assert len(cells) == len(egos) == len(witnesses)
+    np.testing.assert_allclose(egos, [w.ego_xy_m for w in witnesses], atol=1e-4)
+    grid = paper_highway().grid
+    for (x, y), w in zip(cells, witnesses):     # the witness cell's row is the box's lateral place
+        assert y == pytest.approx(grid.y_min_m + (w.cell[0] + 0.5) * grid.cell_width_m, abs=1e-4)
+    assert len(_at(chunks[f"{base}/fcu/witness_cells"], "Boxes2D:centers", 0.0)) == 0
+    t, _s, text = _temporal(chunks[f"{base}/events"], "TextLog:text")
+    levels = _temporal(chunks[f"{base}/events"], "TextLog:level")[2]
+    at_bad = [(x[0], lv[0]) for x, lv, tt in zip(text, levels, t) if abs(tt - bad.time_s) < 1e-9]
+    assert any(x.startswith("FCU infeasible") and lv == "WARN" for x, lv in at_bad)
+    assert any(x.startswith("rpl: ") and lv == "WARN" for x, lv in at_bad)
+
+
+def test_blueprint_is_stored_with_the_views(highway_file: Path) -> None:
+    reader = RrdReader(highway_file)
+    (entry,) = reader.blueprints()
+    names = set()
+    for chunk in reader.store(store=entry).stream():
+        rb = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in rb.schema.names:
+            names |= {n for row in rb.column("ViewBlueprint:display_name").to_pylist() for n in row}
+    assert {"averse seed 0", "neutral seed 1", "all runs", "lateral position y [m]",
+            "FCU collision probability with R_h", "events", "scenario"} <= names
+
+
+def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: dict[str, HighwayRuns]) -> None:
+    toml = tmp_path / "my_highway.toml"
+    toml.write_text('name = "my highway"\n', encoding="utf-8")
+    path = tmp_path / "named.rrd"
+    write_recording(path, toml, highway)
+    _verify(path)
+    chunks = _read(path)
+    assert _static(chunks["/__properties"], "RecordingInfo:name") == ["my_highway"]
+    (doc,) = _static(chunks["/scenario"], "TextDocument:text")
+    assert 'name = "my highway"' in doc and "seeds: 0, 1" in doc
+
+
+def test_unnamed_scenario_is_named_after_the_results(highway_chunks: dict) -> None:
+    assert _static(highway_chunks["/__properties"], "RecordingInfo:name") == ["highway"]
+
+
+def test_ego_body_is_the_pipelines() -> None:
+    params = inspect.signature(run_highway).parameters
+    assert (params["ego_length_m"].default, params["ego_width_m"].default) == (EGO_LENGTH_M, EGO_WIDTH_M)
+
+
+# ------------------------------------------------------------------------------------------------------ Example 2
+
+
+def test_overtaking_recording(tmp_path: Path, overtaking: OvertakingResult) -> None:
+    path = tmp_path / "overtaking.rrd"
+    write_recording(path, None, {"overtaking": overtaking})
+    _verify(path)
+    chunks = _read(path)
+    assert _static(chunks["/__properties"], "RecordingInfo:name") == ["overtaking"]
+    for policy, run in overtaking.runs.items():
+        base = f"/runs/{policy}"
+        t, step, centres = _temporal(chunks[f"{base}/ego"], "Boxes2D:centers")
+        np.testing.assert_allclose(t, run.times_s, atol=1e-9)
+        np.testing.assert_array_equal(step, np.arange(run.times_s.size))
+        np.testing.assert_array_equal(np.array(centres, dtype=np.float32)[:, 0, :],
+                                      np.column_stack([run.s_m, run.d_m]).astype(np.float32))
+        t, _s, p = _temporal(chunks[f"{base}/series/p_collision_sum"], "Scalars:scalars")
+        np.testing.assert_allclose(t, overtaking.interval_start_s, atol=1e-9)
+        np.testing.assert_array_equal(np.array(p)[:, 0], run.p_collision_sum)
+        for k, participant in enumerate(overtaking.participants):
+            _t, _s, p_k = _temporal(chunks[f"{base}/series/p_collision/{participant}"], "Scalars:scalars")
+            np.testing.assert_array_equal(np.array(p_k)[:, 0], run.p_collision[k])
+        assert {f"{base}/path", f"{base}/series/d_m", f"{base}/series/s_m", f"{base}/series/speed_mps"} <= set(chunks)
+    t, _s, text = _temporal(chunks["/runs/planner/events"], "TextLog:text")
+    np.testing.assert_allclose(t, [e.time_s for e in overtaking.events], atol=1e-9)
+    assert all(x[0].startswith(f"{e.kind}: {e.cause}") for x, e in zip(text, overtaking.events))
+    points = _temporal(chunks["/runs/planner/check"], "Points2D:positions")[2]
+    np.testing.assert_allclose([pt[0] for pt in points], [(e.check.s_m, e.check.d_m) for e in overtaking.events],
+                               atol=1e-4)
+    assert {"/road/lane_lines", "/road/edges", "/scenario"} <= set(chunks)
+
+
+# ------------------------------------------------------------------------------------------------------ writing
+
+
+def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                       highway: dict[str, HighwayRuns]) -> None:
+    calls = []
+
+    def fail_on_second_run(*args: object) -> None:
+        calls.append(args)
+        if len(calls) == 2:
+            raise RuntimeError("injected")
+        real(*args)
+
+    real = recording._log_highway_run
+    monkeypatch.setattr(recording, "_log_highway_run", fail_on_second_run)
+    with pytest.raises(RuntimeError, match="injected"):
+        write_recording(tmp_path / "run.rrd", None, highway)
+    assert len(calls) == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failure_keeps_the_previous_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                         overtaking: OvertakingResult) -> None:
+    path = tmp_path / "run.rrd"
+    write_recording(path, None, {"overtaking": overtaking})
+    before = path.read_bytes()
+
+    def fail(*_args: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(recording, "_log_overtaking", fail)
+    with pytest.raises(KeyboardInterrupt):
+        write_recording(path, None, {"overtaking": overtaking})
+    assert path.read_bytes() == before
+    assert list(tmp_path.iterdir()) == [path]
+
+
+def test_rewriting_replaces_the_file(tmp_path: Path, overtaking: OvertakingResult) -> None:
+    path = tmp_path / "run.rrd"
+    path.write_bytes(b"old")
+    write_recording(str(path), None, {"overtaking": overtaking})
+    _verify(path)
+    assert list(tmp_path.iterdir()) == [path]
+
+
+@pytest.mark.parametrize("results, match", [
+    ({}, r"results = \[\]: expected the keys"),
+    ({"averse": None, "neutral": None}, r"results\['averse'\] = 'NoneType': expected a HighwayRuns"),
+    ({"overtaking": 3}, r"results\['overtaking'\] = 'int': expected an OvertakingResult"),
+    ([1], r"results = 'list'"),
+])
+def test_bad_results_are_rejected(tmp_path: Path, results: object, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        write_recording(tmp_path / "x.rrd", None, results)  # type: ignore[arg-type]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_paths_are_rejected(tmp_path: Path, overtaking: OvertakingResult) -> None:
+    with pytest.raises(ConfigError, match="a file path, not a directory"):
+        write_recording(tmp_path, None, {"overtaking": overtaking})
+    with pytest.raises(ConfigError, match="an existing directory"):
+        write_recording(tmp_path / "missing" / "x.rrd", None, {"overtaking": overtaking})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: dict[str, HighwayRuns]) -> None:
+    paper = paper_highway()
+    fewer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__}, "vehicles": paper.vehicles[:3]})
+    with pytest.raises(ConfigError, match="highway.vehicles = 3: expected the 4 vehicles"):
+        write_recording(tmp_path / "x.rrd", None, highway, highway=fewer)
+    moved = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__},
+                           "vehicles": tuple(type(v)(v.x_m, v.y_m, v.speed_mps, 12.0, v.width_m)
+                                             for v in paper.vehicles)})
+    with pytest.raises(ConfigError, match="R_h boxes at t = 0 s of run seed 0"):
+        write_recording(tmp_path / "x.rrd", None, highway, highway=moved)
+    assert list(tmp_path.iterdir()) == []
