@@ -242,7 +242,8 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
     source = "scenario_file" if scenario is not None else "paper_highway()"
     scenario = paper_highway() if scenario is None else scenario
     grid = scenario.grid
-    zmap = scenario.mdp().safety_map()
+    thresholds = next(iter(variants.values())).runs[0].settings.thresholds
+    zmap = scenario.mdp(thresholds).safety_map()
     road = {
         "source": source,
         "grid": {"rows": grid.rows, "cols": grid.cols, "cell_width_m": grid.cell_width_m,
@@ -448,6 +449,9 @@ def load_report(out_dir: str | os.PathLike) -> dict:
 def write_report(out_dir: str | os.PathLike, report: Mapping[str, Any]) -> None:
     """Write ``report.json`` and the self-contained ``report.html`` into ``out_dir`` (created if needed).
 
+    ``report.json`` is :func:`report_json` of ``report``; ``report.html`` is
+    :func:`render_html` of that JSON read back, so it shows exactly what the JSON holds.
+
     Both texts are produced in memory, written to temporary files in ``out_dir`` and then
     renamed with :func:`os.replace`. On any exception (including ``KeyboardInterrupt``)
     the temporary files are removed, and a file already renamed by this call is removed
@@ -525,7 +529,21 @@ pre{background:#f7f7f7;padding:.8em;overflow-x:auto;font-size:.8em}details{margi
 
 
 def render_html(report: Mapping[str, Any]) -> str:
-    """The self-contained HTML report (figures as embedded PNG images) drawn from the report dict alone."""
+    """The self-contained HTML report drawn from the report dict alone.
+
+    Parameters
+    ----------
+    report : dict
+        As returned by :func:`build_report` or :func:`load_report`.
+
+    Returns
+    -------
+    str
+        One HTML document: the verdict and its witness at the top, the summary, every
+        figure of :func:`draw_figures` as an embedded PNG image (``data:`` URI) with its
+        title and axes in the caption, the certificates table, the events, the timings,
+        seeds, package versions and the resolved configuration. No external resource.
+    """
     kind, verdict = report["kind"], report["verdict"]
     status = verdict["status"]
     parts = [f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
@@ -603,7 +621,13 @@ def _events_html(report: Mapping[str, Any]) -> str:
 # ---------------------------------------------------------------------------------------- figures
 
 def draw_figures(report: Mapping[str, Any]) -> list[tuple[str, str, Figure, str]]:
-    """Every figure of the report, drawn from its dict: ``(key, title, Figure, axis description)``."""
+    """Every figure of the report, drawn from its dict on matplotlib's Agg canvas (no pyplot state).
+
+    Returns
+    -------
+    list of (key, title, Figure, axes)
+        ``axes`` names the axis labels (with units) of every panel, ``"axes: x / y; ..."``.
+    """
     makers = _HIGHWAY_FIGURES if report["kind"] == "highway" else _OVERTAKING_FIGURES
     out = []
     for key, maker in makers:

@@ -200,9 +200,15 @@ def test_rerender_from_json_alone(written) -> None:
 
 def test_figures_drawn_from_the_dict_only(highway) -> None:
     # a dict that went through JSON text (no result objects anywhere) draws every figure
+    import matplotlib.pyplot as plt  # python-control imports it anyway; the report must not use its state
+
+    before = plt.get_fignums()
     report = json.loads(rpt.report_json(highway))
-    assert [key for key, *_ in rpt.draw_figures(report)] == [
+    figures = rpt.draw_figures(report)
+    assert [key for key, *_ in figures] == [
         "road", "paths", "averse_vs_neutral", "collision_probability", "events", "timings"]
+    assert plt.get_fignums() == before == []
+    assert all(type(fig.canvas).__name__ == "FigureCanvasBase" for _k, _t, fig, _a in figures)
 
 
 # -------------------------------------------------------------------------------------- verdicts
