@@ -106,6 +106,7 @@ from .overtaking import LANE_WIDTH_M, POLICIES, OvertakingResult
 from .pipeline import HighwayRun, HighwayRuns
 from .rau import PredictedVehicle, cv_occupancy, risk_set
 from .safety import SafetyState
+from .scenario_files import ScenarioFile
 
 __all__ = ["write_recording", "highway_blueprint", "overtaking_blueprint", "run_path", "SAFETY_COLOURS",
            "EGO_LENGTH_M", "EGO_WIDTH_M"]
@@ -155,16 +156,18 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
     ----------
     path : str or os.PathLike
         The ``.rrd`` file to write; its directory must exist.
-    scenario_file : str, os.PathLike or None
-        The scenario file the results come from (recorded by name, its text embedded in
-        ``/scenario`` when it is a readable file); ``None``: the scenario is named
-        ``"highway"`` or ``"overtaking"`` after the results.
+    scenario_file : ScenarioFile, str, os.PathLike or None
+        The scenario the results come from: a loaded
+        :class:`~rapq_verify.scenario_files.ScenarioFile` (recorded by its ``name``, its
+        ``highway`` the default of ``highway``) or a file path (recorded by its stem); the
+        file's text is embedded in ``/scenario`` when it is a readable file. ``None``: the
+        scenario is named ``"highway"`` or ``"overtaking"`` after the results.
     results : Mapping
         Example 1: ``{"averse": HighwayRuns, "neutral": HighwayRuns}``;
         Example 2: ``{"overtaking": OvertakingResult}``.
     highway : HighwayScenario or None
         Example 1's scenario (grid, vehicle bodies, goal and edge rows) the runs were made
-        with; ``None``: :func:`~rapq_verify.highway.paper_highway`.
+        with; ``None``: the ``ScenarioFile``'s, else :func:`~rapq_verify.highway.paper_highway`.
 
     Raises
     ------
@@ -178,10 +181,15 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
         raise ConfigError("path", str(target), "a file path, not a directory")
     if not target.parent.is_dir():
         raise ConfigError("path", str(target), "a path in an existing directory")
+    if highway is None and isinstance(scenario_file, ScenarioFile) and scenario_file.highway is not None:
+        highway = scenario_file.highway
     scenario = paper_highway() if highway is None else highway
     if kind == "highway" and not isinstance(scenario, HighwayScenario):
         raise ConfigError("highway", scenario, "a HighwayScenario")
-    name = Path(os.fspath(scenario_file)).stem if scenario_file is not None else kind
+    if isinstance(scenario_file, ScenarioFile):
+        name = scenario_file.name
+    else:
+        name = Path(os.fspath(scenario_file)).stem if scenario_file is not None else kind
     if kind == "highway":
         blueprint = highway_blueprint(results)
     else:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import subprocess
 import sys
@@ -22,6 +23,7 @@ from rapq_verify.pipeline import HighwayRuns, HighwaySettings, assess_risk, run_
 from rapq_verify.planner import solve
 from rapq_verify.recording import EGO_LENGTH_M, EGO_WIDTH_M, run_path, write_recording
 from rapq_verify.safety import SafetyState
+from rapq_verify.scenario_files import load
 
 import hybrid
 
@@ -269,6 +271,27 @@ def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: dict[str, 
     assert _static(chunks["/__properties"], "RecordingInfo:name") == ["my_highway"]
     (doc,) = _static(chunks["/scenario"], "TextDocument:text")
     assert 'name = "my highway"' in doc and "seeds: 0, 1" in doc
+
+
+def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
+    """The CLI passes the loaded ScenarioFile: its name, text and highway (here with shorter vehicles)."""
+    loaded = load("highway")
+    hw = dataclasses.replace(loaded.highway, vehicles=tuple(dataclasses.replace(v, length_m=5.0)
+                                                            for v in loaded.highway.vehicles))
+    scenario = dataclasses.replace(loaded, highway=hw)
+    runs = run_many(1, 0, dataclasses.replace(loaded.settings, horizon_s=1.0), hw)
+    path = tmp_path / "file.rrd"
+    write_recording(path, scenario, {"averse": runs, "neutral": runs})
+    _verify(path)
+    chunks = _read(path)
+    assert _static(chunks["/__properties"], "RecordingInfo:name") == [loaded.name]
+    (doc,) = _static(chunks["/scenario"], "TextDocument:text")
+    assert 'kind = "highway"' in doc and loaded.source in doc
+    assert _static(chunks[f"{run_path('averse', 0)}/traffic"], "Boxes2D:half_sizes") == [
+        [2.5, v.width_m / 2] for v in hw.vehicles]
+    with pytest.raises(ConfigError, match="R_h boxes at t = 0 s of run seed 0"):
+        write_recording(tmp_path / "paper.rrd", None, {"averse": runs, "neutral": runs})
+    assert list(tmp_path.iterdir()) == [path]
 
 
 def test_unnamed_scenario_is_named_after_the_results(highway_chunks: dict) -> None:
