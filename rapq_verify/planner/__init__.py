@@ -11,6 +11,7 @@ import dataclasses
 import time
 from typing import Literal
 
+from ..errors import SolverError
 from ..mdp import LocalMDP
 from ._kernel import FORMS, VARIANTS, Form, Kernel, Variant, check_alpha, check_choice
 from .convex import ConvexProgram, ConvexSettings
@@ -31,7 +32,7 @@ Method = Literal["vi", "convex"]
 
 def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "vi",
           variant: Variant = "nested", form: Form = "exact", rtol: float = 1e-10,
-          convex: ConvexSettings = ConvexSettings()) -> QResult:
+          convex: ConvexSettings = ConvexSettings(), fallback: bool = False) -> QResult:
     """Solve the risk-averse planning problem of ``model``.
 
     Parameters
@@ -51,6 +52,13 @@ def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "v
         Value iteration's target certificate, relative to ``||Q||_inf``.
     convex : ConvexSettings
         Range limit, certificate tolerance and Clarabel settings of the convex solver.
+    fallback : bool
+        With ``method="convex"``: when the convex solver refuses or fails (range,
+        status other than ``optimal``, certificate above tolerance, a Clarabel error),
+        solve by value iteration instead and record it: the result's ``solver`` is
+        value iteration's and ``fallback_reason`` names the convex solver's failure.
+        Never silent, never without a certificate. Without it the
+        :class:`~rapq_verify.errors.SolverError` propagates.
     """
     alpha = check_alpha(alpha)
     check_choice("method", method, ("vi", "convex"))
@@ -64,8 +72,14 @@ def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "v
     if method == "vi":
         result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind)
     else:
-        program = ConvexProgram(kernel, form, convex)
-        result = program.solve(kernel, seed=seed, model=kind)
+        try:
+            program = ConvexProgram(kernel, form, convex)
+            result = program.solve(kernel, seed=seed, model=kind)
+        except SolverError as err:
+            if not fallback:
+                raise
+            result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind)
+            result = dataclasses.replace(result, fallback_reason=str(err))
     timings = dict(result.timings_s)
     timings["kernel"] = build_s
     return dataclasses.replace(result, timings_s=timings)

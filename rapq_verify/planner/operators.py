@@ -69,5 +69,5 @@ def greedy(q: np.ndarray, tol: float = 0.0) -> np.ndarray:
     is provably better.
     """
     best = q.min(axis=1, keepdims=True)
-    slack = tol + 8 * np.finfo(float).eps * np.abs(best)
+    slack = tol + 64 * np.finfo(float).eps * max(1.0, float(np.abs(q).max(initial=0.0)))
     return np.argmax(q <= best + slack, axis=1)

@@ -94,6 +94,9 @@ class QResult:
     seed : int or None
         Seed of the preview samples when the model was sampled.
     model : {"exact", "sampled"}
+    fallback_reason : str or None
+        Set when this result replaces a failed solver's (``solve(..., fallback=True)``):
+        that solver's error, with its name and status.
     """
 
     q: np.ndarray
@@ -110,6 +113,7 @@ class QResult:
     timings_s: Mapping[str, float] = field(default_factory=dict)
     seed: int | None = None
     model: str = "exact"
+    fallback_reason: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("q", "policy", "values"):
