@@ -177,7 +177,8 @@ class HighwayRun:
         The ego's footprint met an actual vehicle's (exact geometry).
     first_collision_s : float or None
     min_clearance_m : float
-        Smallest separating-axis gap between the ego and any vehicle over the run.
+        Smallest separating-axis gap between the ego and any vehicle over the run
+        (``inf`` without traffic; negative when the footprints overlapped).
     timings_s : dict
         Seconds spent in RAU, planning and FCU, and in total.
     """
@@ -417,7 +418,7 @@ def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario
     gap = gaps.max(axis=0)                          # (T, V): > 0 separated, <= 0 overlapping
     hit = gap <= 0
     first = float(samples.time_s[np.argmax(hit.any(axis=1))]) if hit.any() else None
-    return bool(hit.any()), first, float(gap.min())
+    return bool(hit.any()), first, float(gap.min(initial=np.inf))
 
 
 @dataclass(frozen=True, slots=True)

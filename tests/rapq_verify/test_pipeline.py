@@ -89,3 +89,20 @@ def test_end_to_end_on_a_small_grid() -> None:
 def test_bad_settings(kwargs, match) -> None:
     with pytest.raises(ConfigError, match=match):
         HighwaySettings(**kwargs)
+
+
+def test_no_traffic_at_all() -> None:
+    import dataclasses
+
+    run = run_highway(dataclasses.replace(paper_highway(), vehicles=()), HighwaySettings(horizon_s=3.0), seed=0)
+    assert not run.collided and run.min_clearance_m == np.inf and run.first_infeasible() is None
+
+
+def test_a_vehicle_overlapping_the_ego_at_t0_is_a_violation_with_a_witness() -> None:
+    import dataclasses
+
+    scenario = dataclasses.replace(paper_highway(), vehicles=(Vehicle(0.0, 1.0, 16.75),))
+    run = run_highway(scenario, HighwaySettings(horizon_s=3.0), seed=0)
+    assert run.collided and run.first_collision_s == 0.0 and run.min_clearance_m < 0
+    w = run.first_infeasible().nominal.witness
+    assert w.time_s == 0.0 and w.p_collision > 0.9 and w.ego_xy_m == (0.0, 1.0)
