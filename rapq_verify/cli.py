@@ -53,24 +53,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"rapq-verify: error: {message} (see '{self.prog} --help')\n")
 
 
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is not a number of runs >= 1")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value} is not a seed >= 0")
-    return value
+def _integer(minimum: int, what: str) -> Callable[[str], int]:
+    """An argparse type: an integer ``>= minimum`` (``what`` names it in the error)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is not {what} >= {minimum}")
+        return value
+    return parse
 
 
 def _alpha(text: str) -> float:
@@ -116,9 +109,10 @@ def _parser() -> argparse.ArgumentParser:
                     "high-risk threshold tau_p), 2 bad input or solver failure.")
     run.add_argument("scenario", metavar="SCENARIO|FILE",
                      help=f"a shipped scenario ({', '.join(SHIPPED)}; see 'rapq-verify scenarios') or a TOML file")
-    run.add_argument("--runs", type=_count, default=None, help="independent runs (default: the file's runs)")
+    run.add_argument("--runs", type=_integer(1, "a number of runs"), default=None,
+                     help="independent runs (default: the file's runs)")
     run.add_argument("--alpha", type=_alpha, default=None, help="risk factor alpha >= 0 (default: the file's alpha)")
-    run.add_argument("--seed", type=_seed, default=None,
+    run.add_argument("--seed", type=_integer(0, "a seed"), default=None,
                      help="first seed; run i uses seed + i (default: the file's seed)")
     run.add_argument("--out", metavar="DIR", default=None,
                      help="write DIR/report.html and DIR/report.json (default: no report)")
@@ -355,7 +349,6 @@ def _report(args: argparse.Namespace) -> int:
     from .report import load_report, write_report
 
     out = Path(args.dir)
-
     write_report(out, load_report(out))
     print(f"report: {out / 'report.html'}")
     return 0

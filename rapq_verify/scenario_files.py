@@ -123,7 +123,7 @@ class ScenarioFile:
     alpha : float
         Risk factor of the planner; equal to the ``alpha`` of the configs below.
     source : str
-        Where the scenario was read from.
+        Where the scenario was read from (also ``os.fspath(scenario_file)``).
     highway, settings : HighwayScenario, HighwaySettings or None
         Example 1's scenario and run settings (``kind = "highway"``).
     overtaking : OvertakingConfig or None
@@ -182,6 +182,10 @@ class ScenarioFile:
                                        settings=dataclasses.replace(self.settings, alpha=alpha))
         return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
                                    overtaking=dataclasses.replace(self.overtaking, alpha=alpha))
+
+    def __fspath__(self) -> str:
+        """The file the scenario was read from (:attr:`source`): a ScenarioFile is an ``os.PathLike``."""
+        return self.source
 
     def attribute(self, err: ConfigError) -> "ScenarioFileError":
         """``err``, raised by a config of this scenario while running it, named by its key in the file.

@@ -168,16 +168,6 @@ def test_run_overtaking_is_verified_and_silent_on_a_non_terminal_stderr(capsys) 
     assert captured.out.splitlines()[-1].startswith("verified: the planner's collision probability stays <= tau_p = 0.01")
 
 
-def test_run_highway_compares_risk_averse_with_risk_neutral(capsys) -> None:
-    assert main(["run", "highway", "--runs", "1", "--seed", "3"]) == 0
-    captured = capsys.readouterr()
-    assert captured.err == ""
-    out = captured.out
-    assert "seed 3, runs 1, alpha 0.2" in out
-    assert "risk averse (alpha 0.2): 0/1 runs collide" in out and "risk neutral (alpha 0): 0/1 runs collide" in out
-    assert out.splitlines()[-1].startswith("verified: no collision in 2 runs")
-
-
 class _Terminal(io.StringIO):
     def isatty(self) -> bool:
         return True
@@ -241,15 +231,24 @@ def test_verdict_of_example_2_names_the_interval() -> None:
                                    f"{result.interval_end_s[k]:g}] s")
 
 
-@pytest.mark.parametrize("argv", [["highway", "--runs", "2"], ["overtaking"]], ids=["highway", "overtaking"])
-def test_run_writes_the_report_and_report_rerenders_it(tmp_path: Path, capsys, argv: list[str]) -> None:
+@pytest.mark.parametrize("argv", [["highway", "--runs", "2", "--seed", "3"], ["overtaking"]],
+                         ids=["highway", "overtaking"])
+def test_run_writes_the_report_whose_verdict_is_the_exit_code(tmp_path: Path, capsys, argv: list[str]) -> None:
     out = tmp_path / "out"
     assert main(["run", *argv, "--out", str(out)]) == 0
-    assert capsys.readouterr().err == ""
+    captured = capsys.readouterr()
+    assert captured.err == ""                                  # no progress bar: stderr is not a terminal
     report = json.loads((out / "report.json").read_text())
     assert report["verdict"]["status"] == "verified" and report["kind"] == argv[0]   # agrees with the exit code
     assert report["config"]["scenario_file"]["name"] == argv[0]
-    (out / "report.html").unlink()
-    assert main(["report", str(out)]) == 0
-    assert (out / "report.html").read_text().lstrip().lower().startswith("<!doctype html")
-    assert capsys.readouterr().out == f"report: {out / 'report.html'}\n"
+    assert f"report: {out / 'report.html'} and {out / 'report.json'}" in captured.out
+    if argv[0] == "highway":
+        assert "seed 3, runs 2, alpha 0.2" in captured.out
+        assert "risk averse (alpha 0.2): 0/2 runs collide" in captured.out
+        assert "risk neutral (alpha 0): 0/2 runs collide" in captured.out
+        assert captured.out.splitlines()[-1].startswith("verified: no collision in 4 runs")
+        assert report["seeds"] == {"averse": [3, 4], "neutral": [3, 4]}
+        (out / "report.html").unlink()                      # re-rendered from report.json alone
+        assert main(["report", str(out)]) == 0
+        assert (out / "report.html").read_text().lstrip().lower().startswith("<!doctype html")
+        assert capsys.readouterr().out == f"report: {out / 'report.html'}\n"

@@ -6,6 +6,7 @@ import copy
 import dataclasses
 import json
 import math
+import os
 from importlib import resources
 from pathlib import Path
 from typing import Any, Iterator
@@ -121,6 +122,7 @@ def test_shipped_files_are_package_resources_and_load_as_paths(tmp_path: Path) -
         from_path = load(copy_path)
         assert from_path.source == str(copy_path)
         assert dataclasses.replace(from_path, source=load(name).source) == load(name)
+        assert os.fspath(from_path) == str(copy_path)       # a ScenarioFile names its file
 
 
 @pytest.mark.parametrize("name", SHIPPED)
