@@ -511,7 +511,8 @@ def _table(rows: list[Mapping[str, Any]], columns: list[str]) -> str:
 
 def _kv(data: Mapping[str, Any]) -> str:
     rows = "".join(f"<tr><th>{_esc(k)}</th><td>{_esc(_fmt(v))}</td></tr>" for k, v in data.items()
-                   if not isinstance(v, (dict, list)) or isinstance(v, list) and len(v) <= 4)
+                   if not isinstance(v, (dict, list))
+                   or isinstance(v, list) and len(v) <= 4 and not any(isinstance(x, (dict, list)) for x in v))
     return f"<table class='kv'>{rows}</table>"
 
 
