@@ -31,11 +31,15 @@ Entities, Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``)
     (so it is the MDP the planner solved), as a segmentation image of safety-state codes
     (:attr:`~rapq_verify.safety.SafetyState.code`; the root annotation context names and
     colours them) placed on the ego-centred grid by the entity's transform.
-``grid/occupancy``, ``grid/p_occupancy``
-    At each environment update: the RAU's occupancy probability of every cell of the
-    grid's space-time diagonal (cell ``(row, c)`` during interval ``c``, the probabilities
-    the safety states are read from) as an RGBA image (red, opacity proportional to
-    ``p``) on the grid, and as the exact ``float32`` tensor ``(rows, cols)``.
+``grid/occupancy``, ``grid/occupancy/p``
+    At each plan time: the RAU's occupancy probability of every cell of the grid's
+    space-time diagonal (cell ``(row, c)`` during interval ``c``: the probabilities the
+    plan's safety states are read from), as an RGBA image (red, opacity growing with
+    ``p``, transparent at or below ``p_negligible``) and as the exact single-channel
+    ``float32`` image ``(rows, cols)``.
+``occupancy_now``
+    At each environment update: the RAU's occupancy probability of the cells during the
+    current interval (where the traffic is now, with its uncertainty), as an RGBA image.
 ``rh``
     At each environment update: the boxes of the high-risk set :math:`R_h` that are valid
     during the next environment period (colour by collision probability).
@@ -57,10 +61,12 @@ and its [10 %, 90 %] band.
 The state of the traffic at an instant is read back from the run: the positions from
 ``traffic_x_m``/``traffic_y_m`` and each vehicle's speed from the forward difference of
 its positions (exact: the pipeline moves the traffic at constant speed between
-environment updates). The last sample has no forward difference, so no occupancy or
-:math:`R_h` is recorded there. Each rebuilt :math:`R_h` is checked against the box count
-the FCU recorded; a mismatch (the runs were made with another scenario than ``highway``)
-raises :class:`~rapq_verify.errors.ConfigError`.
+environment updates). The last sample has no forward difference, so no map, occupancy or
+:math:`R_h` is recorded there. Each full :math:`R_h` rebuilt (at plan times and at
+infeasible FCU checks) is checked against the box count the FCU recorded; a mismatch (the
+runs were made with another scenario than ``highway``) raises
+:class:`~rapq_verify.errors.ConfigError`. The reach tube is not recorded (the FCU keeps
+its verdicts, not the tube; rebuilding it needs each plan's tracking reference).
 
 Entities, Example 2 (``{"overtaking": OvertakingResult}``)
 ----------------------------------------------------------
@@ -93,7 +99,9 @@ import uuid
 import warnings
 from collections.abc import Mapping
 from dataclasses import replace
+from itertools import pairwise
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 import rerun as rr
@@ -101,29 +109,36 @@ import rerun.blueprint as rrb
 from rerun.error_utils import RerunWarning
 
 from .errors import ConfigError
-from .highway import HighwayScenario, highway_local_mdp, highway_occupancy, paper_highway
+from .fcu import RiskSet
+from .highway import (
+    HighwayScenario,
+    highway_local_mdp,
+    highway_occupancy,
+    paper_highway,
+)
+from .mdp import GridSpec
 from .overtaking import LANE_WIDTH_M, POLICIES, OvertakingResult
 from .pipeline import HighwayRun, HighwayRuns
 from .rau import PredictedVehicle, cv_occupancy, risk_set
 from .safety import SafetyState
 from .scenario_files import ScenarioFile
 
-__all__ = ["write_recording", "highway_blueprint", "overtaking_blueprint", "run_path", "SAFETY_COLOURS",
-           "EGO_LENGTH_M", "EGO_WIDTH_M"]
+__all__ = ["EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "highway_blueprint", "overtaking_blueprint", "run_path",
+           "write_recording"]
 
 EGO_LENGTH_M = 3.5
 """Ego body length [m] (the pipeline's default, :func:`~rapq_verify.pipeline.run_highway`)."""
 EGO_WIDTH_M = 2.0
 """Ego body width [m] (the pipeline's default)."""
 
-SAFETY_COLOURS: Mapping[SafetyState, tuple[int, int, int, int]] = {
+SAFETY_COLOURS: Mapping[SafetyState, tuple[int, int, int, int]] = MappingProxyType({
     SafetyState.UN: (170, 20, 20, 200),
     SafetyState.SA: (215, 235, 215, 90),
     SafetyState.HR: (240, 120, 0, 180),
     SafetyState.LR: (245, 215, 80, 150),
     SafetyState.TG: (50, 110, 230, 170),
     SafetyState.CP: (120, 40, 160, 200),
-}
+})
 """RGBA colour of each safety state in ``grid/safety``."""
 
 _MODES = ("averse", "neutral")
@@ -191,7 +206,7 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
     else:
         name = Path(os.fspath(scenario_file)).stem if scenario_file is not None else kind
     if kind == "highway":
-        blueprint = highway_blueprint(results)
+        blueprint = highway_blueprint(results, scenario)
     else:
         blueprint = overtaking_blueprint(results["overtaking"])
     tmp = target.parent / f".{target.name}.{uuid.uuid4().hex}.tmp"
@@ -304,7 +319,7 @@ def _p_colours(p: np.ndarray, p_transparent: float) -> np.ndarray:
 
 
 def _grid_transforms(rec: rr.RecordingStream, entity: str, indexes: list[rr.TimeColumn], x_min_m: np.ndarray,
-                     grid) -> None:
+                     grid: GridSpec) -> None:
     """Place pixel ``(row, col)`` of the entity's images on cell ``(row, col)`` of the ego-centred grid."""
     n = x_min_m.size
     rec.send_columns(entity, indexes, rr.Transform3D.columns(
@@ -312,8 +327,10 @@ def _grid_transforms(rec: rr.RecordingStream, entity: str, indexes: list[rr.Time
         scale=np.tile([grid.cell_length_m, grid.cell_width_m, 1.0], (n, 1))))
 
 
-def _images(rec: rr.RecordingStream, entity: str, indexes: list[rr.TimeColumn], archetype, images: list[np.ndarray],
-            color_model: str | None, opacity: float | None = None, draw_order: float | None = None) -> None:
+def _images(rec: rr.RecordingStream, entity: str, indexes: list[rr.TimeColumn],
+            archetype: type[rr.Image | rr.SegmentationImage], images: list[np.ndarray], color_model: str | None,
+            opacity: float | None = None, draw_order: float | None = None) -> None:
+    """One image per time: raw buffers and one format (columns), opacity and draw order static."""
     h, w = images[0].shape[:2]
     datatype = "U8" if images[0].dtype == np.uint8 else "F32"
     fmt = rr.components.ImageFormat(w, h, color_model=color_model, channel_datatype=datatype)
@@ -332,7 +349,7 @@ def _log_highway(rec: rr.RecordingStream, results: Mapping[str, HighwayRuns], sc
     x_lo = min(float(x.min()) for x in xs) - 10.0
     x_hi = max(float(x.max()) for x in xs) + grid.cols * grid.cell_length_m
     centres = sorted(grid.centre_m(r, 0)[1] for r in scenario.goal_rows)
-    lines = [(a + b) / 2 for a, b in zip(centres, centres[1:])]
+    lines = [(a + b) / 2 for a, b in pairwise(centres)]
     edges = (grid.y_min_m, grid.y_min_m + grid.rows * grid.cell_width_m)
     rec.log("/road/lane_lines", rr.LineStrips2D([[[x_lo, y], [x_hi, y]] for y in lines], colors=[(150, 150, 150)],
                                                 radii=0.1, draw_order=5.0), static=True)
@@ -382,7 +399,7 @@ def _log_highway_run(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
         labels=[f"vehicle {k + 1}" for k in range(n_veh)], draw_order=40.0), static=True)
     rec.send_columns(f"{base}/traffic", idx, rr.Boxes2D.columns(
         centers=np.stack([run.traffic_x_m, run.traffic_y_m], axis=-1).reshape(-1, 2)).partition(np.full(t.size, n_veh)))
-    _growing_strips(rec, f"{base}/tracked", t, xy, int(round(settings.tau_env_s / dt)), dt, _TRACKED_COLOUR)
+    _growing_strips(rec, f"{base}/tracked", t, xy, round(settings.tau_env_s / dt), dt, _TRACKED_COLOUR)
     for name, values, unit in (("y_m", run.y_m, "lateral position [m]"), ("yaw_rad", run.yaw_rad, "heading [rad]"),
                                ("speed_mps", run.speed_mps, "speed [m/s]")):
         _scalars(rec, f"{base}/series/{name}", idx, values, f"{base[6:]} {unit}", _EGO_COLOUR)
@@ -411,9 +428,9 @@ def _log_plans(rec: rr.RecordingStream, base: str, run: HighwayRun, scenario: Hi
         way[0] = (run.x_m[i], run.y_m[i])
         points.append(way)
         q = plan.result
-        entries.append((plan.time_s, "INFO", f"plan: {len(plan.cells)} cells from {plan.cells[0]} to {plan.cells[-1]}, "
-                                             f"ends '{plan.end}'; {q.solver} {q.status}, alpha = {q.alpha:g}, "
-                                             f"{plan.solve_s * 1e3:.1f} ms"))
+        entries.append((plan.time_s, "INFO", (f"plan: {len(plan.cells)} cells from {plan.cells[0]} to "
+                                              f"{plan.cells[-1]}, ends '{plan.end}'; {q.solver} {q.status}, "
+                                              f"alpha = {q.alpha:g}, {plan.solve_s * 1e3:.1f} ms")))
         if i == run.time_s.size - 1:      # the last sample has no forward difference of the traffic
             continue
         mdp, _cell = highway_local_mdp(scenario, float(run.x_m[i]), float(run.y_m[i]), float(run.speed_mps[i]),
@@ -441,7 +458,7 @@ def _log_plans(rec: rr.RecordingStream, base: str, run: HighwayRun, scenario: Hi
     rec.send_columns(f"{base}/plan/path", idx, rr.LineStrips2D.columns(strips=points))
 
 
-def _full_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[object, np.ndarray, object]:
+def _full_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[GridSpec, np.ndarray, RiskSet]:
     """The RAU's full preview at sample ``i``: grid, occupancy ``p[k, row, col]`` and :math:`R_h`.
 
     The box count is checked against the FCU's record at that instant, if there is one.
@@ -457,7 +474,7 @@ def _full_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[obje
     return grid, p, risk
 
 
-def _near_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[object, np.ndarray, object]:
+def _near_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[GridSpec, np.ndarray, RiskSet]:
     """The first two intervals of the RAU's preview at sample ``i`` (those that meet the next env period).
 
     The same numbers as :func:`~rapq_verify.highway.highway_occupancy`'s first two
@@ -522,11 +539,11 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
                 egos.append(w.ego_xy_m)
                 labels.append(f"{which}: p = {w.p_collision:.3f} at t = {w.time_s:.2f} s")
                 n += 1
-            entries.append((f.time_s, "WARN", f"FCU infeasible ({which}, plan of t = {f.plan_created_s:.2f} s): "
-                                              f"meets R_h at t = {w.time_s:.2f} s in cell {w.cell} with "
-                                              f"p = {w.p_collision:.3f} > {res.p_threshold:g}, ego at "
-                                              f"({w.ego_xy_m[0]:.2f}, {w.ego_xy_m[1]:.2f}) m; "
-                                              f"{res.n_overlaps} overlaps"))
+            entries.append((f.time_s, "WARN", (f"FCU infeasible ({which}, plan of t = {f.plan_created_s:.2f} s): "
+                                               f"meets R_h at t = {w.time_s:.2f} s in cell {w.cell} with "
+                                               f"p = {w.p_collision:.3f} > {res.p_threshold:g}, ego at "
+                                               f"({w.ego_xy_m[0]:.2f}, {w.ego_xy_m[1]:.2f}) m; "
+                                               f"{res.n_overlaps} overlaps")))
         counts.append(n)
     empty = np.zeros((0, 2))
     rec.log(f"{base}/fcu/witness_cells", rr.Boxes2D.from_fields(colors=[_WITNESS_COLOUR], radii=0.25, draw_order=45.0),
@@ -540,15 +557,17 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
         positions=np.array(egos) if egos else empty, labels=labels).partition(counts))
 
 
-def highway_blueprint(results: Mapping[str, HighwayRuns]) -> rrb.Blueprint:
+def highway_blueprint(results: Mapping[str, HighwayRuns], scenario: HighwayScenario | None = None) -> rrb.Blueprint:
     """Default layout of an Example 1 recording.
 
     Left: tabs of 2D road views, one per run (road, grid, R_h, plans, vehicles), then a
-    view of every run's ego and tracked path; below, the lateral position of every run
-    with the bands, and the FCU's collision probability per check. Right: the events.
+    view of every run's ego, traffic and tracked path; below, tabs of the lateral
+    position of every run with the bands, and the FCU's collision probability per check.
+    Right: the events of every run and the scenario document. The 2D views open on the
+    first grid length of the road (``scenario``'s grid; ``None``: the paper's).
     """
     runs = [(mode, r) for mode in _MODES for r in results[mode].runs]
-    grid = paper_highway().grid
+    grid = (paper_highway() if scenario is None else scenario).grid
     bounds = rrb.VisualBounds2D(x_range=[-10.0, grid.cols * grid.cell_length_m + 10.0],
                                 y_range=[grid.y_min_m - 30.0, grid.y_min_m + grid.rows * grid.cell_width_m + 30.0])
     per_run = [rrb.Spatial2DView(name=f"{mode} seed {r.seed}", origin="/",
@@ -593,7 +612,7 @@ def _log_overtaking(rec: rr.RecordingStream, result: OvertakingResult) -> None:
         rec.log(f"{base}/ego", rr.Boxes2D.from_fields(half_sizes=[[cfg.ego_length_m / 2, cfg.ego_width_m / 2]],
                                                       colors=[colour], labels=[policy], draw_order=50.0), static=True)
         rec.send_columns(f"{base}/ego", idx, rr.Boxes2D.columns(centers=sd))
-        _growing_strips(rec, f"{base}/path", run.times_s, sd, int(round(cfg.tau_env_s / dt)), dt, colour)
+        _growing_strips(rec, f"{base}/path", run.times_s, sd, round(cfg.tau_env_s / dt), dt, colour)
         for name, values, unit in (("s_m", run.s_m, "s [m]"), ("d_m", run.d_m, "d [m]"),
                                    ("speed_mps", run.speed_mps, "speed [m/s]")):
             _scalars(rec, f"{base}/series/{name}", idx, values, f"{policy} {unit}", colour)

@@ -14,21 +14,31 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
+import hybrid
 from rapq_verify import recording
 from rapq_verify.errors import ConfigError
 from rapq_verify.highway import highway_occupancy, paper_highway
 from rapq_verify.mdp import LocalMDP
-from rapq_verify.overtaking import OvertakingConfig, OvertakingResult, build_overtaking, run_overtaking
-from rapq_verify.pipeline import HighwayRuns, HighwaySettings, assess_risk, run_highway, run_many
+from rapq_verify.overtaking import (
+    OvertakingConfig,
+    OvertakingResult,
+    build_overtaking,
+    run_overtaking,
+)
+from rapq_verify.pipeline import (
+    HighwayRuns,
+    HighwaySettings,
+    assess_risk,
+    run_highway,
+    run_many,
+)
 from rapq_verify.planner import solve
 from rapq_verify.recording import EGO_LENGTH_M, EGO_WIDTH_M, run_path, write_recording
 from rapq_verify.safety import SafetyState
 from rapq_verify.scenario_files import load
 
-import hybrid
-
 RERUN = Path(sys.executable).parent / "rerun"
-SMALL_OVERTAKING = dict(horizon_s=4.0, preview_s=2.0, tau_env_s=0.5, plan_columns=4)
+SMALL_OVERTAKING = {"horizon_s": 4.0, "preview_s": 2.0, "tau_env_s": 0.5, "plan_columns": 4}
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +72,8 @@ def highway_chunks(highway_file: Path) -> dict[str, list[pa.RecordBatch]]:
 
 
 def _verify(path: Path) -> None:
-    done = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    done = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60,
+                          check=False)
     assert done.returncode == 0, done.stderr
     assert "verified without error" in done.stderr
 
