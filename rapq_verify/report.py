@@ -24,7 +24,8 @@ verdict.
 Example 2 (``{"overtaking": OvertakingResult}``): *violated* when the planner's summed
 collision probability (Althoff et al. 2009) exceeds the RAU's high-risk threshold
 ``tau_p`` in some evaluation interval; the witness is the first such interval with the
-ego's state at its start.
+ego's state at its start. Example 2 is deterministic (no sampling): its seed is recorded as
+``null``. Its results carry no planner certificates, so its ``certificates`` list is empty.
 
 Figures
 -------
