@@ -14,7 +14,8 @@ A scenario file holds what a run needs and nothing else; every key is checked:
     # kind = "highway": Example 1 (HighwayScenario + HighwaySettings)
     [grid]        # GridSpec: rows, cols, cell_width_m, cell_length_m, y_min_m, x_min_m
     [ego]         # x_m, y_m, speed_mps: the runs' initial state (Table II), (0, 1) m at 16.75 m/s
-    [[vehicles]]  # Vehicle: x_m, y_m, speed_mps, length_m, width_m (one table per vehicle)
+    [[vehicles]]  # Vehicle: x_m, y_m, speed_mps, length_m, width_m (one table per vehicle;
+                  # ``vehicles = []``: no traffic)
     [mdp]         # gamma, goal_rows, edge_rows
     [controller]  # ControllerModel: p_straight_success, p_turn_success
     [rewards]     # RewardModel: dominance_ratio, and [rewards.sa|un|tg] (mean, std),
@@ -192,8 +193,10 @@ class ScenarioFile:
 
         (Some checks need the run's products, e.g. that Example 2's ego stays on the road.)
         """
+        if isinstance(err, ScenarioFileError):
+            return err
         field = err.field
-        if field == "alpha" or isinstance(err, ScenarioFileError):
+        if field == "alpha":
             key = field
         elif self.kind == "overtaking":
             key = f"overtaking.{field}"
@@ -342,9 +345,7 @@ def from_mapping(data: Mapping[str, Any], source: str) -> ScenarioFile:
             r.fail(f"ego.{name}", getattr(ego, name),
                    f"{getattr(start, name)!r}, the run's initial state (hybrid.TABLE_II_INITIAL_STATE; "
                    "run_highway takes no other)")
-    vehicles = r.value(tuple[Vehicle, ...], data["vehicles"], "vehicles")
-    if not vehicles:
-        r.fail("vehicles", [], "at least one [[vehicles]] table")
+    vehicles = r.value(tuple[Vehicle, ...], data["vehicles"], "vehicles")   # [] (no traffic) is allowed
     mdp = r.dataclass(_Mdp, data["mdp"], "mdp")
     for name in ("goal_rows", "edge_rows"):
         rows = getattr(mdp, name)

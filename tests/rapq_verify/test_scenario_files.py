@@ -173,6 +173,10 @@ def test_missing_field_names_the_key(name: str, path: tuple) -> None:
     assert "(missing)" in str(err)
 
 
+def test_a_road_without_traffic_is_a_scenario() -> None:
+    assert from_mapping(_with("highway", ("vehicles",), []), SOURCE).highway.vehicles == ()
+
+
 def test_the_only_optional_key_is_n_samples() -> None:
     data = _with("highway", ("settings", "n_samples"), 20)
     assert from_mapping(data, SOURCE).settings.n_samples == 20
@@ -221,7 +225,7 @@ def test_probabilities_are_found() -> None:
     (("ego", "speed_mps"), 0.0, "ego.speed_mps", "a forward speed > 0 m/s (the grid's time base)"),
     (("ego", "x_m"), 500.0, "ego.x_m",
      "0.0, the run's initial state (hybrid.TABLE_II_INITIAL_STATE; run_highway takes no other)"),
-    (("vehicles",), [], "vehicles", "at least one [[vehicles]] table"),
+    (("vehicles",), {"x_m": 1.0}, "vehicles", "an array"),
     (("vehicles", 1, "width_m"), -4.0, "vehicles[1].width_m", "a positive finite number"),
     (("mdp", "gamma"), 1.5, "mdp.gamma", "a discount factor in (0, 1]"),
     (("mdp", "goal_rows"), [2, 11], "mdp.goal_rows", "one or more rows in [0, 11) (grid.rows = 11)"),
@@ -294,6 +298,8 @@ def test_attribute_names_run_time_config_errors_by_file_key() -> None:
     assert highway.attribute(ConfigError("p_threshold", 2.0, "p")).field == "settings.p_threshold"
     assert highway.attribute(ConfigError("gamma", 2.0, "g")).field == "mdp.gamma"
     assert highway.attribute(ConfigError("alpha", -1.0, "a")).field == "alpha"
+    named = ScenarioFileError("x.toml", "grid.rows", 0, "a positive integer")
+    assert highway.attribute(named) is named
 
 
 def test_scenario_file_checks_its_own_consistency() -> None:
