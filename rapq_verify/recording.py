@@ -188,7 +188,8 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
     ------
     ConfigError
         ``results`` is neither form, ``path`` is a directory or its directory is missing,
-        or the runs do not match ``highway``.
+        the runs do not match ``highway``, or the environment variable ``RERUN=off``
+        disables Rerun.
     """
     kind = _kind(results)
     target = Path(os.fspath(path))
@@ -211,6 +212,8 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
         blueprint = overtaking_blueprint(results["overtaking"])
     tmp = target.parent / f".{target.name}.{uuid.uuid4().hex}.tmp"
     rec = rr.RecordingStream("rapq-verify", recording_id=f"{name}-{uuid.uuid4().hex[:12]}")
+    if not rec.is_enabled():
+        raise ConfigError("RERUN", os.environ.get("RERUN"), "Rerun logging enabled (unset RERUN=off) to write a recording")
     try:
         with warnings.catch_warnings():
             # rerun reports bad data as a warning and drops it: an error here instead

@@ -411,6 +411,14 @@ def test_bad_paths_are_rejected(tmp_path: Path, overtaking: OvertakingResult) ->
     assert list(tmp_path.iterdir()) == []
 
 
+def test_rerun_switched_off_is_an_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                        overtaking: OvertakingResult) -> None:
+    monkeypatch.setenv("RERUN", "off")
+    with pytest.raises(ConfigError, match=r"RERUN = 'off': expected Rerun logging enabled"):
+        write_recording(tmp_path / "x.rrd", None, {"overtaking": overtaking})
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: dict[str, HighwayRuns]) -> None:
     paper = paper_highway()
     fewer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__}, "vehicles": paper.vehicles[:3]})
