@@ -252,3 +252,13 @@ def test_run_writes_the_report_whose_verdict_is_the_exit_code(tmp_path: Path, ca
         assert main(["report", str(out)]) == 0
         assert (out / "report.html").read_text().lstrip().lower().startswith("<!doctype html")
         assert capsys.readouterr().out == f"report: {out / 'report.html'}\n"
+
+
+def test_run_writes_the_recording(tmp_path: Path, capsys) -> None:
+    rrd = tmp_path / "run.rrd"
+    assert main(["run", "overtaking", "--rrd", str(rrd)]) == 0
+    assert f"recording: {rrd}" in capsys.readouterr().out
+    done = subprocess.run([str(Path(sys.executable).parent / "rerun"), "rrd", "verify", str(rrd)],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 0 and "verified without error" in done.stderr, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
