@@ -563,8 +563,9 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
 def highway_blueprint(results: Mapping[str, HighwayRuns], scenario: HighwayScenario | None = None) -> rrb.Blueprint:
     """Default layout of an Example 1 recording.
 
-    Left: tabs of 2D road views, one per run (road, grid, R_h, plans, vehicles), then a
-    view of every run's ego, traffic and tracked path; below, tabs of the lateral
+    Left: tabs of 2D road views, one per run (road, safety map, current occupancy, R_h,
+    plans, vehicles, witnesses; not the plan-time occupancy images), then a view of every
+    run's ego, traffic and tracked path; below, tabs of the lateral
     position of every run with the bands, and the FCU's collision probability per check.
     Right: the events of every run and the scenario document. The 2D views open on the
     first grid length of the road (``scenario``'s grid; ``None``: the paper's).
@@ -573,8 +574,11 @@ def highway_blueprint(results: Mapping[str, HighwayRuns], scenario: HighwayScena
     grid = (paper_highway() if scenario is None else scenario).grid
     bounds = rrb.VisualBounds2D(x_range=[-10.0, grid.cols * grid.cell_length_m + 10.0],
                                 y_range=[grid.y_min_m - 30.0, grid.y_min_m + grid.rows * grid.cell_width_m + 30.0])
-    per_run = [rrb.Spatial2DView(name=f"{mode} seed {r.seed}", origin="/",
-                                 contents=["/road/**", f"{run_path(mode, r.seed)}/**"], visual_bounds=bounds)
+    # the plan-time occupancy images stay out of the run views (they would cover the safety map);
+    # the entity tree shows them
+    per_run = [rrb.Spatial2DView(name=f"{mode} seed {r.seed}", origin="/", visual_bounds=bounds,
+                                 contents=["/road/**", f"{run_path(mode, r.seed)}/**",
+                                           f"- {run_path(mode, r.seed)}/grid/occupancy/**"])
                for mode, r in runs]
     overview = rrb.Spatial2DView(name="all runs", origin="/", visual_bounds=bounds,
                                  contents=["/road/**"] + [f"{run_path(m, r.seed)}/{e}" for m, r in runs

@@ -263,13 +263,17 @@ def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: dict[str, 
 def test_blueprint_is_stored_with_the_views(highway_file: Path) -> None:
     reader = RrdReader(highway_file)
     (entry,) = reader.blueprints()
-    names = set()
+    names, queries = set(), set()
     for chunk in reader.store(store=entry).stream():
         rb = chunk.to_record_batch()
         if "ViewBlueprint:display_name" in rb.schema.names:
             names |= {n for row in rb.column("ViewBlueprint:display_name").to_pylist() for n in row}
+        if "ViewContents:query" in rb.schema.names:
+            queries |= {q for row in rb.column("ViewContents:query").to_pylist() for q in row}
     assert {"averse seed 0", "neutral seed 1", "all runs", "lateral position y [m]",
             "FCU collision probability with R_h", "events", "scenario"} <= names
+    assert {"/runs/averse/seed_0/**", "- /runs/averse/seed_0/grid/occupancy/**",
+            "/runs/neutral/seed_1/series/y_m"} <= queries
 
 
 def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: dict[str, HighwayRuns]) -> None:
