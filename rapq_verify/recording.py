@@ -480,8 +480,9 @@ def _full_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[Grid
 def _near_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[GridSpec, np.ndarray, RiskSet]:
     """The first two intervals of the RAU's preview at sample ``i`` (those that meet the next env period).
 
-    The same numbers as :func:`~rapq_verify.highway.highway_occupancy`'s first two
-    intervals (the grid is its ego-centred grid), at a twentieth of the cost.
+    The same numbers as the first two intervals of
+    :func:`~rapq_verify.highway.highway_occupancy` (on its ego-centred grid), without
+    computing the other 37: this runs at every environment update of every run.
     """
     base = scenario.grid
     grid = replace(base, x_min_m=float(run.x_m[i]) - base.cell_length_m / 2)

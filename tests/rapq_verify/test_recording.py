@@ -227,6 +227,18 @@ def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway
     np.testing.assert_allclose(centres, want, atol=1e-4)
 
 
+def test_current_occupancy_is_the_previews_first_intervals(highway: dict[str, HighwayRuns]) -> None:
+    """The per-update shortcut computes exactly the first two intervals of the RAU's full preview."""
+    scenario = paper_highway()
+    run = highway["averse"].runs[1]
+    for i in (0, 37, 90, run.time_s.size - 2):
+        grid, p, _risk = recording._near_risk(run, i, scenario)
+        full_grid, full, _times, _dt = highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
+                                                         recording._traffic_at(run, i, scenario))
+        assert grid == full_grid
+        np.testing.assert_array_equal(p, full[:2])
+
+
 def test_events_hold_the_automatons_transitions(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
     run = highway["neutral"].runs[0]
     t, _s, text = _temporal(highway_chunks[f"{run_path('neutral', run.seed)}/events"], "TextLog:text")
