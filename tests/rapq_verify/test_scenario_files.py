@@ -312,3 +312,31 @@ def test_scenario_file_checks_its_own_consistency() -> None:
         dataclasses.replace(sf, seed=True)
     assert isinstance(sf, ScenarioFile)
     assert RiskThresholds() == sf.settings.thresholds
+
+
+def _nodes(node: Any, path: tuple = ()) -> Iterator[tuple]:
+    """The path of every table, array and value below the top level."""
+    if path:
+        yield path
+    children = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, value in children:
+        yield from _nodes(value, path + (key,))
+
+
+NODES = [(name, path) for name in SHIPPED for path in _nodes(DATA[name])]
+TOML_VALUES = st.one_of(
+    st.integers(-10**4, 10**4), st.floats(), st.text(max_size=4), st.booleans(),
+    st.lists(st.one_of(st.integers(-2, 12), st.floats()), max_size=5),
+    st.dictionaries(st.sampled_from(["mean", "std", "x_m", "tau_p", "rows"]), st.floats(), max_size=3))
+
+
+@settings(derandomize=True, deadline=None, max_examples=300)
+@given(case=st.sampled_from(NODES), value=TOML_VALUES)
+def test_any_changed_value_loads_or_raises_one_named_error(case: tuple, value: Any) -> None:
+    name, path = case
+    try:
+        sf = from_mapping(_with(name, path, value), SOURCE)
+    except ScenarioFileError as err:
+        assert str(err).startswith(f"{SOURCE}: ") and "\n" not in str(err)
+    else:
+        assert from_mapping(sf.to_mapping(), SOURCE) == sf
