@@ -17,9 +17,10 @@ Entities, Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``)
     Static line strips: the boundaries between the lanes and the road edges.
 ``/runs/{mode}/seed_{N}/...`` for every run of each mode:
 
-``ego``, ``traffic``
-    The ego's body (``EGO_LENGTH_M`` x ``EGO_WIDTH_M``) and the actual vehicles as boxes
-    at every integration step (centres; sizes, colours and labels are static).
+``ego``, ``ego/heading``, ``traffic``
+    The ego's body (``EGO_LENGTH_M`` x ``EGO_WIDTH_M``, axis-aligned) with an arrow of
+    one body length along its heading, and the actual vehicles, as boxes at every
+    integration step (centres; sizes, colours and labels are static).
 ``tracked``
     The executed (LQR-tracked) path from the start, one strip per environment period.
 ``plan/waypoints``, ``plan/path``
@@ -397,6 +398,10 @@ def _log_highway_run(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
     rec.log(f"{base}/ego", rr.Boxes2D.from_fields(half_sizes=[[EGO_LENGTH_M / 2, EGO_WIDTH_M / 2]], colors=[_EGO_COLOUR],
                                                   labels=["ego"], draw_order=50.0), static=True)
     rec.send_columns(f"{base}/ego", idx, rr.Boxes2D.columns(centers=xy))
+    rec.log(f"{base}/ego/heading", rr.Arrows2D.from_fields(colors=[_EGO_COLOUR], radii=0.12, draw_order=51.0),
+            static=True)
+    rec.send_columns(f"{base}/ego/heading", idx, rr.Arrows2D.columns(
+        origins=xy, vectors=EGO_LENGTH_M * np.column_stack([np.cos(run.yaw_rad), np.sin(run.yaw_rad)])))
     rec.log(f"{base}/traffic", rr.Boxes2D.from_fields(
         half_sizes=[[v.length_m / 2, v.width_m / 2] for v in scenario.vehicles], colors=[_TRAFFIC_COLOUR],
         labels=[f"vehicle {k + 1}" for k in range(n_veh)], draw_order=40.0), static=True)

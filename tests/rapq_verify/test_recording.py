@@ -135,7 +135,7 @@ def test_highway_entities_exist(highway_chunks: dict, highway: dict[str, Highway
         for run in runs.runs:
             base = run_path(mode, run.seed)
             expected |= {f"{base}/{e}" for e in (
-                "ego", "traffic", "tracked", "plan/waypoints", "plan/path", "grid/safety", "grid/occupancy",
+                "ego", "ego/heading", "traffic", "tracked", "plan/waypoints", "plan/path", "grid/safety", "grid/occupancy",
                 "grid/occupancy/p", "occupancy_now", "rh", "fcu/witness_cells", "fcu/witness_ego", "events",
                 "series/y_m", "series/yaw_rad", "series/speed_mps", "series/p_violation", "series/p_violation_tube")}
     assert expected <= set(highway_chunks), sorted(expected - set(highway_chunks))
@@ -151,6 +151,8 @@ def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway:
             xy = np.array(centres, dtype=np.float32)[:, 0, :]
             np.testing.assert_array_equal(xy, np.column_stack([run.x_m, run.y_m]).astype(np.float32))
             assert _static(highway_chunks[f"{base}/ego"], "Boxes2D:half_sizes") == [[EGO_LENGTH_M / 2, EGO_WIDTH_M / 2]]
+            _t, _s, vectors = _temporal(highway_chunks[f"{base}/ego/heading"], "Arrows2D:vectors")
+            np.testing.assert_allclose(np.arctan2(*np.array(vectors)[:, 0, ::-1].T), run.yaw_rad, atol=1e-6)
             _t, _s, traffic = _temporal(highway_chunks[f"{base}/traffic"], "Boxes2D:centers")
             traffic = np.array(traffic, dtype=np.float32)                        # (T, V, 2)
             np.testing.assert_array_equal(traffic[..., 0], run.traffic_x_m.astype(np.float32))
