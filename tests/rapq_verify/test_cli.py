@@ -17,6 +17,7 @@ import pytest
 from rapq_verify.cli import Verdict, _Progress, main, run_scenario, verdict
 from rapq_verify.overtaking import OvertakingResult
 from rapq_verify.rau import RiskThresholds
+from rapq_verify.report import build_report
 from rapq_verify.scenario_files import SHIPPED, load, shipped
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -210,6 +211,8 @@ def test_verdict_of_example_1(neutral_run) -> None:
                                                                                first_collision_s=4.2),))
     judged = verdict(sf, {"averse": results["averse"], "neutral": crashed})
     assert judged.code == 1 and judged.summary.startswith("violated: collision at t = 4.20 s in the risk neutral run")
+    report = build_report(sf, {"averse": results["averse"], "neutral": crashed})      # the report agrees
+    assert report["verdict"]["status"] == "violated" and report["verdict"]["witness"]["time_s"] == 4.2
     plan = run.plans[0]
     broken = dataclasses.replace(plan.result, certificate=dataclasses.replace(plan.result.certificate, bound=np.inf))
     uncertified = dataclasses.replace(run, plans=(dataclasses.replace(plan, result=broken),) + run.plans[1:])
@@ -227,6 +230,8 @@ def test_verdict_of_example_2_names_the_interval() -> None:
     judged = verdict(sf, {"overtaking": stricter})
     k = int(np.argmax(result.p_collision_sum("planner") > 1e-3))
     assert judged.code == 1
+    witness = build_report(sf, {"overtaking": stricter})["verdict"]["witness"]          # the report agrees
+    assert witness["interval"] == k
     assert judged.summary.endswith(f"> tau_p = 0.001 in [{result.interval_start_s[k]:g}, "
                                    f"{result.interval_end_s[k]:g}] s")
 
