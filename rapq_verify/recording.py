@@ -85,7 +85,8 @@ Coordinates are the ego lane's ``(s, d)``: progress and lateral offset (left pos
     summed over the participants and per participant.
 ``/runs/planner/events``, ``/runs/planner/check``, ``/runs/planner/rejected``
     The planner's updates (``env``/``pl``/``rpl``) with causes and feasibility-check
-    witnesses, and the witnesses' worst instants ``(s, d)`` as points.
+    witnesses, and at each update the worst instant ``(s, d)`` of the check of the
+    manoeuvre taken and of a rejected one as points (none when there is none).
 
 Both examples log ``/scenario`` (a static Markdown document: the scenario, its file, the
 settings and seeds) and a default blueprint (:func:`highway_blueprint`,
@@ -633,7 +634,7 @@ def _log_overtaking(rec: rr.RecordingStream, result: OvertakingResult) -> None:
         for k, participant in enumerate(result.participants):
             _scalars(rec, f"{base}/series/p_collision/{participant}", p_idx, run.p_collision[k],
                      f"{policy} P(collision with {participant})", colour)
-    entries, checks, rejected = [], [], []
+    entries = []
     for e in result.events:
         text = f"{e.kind}: {e.cause} (lane {e.lane}"
         text += f", plan ends '{e.plan_end}', expected cost {e.expected_cost:.4g})" if e.plan_end is not None else ")"
@@ -641,22 +642,23 @@ def _log_overtaking(rec: rr.RecordingStream, result: OvertakingResult) -> None:
             c = e.check
             text += (f"; check of lane {c.lane}: largest conflict p = {c.p_conflict:.3g} at t = {c.time_s:.2f} s, "
                      f"s = {c.s_m:.1f} m, d = {c.d_m:.2f} m")
-            checks.append((e.time_s, c))
         if e.rejected is not None:
             r = e.rejected
             text += (f"; rejected lane {r.lane}: conflict p = {r.p_conflict:.3g} at t = {r.time_s:.2f} s, "
                      f"s = {r.s_m:.1f} m, d = {r.d_m:.2f} m")
-            rejected.append((e.time_s, r))
         entries.append((e.time_s, _LEVEL.get(e.kind, "INFO"), text))
     _text_log(rec, "/runs/planner/events", entries, dt)
-    for entity, items, colour in (("check", checks, _PLAN_COLOUR), ("rejected", rejected, _WITNESS_COLOUR)):
-        if not items:
-            continue
+    if not result.events:
+        return
+    e_idx = _indexes(np.array([e.time_s for e in result.events]), dt)
+    for entity, colour in (("check", _PLAN_COLOUR), ("rejected", _WITNESS_COLOUR)):
+        found = [w for w in (getattr(e, entity) for e in result.events) if w is not None]
         rec.log(f"/runs/planner/{entity}", rr.Points2D.from_fields(colors=[colour], radii=0.5, draw_order=45.0),
                 static=True)
-        rec.send_columns(f"/runs/planner/{entity}", _indexes(np.array([t for t, _w in items]), dt), rr.Points2D.columns(
-            positions=np.array([(w.s_m, w.d_m) for _t, w in items]),
-            labels=[f"lane {w.lane}: p = {w.p_conflict:.3g} at t = {w.time_s:.2f} s" for _t, w in items]))
+        rec.send_columns(f"/runs/planner/{entity}", e_idx, rr.Points2D.columns(
+            positions=np.array([(w.s_m, w.d_m) for w in found]).reshape(-1, 2),
+            labels=[f"lane {w.lane}: p = {w.p_conflict:.3g} at t = {w.time_s:.2f} s" for w in found],
+        ).partition([int(getattr(e, entity) is not None) for e in result.events]))
 
 
 def overtaking_blueprint(result: OvertakingResult) -> rrb.Blueprint:

@@ -60,6 +60,12 @@ def overtaking() -> OvertakingResult:
 
 
 @pytest.fixture(scope="module")
+def overtaking_with_replans() -> OvertakingResult:
+    """Althoff's 16 m/s ego: the feasibility check rejects two plans."""
+    return run_overtaking(build_overtaking(OvertakingConfig(ego_speed_mps=16.0), use_cache=False))
+
+
+@pytest.fixture(scope="module")
 def highway_file(tmp_path_factory: pytest.TempPathFactory, highway: dict[str, HighwayRuns]) -> Path:
     path = tmp_path_factory.mktemp("highway") / "run.rrd"
     write_recording(path, None, highway)
@@ -359,9 +365,28 @@ def test_overtaking_recording(tmp_path: Path, overtaking: OvertakingResult) -> N
     np.testing.assert_allclose(t, [e.time_s for e in overtaking.events], atol=1e-9)
     assert all(x[0].startswith(f"{e.kind}: {e.cause}") for x, e in zip(text, overtaking.events))
     points = _temporal(chunks["/runs/planner/check"], "Points2D:positions")[2]
-    np.testing.assert_allclose([pt[0] for pt in points], [(e.check.s_m, e.check.d_m) for e in overtaking.events],
+    assert [len(pt) for pt in points] == [int(e.check is not None) for e in overtaking.events]
+    np.testing.assert_allclose([pt[0] for pt in points if pt],
+                               [(e.check.s_m, e.check.d_m) for e in overtaking.events if e.check is not None],
                                atol=1e-4)
+    rejected = _temporal(chunks["/runs/planner/rejected"], "Points2D:positions")[2]
+    assert [len(pt) for pt in rejected] == [int(e.rejected is not None) for e in overtaking.events]
     assert {"/road/lane_lines", "/road/edges", "/scenario"} <= set(chunks)
+
+
+def test_overtaking_replans_show_the_rejected_checks(tmp_path: Path, overtaking_with_replans: OvertakingResult) -> None:
+    result = overtaking_with_replans
+    replans = [e for e in result.events if e.kind == "rpl"]
+    assert replans and all(e.rejected is not None for e in replans)
+    path = tmp_path / "replans.rrd"
+    write_recording(path, None, {"overtaking": result})
+    _verify(path)
+    chunks = _read(path)
+    for e in replans:
+        (point,) = _at(chunks["/runs/planner/rejected"], "Points2D:positions", e.time_s)
+        assert point == pytest.approx([e.rejected.s_m, e.rejected.d_m], abs=1e-4)
+    t, _s, levels = _temporal(chunks["/runs/planner/events"], "TextLog:level")
+    assert [tt for tt, lv in zip(t, levels) if lv == ["WARN"]] == pytest.approx([e.time_s for e in replans])
 
 
 # ------------------------------------------------------------------------------------------------------ writing
