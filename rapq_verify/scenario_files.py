@@ -49,6 +49,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 import re
 import tomllib
 import types
@@ -56,7 +57,6 @@ import typing
 from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
-from os import PathLike
 from pathlib import Path
 from typing import Any, Callable, Literal, Mapping, NoReturn
 
@@ -253,13 +253,13 @@ _HIGHWAY_TABLES = ("grid", "ego", "vehicles", "mdp", "controller", "rewards", "t
 
 # --- reading -----------------------------------------------------------------------------
 
-def resolve(scenario: str | PathLike[str]) -> Traversable | Path:
+def resolve(scenario: str | os.PathLike[str]) -> Traversable | Path:
     """The file of a shipped scenario name (:data:`SHIPPED`), or ``scenario`` as a path.
 
     A shipped name wins over a file of the same name in the working directory (write
     ``./highway`` for that file). Raises :class:`ScenarioFileError` for neither.
     """
-    text = str(scenario)
+    text = os.fspath(scenario)
     if text in SHIPPED:
         return resources.files("rapq_verify.scenarios").joinpath(f"{text}.toml")
     path = Path(text)
@@ -269,7 +269,7 @@ def resolve(scenario: str | PathLike[str]) -> Traversable | Path:
     return path
 
 
-def load(scenario: str | PathLike[str]) -> ScenarioFile:
+def load(scenario: str | os.PathLike[str]) -> ScenarioFile:
     """Read and :func:`parse` the scenario file that :func:`resolve` finds."""
     file = resolve(scenario)
     source = str(file)

@@ -123,6 +123,7 @@ def test_shipped_files_are_package_resources_and_load_as_paths(tmp_path: Path) -
         assert from_path.source == str(copy_path)
         assert dataclasses.replace(from_path, source=load(name).source) == load(name)
         assert os.fspath(from_path) == str(copy_path)       # a ScenarioFile names its file
+        assert load(from_path) == from_path
 
 
 @pytest.mark.parametrize("name", SHIPPED)
