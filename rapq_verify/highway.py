@@ -13,11 +13,15 @@ occupancy (:mod:`rapq_verify.rau`): safety states by thresholds, road-edge rows 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid import VehicleState
+
 from ._validate import positive, real
+from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec, LocalMDP
 from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy
 from .rewards import RewardModel, paper_reward_model
@@ -45,7 +49,12 @@ class Vehicle:
 
 @dataclass(frozen=True, slots=True)
 class HighwayScenario:
-    """Everything needed to build the highway's local MDP at one instant."""
+    """Everything needed to build the highway's local MDP and to start a run.
+
+    The ego starts at ``(ego_x_m, ego_y_m)`` with speed ``ego_speed_mps``, heading along
+    the road; its side-slip and yaw rate default to Table II's initial values
+    (``-0.2 rad``, ``0.7 rad/s``).
+    """
 
     grid: GridSpec
     ego_x_m: float
@@ -58,6 +67,31 @@ class HighwayScenario:
     controller: ControllerModel = ControllerModel()
     goal_rows: tuple[int, ...] = (2, 5, 8)
     edge_rows: tuple[int, ...] = (0, 10)
+    ego_sideslip_rad: float = -0.2
+    ego_yaw_rate_radps: float = 0.7
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.grid, GridSpec):
+            raise ConfigError("grid", type(self.grid).__name__, "a GridSpec")
+        for name in ("ego_x_m", "ego_y_m", "ego_sideslip_rad", "ego_yaw_rate_radps"):
+            object.__setattr__(self, name, real(name, getattr(self, name)))
+        object.__setattr__(self, "ego_speed_mps", positive("ego_speed_mps", self.ego_speed_mps))
+        vehicles = tuple(self.vehicles)
+        if not all(isinstance(v, Vehicle) for v in vehicles):
+            raise ConfigError("vehicles", vehicles, "a tuple of Vehicle")
+        object.__setattr__(self, "vehicles", vehicles)
+        for name in ("goal_rows", "edge_rows"):
+            rows = tuple(getattr(self, name))
+            if any(isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 0 <= r < self.grid.rows
+                   for r in rows):
+                raise ConfigError(name, rows, f"row indices in [0, {self.grid.rows})")
+            object.__setattr__(self, name, tuple(int(r) for r in rows))
+        self.start_cell()  # the ego starts on the road
+
+    def initial_state(self) -> VehicleState:
+        """The ego's state at t = 0 (yaw 0, Table II's side-slip and yaw rate by default)."""
+        return VehicleState(x_m=self.ego_x_m, y_m=self.ego_y_m, yaw_rad=0.0, sideslip_rad=self.ego_sideslip_rad,
+                            yaw_rate_radps=self.ego_yaw_rate_radps, speed_mps=self.ego_speed_mps)
 
     @property
     def dt_col_s(self) -> float:
@@ -65,8 +99,13 @@ class HighwayScenario:
         return self.grid.cell_length_m / self.ego_speed_mps
 
     def start_cell(self) -> tuple[int, int]:
-        """The ego's cell (column 0 is centred on the ego)."""
-        return self.grid.cell_at(self.ego_x_m, self.ego_y_m)
+        """The ego's cell: its row, and column 0 (the local grid is centred on the ego in ``x``)."""
+        g = self.grid
+        row = math.floor((self.ego_y_m - g.y_min_m) / g.cell_width_m)
+        if not 0 <= row < g.rows:
+            raise ConfigError("ego_y_m", self.ego_y_m,
+                              f"a lateral position on the road [{g.y_min_m:g}, {g.y_min_m + g.rows * g.cell_width_m:g}) m")
+        return row, 0
 
     def predicted(self) -> tuple[PredictedVehicle, ...]:
         """The vehicles as the RAU predicts them (constant velocity, default uncertainty)."""

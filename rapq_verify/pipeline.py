@@ -361,7 +361,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
         return FeasibilityVerdict(False, f"{which} meets R_h at t = {w.time_s:.2f} s in cell {w.cell} "
                                          f"with p = {w.p_collision:.3f} > {settings.p_threshold:g}")
 
-    ego0 = hybrid.TABLE_II_INITIAL_STATE
+    ego0 = scenario.initial_state()
     t_start = time.perf_counter()
     def safety_mode(env: _Env, ego: VehicleState) -> hybrid.SafetyManoeuvre:
         return safest_lane_manoeuvre(checker, tracker, settings, env.time_s, ego, env.risk, lane_centres,

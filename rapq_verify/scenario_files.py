@@ -13,7 +13,8 @@ A scenario file holds what a run needs and nothing else; every key is checked:
 
     # kind = "highway": Example 1 (HighwayScenario + HighwaySettings)
     [grid]        # GridSpec: rows, cols, cell_width_m, cell_length_m, y_min_m, x_min_m
-    [ego]         # x_m, y_m, speed_mps: the runs' initial state (Table II), (0, 1) m at 16.75 m/s
+    [ego]         # x_m, y_m, speed_mps: the runs' initial state ((0, 1) m at 16.75 m/s; side-slip and
+                  # yaw rate from Table II)
     [[vehicles]]  # Vehicle: x_m, y_m, speed_mps, length_m, width_m (one table per vehicle;
                   # ``vehicles = []``: no traffic)
     [mdp]         # gamma, goal_rows, edge_rows
@@ -60,7 +61,6 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any, Callable, Literal, Mapping, NoReturn
 
-import hybrid
 
 from .errors import ConfigError
 from .highway import HighwayScenario, Vehicle
@@ -339,12 +339,6 @@ def from_mapping(data: Mapping[str, Any], source: str) -> ScenarioFile:
         return ScenarioFile(kind=kind, source=source, overtaking=config, **head)
     grid = r.dataclass(GridSpec, data["grid"], "grid")
     ego = r.dataclass(_Ego, data["ego"], "ego")
-    start = hybrid.TABLE_II_INITIAL_STATE                # run_highway starts every run from this state
-    for name in ("x_m", "y_m", "speed_mps"):
-        if getattr(ego, name) != getattr(start, name):
-            r.fail(f"ego.{name}", getattr(ego, name),
-                   f"{getattr(start, name)!r}, the run's initial state (hybrid.TABLE_II_INITIAL_STATE; "
-                   "run_highway takes no other)")
     vehicles = r.value(tuple[Vehicle, ...], data["vehicles"], "vehicles")   # [] (no traffic) is allowed
     mdp = r.dataclass(_Mdp, data["mdp"], "mdp")
     for name in ("goal_rows", "edge_rows"):
@@ -356,11 +350,13 @@ def from_mapping(data: Mapping[str, Any], source: str) -> ScenarioFile:
     thresholds = r.dataclass(RiskThresholds, data["thresholds"], "thresholds")
     settings = r.dataclass(HighwaySettings, data["settings"], "settings",
                            fixed={"alpha": ("alpha", alpha), "thresholds": ("thresholds", thresholds)})
-    scenario = HighwayScenario(grid=grid, ego_x_m=ego.x_m, ego_y_m=ego.y_m, ego_speed_mps=ego.speed_mps,
-                               vehicles=vehicles, rewards=rewards, gamma=mdp.gamma, alpha=alpha,
-                               controller=controller, goal_rows=mdp.goal_rows, edge_rows=mdp.edge_rows)
-    # the local MDP at t = 0 checks what the dataclasses leave open (gamma, the ego on the grid)
-    keys = {"gamma": "mdp.gamma", "point": "ego", "cell": "ego"}
+    keys = {"gamma": "mdp.gamma", "point": "ego", "cell": "ego", "ego_x_m": "ego.x_m", "ego_y_m": "ego.y_m",
+            "ego_speed_mps": "ego.speed_mps", "goal_rows": "mdp.goal_rows", "edge_rows": "mdp.edge_rows"}
+    scenario = r.attempt(lambda field: keys.get(field, field), HighwayScenario, grid=grid, ego_x_m=ego.x_m,
+                         ego_y_m=ego.y_m, ego_speed_mps=ego.speed_mps, vehicles=vehicles, rewards=rewards,
+                         gamma=mdp.gamma, alpha=alpha, controller=controller, goal_rows=mdp.goal_rows,
+                         edge_rows=mdp.edge_rows)
+    # the local MDP at t = 0 checks what the dataclasses leave open (gamma, the ego on the road)
     r.attempt(lambda field: keys.get(field, field), scenario.mdp, thresholds)
     return ScenarioFile(kind=kind, source=source, highway=scenario, settings=settings, **head)
 
