@@ -61,7 +61,7 @@ def test_readme_holds_exactly_two_setup_commands_that_ci_runs() -> None:
     block = text.split("<!-- setup:begin -->")[1].split("<!-- setup:end -->")[0]
     commands = [line for line in block.splitlines() if line.strip() and not line.startswith("```")]
     assert len(commands) == 2
-    assert "rapq-verify plan" in commands[0] and "pytest" in commands[1]
+    assert "rapq-verify run highway --out out/" in commands[0] and "pytest" in commands[1]
     assert "README.md" in (ROOT / ".ci" / "run").read_text()
 
 
