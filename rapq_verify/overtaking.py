@@ -135,7 +135,7 @@ import reach
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec, LocalMDP
-from .planner import plan_path, solve
+from .planner import Certificate, QResult, plan_path, solve
 from .rau import RiskThresholds, categorise, combine
 from .rewards import RewardModel, paper_reward_model
 from .safety import SafetyState
@@ -567,6 +567,10 @@ class Event:
         Feasibility check of the manoeuvre taken; None when no plan was made.
     rejected : CheckWitness or None
         For ``"rpl"``: the check of the plan's manoeuvre that met the high-risk set.
+    solver, status : str or None
+        The planner's solver and status for this update's plan; None when no plan was made.
+    certificate : Certificate or None
+        The plan's a-posteriori certificate (:class:`rapq_verify.planner.Certificate`).
     """
 
     time_s: float
@@ -577,6 +581,9 @@ class Event:
     expected_cost: float | None = None
     check: CheckWitness | None = None
     rejected: CheckWitness | None = None
+    solver: str | None = None
+    status: str | None = None
+    certificate: Certificate | None = None
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -817,6 +824,7 @@ class _Decision:
     expected_cost: float
     check: CheckWitness
     rejected: CheckWitness | None
+    result: QResult
 
 
 class _Planner:
@@ -904,7 +912,7 @@ class _Planner:
                 wanted, chosen = alternative.lane, alternative
         self.t_rau += t1 - t0
         self.t_plan += time.perf_counter() - t1
-        return _Decision(wanted, kind, cause, plan.end, plan.expected_cost, chosen, rejected)
+        return _Decision(wanted, kind, cause, plan.end, plan.expected_cost, chosen, rejected, result)
 
 
 def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[Event, ...], float, float]:
@@ -924,7 +932,7 @@ def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[
             if dec.lane != man.lane:
                 man = _Manoeuvre(dec.lane, t, float(ego.d[i]))
             events.append(Event(t, dec.kind, dec.cause, man.lane, dec.plan_end, dec.expected_cost, dec.check,
-                                dec.rejected))
+                                dec.rejected, dec.result.solver, dec.result.status, dec.result.certificate))
         _drive(model, rau, ego, i, min(per_update, cfg.n_control_steps - i), man)
     return ego, tuple(events), planner.t_rau, planner.t_plan
 

@@ -25,7 +25,7 @@ Example 2 (``{"overtaking": OvertakingResult}``): *violated* when the planner's 
 collision probability (Althoff et al. 2009) exceeds the RAU's high-risk threshold
 ``tau_p`` in some evaluation interval; the witness is the first such interval with the
 ego's state at its start. Example 2 is deterministic (no sampling): its seed is recorded as
-``null``. Its results carry no planner certificates, so its ``certificates`` list is empty.
+``null``. Its certificates are those of the plan made at each environment update.
 
 Figures
 -------
@@ -292,7 +292,8 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
                                      "relative": cert.relative, "form": cert.form,
                                      "lower_bound": cert.lower_bound, "iterations": res.iterations,
                                      "alpha": res.alpha, "gamma": res.gamma, "variant_operator": res.variant,
-                                     "model": res.model, "plan_end": p.end})
+                                     "model": res.model, "plan_end": p.end,
+                                     "fallback_reason": res.fallback_reason})
         summary[name] = {"alpha": alpha, "runs": len(runs.runs), "collisions": runs.collisions,
                          "min_clearance_m": min(r.min_clearance_m for r in runs.runs),
                          "lateral_spread_m": runs.lateral_spread_m,
@@ -396,7 +397,11 @@ def _overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
         "verdict": _overtaking_verdict(result),
         "summary": summary,
         "figures": {"road": road, "paths": paths, "collision_probability": probability, "events": events},
-        "certificates": [],
+        "certificates": [{"time_s": e.time_s, "solver": e.solver, "status": e.status,
+                          "residual": e.certificate.residual, "bound": e.certificate.bound,
+                          "relative": e.certificate.relative, "form": e.certificate.form,
+                          "lower_bound": e.certificate.lower_bound, "plan_end": e.plan_end}
+                         for e in result.events if e.certificate is not None],
         "config": {"overtaking": cfg},
         "seeds": {"overtaking": None},
         "timings": timings,
@@ -581,11 +586,12 @@ def render_html(report: Mapping[str, Any]) -> str:
     if certs:
         parts.append("<p>Per plan: the solver, its status and the a-posteriori Bellman-residual certificate "
                      "(residual ||TQ - Q||, bound on ||Q - Q*||, bound relative to ||Q||).</p>")
-        parts.append(_table(certs, ["variant", "seed", "time_s", "solver", "status", "residual", "bound",
-                                    "relative", "form", "lower_bound", "iterations", "model", "plan_end"]))
+        columns = [c for c in ("variant", "seed", "time_s", "solver", "status", "residual", "bound", "relative",
+                               "form", "lower_bound", "iterations", "model", "plan_end", "fallback_reason")
+                   if any(row.get(c) is not None for row in certs)]
+        parts.append(_table(certs, columns))
     else:
-        parts.append("<p>This scenario's results carry no planner certificates (Example 2's events record each "
-                     "plan's end and expected cost only).</p>")
+        parts.append("<p>No plan was made in these results.</p>")
     parts.append("<h2>Events</h2>")
     parts.append(_events_html(report))
     parts.append("<h2>Computation time</h2><p>Wall-clock seconds; not reproducible, kept apart from the "

@@ -269,7 +269,8 @@ def test_overtaking_contents(overtaking) -> None:
         p = np.array(window["p_conflict_max"])
         assert p.ndim == 2 and np.all((p >= 0) & (p <= 1)) and p.max() > 0.1
     assert overtaking["config"]["resolved"]["overtaking"]["alpha"] == 0.25
-    assert overtaking["certificates"] == []
+    certs = overtaking["certificates"]
+    assert certs and all(c["solver"] == "value-iteration" and c["relative"] <= 1e-8 for c in certs)
     assert set(overtaking["timings"]["modules"]) == {"rau", "plan", "planner_total", "baselines", "evaluate", "total"}
 
 
