@@ -133,7 +133,11 @@ class PlanRecord:
 
 @dataclass(frozen=True, slots=True)
 class FcuRecord:
-    """One feasibility check: when, on which plan, the nominal and the tube verdicts."""
+    """One feasibility check: when, on which plan, the nominal and the tube verdicts.
+
+    ``tube_footprints`` are the boxes checked for the reach tube (one per sample over the
+    FCU horizon, absolute times), ``None`` when the tube is not checked.
+    """
 
     time_s: float
     plan_created_s: float
@@ -141,6 +145,7 @@ class FcuRecord:
     tube: FeasibilityResult | None
     n_risk_boxes: int
     check_s: float
+    tube_footprints: Footprints | None = None
 
     @property
     def feasible(self) -> bool:
@@ -244,8 +249,12 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
 
 def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
                time_s: float, ego: VehicleState, reference: hybrid.LateralReference, risk: RiskSet,
-               ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> tuple[FeasibilityResult, FeasibilityResult | None]:
+               ego_length_m: float = 3.5, ego_width_m: float = 2.0,
+               ) -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
     """FCU: the tracked footprint and (optionally) the reach tube over ``fcu_horizon_s`` against ``risk``.
+
+    Returns the nominal verdict, the tube's verdict and the tube's footprint boxes (both
+    ``None`` without ``check_tube``).
 
     The tube's footprint per sample is the axis-aligned hull of the ego body over the
     tube's interval hull of lateral position and yaw, lengthened by the distance covered
@@ -255,7 +264,7 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.dt_s)
     nominal = checker.check(_footprints_of(run, time_s, every, ego_length_m, ego_width_m), risk)
     if not settings.check_tube:
-        return nominal, None
+        return nominal, None, None
     n = int(round(settings.fcu_horizon_s / settings.fcu_dt_s))
     start = Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
     tube = hybrid.reach_tube(tracker, reference, start, ego.x_m, ego.speed_mps, settings.fcu_dt_s, n,
@@ -266,7 +275,7 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     length = ego_length_m + ego_width_m * sin_yaw + tube.speed_mps * settings.fcu_dt_s
     fp = Footprints(t_s=time_s + tube.time_s, x_m=tube.x_m, y_m=(lo[:, 0] + hi[:, 0]) / 2,
                     yaw_rad=np.zeros_like(sin_yaw), length_m=length, width_m=width)
-    return nominal, checker.check(fp, risk)
+    return nominal, checker.check(fp, risk), fp
 
 
 def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
@@ -347,9 +356,10 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
 
     def feasibility(env: _Env, ego: VehicleState, plan: hybrid.Plan) -> FeasibilityVerdict:
         t0 = time.perf_counter()
-        nominal, tube_result = check_plan(checker, tracker, settings, env.time_s, ego, plan.reference, env.risk,
-                                          ego_length_m, ego_width_m)
-        record = FcuRecord(env.time_s, plan.created_s, nominal, tube_result, len(env.risk), time.perf_counter() - t0)
+        nominal, tube_result, tube_fp = check_plan(checker, tracker, settings, env.time_s, ego, plan.reference,
+                                                   env.risk, ego_length_m, ego_width_m)
+        record = FcuRecord(env.time_s, plan.created_s, nominal, tube_result, len(env.risk), time.perf_counter() - t0,
+                           tube_fp)
         clock["fcu"] += record.check_s
         checks.append(record)
         if record.feasible:

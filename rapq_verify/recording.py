@@ -47,6 +47,9 @@ Entities, Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``)
 ``fcu/witness_cells``, ``fcu/witness_ego``
     At each FCU check: the :math:`R_h` box and the ego position of every witness (nominal
     footprint, reach tube) of an infeasible check; empty when the check was feasible.
+``fcu/reach_tube``
+    At each FCU check: the boxes of the tracked vehicle's reach tube over the FCU horizon
+    that the check compared with :math:`R_h` (body hull over the tube's states).
 ``series/y_m``, ``series/yaw_rad``, ``series/speed_mps``
     The ego's lateral position, heading and speed at every step.
 ``series/p_violation``, ``series/p_violation_tube``
@@ -149,6 +152,7 @@ _TRAFFIC_COLOUR = (60, 60, 60, 255)
 _PLAN_COLOUR = (0, 170, 90, 255)
 _TRACKED_COLOUR = (30, 90, 220, 255)
 _WITNESS_COLOUR = (220, 0, 140, 255)
+_TUBE_COLOUR = (90, 90, 220, 160)
 _POLICY_COLOURS = {"planner": (30, 90, 220, 255), "always_overtake": (220, 60, 30, 255),
                    "never_overtake": (40, 150, 60, 255)}
 _MODE_COLOURS = {"averse": (30, 90, 220, 255), "neutral": (220, 120, 20, 255)}
@@ -565,6 +569,14 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
             static=True)
     rec.send_columns(f"{base}/fcu/witness_ego", idx, rr.Points2D.columns(
         positions=np.array(egos) if egos else empty, labels=labels).partition(counts))
+    tubes = [f.tube_footprints for f in run.fcu]
+    if any(t is not None for t in tubes):
+        rec.log(f"{base}/fcu/reach_tube", rr.Boxes2D.from_fields(colors=[_TUBE_COLOUR], radii=0.05, draw_order=30.0),
+                static=True)
+        rec.send_columns(f"{base}/fcu/reach_tube", idx, rr.Boxes2D.columns(
+            centers=np.vstack([np.column_stack([t.x_m, t.y_m]) for t in tubes if t is not None]),
+            half_sizes=np.vstack([np.column_stack([t.length_m, t.width_m]) / 2 for t in tubes if t is not None]),
+        ).partition([0 if t is None else len(t) for t in tubes]))
 
 
 def highway_blueprint(results: Mapping[str, HighwayRuns], scenario: HighwayScenario | None = None) -> rrb.Blueprint:

@@ -142,7 +142,7 @@ def test_highway_entities_exist(highway_chunks: dict, highway: dict[str, Highway
             base = run_path(mode, run.seed)
             expected |= {f"{base}/{e}" for e in (
                 "ego", "ego/heading", "traffic", "tracked", "plan/waypoints", "plan/path", "grid/safety", "grid/occupancy",
-                "grid/occupancy/p", "occupancy_now", "rh", "fcu/witness_cells", "fcu/witness_ego", "events",
+                "grid/occupancy/p", "occupancy_now", "rh", "fcu/witness_cells", "fcu/witness_ego", "fcu/reach_tube", "events",
                 "series/y_m", "series/yaw_rad", "series/speed_mps", "series/p_violation", "series/p_violation_tube")}
     assert expected <= set(highway_chunks), sorted(expected - set(highway_chunks))
 
@@ -273,6 +273,10 @@ def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: dict[str, 
     for (x, y), w in zip(cells, witnesses):     # the witness cell's row is the box's lateral place
         assert y == pytest.approx(grid.y_min_m + (w.cell[0] + 0.5) * grid.cell_width_m, abs=1e-4)
     assert len(_at(chunks[f"{base}/fcu/witness_cells"], "Boxes2D:centers", 0.0)) == 0
+    tube = np.array(_at(chunks[f"{base}/fcu/reach_tube"], "Boxes2D:centers", bad.time_s))
+    expected = [r.tube_footprints for r in run.fcu if r.time_s == bad.time_s]
+    assert len(tube) == sum(len(t) for t in expected)
+    np.testing.assert_allclose(tube[:len(expected[0])], np.column_stack([expected[0].x_m, expected[0].y_m]), atol=1e-3)
     t, _s, text = _temporal(chunks[f"{base}/events"], "TextLog:text")
     levels = _temporal(chunks[f"{base}/events"], "TextLog:level")[2]
     at_bad = [(x[0], lv[0]) for x, lv, tt in zip(text, levels, t) if abs(tt - bad.time_s) < 1e-9]
