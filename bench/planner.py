@@ -11,13 +11,18 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
+# bench/hybrid.py and bench/reach.py would shadow the packages of the same names
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
-from rapq_verify.errors import RangeError
-from rapq_verify.highway import paper_highway
-from rapq_verify.planner import ConvexProgram, kernel_of, solve
+import numpy as np  # noqa: E402
+
+from rapq_verify.errors import RangeError  # noqa: E402
+from rapq_verify.highway import paper_highway  # noqa: E402
+from rapq_verify.planner import ConvexProgram, kernel_of, solve  # noqa: E402
 
 
 def _median_s(fn, repeats: int) -> float:
