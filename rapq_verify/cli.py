@@ -229,18 +229,27 @@ class _Progress:
         self.total, self.stream, self.width, self.done = total, stream, width, 0
         self.enabled = stream.isatty()
         self.t0 = time.perf_counter()
+        self.label = ""
 
     def start(self, label: str) -> None:
-        """Show that the next step, ``label``, is running."""
+        """Show that the next step(s), ``label``, are running."""
+        self.label = label
+        self._draw()
+
+    def _draw(self) -> None:
         if self.enabled:
             filled = self.width * self.done // self.total
             bar = "#" * filled + "-" * (self.width - filled)
-            self.stream.write(f"\r[{bar}] {self.done}/{self.total} {time.perf_counter() - self.t0:5.1f} s  {label}\033[K")
+            self.stream.write(f"\r[{bar}] {self.done}/{self.total} {time.perf_counter() - self.t0:5.1f} s  "
+                              f"{self.label}\033[K")
             self.stream.flush()
 
     def advance(self) -> None:
+        """One step done."""
         self.done += 1
-        if self.enabled and self.done == self.total:
+        if self.done < self.total:
+            self._draw()
+        elif self.enabled:
             self.stream.write(f"\r[{'#' * self.width}] {self.total}/{self.total} "
                               f"{time.perf_counter() - self.t0:5.1f} s  done\033[K\n")
             self.stream.flush()
@@ -252,19 +261,18 @@ def run_scenario(scenario: ScenarioFile, on_step: Callable[[str], None] = lambda
 
     Example 1: ``{"averse": run_many(...) at alpha, "neutral": run_many(...) at alpha = 0}``
     (the same object when ``alpha = 0``); Example 2: ``{"overtaking": run_overtaking(...)}``.
-    ``on_step(label)`` is called before each step and ``on_done()`` after it.
+    ``on_step(label)`` is called before each step and ``on_done()`` after it (for Example 1
+    a step is one run).
     """
     if scenario.kind == "highway":
         n = scenario.runs
         on_step(f"risk averse, alpha = {scenario.alpha:g}: {_n(n, 'run')}")
-        averse = run_many(n, scenario.seed, scenario.settings, scenario.highway)
-        on_done()
+        averse = run_many(n, scenario.seed, scenario.settings, scenario.highway, progress=on_done)
         if scenario.alpha == 0.0:
             return {"averse": averse, "neutral": averse}
         neutral_file = scenario.with_overrides(alpha=0.0)
         on_step(f"risk neutral, alpha = 0: {_n(n, 'run')}")
-        neutral = run_many(n, scenario.seed, neutral_file.settings, neutral_file.highway)
-        on_done()
+        neutral = run_many(n, scenario.seed, neutral_file.settings, neutral_file.highway, progress=on_done)
         return {"averse": averse, "neutral": neutral}
     on_step("prediction: Markov chains and conflict maps")
     model = build_overtaking(scenario.overtaking)
@@ -276,7 +284,9 @@ def run_scenario(scenario: ScenarioFile, on_step: Callable[[str], None] = lambda
 
 
 def _steps(scenario: ScenarioFile) -> int:
-    return 2 if scenario.kind == "overtaking" or scenario.alpha != 0.0 else 1
+    if scenario.kind == "overtaking":
+        return 2
+    return scenario.runs * (2 if scenario.alpha != 0.0 else 1)
 
 
 class _BadInput(Exception):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 
@@ -458,10 +459,18 @@ class HighwayRuns:
 
 
 def run_many(n_runs: int = 10, seed: int = 0, settings: HighwaySettings = HighwaySettings(),
-             scenario: HighwayScenario | None = None) -> HighwayRuns:
-    """``n_runs`` independent runs with seeds ``seed, seed + 1, ...`` and their band statistics."""
+             scenario: HighwayScenario | None = None, progress: Callable[[], None] | None = None) -> HighwayRuns:
+    """``n_runs`` independent runs with seeds ``seed, seed + 1, ...`` and their band statistics.
+
+    ``progress()``, when given, is called after each run (e.g. to advance a progress bar).
+    """
     n = positive_int("n_runs", n_runs)
-    runs = tuple(run_highway(scenario, settings, seed + i) for i in range(n))
+    runs = []
+    for i in range(n):
+        runs.append(run_highway(scenario, settings, seed + i))
+        if progress is not None:
+            progress()
+    runs = tuple(runs)
     y = np.vstack([r.y_m for r in runs])
     q10, q90 = np.quantile(y, [0.1, 0.9], axis=0)
     return HighwayRuns(runs=runs, time_s=runs[0].time_s, y_mean_m=y.mean(axis=0), y_q10_m=q10, y_q90_m=q90,
