@@ -12,14 +12,9 @@ Run: ``.venv/bin/python bench/hybrid.py``. Cases:
 
 from __future__ import annotations
 
-import statistics
-import sys
-import time
-from pathlib import Path
 from typing import Callable
 
-# this script is called hybrid.py: keep its own folder off the path so `hybrid` is the package
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+from _bench import median_s  # first: keeps bench/ off sys.path, so `hybrid` is the package
 
 import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
@@ -42,13 +37,7 @@ W_BAR = np.array([0.0, 0.0, 0.05, 0.1])
 
 
 def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()  # warm caches (gain, discretisation)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_s(fn, repeats)  # after one untimed call: gain and discretisation caches warm
 
 
 def closed_loop() -> object:

@@ -9,13 +9,8 @@ paper's reported 1.719 s (MATLAB, i7 1.9 GHz). Usage: ``python bench/pipeline.py
 from __future__ import annotations
 
 import argparse
-import statistics
-import sys
-import time
-from pathlib import Path
 
-# bench/hybrid.py and bench/reach.py would shadow the packages of the same names
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+from _bench import median_s  # first: keeps bench/ off sys.path
 
 import numpy as np  # noqa: E402
 
@@ -24,15 +19,6 @@ from rapq_verify.fcu import FeasibilityChecker  # noqa: E402
 from rapq_verify.highway import paper_highway  # noqa: E402
 from rapq_verify.pipeline import HighwaySettings, assess_risk, check_plan, plan_waypoints, run_highway  # noqa: E402
 from rapq_verify.rau import PredictedVehicle  # noqa: E402
-
-
-def _median_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -67,10 +53,10 @@ def main() -> None:
         return check_plan(checker, tracker, settings, 0.0, ego, ref, r)
 
     run_highway(seed=0)  # warm-up
-    t_rau, t_plan, t_fcu = (_median_s(f, args.repeats * 5) for f in (rau, plan, fcu))
-    t_cycle = _median_s(cycle, args.repeats * 5)
+    t_rau, t_plan, t_fcu = (median_s(f, args.repeats * 5) for f in (rau, plan, fcu))
+    t_cycle = median_s(cycle, args.repeats * 5)
     seeds = iter(range(10**6))
-    t_run = _median_s(lambda: run_highway(seed=next(seeds), settings=settings), args.repeats)
+    t_run = median_s(lambda: run_highway(seed=next(seeds), settings=settings), args.repeats)
 
     rows = [
         ("RAU (occupancy 39 x 11 x 39, R_h)", t_rau, t_rau / t_cycle, ""),
@@ -83,7 +69,7 @@ def main() -> None:
 
     model = build_overtaking(OvertakingConfig())  # offline: participants, cached chains, grid
     run_overtaking(model)
-    t2 = _median_s(lambda: run_overtaking(model), args.repeats)
+    t2 = median_s(lambda: run_overtaking(model), args.repeats)
     rows.append(("Example 2 run, 10 s (RAU, plans, baselines)", t2, t2 / 1.719,
                  "x paper's 1.719 s; target <= 0.17 s"))
     print(f"pipeline benchmark: medians of {args.repeats}-{args.repeats * 5} repeats")

@@ -10,28 +10,14 @@ same run. Usage: ``python bench/planner.py [--repeats N]``.
 from __future__ import annotations
 
 import argparse
-import statistics
-import sys
-import time
-from pathlib import Path
 
-# bench/hybrid.py and bench/reach.py would shadow the packages of the same names
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+from _bench import median_s  # first: keeps bench/ off sys.path
 
 import numpy as np  # noqa: E402
 
 from rapq_verify.errors import RangeError  # noqa: E402
 from rapq_verify.highway import paper_highway  # noqa: E402
 from rapq_verify.planner import ConvexProgram, kernel_of, solve  # noqa: E402
-
-
-def _median_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -48,20 +34,20 @@ def main() -> None:
     ConvexProgram(k_small).solve(k_small)
 
     rows = []
-    vi_paper = _median_s(lambda: solve(mdp, alpha), args.repeats * 4)
-    vi_small = _median_s(lambda: solve(small, alpha), args.repeats * 4)
+    vi_paper = median_s(lambda: solve(mdp, alpha), args.repeats * 4)
+    vi_small = median_s(lambda: solve(small, alpha), args.repeats * 4)
     ref = solve(small, alpha)
 
     def build_and_solve():
         k = kernel_of(small, alpha, "nested")
         return ConvexProgram(k).solve(k)
 
-    build = _median_s(build_and_solve, args.repeats)
+    build = median_s(build_and_solve, args.repeats)
     program = ConvexProgram(k_small)
     program.solve(k_small)
     kernels = [kernel_of(other, alpha, "nested"), k_small]
     flip = iter(range(10**9))
-    resolve = _median_s(lambda: program.solve(kernels[next(flip) % 2]), args.repeats)
+    resolve = median_s(lambda: program.solve(kernels[next(flip) % 2]), args.repeats)
     cvx = build_and_solve()
     agree = float(np.abs(cvx.q - ref.q).max() / np.abs(ref.q).max())
     try:

@@ -12,15 +12,9 @@ power-of-two sample count whose Monte Carlo estimate is at least as accurate (me
 
 from __future__ import annotations
 
-import statistics
-import sys
 import tempfile
-import time
-from collections.abc import Callable
-from pathlib import Path
 
-# this script is called reach.py: keep its own directory off the path so `import reach` is the package
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+from _bench import median_s  # first: keeps bench/ off sys.path, so `import reach` is the package
 
 import numpy as np  # noqa: E402
 
@@ -43,16 +37,6 @@ from reach import (  # noqa: E402
 N_REF = 400_000
 N_SEEDS = 5
 N_MC_AGREEMENT = 100_000
-
-
-def median_s(fn: Callable[[], object], repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def row(label: str, value: str, note: str = "") -> None:
