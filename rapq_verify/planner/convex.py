@@ -51,7 +51,6 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import ConfigError, RangeError, SolverError
 from ._kernel import Form, Kernel
@@ -117,10 +116,15 @@ class ConvexProgram:
         self._shape = (n_s, n_a)
         n_sa = n_s * n_a
         nxt = kernel.next_state.reshape(n_sa, n_k)
-        rows = np.repeat(np.arange(n_sa), n_k)
-        summer = sp.csr_matrix((np.ones(n_sa * n_k), (rows, np.arange(n_sa * n_k))), shape=(n_sa, n_sa * n_k))
         own_state = np.repeat(np.arange(n_s), n_a)
-        self._coef = cp.Parameter(n_sa * n_k, nonneg=self.risk_averse, name="coef")
+        # one Parameter per successor slot k: sum_k coef_k * x[next_k] needs no summation
+        # matrix, which keeps cvxpy's DPP compile small
+        self._coefs = [cp.Parameter(n_sa, nonneg=self.risk_averse, name=f"coef{k}") for k in range(n_k)]
+
+        def expectation(x: cp.Expression, index: np.ndarray) -> cp.Expression:
+            """sum_k coef_k * x[index[:, k]] (index: (S*A, K) into x)."""
+            return cp.sum([cp.multiply(self._coefs[k], x[index[:, k]]) for k in range(n_k)]) + self._const
+
         self._const = cp.Parameter(n_sa, nonneg=self.risk_averse, name="const")
         g = self.gamma
         # Every auxiliary variable is bounded above by a monotone function of U and
@@ -135,13 +139,13 @@ class ConvexProgram:
                 w = cp.Variable(n_s, name="W")
                 zw = w if g == 1.0 else cp.Variable(n_s, name="W_pow_gamma")
                 cons = [w[own_state] <= u,
-                        u <= summer @ cp.multiply(self._coef, zw[nxt.ravel()]) + self._const]
+                        u <= expectation(zw, nxt)]
                 aux = [w] if g == 1.0 else [w, zw]
                 if g != 1.0:
                     cons.append(zw <= cp.power(w, g, approx=False))
             else:
                 zu = u if g == 1.0 else cp.Variable(n_sa, name="U_pow_gamma")
-                cons = [u <= summer @ cp.multiply(self._coef, zu[(nxt * n_a + b).ravel()]) + self._const
+                cons = [u <= expectation(zu, nxt * n_a + b)
                         for b in range(n_a)]
                 aux = [] if g == 1.0 else [zu]
                 if g != 1.0:
@@ -151,10 +155,10 @@ class ConvexProgram:
             if form == "exact":
                 v = cp.Variable(n_s, name="V")
                 cons = [v[own_state] <= u,
-                        u <= summer @ cp.multiply(self._coef, v[nxt.ravel()]) + self._const]
+                        u <= expectation(v, nxt)]
                 aux = [v]
             else:
-                cons = [u <= summer @ cp.multiply(self._coef, u[(nxt * n_a + b).ravel()]) + self._const
+                cons = [u <= expectation(u, nxt * n_a + b)
                         for b in range(n_a)]
                 aux = []
         objective = cp.Maximize(cp.sum(u) + sum((cp.sum(x) for x in aux), start=cp.Constant(0.0)))
@@ -183,8 +187,7 @@ class ConvexProgram:
             const = (kernel.prob * kernel.cost).sum(axis=2).ravel()
             coef[term_rows] = 0.0
             const[term_rows] = 0.0
-            self._coef.value = coef.ravel()
-            self._const.value = const
+            self._load(coef, const)
             return 0.0
         a, g = kernel.alpha, kernel.gamma
         lo, hi = kernel.q_bounds()
@@ -206,9 +209,14 @@ class ConvexProgram:
         if not (np.all(np.isfinite(coef)) and np.all(np.isfinite(const))):
             raise RangeError("a coefficient of the exponential-coordinate program overflows",
                              solver=self.name, log_range=log_range)
-        self._coef.value = coef.ravel()
-        self._const.value = const
+        self._load(coef, const)
         return q0
+
+    def _load(self, coef: np.ndarray, const: np.ndarray) -> None:
+        """Set the Parameters from ``coef`` (S*A, K) and ``const`` (S*A,)."""
+        for k, param in enumerate(self._coefs):
+            param.value = coef[:, k]
+        self._const.value = const
 
     def solve(self, kernel: Kernel, *, seed: int | None = None, model: str = "exact") -> QResult:
         """Solve for ``kernel`` (same structure), certify, and return the :class:`QResult`.
