@@ -41,6 +41,8 @@ def non_negative(field: str, value: float) -> float:
 def steps_of(field: str, duration_s: float, dt_s: float, *, rel_tol: float = 1e-9) -> int:
     """Return ``duration_s / dt_s`` as an int >= 1, or raise if it is not a whole multiple."""
     ratio = positive(field, duration_s) / dt_s
+    if not math.isfinite(ratio):
+        raise HybridConfigError(field, duration_s, f"a whole multiple (>= 1) of {dt_s!r} s")
     steps = round(ratio)
     if steps < 1 or abs(ratio - steps) > rel_tol * max(1.0, ratio):
         raise HybridConfigError(field, duration_s, f"a whole multiple (>= 1) of {dt_s!r} s")

@@ -32,7 +32,10 @@ _SLAB_S = 1e-9  # half-thickness in time of an instantaneous footprint
 
 
 def _array(name: str, value: object, n: int | None = None, ndim: int = 1) -> np.ndarray:
-    arr = np.array(value, dtype=float)
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(name, value, f"an array of {n if n is not None else ''} real numbers".replace("  ", " ")) from None
     if arr.ndim != ndim or (n is not None and arr.shape[0] != n):
         want = f"{n} values" if n is not None else f"a {ndim}-d array"
         raise ConfigError(name, arr.shape, want)
@@ -68,10 +71,13 @@ class RiskSet:
     cells: np.ndarray
 
     def __post_init__(self) -> None:
-        n = np.asarray(self.t_start_s).shape[0] if np.ndim(self.t_start_s) == 1 else None
+        n = len(_array("risk_set.t_start_s", self.t_start_s))
         for name in ("t_start_s", "t_end_s", "x_min_m", "x_max_m", "y_min_m", "y_max_m", "p_collision"):
             object.__setattr__(self, name, _array(f"risk_set.{name}", getattr(self, name), n))
-        cells = np.array(self.cells, dtype=np.int64).reshape(-1, 2)
+        raw = _array("risk_set.cells", self.cells, ndim=np.ndim(self.cells))
+        if raw.size % 2 or np.any(raw != np.round(raw)) or np.any(np.abs(raw) > 2**31):
+            raise ConfigError("risk_set.cells", self.cells, f"({n}, 2) integer cell indices")
+        cells = raw.astype(np.int64).reshape(-1, 2)
         if cells.shape[0] != n:
             raise ConfigError("risk_set.cells", cells.shape, f"({n}, 2) cell indices")
         cells.setflags(write=False)
@@ -121,7 +127,11 @@ class Footprints:
         for name in ("x_m", "y_m", "yaw_rad"):
             object.__setattr__(self, name, _array(f"footprints.{name}", getattr(self, name), n))
         for name in ("length_m", "width_m"):
-            value = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (n,))
+            value = _array(f"footprints.{name}", getattr(self, name), ndim=np.ndim(getattr(self, name)))
+            try:
+                value = np.broadcast_to(value, (n,))
+            except ValueError:
+                raise ConfigError(f"footprints.{name}", value.shape, f"one size or {n} sizes") from None
             arr = _array(f"footprints.{name}", value, n)
             if np.any(arr <= 0):
                 raise ConfigError(f"footprints.{name}", float(arr.min()), "positive sizes")

@@ -76,12 +76,13 @@ class HighwayScenario:
         for name in ("ego_x_m", "ego_y_m", "ego_sideslip_rad", "ego_yaw_rate_radps"):
             object.__setattr__(self, name, real(name, getattr(self, name)))
         object.__setattr__(self, "ego_speed_mps", positive("ego_speed_mps", self.ego_speed_mps))
-        vehicles = tuple(self.vehicles)
-        if not all(isinstance(v, Vehicle) for v in vehicles):
-            raise ConfigError("vehicles", vehicles, "a tuple of Vehicle")
-        object.__setattr__(self, "vehicles", vehicles)
+        if not isinstance(self.vehicles, (tuple, list)) or not all(isinstance(v, Vehicle) for v in self.vehicles):
+            raise ConfigError("vehicles", self.vehicles, "a tuple of Vehicle")
+        object.__setattr__(self, "vehicles", tuple(self.vehicles))
         for name in ("goal_rows", "edge_rows"):
-            rows = tuple(getattr(self, name))
+            rows = getattr(self, name)
+            if not isinstance(rows, (tuple, list)):
+                raise ConfigError(name, rows, f"a tuple of row indices in [0, {self.grid.rows})")
             if any(isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 0 <= r < self.grid.rows
                    for r in rows):
                 raise ConfigError(name, rows, f"row indices in [0, {self.grid.rows})")

@@ -32,6 +32,7 @@ import numpy as np
 
 import hybrid
 from hybrid import AutomatonTiming, FeasibilityVerdict, HybridAutomaton, VehicleState, Zonotope
+from hybrid.errors import HybridConfigError
 
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
@@ -113,8 +114,19 @@ class HighwaySettings:
                 raise ConfigError(name, getattr(self, name), "a standard deviation >= 0")
         if self.n_samples is not None:
             positive_int("n_samples", self.n_samples)
-        if len(self.tube_disturbance) != 4 or any(real("tube_disturbance", w) < 0 for w in self.tube_disturbance):
-            raise ConfigError("tube_disturbance", self.tube_disturbance, "four bounds >= 0")
+        w = self.tube_disturbance
+        if not isinstance(w, (tuple, list)) or len(w) != 4 or any(real("tube_disturbance", x) < 0 for x in w):
+            raise ConfigError("tube_disturbance", w, "four bounds >= 0 on [Y, Psi, alpha_T, Psi_dot]")
+        object.__setattr__(self, "tube_disturbance", tuple(float(x) for x in w))
+        for name in ("check_tube", "slip_execution"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(name, getattr(self, name), "true or false")
+        if not isinstance(self.thresholds, RiskThresholds):
+            raise ConfigError("thresholds", self.thresholds, "a RiskThresholds")
+        try:
+            self.timing()
+        except HybridConfigError as err:
+            raise ConfigError(err.field, err.value, err.expected) from None
 
     def timing(self) -> AutomatonTiming:
         return AutomatonTiming(tau_env_s=self.tau_env_s, tau_pl_s=self.n_plan * self.tau_env_s,

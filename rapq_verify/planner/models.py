@@ -96,17 +96,25 @@ def kernel_of(model: LocalMDP | PreviewSamples, alpha: float, variant: Variant) 
         nxt, exits = model.next_state, model.exits
         prob = np.full(nxt.shape, 1.0 / model.n_samples)
         cost = np.where(exits, 0.0, model.cost)
-        lm_a, lm_ag, mean = alpha * cost, alpha * mdp.gamma * cost, cost
+        with np.errstate(over="ignore"):
+            lm_a, lm_ag, mean = alpha * cost, alpha * mdp.gamma * cost, cost
     elif isinstance(model, LocalMDP):
         mdp = model
         tr = mdp.transitions
         nxt, exits, prob = tr.next_state, tr.exits, tr.prob
         zone = mdp.safety[nxt]
-        lm_a = np.where(exits, 0.0, mdp.rewards.log_mgf_table(alpha)[zone])
-        lm_ag = np.where(exits, 0.0, mdp.rewards.log_mgf_table(alpha * mdp.gamma)[zone])
+        try:
+            table_a, table_ag = mdp.rewards.log_mgf_table(alpha), mdp.rewards.log_mgf_table(alpha * mdp.gamma)
+        except OverflowError:
+            table_a = table_ag = np.array([np.inf])
+        lm_a = np.where(exits, 0.0, table_a[zone] if table_a.size > 1 else np.inf)
+        lm_ag = np.where(exits, 0.0, table_ag[zone] if table_ag.size > 1 else np.inf)
         mean = np.where(exits, 0.0, mdp.rewards.mean_table()[zone])
     else:
         raise ConfigError("model", type(model).__name__, "a LocalMDP or PreviewSamples")
+    if not (np.all(np.isfinite(lm_a)) and np.all(np.isfinite(lm_ag))):
+        raise ConfigError("alpha", alpha, "a risk factor for which log E exp(alpha R) of every cost is a finite "
+                                          "double (alpha times the largest cost far below 1e308)")
     cont = (prob > 0) & ~exits & ~mdp.terminal[nxt]
     return build_kernel(nxt, cont, prob, logmgf_alpha=lm_a, logmgf_alpha_gamma=lm_ag, mean_cost=mean,
                         terminal=mdp.terminal, alpha=alpha, gamma=mdp.gamma, variant=variant,
