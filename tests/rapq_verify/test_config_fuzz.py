@@ -5,14 +5,13 @@ Never a TypeError, ValueError or traceback from inside numpy, scipy or cvxpy.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from rapq_verify.errors import ConfigError, VerifyError
 from rapq_verify.fcu import FeasibilityChecker, Footprints, RiskSet
-from rapq_verify.highway import HighwayScenario, Vehicle, paper_highway
+from rapq_verify.highway import Vehicle, paper_highway
 from rapq_verify.mdp import ControllerModel, GridSpec, LocalMDP, Transitions
 from rapq_verify.pipeline import HighwaySettings
 from rapq_verify.planner import ConvexSettings, draw_preview_samples, solve
@@ -126,4 +125,4 @@ def test_every_package_error_is_a_verify_error() -> None:
 
     for name in errors.__all__:
         assert issubclass(getattr(errors, name), VerifyError)
-    assert math.isfinite(1.0)
+
