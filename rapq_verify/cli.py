@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -327,11 +329,13 @@ def _run(args: argparse.Namespace) -> int:
         from .report import build_report, write_report   # matplotlib loads only when a report is written
 
         write_report(out, build_report(scenario, results))
+        _WRITTEN.append(f"{out / 'report.html'} and {out / 'report.json'}")
         print(f"report: {out / 'report.html'} and {out / 'report.json'}")
     if rrd is not None:
         from .recording import write_recording           # rerun loads only when a recording is written
 
         write_recording(rrd, scenario, results)
+        _WRITTEN.append(str(rrd))
         print(f"recording: {rrd}")
     print(judged.summary)
     return judged.code
@@ -367,17 +371,46 @@ def _report(args: argparse.Namespace) -> int:
 _COMMANDS = {"plan": _plan, "scenarios": _scenarios, "run": _run, "report": _report}
 
 
+#: Outputs completed by the current command (to say what an interruption left behind).
+_WRITTEN: list[str] = []
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, delivered like Ctrl-C so that the writers' clean-up runs."""
+
+
+def _on_sigterm(_signum: int, _frame: object) -> None:
+    raise _Terminated()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit code."""
+    """Run the CLI; returns the exit code.
+
+    Exit codes: 0 verified, 1 a safety property violated, 2 bad input or solver failure,
+    130 interrupted (SIGINT), 143 terminated (SIGTERM). An interrupted command leaves no
+    partial output (reports and recordings are written under temporary names and
+    renamed) and says on stderr which outputs, if any, were completed.
+    """
     try:
         args = _parser().parse_args(argv)
     except SystemExit as done:               # --help, --version, or a usage error (one line, code 2)
         return done.code if isinstance(done.code, int) else 2
+    _WRITTEN.clear()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if threading.current_thread() is threading.main_thread() \
+        else None
     try:
         return _COMMANDS[args.command](args)
     except (VerifyError, _BadInput) as err:
         print("rapq-verify: error: " + " ".join(str(err).split()), file=sys.stderr)
         return 2
+    except KeyboardInterrupt as stop:
+        name, code = ("SIGTERM", 143) if isinstance(stop, _Terminated) else ("SIGINT", 130)
+        done = "; completed before it: " + ", ".join(_WRITTEN) if _WRITTEN else ""
+        print(f"rapq-verify: interrupted ({name}): no partial report or recording was left{done}", file=sys.stderr)
+        return code
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

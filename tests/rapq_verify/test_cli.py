@@ -6,8 +6,10 @@ import dataclasses
 import io
 import json
 import re
+import signal
 import subprocess
 import sys
+import time
 from importlib import resources
 from pathlib import Path
 
@@ -267,3 +269,17 @@ def test_run_writes_the_recording(tmp_path: Path, capsys) -> None:
                           capture_output=True, text=True, timeout=60, check=False)
     assert done.returncode == 0 and "verified without error" in done.stderr, done.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+
+
+@pytest.mark.parametrize("sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")])
+def test_an_interrupted_real_run_leaves_no_partial_report(tmp_path: Path, sig, code, name) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rapq_verify", "run", "highway", "--runs", "10", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)                    # inside the runs (20 runs take several seconds)
+    assert proc.poll() is None
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == code, (stdout, stderr)
+    assert f"rapq-verify: interrupted ({name}): no partial report or recording was left" in stderr
+    assert not out.exists() or not any(out.iterdir())
