@@ -75,6 +75,11 @@ class HighwaySettings:
         Standard deviation of the ego's yaw-rate disturbance [rad/s^2].
     n_samples : int or None
         Algorithm 1's imagined samples per (s, a); ``None``: the exact model.
+    method : {"vi", "convex"}
+        The planner's solver. ``"convex"`` runs the convex program with fallback: an
+        instance it refuses or fails on (range, inaccurate status, certificate above
+        tolerance, solver error) is solved by value iteration, and the plan records why
+        (``QResult.fallback_reason``).
     slip_execution : bool
         The waypoints handed to the tracker are one sampled run of the greedy policy in
         the local MDP (each move succeeds with the controller's success probability,
@@ -98,6 +103,7 @@ class HighwaySettings:
     speed_walk_mps: float = 0.15
     lateral_noise: float = 0.05
     n_samples: int | None = None
+    method: str = "vi"
     slip_execution: bool = True
     thresholds: RiskThresholds = RiskThresholds()
 
@@ -118,6 +124,8 @@ class HighwaySettings:
         if not isinstance(w, (tuple, list)) or len(w) != 4 or any(real("tube_disturbance", x) < 0 for x in w):
             raise ConfigError("tube_disturbance", w, "four bounds >= 0 on [Y, Psi, alpha_T, Psi_dot]")
         object.__setattr__(self, "tube_disturbance", tuple(float(x) for x in w))
+        if self.method not in ("vi", "convex"):
+            raise ConfigError("method", self.method, "'vi' or 'convex'")
         for name in ("check_tube", "slip_execution"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, getattr(self, name), "true or false")
@@ -253,7 +261,7 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     """Planner: the local MDP, its risk-averse solution and the waypoints from the ego's position."""
     mdp, cell = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
     model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
-    result = solve(model, settings.alpha)
+    result = solve(model, settings.alpha, method=settings.method, fallback=True)
     path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None)
     points = np.array(path.waypoints_m, dtype=float)
     points[0] = (ego.x_m, ego.y_m)

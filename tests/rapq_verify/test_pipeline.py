@@ -106,3 +106,12 @@ def test_a_vehicle_overlapping_the_ego_at_t0_is_a_violation_with_a_witness() -> 
     assert run.collided and run.first_collision_s == 0.0 and run.min_clearance_m < 0
     w = run.first_infeasible().nominal.witness
     assert w.time_s == 0.0 and w.p_collision > 0.9 and w.ego_xy_m == (0.0, 1.0)
+
+
+def test_convex_planner_falls_back_at_paper_magnitudes_and_records_why() -> None:
+    run = run_highway(settings=HighwaySettings(horizon_s=1.0, method="convex"), seed=0)
+    assert run.plans and all(p.result.solver == "value-iteration" for p in run.plans)
+    assert all(p.result.fallback_reason.startswith("convex-exact/CLARABEL (range)") for p in run.plans)
+    assert all(p.result.certificate.relative <= 1e-8 for p in run.plans)
+    with pytest.raises(ConfigError, match=r"method = 'newton'"):
+        HighwaySettings(method="newton")
