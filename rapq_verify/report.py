@@ -356,9 +356,17 @@ def _highway_verdict(variants: dict[str, HighwayRuns]) -> dict:
                  "witness": None if w is None else {"time_s": w.time_s, "footprint_index": w.footprint_index,
                                                     "box_index": w.box_index, "cell": list(w.cell),
                                                     "p_collision": w.p_collision, "ego_xy_m": list(w.ego_xy_m)}}
-    return {"status": "violated" if collided else "verified",
-            "property": "no run's ego footprint meets an actual vehicle's footprint (exact geometry)",
-            "witness": witness, "first_infeasible": first}
+    uncertified = [(p.time_s, i, name, r, p) for i, (name, runs) in enumerate(variants.items())
+                   for r in runs.runs for p in r.plans if not np.isfinite(p.result.certificate.bound)]
+    failed = None
+    if uncertified:   # never a verdict without a certificate
+        t, _, name, run, plan = min(uncertified, key=lambda c: (c[0], c[1], c[3].seed))
+        failed = {"type": "uncertified plan", "variant": name, "seed": run.seed, "time_s": t,
+                  "solver": plan.result.solver, "status": plan.result.status}
+    return {"status": "violated" if collided else ("failed" if failed else "verified"),
+            "property": "no run's ego footprint meets an actual vehicle's footprint (exact geometry), "
+                        "every plan certified",
+            "witness": witness if collided else failed, "first_infeasible": first}
 
 
 # ------------------------------------------------------------------------------------- Example 2
@@ -527,7 +535,7 @@ body{font-family:system-ui,-apple-system,'Segoe UI',sans-serif;max-width:1180px;
 color:#222;line-height:1.4}
 h1{margin-bottom:.2em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
 .verdict{padding:.8em 1.2em;border-radius:6px;font-size:1.2em;margin:1em 0}
-.verified{background:#e3f4e1;border:2px solid #2ca02c}.violated{background:#fbe3e3;border:2px solid #d62728}
+.verified{background:#e3f4e1;border:2px solid #2ca02c}.violated,.failed{background:#fbe3e3;border:2px solid #d62728}
 table{border-collapse:collapse;margin:.6em 0;font-size:.9em}th,td{border:1px solid #ccc;padding:.2em .6em;
 text-align:left;vertical-align:top}thead th{background:#f0f0f0}table.kv th{background:#f7f7f7}
 figure{margin:1.2em 0}figure img{max-width:100%;border:1px solid #ddd}figcaption{font-size:.9em;color:#555}

@@ -220,6 +220,8 @@ def test_verdict_of_example_1(neutral_run) -> None:
     uncertified = dataclasses.replace(run, plans=(dataclasses.replace(plan, result=broken),) + run.plans[1:])
     runs = dataclasses.replace(results["averse"], runs=(uncertified,))
     assert verdict(sf, {"averse": runs, "neutral": runs}).code == 2
+    failed = build_report(sf, {"averse": runs, "neutral": runs})["verdict"]      # the report agrees
+    assert failed["status"] == "failed" and failed["witness"]["type"] == "uncertified plan"
 
 
 def test_verdict_of_example_2_names_the_interval() -> None:
