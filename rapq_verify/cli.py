@@ -41,6 +41,7 @@ from .pipeline import HighwayRuns, run_many
 from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 from .safety import SafetyState
 from .scenario_files import SHIPPED, ScenarioFile, load, shipped
+from .verdict import judge
 
 __all__ = ["main", "Verdict", "verdict", "run_scenario"]
 
@@ -190,34 +191,8 @@ def verdict(scenario: ScenarioFile, results: Mapping[str, Any]) -> Verdict:
     exceeds the RAU's high-risk threshold ``tau_p`` in some evaluation interval; its plans
     are certified by the solver, which raises otherwise.
     """
-    if scenario.kind == "highway":
-        variants: dict[str, HighwayRuns] = {}
-        for name, runs in results.items():        # alpha = 0: "averse" and "neutral" are the same runs
-            if not any(runs is seen for seen in variants.values()):
-                variants[name] = runs
-        hits = [(r.first_collision_s, name, r.seed) for name, runs in variants.items() for r in runs.runs if r.collided]
-        if hits:
-            t, name, seed = min(hits, key=lambda h: (math.inf if h[0] is None else h[0], h[1], h[2]))
-            return Verdict(1, f"violated: collision at t = {t:.2f} s in the risk {name} run with seed {seed} "
-                              f"({_n(len(hits), 'colliding run')})")
-        plans = [(name, r.seed, p) for name, runs in variants.items() for r in runs.runs for p in r.plans]
-        bad = next(((name, seed, p) for name, seed, p in plans if not np.isfinite(p.result.certificate.bound)), None)
-        if bad is not None:
-            name, seed, plan = bad
-            return Verdict(2, f"solver failure: the plan at t = {plan.time_s:.2f} s of the risk {name} run with "
-                              f"seed {seed} has no finite certificate ({plan.result.solver} [{plan.result.status}])")
-        n_runs = sum(len(runs.runs) for runs in variants.values())
-        return Verdict(0, f"verified: no collision in {_n(n_runs, 'run')}, {_n(len(plans), 'plan')} certified")
-    result: OvertakingResult = results["overtaking"]
-    tau = result.config.thresholds.tau_p
-    p = result.p_collision_sum("planner")
-    over = np.nonzero(p > tau)[0]
-    if over.size:
-        k = int(over[0])
-        return Verdict(1, f"violated: the planner's collision probability {p[k]:.3g} > tau_p = {tau:g} in "
-                          f"[{result.interval_start_s[k]:g}, {result.interval_end_s[k]:g}] s")
-    return Verdict(0, f"verified: the planner's collision probability stays <= tau_p = {tau:g} "
-                      f"(largest {float(p.max()):.3g}) in all {p.size} intervals")
+    judged = judge(results)
+    return Verdict(judged.code, judged.summary)
 
 
 def _n(count: int, noun: str) -> str:

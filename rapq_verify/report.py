@@ -69,6 +69,7 @@ from .overtaking import LANE_WIDTH_M, OvertakingResult, build_overtaking
 from .pipeline import HighwayRun, HighwayRuns
 from .rau import combine
 from .safety import SafetyState
+from .verdict import judge_highway, judge_overtaking
 
 __all__ = ["SCHEMA_VERSION", "SIGNIFICANT_DIGITS", "PACKAGES", "build_report", "write_report", "load_report",
            "render_html", "draw_figures", "report_json"]
@@ -305,7 +306,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
     return {
         "kind": "highway",
         "name": _name(scenario_file, "highway"),
-        "verdict": _highway_verdict(variants),
+        "verdict": judge_highway(variants).report_entry(),
         "summary": summary,
         "figures": {"road": road, "paths": paths, "collision_probability": probability, "events": events},
         "certificates": certificates,
@@ -325,48 +326,6 @@ def _waypoints(run: HighwayRun, plan: Any, scenario: HighwayScenario) -> list[li
     if points:
         points[0] = [x0, y0]
     return points
-
-
-def _highway_verdict(variants: dict[str, HighwayRuns]) -> dict:
-    collided = [(r.first_collision_s, i, name, r) for i, (name, runs) in enumerate(variants.items())
-                for r in runs.runs if r.collided]
-    witness = None
-    if collided:
-        t, _, name, run = min(collided, key=lambda c: (c[0] if c[0] is not None else math.inf, c[1], c[3].seed))
-        t = float(run.time_s[0]) if t is None else t
-        k = int(np.argmin(np.abs(run.time_s - t)))
-        vx, vy = run.traffic_x_m[k], run.traffic_y_m[k]
-        nearest = int(np.argmin(np.hypot(vx - run.x_m[k], vy - run.y_m[k])))
-        witness = {"type": "collision", "variant": name, "seed": run.seed, "time_s": t,
-                   "ego": {"x_m": run.x_m[k], "y_m": run.y_m[k], "yaw_rad": run.yaw_rad[k],
-                           "speed_mps": run.speed_mps[k]},
-                   "vehicles": [{"index": j, "x_m": vx[j], "y_m": vy[j]} for j in range(vx.size)],
-                   "nearest_vehicle": nearest, "min_clearance_m": run.min_clearance_m}
-    infeasible = [(rec.time_s, i, name, r, rec) for i, (name, runs) in enumerate(variants.items())
-                  for r in runs.runs for rec in r.fcu if not rec.feasible]
-    first = None
-    if infeasible:
-        t, _, name, run, rec = min(infeasible, key=lambda c: (c[0], c[1], c[3].seed))
-        bad = rec.nominal if not rec.nominal.feasible else rec.tube
-        w = bad.witness
-        first = {"variant": name, "seed": run.seed, "time_s": rec.time_s, "plan_created_s": rec.plan_created_s,
-                 "checked": "tracked footprint" if bad is rec.nominal else "reach tube",
-                 "p_violation": bad.p_violation, "p_threshold": bad.p_threshold, "n_overlaps": bad.n_overlaps,
-                 "n_risk_boxes": rec.n_risk_boxes,
-                 "witness": None if w is None else {"time_s": w.time_s, "footprint_index": w.footprint_index,
-                                                    "box_index": w.box_index, "cell": list(w.cell),
-                                                    "p_collision": w.p_collision, "ego_xy_m": list(w.ego_xy_m)}}
-    uncertified = [(p.time_s, i, name, r, p) for i, (name, runs) in enumerate(variants.items())
-                   for r in runs.runs for p in r.plans if not np.isfinite(p.result.certificate.bound)]
-    failed = None
-    if uncertified:   # never a verdict without a certificate
-        t, _, name, run, plan = min(uncertified, key=lambda c: (c[0], c[1], c[3].seed))
-        failed = {"type": "uncertified plan", "variant": name, "seed": run.seed, "time_s": t,
-                  "solver": plan.result.solver, "status": plan.result.status}
-    return {"status": "violated" if collided else ("failed" if failed else "verified"),
-            "property": "no run's ego footprint meets an actual vehicle's footprint (exact geometry), "
-                        "every plan certified",
-            "witness": witness if collided else failed, "first_infeasible": first}
 
 
 # ------------------------------------------------------------------------------------- Example 2
@@ -402,7 +361,7 @@ def _overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
     return {
         "kind": "overtaking",
         "name": _name(scenario_file, "overtaking"),
-        "verdict": _overtaking_verdict(result),
+        "verdict": judge_overtaking(result).report_entry(),
         "summary": summary,
         "figures": {"road": road, "paths": paths, "collision_probability": probability, "events": events},
         "certificates": [{"time_s": e.time_s, "solver": e.solver, "status": e.status,
@@ -414,27 +373,6 @@ def _overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
         "seeds": {"overtaking": None},
         "timings": timings,
     }
-
-
-def _overtaking_verdict(result: OvertakingResult) -> dict:
-    tau = result.config.thresholds.tau_p
-    planner = result.runs["planner"]
-    over = np.nonzero(planner.p_collision_sum > tau)[0]
-    witness = None
-    if over.size:
-        k = int(over[0])
-        t0 = float(result.interval_start_s[k])
-        i = int(np.argmin(np.abs(planner.times_s - t0)))
-        witness = {"type": "collision probability", "policy": "planner", "interval": k,
-                   "interval_start_s": t0, "interval_end_s": result.interval_end_s[k],
-                   "p_collision_sum": planner.p_collision_sum[k],
-                   "p_collision": {name: planner.p_collision[j, k] for j, name in enumerate(result.participants)},
-                   "ego": {"time_s": planner.times_s[i], "s_m": planner.s_m[i], "d_m": planner.d_m[i],
-                           "speed_mps": planner.speed_mps[i]}}
-    return {"status": "violated" if over.size else "verified",
-            "property": f"the planner's summed collision probability stays <= tau_p = {tau:g} "
-                        "in every evaluation interval",
-            "witness": witness}
 
 
 # ----------------------------------------------------------------------------------------- output

@@ -275,13 +275,28 @@ def test_run_writes_the_recording(tmp_path: Path, capsys) -> None:
 
 @pytest.mark.parametrize("sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")])
 def test_an_interrupted_real_run_leaves_no_partial_report(tmp_path: Path, sig, code, name) -> None:
+    import os
+    import pty
+
     out = tmp_path / "out"
+    master, slave = pty.openpty()      # stderr on a terminal: the progress bar shows the runs have started
     proc = subprocess.Popen([sys.executable, "-m", "rapq_verify", "run", "highway", "--runs", "10", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(3.0)                    # inside the runs (20 runs take several seconds)
+                            stdout=subprocess.PIPE, stderr=slave, text=True)
+    os.close(slave)
+    seen = b""
+    deadline = time.monotonic() + 120
+    while b"risk averse" not in seen and time.monotonic() < deadline:
+        seen += os.read(master, 4096)
+    time.sleep(1.0)                    # inside the runs (20 runs take several seconds)
     assert proc.poll() is None
     proc.send_signal(sig)
-    stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == code, (stdout, stderr)
-    assert f"rapq-verify: interrupted ({name}): no partial report or recording was left" in stderr
+    proc.communicate(timeout=60)
+    try:
+        while chunk := os.read(master, 4096):
+            seen += chunk
+    except OSError:                    # the terminal closes with the process
+        pass
+    os.close(master)
+    assert proc.returncode == code
+    assert f"rapq-verify: interrupted ({name}): no partial report or recording was left" in seen.decode()
     assert not out.exists() or not any(out.iterdir())
