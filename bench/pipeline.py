@@ -18,7 +18,6 @@ import hybrid  # noqa: E402
 from rapq_verify.fcu import FeasibilityChecker  # noqa: E402
 from rapq_verify.highway import paper_highway  # noqa: E402
 from rapq_verify.pipeline import HighwaySettings, assess_risk, check_plan, plan_waypoints, run_highway  # noqa: E402
-from rapq_verify.rau import PredictedVehicle  # noqa: E402
 
 
 def main() -> None:
@@ -28,7 +27,7 @@ def main() -> None:
     scenario = paper_highway()
     settings = HighwaySettings()
     ego = hybrid.TABLE_II_INITIAL_STATE
-    vehicles = tuple(PredictedVehicle(v.x_m, v.y_m, v.speed_mps, v.length_m, v.width_m) for v in scenario.vehicles)
+    vehicles = scenario.predicted()
     tracker = hybrid.LateralTracker()
     checker = FeasibilityChecker(settings.p_threshold)
     rng = np.random.default_rng(0)

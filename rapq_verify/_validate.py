@@ -29,6 +29,14 @@ def positive(field: str, value: object) -> float:
     return value
 
 
+def std_dev(field: str, value: object) -> float:
+    """A finite standard deviation >= 0."""
+    value = real(field, value)
+    if value < 0:
+        raise ConfigError(field, value, "a standard deviation >= 0")
+    return value
+
+
 def positive_int(field: str, value: object) -> int:
     """An integer >= 1 (not a bool)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) <= 0:

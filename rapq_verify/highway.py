@@ -108,9 +108,18 @@ class HighwayScenario:
                               f"a lateral position on the road [{g.y_min_m:g}, {g.y_min_m + g.rows * g.cell_width_m:g}) m")
         return row, 0
 
-    def predicted(self) -> tuple[PredictedVehicle, ...]:
-        """The vehicles as the RAU predicts them (constant velocity, default uncertainty)."""
-        return tuple(PredictedVehicle(v.x_m, v.y_m, v.speed_mps, v.length_m, v.width_m) for v in self.vehicles)
+    def predicted(self, x_m: np.ndarray | None = None, y_m: np.ndarray | None = None,
+                  speed_mps: np.ndarray | None = None) -> tuple[PredictedVehicle, ...]:
+        """The vehicles as the RAU predicts them (constant velocity, default uncertainty).
+
+        ``x_m``, ``y_m``, ``speed_mps`` (one value per vehicle) replace the scenario's
+        initial positions and speeds, e.g. with the traffic observed later in a run.
+        """
+        x = [v.x_m for v in self.vehicles] if x_m is None else x_m
+        y = [v.y_m for v in self.vehicles] if y_m is None else y_m
+        speed = [v.speed_mps for v in self.vehicles] if speed_mps is None else speed_mps
+        return tuple(PredictedVehicle(float(xi), float(yi), float(vi), veh.length_m, veh.width_m)
+                     for xi, yi, vi, veh in zip(x, y, speed, self.vehicles, strict=True))
 
     def mdp(self, thresholds: RiskThresholds = RiskThresholds()) -> LocalMDP:
         """The local MDP of the road ahead at t = 0, built by the RAU (:func:`highway_local_mdp`)."""

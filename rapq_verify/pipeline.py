@@ -34,7 +34,7 @@ import hybrid
 from hybrid import AutomatonTiming, FeasibilityVerdict, HybridAutomaton, VehicleState, Zonotope
 from hybrid.errors import HybridConfigError
 
-from ._validate import positive, positive_int, probability, real
+from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from .highway import HighwayScenario, highway_local_mdp, highway_occupancy, paper_highway
@@ -116,8 +116,7 @@ class HighwaySettings:
         positive_int("n_plan", self.n_plan)
         probability("p_threshold", self.p_threshold)
         for name in ("speed_walk_mps", "lateral_noise"):
-            if real(name, getattr(self, name)) < 0:
-                raise ConfigError(name, getattr(self, name), "a standard deviation >= 0")
+            object.__setattr__(self, name, std_dev(name, getattr(self, name)))
         if self.n_samples is not None:
             positive_int("n_samples", self.n_samples)
         w = self.tube_disturbance
@@ -235,12 +234,6 @@ class HighwayRun:
         return next((r for r in self.fcu if not r.feasible), None)
 
 
-def _predicted(env: _Env, scenario: HighwayScenario) -> tuple[PredictedVehicle, ...]:
-    return tuple(PredictedVehicle(x_m=float(x), y_m=float(y), speed_mps=float(v), length_m=veh.length_m,
-                                  width_m=veh.width_m)
-                 for x, y, v, veh in zip(env.x_m, env.y_m, env.speed_mps, scenario.vehicles))
-
-
 def _footprints_of(run: hybrid.TrackingTrajectory, t0: float, every: int, length_m: float, width_m: float) -> Footprints:
     idx = np.arange(0, run.time_s.size, every)
     lateral = run.lateral[idx]
@@ -350,7 +343,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
 
     def assess(env: _Env, ego: VehicleState) -> _Env:
         t0 = time.perf_counter()
-        risk = assess_risk(scenario, settings, env.time_s, ego, _predicted(env, scenario))
+        risk = assess_risk(scenario, settings, env.time_s, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps))
         clock["rau"] += time.perf_counter() - t0
         return replace(env, risk=risk)
 
@@ -369,7 +362,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
 
     def planner(env: _Env, ego: VehicleState) -> np.ndarray:
         t0 = time.perf_counter()
-        points, result, path = plan_waypoints(scenario, settings, ego, _predicted(env, scenario), rng)
+        points, result, path = plan_waypoints(scenario, settings, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps), rng)
         solve_s = time.perf_counter() - t0
         clock["plan"] += solve_s
         plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s))

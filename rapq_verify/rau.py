@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-from ._validate import positive, probability, real
+from ._validate import positive, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import RiskSet
 from .mdp import GridSpec
@@ -106,10 +106,7 @@ class PredictedVehicle:
             object.__setattr__(self, name, real(f"vehicle.{name}", getattr(self, name)))
         for name in ("length_m", "width_m", "sigma_x_m", "sigma_y_m"):
             object.__setattr__(self, name, positive(f"vehicle.{name}", getattr(self, name)))
-        value = real("vehicle.sigma_speed_mps", self.sigma_speed_mps)
-        if value < 0:
-            raise ConfigError("vehicle.sigma_speed_mps", value, "a standard deviation >= 0")
-        object.__setattr__(self, "sigma_speed_mps", value)
+        object.__setattr__(self, "sigma_speed_mps", std_dev("vehicle.sigma_speed_mps", self.sigma_speed_mps))
 
 
 def _interval_probability(lo: np.ndarray, hi: np.ndarray, mean: np.ndarray, std: np.ndarray) -> np.ndarray:

@@ -378,8 +378,7 @@ def _traffic_at(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[Pre
     """The actual vehicles at sample ``i`` as the RAU sees them (speeds from the forward difference)."""
     dt = run.time_s[i + 1] - run.time_s[i]
     speed = (run.traffic_x_m[i + 1] - run.traffic_x_m[i]) / dt
-    return tuple(PredictedVehicle(float(x), float(y), float(v), veh.length_m, veh.width_m)
-                 for x, y, v, veh in zip(run.traffic_x_m[i], run.traffic_y_m[i], speed, scenario.vehicles))
+    return scenario.predicted(run.traffic_x_m[i], run.traffic_y_m[i], speed)
 
 
 def _sample(run: HighwayRun, time_s: float) -> int:

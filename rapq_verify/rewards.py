@@ -31,7 +31,7 @@ from typing import Mapping, Union
 import numpy as np
 from scipy import special, stats
 
-from ._validate import real
+from ._validate import real, std_dev
 from .errors import ConfigError
 from .safety import SafetyState
 
@@ -61,10 +61,7 @@ class Normal:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mean", real("mean", self.mean))
-        std = real("std", self.std)
-        if std < 0:
-            raise ConfigError("std", std, "a standard deviation >= 0")
-        object.__setattr__(self, "std", std)
+        object.__setattr__(self, "std", std_dev("std", self.std))
 
     @property
     def expected(self) -> float:
