@@ -10,6 +10,9 @@ Commands
     Run a scenario file (:mod:`rapq_verify.scenario_files`): Example 1 at its ``alpha``
     and risk neutral (``alpha = 0``) for comparison, or Example 2's planner and both
     baselines; write the report (``--out``) and the Rerun recording (``--rrd``).
+``campaign CAMPAIGN|FILE --out DIR [--workers N | --scheduler tcp://HOST:PORT]``
+    Run or resume a campaign (:mod:`rapq_verify.campaign`): a sweep over scenario
+    variants and seeds, aggregated into ``DIR/report.html`` and ``report.json``.
 ``report DIR``
     Re-render ``DIR/report.html`` from ``DIR/report.json``.
 
@@ -40,6 +43,8 @@ from .overtaking import POLICIES, OvertakingResult, build_overtaking, run_overta
 from .pipeline import HighwayRuns, run_many
 from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 from .safety import SafetyState
+from .campaign.backends import default_workers
+from .campaign.spec import SHIPPED_CAMPAIGNS
 from .scenario_files import SHIPPED, ScenarioFile, load, shipped
 from .verdict import judge
 
@@ -120,6 +125,23 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="DIR", default=None,
                      help="write DIR/report.html and DIR/report.json (default: no report)")
     run.add_argument("--rrd", metavar="PATH", default=None, help="write a Rerun recording to PATH (.rrd)")
+    campaign = sub.add_parser(
+        "campaign", help="run a campaign file: a sweep over scenario variants and seeds, with aggregates",
+        description="Run (or resume) a campaign: every variant of the sweep with every seed, on a local process "
+                    "pool (default, all cores), serially, or on a Dask scheduler. Each finished run is stored at once "
+                    "as DIR/runs/KEY.json; rerunning the same command resumes an interrupted campaign. At the end "
+                    "DIR holds report.html, report.json (collision rates with Wilson intervals, quantiles, verdict "
+                    "counts), runs.csv and timings.json. Exit 0 verified, 1 a run collided, 2 bad input or a run "
+                    "failed.")
+    campaign.add_argument("campaign", metavar="CAMPAIGN|FILE",
+                          help=f"a shipped campaign ({', '.join(SHIPPED_CAMPAIGNS)}) or a campaign TOML file")
+    campaign.add_argument("--out", metavar="DIR", required=True,
+                          help="the campaign's directory (created; reused to resume)")
+    where = campaign.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_integer(1, "a number of processes"), default=None,
+                       help="processes of the local pool (default: all cores; 1 runs serially in this process)")
+    where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                       help="run on the workers of this Dask distributed scheduler instead")
     report = sub.add_parser("report", help="re-render a run's HTML report from its report.json",
                             description="Re-render DIR/report.html from DIR/report.json, written by "
                                         "'rapq-verify run ... --out DIR'.")
@@ -334,6 +356,55 @@ def _summary(scenario: ScenarioFile, results: Mapping[str, Any]) -> list[str]:
             f"progress {result.progress_m(policy):.1f} m" for policy in POLICIES]
 
 
+def _campaign(args: argparse.Namespace) -> int:
+    from .campaign import load_campaign, run_campaign
+
+    spec = load_campaign(args.campaign)
+    out = Path(args.out)
+    if args.scheduler is not None:
+        backend, where = "dask", f"Dask scheduler {args.scheduler}"
+    elif args.workers == 1:
+        backend, where = "serial", "this process"
+    else:
+        backend = "pool"
+        where = f"a pool of {args.workers or default_workers()} processes"
+    print(f"rapq-verify {__version__}: campaign {spec.name} from {spec.source}: {spec.n_runs} runs "
+          f"({len(spec.variants)} variants x {spec.seeds} seeds) on {where}")
+    state = {"done": 0, "total": spec.n_runs}
+    progress: list[_Progress] = []
+
+    def on_start(pending: int, skipped: int) -> None:
+        state["done"] = skipped
+        if skipped:
+            print(f"  resuming in {out}: {skipped} finished runs kept, {pending} to run")
+        if pending:
+            progress.append(_Progress(pending, sys.stderr))
+            progress[0].start("runs")
+
+    def on_record(record: Mapping[str, Any]) -> None:
+        state["done"] += 1
+        if progress:
+            progress[0].advance()
+
+    try:
+        outcome = run_campaign(spec, out, backend=backend, workers=args.workers, scheduler=args.scheduler,
+                               on_start=on_start, on_record=on_record)
+    except KeyboardInterrupt:
+        _WRITTEN.append(f"{state['done']} of {state['total']} runs in {out / 'runs'} (rerun the same command to "
+                        "resume)")
+        raise
+    timings = outcome.timings
+    rate = f", {timings['runs_per_s']:.2f} runs/s" if timings.get("runs_per_s") else ""
+    print(f"  executed {outcome.executed} runs, {outcome.skipped} already finished, in {timings['wall_s']:.1f} s{rate}")
+    for row in outcome.report["variants"]:
+        col = row["collisions"]
+        print(f"  {row['label']}: {col['k']}/{col['n']} collided, Wilson [{col['wilson_low']:.3g}, "
+              f"{col['wilson_high']:.3g}], {row['counts']['failed']} failed")
+    print(f"report: {out / 'report.html'}, {out / 'report.json'}, {out / 'runs.csv'}, {out / 'timings.json'}")
+    print(outcome.report["verdict"]["summary"])
+    return outcome.code
+
+
 def _report(args: argparse.Namespace) -> int:
     from .report import load_report, write_report
 
@@ -343,7 +414,7 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"plan": _plan, "scenarios": _scenarios, "run": _run, "report": _report}
+_COMMANDS = {"plan": _plan, "scenarios": _scenarios, "run": _run, "campaign": _campaign, "report": _report}
 
 
 #: Outputs completed by the current command (to say what an interruption left behind).

@@ -43,15 +43,12 @@ from __future__ import annotations
 
 import base64
 import dataclasses
-import enum
 import html
 import importlib.metadata
 import io
 import json
-import math
 import os
 import platform
-import tempfile
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
@@ -63,6 +60,8 @@ from matplotlib.patches import Patch, Rectangle
 
 import reach
 
+from ._atomic import write_texts
+from ._json import SIGNIFICANT_DIGITS, plain as _plain, canonical_json as report_json
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
 from .overtaking import LANE_WIDTH_M, OvertakingResult, build_overtaking
@@ -75,7 +74,6 @@ __all__ = ["SCHEMA_VERSION", "SIGNIFICANT_DIGITS", "PACKAGES", "build_report", "
            "render_html", "draw_figures", "report_json"]
 
 SCHEMA_VERSION = 1
-SIGNIFICANT_DIGITS = 8
 PACKAGES = ("rapq-verify", "numpy", "scipy", "cvxpy", "clarabel", "control", "python-fcl", "rerun-sdk", "matplotlib")
 
 JSON_NAME = "report.json"
@@ -98,60 +96,6 @@ _EVENT_STYLE = {"env": ("|", "0.6", 6, "env: environment update"), "pl": ("^", "
 
 
 # --------------------------------------------------------------------------------------- JSON data
-
-def _round(x: float) -> float | str:
-    """``x`` to :data:`SIGNIFICANT_DIGITS` significant digits; non-finite values as strings."""
-    x = float(x)
-    if math.isnan(x):
-        return "nan"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    if x == 0.0:
-        return 0.0
-    return float(f"{x:.{SIGNIFICANT_DIGITS}g}")
-
-
-def _plain(obj: Any) -> Any:
-    """JSON-ready data of ``obj``: dataclasses by field, enums by value, arrays as lists, floats rounded.
-
-    An object that is none of these is recorded by its qualified type name (never its ``repr``).
-    """
-    if obj is None or isinstance(obj, (bool, str)):
-        return obj
-    if isinstance(obj, enum.Enum):
-        return _plain(obj.value)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return _round(obj)
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, Mapping):
-        return {_key(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, (set, frozenset)):
-        return sorted((_plain(v) for v in obj), key=lambda v: json.dumps(v, sort_keys=True))
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    return {"type": f"{type(obj).__module__}.{type(obj).__qualname__}"}
-
-
-def _key(key: Any) -> str:
-    if isinstance(key, enum.Enum):
-        key = key.value
-    return key if isinstance(key, str) else json.dumps(_plain(key), sort_keys=True)
-
-
-def report_json(report: Mapping[str, Any]) -> str:
-    """The canonical text of ``report.json``: floats rounded, keys sorted, compact, strict JSON."""
-    return json.dumps(_plain(report), sort_keys=True, separators=(",", ":"), allow_nan=False,
-                      ensure_ascii=False) + "\n"
-
 
 def _versions() -> dict[str, str | None]:
     out: dict[str, str | None] = {}
@@ -409,30 +353,9 @@ def write_report(out_dir: str | os.PathLike, report: Mapping[str, Any]) -> None:
     the temporary files are removed, and a file already renamed by this call is removed
     too: no partial report remains.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     texts = {JSON_NAME: report_json(report)}
     texts[HTML_NAME] = render_html(json.loads(texts[JSON_NAME]))
-    temps: dict[str, str] = {}
-    renamed: list[Path] = []
-    try:
-        for name, text in texts.items():
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out)
-            temps[name] = tmp
-            os.chmod(tmp, 0o644)
-            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-        for name, tmp in temps.items():
-            os.replace(tmp, out / name)
-            renamed.append(out / name)
-    except BaseException:
-        for tmp in temps.values():
-            Path(tmp).unlink(missing_ok=True)
-        for path in renamed:
-            path.unlink(missing_ok=True)
-        raise
+    write_texts(out_dir, texts)
 
 
 def _png(fig: Figure) -> str:

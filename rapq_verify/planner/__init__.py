@@ -14,7 +14,7 @@ from typing import Literal
 from ..errors import SolverError
 from ..mdp import LocalMDP
 from ._kernel import FORMS, VARIANTS, Form, Kernel, Variant, check_alpha, check_choice
-from .convex import ConvexProgram, ConvexSettings
+from .convex import ConvexProgram, ConvexSettings, cached_programs, install_programs, program_for
 from .models import PreviewSamples, draw_preview_samples, kernel_of
 from .operators import bellman, greedy
 from .policy import Plan, plan_path
@@ -23,7 +23,7 @@ from .value_iteration import value_iteration
 
 __all__ = [
     "solve", "Method", "QResult", "Certificate", "certify", "Kernel", "kernel_of", "bellman", "greedy",
-    "value_iteration", "ConvexProgram", "ConvexSettings", "PreviewSamples", "draw_preview_samples",
+    "value_iteration", "ConvexProgram", "ConvexSettings", "program_for", "cached_programs", "install_programs", "PreviewSamples", "draw_preview_samples",
     "Plan", "plan_path",
 ]
 
@@ -73,7 +73,7 @@ def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "v
         result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind)
     else:
         try:
-            program = ConvexProgram(kernel, form, convex)
+            program = program_for(kernel, form, convex)
             result = program.solve(kernel, seed=seed, model=kind)
         except SolverError as err:
             if not fallback:

@@ -45,8 +45,10 @@ re-solved through cvxpy Parameters when only costs (and safety states) change.
 
 from __future__ import annotations
 
+import hashlib
 import time
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -56,7 +58,8 @@ from ..errors import ConfigError, RangeError, SolverError
 from ._kernel import Form, Kernel
 from .result import QResult, finish
 
-__all__ = ["ConvexProgram", "ConvexSettings"]
+__all__ = ["ConvexProgram", "ConvexSettings", "program_for", "cached_programs", "install_programs",
+           "programs_built"]
 
 #: Clarabel settings used unless overridden (its own defaults: tolerances 1e-8; tighter ones stall).
 CLARABEL_DEFAULTS: dict[str, float] = {}
@@ -170,6 +173,31 @@ class ConvexProgram:
         self.solves = 0
 
     @property
+    def key(self) -> tuple:
+        """The structure this program solves (see :func:`program_for`)."""
+        return _structure(self._next, self.gamma, self.risk_averse, self.form, self.settings)
+
+    def _forget_solver(self) -> None:
+        """Drop the Clarabel object cvxpy keeps from the previous solve.
+
+        cvxpy reuses it to update the solver's data in place, which makes a re-solve differ
+        from a fresh one in the last digits (1e-7 relative, measured): a result would depend
+        on what the program solved before, hence on which process of a campaign ran it. The
+        compiled problem (the expensive part) is kept; the setup this drops costs < 1 ms.
+        """
+        cache = getattr(self.problem, "_solver_cache", None)
+        if isinstance(cache, dict):
+            cache.clear()
+
+    def __getstate__(self) -> dict:
+        """Picklable (to share a compiled program with other processes): without the solver object."""
+        self._forget_solver()
+        return self.__dict__.copy()
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+
+    @property
     def name(self) -> str:
         return ("convex" if self.risk_averse else "lp") + f"-{self.form}/CLARABEL"
 
@@ -233,6 +261,7 @@ class ConvexProgram:
         t0 = time.perf_counter()
         q0 = self._set_parameters(kernel)
         options = dict(CLARABEL_DEFAULTS, **dict(self.settings.clarabel))
+        self._forget_solver()
         try:
             with warnings.catch_warnings():
                 # the status is checked below and turned into a SolverError
@@ -257,3 +286,57 @@ class ConvexProgram:
         iters = int(stats.num_iters) if stats is not None and stats.num_iters is not None else 0
         return finish(kernel, q, form=self.form, solver=self.name, status=str(status), iterations=iters,
                       timings_s=timings, seed=seed, model=model, rtol=self.settings.certificate_rtol)
+
+
+# ------------------------------------------------------------------------------------ program cache
+
+#: Compiled programs by structure, most recently used last (bounded: :data:`MAX_CACHED_PROGRAMS`).
+_PROGRAMS: "OrderedDict[tuple, ConvexProgram]" = OrderedDict()
+MAX_CACHED_PROGRAMS = 16
+_BUILT = [0]
+
+
+def programs_built() -> int:
+    """How many programs :func:`program_for` has built in this process (cache misses)."""
+    return _BUILT[0]
+
+
+def _structure(next_state: np.ndarray, gamma: float, risk_averse: bool, form: str, settings: ConvexSettings) -> tuple:
+    digest = hashlib.sha256(np.ascontiguousarray(next_state, dtype=np.int64).tobytes()).hexdigest()
+    return (next_state.shape, digest, float(gamma), bool(risk_averse), form, settings)
+
+
+def program_for(kernel: Kernel, form: Form = "exact", settings: ConvexSettings = ConvexSettings()) -> ConvexProgram:
+    """The process's compiled program for ``kernel``'s structure, built on first use.
+
+    The structure is what :class:`ConvexProgram` fixes (successor pattern, discount,
+    ``alpha > 0`` or not, form, settings); everything else is a Parameter. cvxpy compiles a
+    program on its first solve (about 0.2-0.5 s for the 11 x 39 grid); later plans of the
+    same structure re-solve it (about 50 ms), with results identical to a fresh program's.
+    """
+    key = _structure(kernel.next_state, kernel.gamma, kernel.alpha > 0, form, settings)
+    program = _PROGRAMS.get(key)
+    if program is None:
+        program = ConvexProgram(kernel, form, settings)
+        _BUILT[0] += 1
+        _PROGRAMS[key] = program
+        while len(_PROGRAMS) > MAX_CACHED_PROGRAMS:
+            _PROGRAMS.popitem(last=False)
+    else:
+        _PROGRAMS.move_to_end(key)
+    return program
+
+
+def cached_programs() -> tuple[ConvexProgram, ...]:
+    """The programs :func:`program_for` holds (to ship to other processes, e.g. a campaign's workers)."""
+    return tuple(_PROGRAMS.values())
+
+
+def install_programs(programs: tuple[ConvexProgram, ...]) -> None:
+    """Make ``programs`` (e.g. unpickled from the process that compiled them) :func:`program_for`'s."""
+    for program in programs:
+        if not isinstance(program, ConvexProgram):
+            raise ConfigError("programs", type(program).__name__, "ConvexProgram objects")
+        _PROGRAMS[program.key] = program
+    while len(_PROGRAMS) > MAX_CACHED_PROGRAMS:
+        _PROGRAMS.popitem(last=False)

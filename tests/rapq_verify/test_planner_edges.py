@@ -97,3 +97,22 @@ def test_unreachable_goal_ends_the_path_at_the_exit() -> None:
     r = solve(mdp, 0.2)
     plan = plan_path(mdp, r, (1, 0))
     assert plan.end == "unsafe" and not plan.reached_goal and plan.cells[-1][1] == 3
+
+
+def test_a_cached_program_re_solves_exactly_as_a_fresh_one(small) -> None:
+    """program_for reuses the compiled program; a re-solve's bits do not depend on what it solved before."""
+    import pickle
+
+    from rapq_verify.planner import ConvexProgram, kernel_of, program_for
+    from rapq_verify.planner.convex import programs_built
+
+    ka, kb = kernel_of(small, 0.2, "nested"), kernel_of(small, 0.5, "nested")
+    built = programs_built()
+    cached = program_for(ka)
+    assert program_for(kb) is cached and programs_built() - built <= 1     # alpha is a Parameter
+    cached.solve(ka)
+    again = cached.solve(kb)
+    fresh = ConvexProgram(kb).solve(kb)
+    assert np.array_equal(again.q, fresh.q)
+    shipped = pickle.loads(pickle.dumps(cached))                             # as a campaign ships it
+    assert np.array_equal(shipped.solve(kb).q, fresh.q) and shipped.key == cached.key

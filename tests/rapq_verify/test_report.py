@@ -332,7 +332,7 @@ def test_a_failing_renderer_leaves_no_report(highway, tmp_path, monkeypatch) -> 
     out = tmp_path / "out"
     with pytest.raises(RuntimeError, match="injected renderer failure"):
         rpt.write_report(out, highway)
-    assert list(out.iterdir()) == []
+    assert not out.exists()          # rendered in memory first: not even the directory
 
 
 def test_a_failure_midway_keeps_nothing_partial(highway, tmp_path, monkeypatch) -> None:

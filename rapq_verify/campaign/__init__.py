@@ -1,0 +1,169 @@
+"""Campaigns: verify the planner over many scenario variants and seeds, locally or on Dask.
+
+``rapq-verify campaign FILE.toml --out DIR`` (or :func:`run_campaign`) expands the campaign
+file (:mod:`.spec`) into runs, executes the pending ones on a backend (:mod:`.backends`:
+``serial``, a local process ``pool`` over all cores by default, or ``dask`` with
+``--scheduler tcp://HOST:PORT``), stores each finished run's record at once, atomically
+(:mod:`.store`), and aggregates them (:mod:`.aggregate`) into ``report.json``,
+``report.html``, ``runs.csv`` and ``timings.json``.
+
+* **Deterministic**: a run's record depends only on its scenario and seed, and the
+  aggregates are computed from the records in index order; the same campaign gives a
+  byte-identical ``report.json`` serially, on the pool and on Dask (timings live in
+  ``timings.json``).
+* **Resumable**: rerunning an interrupted campaign (Ctrl-C, SIGTERM, SIGKILL, a lost
+  machine) with the same ``--out`` loads the finished runs and executes only the rest.
+* **Shared artefacts**: the planner's compiled convex programs are built once by the
+  coordinator and shipped to every worker once (:mod:`.runs`).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from .._atomic import write_texts
+from .._json import canonical_json
+from ..errors import ConfigError
+from .aggregate import aggregate, timing_summary, wilson_interval
+from .backends import BACKENDS, Backend, default_workers, run_dask, run_pool, run_serial
+from .runs import SharedArtefacts, execute, prepare_artefacts
+from .spec import CampaignError, CampaignSpec, RunTask, Variant, load_campaign, parse_campaign
+from .store import RunStore
+
+__all__ = ["CampaignSpec", "CampaignError", "Variant", "RunTask", "load_campaign", "parse_campaign", "run_campaign",
+           "CampaignOutcome", "aggregate", "wilson_interval", "execute", "SharedArtefacts", "BACKENDS",
+           "default_workers", "runs_table", "OUTPUTS"]
+
+OUTPUTS = ("report.json", "report.html", "runs.csv", "timings.json")
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignOutcome:
+    """What :func:`run_campaign` did.
+
+    Attributes
+    ----------
+    report, timings : dict
+        The contents of ``report.json`` and ``timings.json``.
+    executed, skipped : int
+        Runs executed by this call, and finished runs loaded from an earlier one.
+    out : Path
+    """
+
+    report: dict
+    timings: dict
+    executed: int
+    skipped: int
+    out: Path
+
+    @property
+    def code(self) -> int:
+        """The exit code: 0 verified, 1 violated, 2 failed."""
+        return int(self.report["verdict"]["code"])
+
+
+def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "pool", workers: int | None = None,
+                 scheduler: str | None = None, share_artefacts: bool = True,
+                 on_start: Callable[[int, int], None] = lambda pending, skipped: None,
+                 on_record: Callable[[Mapping[str, Any]], None] = lambda record: None) -> CampaignOutcome:
+    """Run (or resume) ``spec`` in the directory ``out``; see the module docstring.
+
+    Parameters
+    ----------
+    backend : {"serial", "pool", "dask"}
+    workers : int or None
+        Processes of the pool (default: all cores); ignored otherwise.
+    scheduler : str or None
+        The Dask scheduler's address (``tcp://HOST:PORT``), required for ``"dask"``.
+    share_artefacts : bool
+        Build the shared artefacts once here and ship them (default); ``False`` lets
+        every worker build its own (for comparison).
+    on_start(pending, skipped), on_record(record)
+        Called once before the runs and after each run is stored.
+
+    Raises
+    ------
+    ConfigError
+        A bad backend, worker count or scheduler; ``out`` holding another campaign.
+    KeyboardInterrupt
+        Interrupted: every run finished before it is stored; nothing else is written.
+    """
+    if backend not in BACKENDS:
+        raise ConfigError("backend", backend, f"one of {list(BACKENDS)}")
+    if backend == "dask" and not scheduler:
+        raise ConfigError("scheduler", scheduler, "a Dask scheduler address tcp://HOST:PORT for backend 'dask'")
+    if workers is None:
+        workers = default_workers()
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError("workers", workers, "an integer number of processes >= 1")
+    store = RunStore(out, spec)
+    done = store.open()
+    pending = store.pending(done)
+    skipped = len(done)
+    on_start(len(pending), skipped)
+    t0 = time.perf_counter()
+    artefacts = prepare_artefacts(spec.variants, uuid.uuid4().hex) if share_artefacts and pending else None
+    if backend == "serial" or not pending:
+        stream = run_serial(pending, artefacts)
+    elif backend == "pool":
+        stream = run_pool(pending, artefacts, workers)
+    else:
+        stream = run_dask(pending, artefacts, scheduler)
+    executed = 0
+    for record in stream:
+        store.put(record)
+        done[record["key"]] = record
+        executed += 1
+        on_record(record)
+    wall = time.perf_counter() - t0
+    records = sorted(done.values(), key=lambda r: r["index"])
+    report = json.loads(canonical_json(aggregate(spec, records)))
+    timings = json.loads(canonical_json(timing_summary(
+        records, backend=backend, workers=workers if backend == "pool" else 1 if backend == "serial" else 0,
+        wall_s=wall, executed=executed, skipped=skipped,
+        n_programs_shared=artefacts.n_programs if artefacts is not None else 0)))
+    if backend == "dask":
+        timings["scheduler"] = scheduler
+    from .html import render_campaign_html     # matplotlib loads only for the report
+
+    write_texts(store.out, {"report.json": canonical_json(report), "timings.json": canonical_json(timings),
+                            "runs.csv": runs_table(spec, records),
+                            "report.html": render_campaign_html(report, timings)})
+    return CampaignOutcome(report, timings, executed, skipped, store.out)
+
+
+_COLUMNS = ("index", "key", "variant", "label", "seed", "status", "collided", "first_collision_s", "min_clearance_m",
+            "n_plans", "n_replans", "n_fcu_checks", "n_infeasible", "first_infeasible_s", "max_certificate_relative",
+            "fallbacks", "progress_m", "final_speed_mps", "programs_built", "wall_s")
+
+
+def runs_table(spec: CampaignSpec, records: list[Mapping[str, Any]]) -> str:
+    """``runs.csv``: one row per run, its sweep values as columns ``sweep:KEY``, then its outcomes."""
+    labels = {v.index: v for v in spec.variants}
+    sweep_keys = [key for key, _ in spec.sweep]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(list(_COLUMNS[:5]) + [f"sweep:{k}" for k in sweep_keys] + list(_COLUMNS[5:]))
+    for r in records:
+        variant = labels[r["variant"]]
+        values = dict(variant.overrides)
+        row = {**r, "label": variant.label, "wall_s": (r.get("timings_s") or {}).get("wall")}
+        sweep = [json.dumps(values[k]) if isinstance(values[k], (list, dict)) else values[k] for k in sweep_keys]
+        writer.writerow([_cell(row.get(c)) for c in _COLUMNS[:5]] + [_cell(v) for v in sweep]
+                        + [_cell(row.get(c)) for c in _COLUMNS[5:]])
+    return buf.getvalue()
+
+
+def _cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return value

@@ -1,0 +1,140 @@
+"""One campaign run, as a worker executes it, and the artefacts its runs share.
+
+:func:`execute` is a top-level function of plain data (a :class:`~.spec.RunTask` and
+:class:`SharedArtefacts`), so a process pool or a Dask worker on another machine can run
+it; it returns the run's record, a JSON-ready dict (canonical floats, see
+:mod:`rapq_verify._json`). Its wall-clock measurements sit under ``"timings_s"`` only.
+
+Shared artefacts
+----------------
+What runs of a campaign would otherwise rebuild in every worker is built once by the
+coordinator (:func:`prepare_artefacts`) and shipped: the planner's compiled convex
+programs, one per problem structure (grid, discount, form; with ``method = "convex"``,
+cvxpy's compile of the 11 x 39 program takes 0.2-0.5 s, a re-solve 50 ms). A worker
+installs them once (:func:`install`), and each record counts the programs the run had to
+build itself (``programs_built``: 0 when the sharing worked). The grid transitions
+(0.3 ms) and LQR gains are cheaper to recompute than to ship.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._json import plain
+from ..errors import VerifyError
+from ..highway import highway_local_mdp
+from ..pipeline import HighwayRun, run_many
+from ..planner import ConvexProgram, cached_programs, draw_preview_samples, install_programs, solve
+from ..planner import convex as _convex
+from ..verdict import judge
+from .spec import RunTask, Variant
+
+__all__ = ["SharedArtefacts", "prepare_artefacts", "install", "execute", "RECORD_VERSION"]
+
+RECORD_VERSION = 1
+
+
+@dataclass(frozen=True, slots=True)
+class SharedArtefacts:
+    """Offline artefacts built once per campaign; ``token`` identifies them in a worker."""
+
+    token: str
+    programs: tuple[ConvexProgram, ...] = ()
+
+    @property
+    def n_programs(self) -> int:
+        return len(self.programs)
+
+
+def prepare_artefacts(variants: tuple[Variant, ...], token: str) -> SharedArtefacts:
+    """Build the campaign's shared artefacts in this process (see the module docstring).
+
+    For every variant planning with ``method = "convex"``: its planner problem at the
+    initial state, solved once so that cvxpy compiles it (an instance the program refuses,
+    e.g. out of range, compiles nothing and falls back at run time as it would anyway).
+    """
+    for variant in variants:
+        sf = variant.scenario
+        if sf.settings.method != "convex":
+            continue
+        hw, settings = sf.highway, sf.settings
+        ego = hw.initial_state()
+        vehicles = hw.predicted(np.array([v.x_m for v in hw.vehicles]), np.array([v.y_m for v in hw.vehicles]),
+                                np.array([v.speed_mps for v in hw.vehicles]))
+        mdp, _cell = highway_local_mdp(hw, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
+        model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples,
+                                                                            np.random.default_rng(0))
+        solve(model, settings.alpha, method="convex", fallback=True)
+    return SharedArtefacts(token, tuple(p for p in cached_programs() if p.solves > 0))
+
+
+_INSTALLED: set[str] = set()
+
+
+def install(artefacts: SharedArtefacts | None) -> None:
+    """Make ``artefacts`` this process's (once per token; a no-op for ``None``)."""
+    if artefacts is None or artefacts.token in _INSTALLED:
+        return
+    install_programs(artefacts.programs)
+    _INSTALLED.add(artefacts.token)
+
+
+def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str, Any]:
+    """Run ``task`` and return its record (never raises for a failure of the run itself).
+
+    A run that raises a package error (a solver failure, a run-time configuration
+    error) or any other exception is recorded with ``status = "failed"`` and the error,
+    so that one bad run cannot lose a campaign's others.
+    """
+    install(artefacts)
+    t0 = time.perf_counter()
+    built0 = _convex.programs_built()
+    base: dict[str, Any] = {"record_version": RECORD_VERSION, "index": task.index, "key": task.key,
+                            "variant": task.variant, "seed": task.seed}
+    try:
+        sf = task.scenario_file()
+        runs = run_many(1, task.seed, sf.settings, sf.highway)
+        name = "averse" if sf.alpha > 0 else "neutral"
+        judged = judge({name: runs})
+        record = {**base, **_highway_record(runs.runs[0]), "status": judged.status, "summary": judged.summary,
+                  "witness": judged.witness}
+        timings = dict(runs.runs[0].timings_s)
+    except Exception as err:  # noqa: BLE001 - recorded, never lost: the campaign reports it
+        kind = "package error" if isinstance(err, VerifyError) else "unexpected error"
+        record = {**base, "status": "failed", "summary": f"failed: {kind}: {type(err).__name__}: {err}",
+                  "witness": {"type": "error", "error": type(err).__name__, "message": str(err),
+                              "traceback": traceback.format_exc(limit=-3) if kind == "unexpected error" else None}}
+        timings = {}
+    record["programs_built"] = _convex.programs_built() - built0
+    record["timings_s"] = {**timings, "wall": time.perf_counter() - t0}
+    return plain(record)
+
+
+def _highway_record(run: HighwayRun) -> dict[str, Any]:
+    infeasible = run.first_infeasible()
+    solvers: dict[str, int] = {}
+    for plan in run.plans:
+        solvers[plan.result.solver] = solvers.get(plan.result.solver, 0) + 1
+    certificates = [p.result.certificate.relative for p in run.plans]
+    return {
+        "collided": run.collided,
+        "first_collision_s": run.first_collision_s,
+        "min_clearance_m": run.min_clearance_m,
+        "n_plans": len(run.plans),
+        "n_replans": int(run.replan_times_s().size),
+        "n_fcu_checks": len(run.fcu),
+        "n_infeasible": sum(not r.feasible for r in run.fcu),
+        "first_infeasible_s": None if infeasible is None else infeasible.time_s,
+        "max_certificate_relative": max(certificates) if certificates else None,
+        "solvers": solvers,
+        "fallbacks": sum(p.result.fallback_reason is not None for p in run.plans),
+        "progress_m": float(run.x_m[-1] - run.x_m[0]),
+        "final_speed_mps": float(run.speed_mps[-1]),
+        "time_s": run.time_s,
+        "y_m": run.y_m,
+    }

@@ -1,0 +1,315 @@
+"""Campaign files: a scenario, a sweep over its keys, and seeds; expanded into runs.
+
+.. code-block:: toml
+
+    name = "highway-sweep"
+    description = "one line"                 # optional
+    scenario = "highway"                     # a shipped scenario, or a path relative to this file
+    first_seed = 0                           # optional (0): seeds first_seed, first_seed + 1, ...
+    seeds = 10                               # runs per variant, integer >= 1
+    confidence = 0.95                        # optional (0.95): of the Wilson intervals
+
+    [sweep]                                  # optional: the variants are the Cartesian product
+    alpha = [0.0, 0.2]                       # any key of the scenario file, dotted as in its errors
+    "settings.speed_walk_mps" = [0.15, 0.3]
+    "ego.y_m" = [0.0, 1.0]                   # initial positions
+    vehicles = [[], [{x_m = 30.0, y_m = 4.5, speed_mps = 10.0, length_m = 4.0, width_m = 1.5}]]
+
+A sweep key names a value of the scenario file (``alpha``, ``settings.n_samples``,
+``vehicles[1].x_m``, ``vehicles`` for the whole traffic, i.e. its density); each of its
+values replaces that value, and every variant is checked as the scenario file itself
+would be, before anything runs. The campaign owns the seeds, so ``seed`` and ``runs`` of
+the scenario cannot be swept. Campaigns run Example 1 (``kind = "highway"``): Example 2
+draws no random numbers, so it has no rate to estimate.
+
+Run ``i`` of variant ``v`` has seed ``first_seed + i`` and index ``v * seeds + i``; its key
+(the name of its result file) is the index and a digest of the variant's full scenario
+and the seed, so a result file can only ever be the result of that run.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import hashlib
+import itertools
+import json
+import math
+import os
+import re
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, parse
+
+__all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign"]
+
+SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep",)
+"""Names of the campaign files shipped in :mod:`rapq_verify.campaigns`."""
+
+_KEYS = {"name", "description", "scenario", "first_seed", "seeds", "confidence", "sweep"}
+_UNSWEPT = {"kind", "name", "description", "seed", "runs"}
+_SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
+
+
+class CampaignError(ScenarioFileError):
+    """A campaign file is unreadable, not TOML, or does not describe a valid campaign.
+
+    The message names the file and the key: ``sweep.zeta: ...``, or for a variant whose
+    scenario is invalid, the variant and the scenario file's own key.
+    """
+
+
+@dataclass(frozen=True, slots=True)
+class Variant:
+    """One point of the sweep: its overrides and the scenario they give.
+
+    Attributes
+    ----------
+    index : int
+    overrides : tuple of (key, value)
+        The sweep's value of each key, in the file's order (empty without a sweep).
+    scenario : ScenarioFile
+    """
+
+    index: int
+    overrides: tuple[tuple[str, Any], ...]
+    scenario: ScenarioFile
+
+    @property
+    def label(self) -> str:
+        """``alpha=0.2, settings.speed_walk_mps=0.3`` (``base`` without overrides)."""
+        if not self.overrides:
+            return "base"
+        return ", ".join(f"{key}={_short(value)}" for key, value in self.overrides)
+
+
+@dataclass(frozen=True, slots=True)
+class RunTask:
+    """What a worker needs for one run: plain data only (it may travel to another machine).
+
+    Attributes
+    ----------
+    index, variant, seed : int
+    key : str
+        ``{index:05d}-{digest}``: the run's result file is ``runs/{key}.json``.
+    scenario : dict
+        The variant's scenario in the file layout (:meth:`ScenarioFile.to_mapping`).
+    source : str
+        Names the variant in errors.
+    """
+
+    index: int
+    key: str
+    variant: int
+    seed: int
+    scenario: Mapping[str, Any]
+    source: str
+
+    def scenario_file(self) -> ScenarioFile:
+        return from_mapping(self.scenario, self.source)
+
+
+@dataclass(frozen=True, slots=True)
+class CampaignSpec:
+    """A campaign: base scenario, sweep and seeds (see the module docstring)."""
+
+    name: str
+    description: str
+    source: str
+    scenario: ScenarioFile
+    first_seed: int
+    seeds: int
+    confidence: float
+    sweep: tuple[tuple[str, tuple[Any, ...]], ...]
+    variants: tuple[Variant, ...]
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.variants) * self.seeds
+
+    def tasks(self) -> tuple[RunTask, ...]:
+        """Every run, in index order."""
+        out = []
+        for variant in self.variants:
+            mapping = variant.scenario.to_mapping()
+            text = json.dumps(mapping, sort_keys=True, separators=(",", ":"))
+            for i in range(self.seeds):
+                seed = self.first_seed + i
+                index = variant.index * self.seeds + i
+                digest = hashlib.sha256(f"{text}\n{seed}".encode()).hexdigest()[:12]
+                out.append(RunTask(index, f"{index:05d}-{digest}", variant.index, seed, mapping,
+                                   f"{self.source} (variant {variant.label})"))
+        return tuple(out)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The campaign resolved: its keys, the base scenario and every variant's scenario (JSON-ready)."""
+        return {"name": self.name, "description": self.description, "source": self.source,
+                "first_seed": self.first_seed, "seeds": self.seeds, "confidence": self.confidence,
+                "sweep": {key: list(values) for key, values in self.sweep},
+                "scenario": self.scenario.to_mapping(),
+                "variants": [{"index": v.index, "label": v.label, "overrides": dict(v.overrides)}
+                             for v in self.variants]}
+
+    def digest(self) -> str:
+        """A digest of every run's key: equal digests, equal runs."""
+        keys = "\n".join(t.key for t in self.tasks())
+        return hashlib.sha256(keys.encode()).hexdigest()[:16]
+
+
+# ------------------------------------------------------------------------------------------ reading
+
+def load_campaign(path: str | os.PathLike[str]) -> CampaignSpec:
+    """Read and :func:`parse_campaign` a shipped campaign (:data:`SHIPPED_CAMPAIGNS`) or the file at ``path``."""
+    text = os.fspath(path)
+    if text in SHIPPED_CAMPAIGNS:
+        with resources.as_file(resources.files("rapq_verify.campaigns").joinpath(f"{text}.toml")) as shipped_file:
+            return load_campaign(shipped_file)
+    file = Path(text)
+    source = str(file)
+    if not file.is_file():
+        raise CampaignError(source, "file", source,
+                            f"a shipped campaign ({', '.join(SHIPPED_CAMPAIGNS)}) or the path of a campaign TOML file")
+    try:
+        text = file.read_bytes().decode("utf-8")
+    except OSError as err:
+        raise CampaignError(source, "file", source, f"a readable file ({err.strerror or err})") from None
+    except UnicodeDecodeError:
+        raise CampaignError(source, "file", source, "UTF-8 text (TOML)") from None
+    return parse_campaign(text, source, base_dir=file.parent)
+
+
+def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".") -> CampaignSpec:
+    """The campaign of the TOML ``text`` read from ``source``; scenario paths are relative to ``base_dir``."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise CampaignError(source, "toml", " ".join(str(err).split()), "valid TOML") from None
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        close = difflib.get_close_matches(unknown[0], sorted(_KEYS), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise CampaignError(source, unknown[0], data[unknown[0]], f"one of {sorted(_KEYS)}{hint}")
+    for key in ("name", "scenario", "seeds"):
+        if key not in data:
+            raise CampaignError(source, key, "(missing)", "a value (required)")
+    name = _string(source, "name", data["name"])
+    description = _string(source, "description", data.get("description", ""), empty=True)
+    first_seed = _integer(source, "first_seed", data.get("first_seed", 0), 0)
+    seeds = _integer(source, "seeds", data["seeds"], 1)
+    confidence = data.get("confidence", 0.95)
+    if isinstance(confidence, bool) or not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
+        raise CampaignError(source, "confidence", confidence, "a confidence level in (0, 1)")
+    scenario_name = _string(source, "scenario", data["scenario"])
+    base = _base_scenario(source, scenario_name, Path(base_dir))
+    if base.kind != "highway":
+        raise CampaignError(source, "scenario", scenario_name,
+                            "a highway scenario (kind = 'highway'): Example 2 is deterministic, one run says all")
+    sweep_table = data.get("sweep", {})
+    if not isinstance(sweep_table, dict):
+        raise CampaignError(source, "sweep", sweep_table, "a table of key = [values]")
+    base_mapping = base.to_mapping()
+    sweep: list[tuple[str, tuple[Any, ...]]] = []
+    for key, values in sweep_table.items():
+        field = f"sweep.{_quoted(key)}"
+        _path(source, field, key, base_mapping)
+        if not isinstance(values, list) or not values:
+            raise CampaignError(source, field, values, "a non-empty array of values")
+        seen: list[str] = []
+        for value in values:
+            text_value = json.dumps(value, sort_keys=True, default=str)
+            if text_value in seen:
+                raise CampaignError(source, field, value, "distinct values (this one is repeated)")
+            seen.append(text_value)
+        sweep.append((key, tuple(values)))
+    variants = []
+    for index, combo in enumerate(itertools.product(*(values for _, values in sweep))):
+        overrides = tuple((key, value) for (key, _), value in zip(sweep, combo))
+        mapping = copy.deepcopy(base_mapping)
+        for key, value in overrides:
+            container, last = _path(source, f"sweep.{_quoted(key)}", key, mapping)
+            container[last] = copy.deepcopy(value)
+        label = Variant(index, overrides, base).label
+        scenario = from_mapping(mapping, f"{source} (variant {label})")
+        variants.append(Variant(index, overrides, scenario))
+    spec = CampaignSpec(name=name, description=description, source=source, scenario=base, first_seed=first_seed,
+                        seeds=seeds, confidence=float(confidence), sweep=tuple(sweep), variants=tuple(variants))
+    mappings = [json.dumps(v.scenario.to_mapping(), sort_keys=True) for v in spec.variants]
+    if len(set(mappings)) != len(mappings):
+        first = next(i for i, m in enumerate(mappings) if mappings.index(m) != i)
+        raise CampaignError(source, "sweep", spec.variants[first].label,
+                            f"distinct variants (this one equals variant {mappings.index(mappings[first])}'s scenario)")
+    return spec
+
+
+def _base_scenario(source: str, name: str, base_dir: Path) -> ScenarioFile:
+    if name in SHIPPED:
+        return load(name)
+    path = Path(name)
+    path = path if path.is_absolute() else base_dir / path
+    if not path.is_file():
+        raise CampaignError(source, "scenario", name,
+                            f"a shipped scenario ({', '.join(SHIPPED)}) or a scenario file relative to the campaign "
+                            f"file ({path} does not exist)")
+    try:
+        return parse(path.read_text(encoding="utf-8"), str(path))
+    except UnicodeDecodeError:
+        raise CampaignError(str(path), "file", str(path), "UTF-8 text (TOML)") from None
+
+
+def _path(source: str, field: str, key: str, mapping: dict) -> tuple[Any, Any]:
+    """The container and last segment of the dotted ``key`` in ``mapping``; error when absent."""
+    if not isinstance(key, str) or key.split(".")[0].split("[")[0] in _UNSWEPT:
+        raise CampaignError(source, field, key, f"a scenario key other than {sorted(_UNSWEPT)} "
+                                                "(the campaign owns seeds and runs)")
+    steps: list[Any] = []
+    for part in key.split("."):
+        match = _SEGMENT.fullmatch(part)
+        if match is None:
+            raise CampaignError(source, field, key, "a dotted key such as settings.speed_walk_mps or vehicles[1].x_m")
+        steps.append(match.group(1))
+        steps.extend(int(i) for i in re.findall(r"\[(\d+)\]", match.group(2)))
+    node: Any = mapping
+    for depth, step in enumerate(steps):
+        ok = (isinstance(node, dict) and isinstance(step, str) and step in node) or \
+             (isinstance(node, list) and isinstance(step, int) and step < len(node))
+        if not ok:
+            options = sorted(node) if isinstance(node, dict) else [f"[0..{len(node) - 1}]"] if isinstance(node, list) \
+                else []
+            close = difflib.get_close_matches(str(step), [str(o) for o in options], n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            where = ".".join(str(s) for s in steps[:depth]) or "the scenario"
+            raise CampaignError(source, field, key, f"a key of the scenario file; {where} has {options}{hint}")
+        if depth == len(steps) - 1:
+            return node, step
+        node = node[step]
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _string(source: str, key: str, value: Any, empty: bool = False) -> str:
+    if not isinstance(value, str) or (not empty and not value.strip()):
+        raise CampaignError(source, key, value, "a string" if empty else "a non-empty string")
+    return value
+
+
+def _integer(source: str, key: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise CampaignError(source, key, value, f"an integer >= {minimum}")
+    return value
+
+
+def _quoted(key: Any) -> str:
+    return key if isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(str(key))
+
+
+def _short(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}" if math.isfinite(value) else str(value)
+    text = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+    if len(text) <= 40:
+        return text
+    return f"[{len(value)} items {hashlib.sha256(text.encode()).hexdigest()[:6]}]" if isinstance(value, list) \
+        else f"{text[:30]}... {hashlib.sha256(text.encode()).hexdigest()[:6]}"

@@ -1,0 +1,398 @@
+"""Campaigns: the file format, the statistics, and the same aggregate on every backend, resumable."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from rapq_verify import cli
+from rapq_verify.campaign import (
+    OUTPUTS,
+    load_campaign,
+    parse_campaign,
+    run_campaign,
+    wilson_interval,
+)
+from rapq_verify.campaign import runs as campaign_runs
+from rapq_verify.campaign.aggregate import aggregate
+from rapq_verify.errors import ConfigError, SolverError
+from rapq_verify.scenario_files import ScenarioFileError
+
+PROPERTY = settings(derandomize=True, deadline=None, max_examples=100)
+
+#: 2 x 2 variants x 10 seeds = 40 runs of 3 s each (about 0.1 s a run).
+FORTY = """
+name = "forty"
+description = "the judged 40-run campaign"
+scenario = "highway"
+first_seed = 5
+seeds = 10
+[sweep]
+alpha = [0.0, 0.2]
+"settings.speed_walk_mps" = [0.15, 0.6]
+"settings.horizon_s" = [3.0]
+"""
+
+
+def _write(tmp: Path, text: str, name: str = "c.toml") -> Path:
+    path = tmp / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.fixture(scope="module")
+def forty_file(tmp_path_factory) -> Path:
+    return _write(tmp_path_factory.mktemp("forty"), FORTY)
+
+
+@pytest.fixture(scope="module")
+def serial(forty_file: Path, tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial") / "out"
+    return run_campaign(load_campaign(forty_file), out, backend="serial")
+
+
+def _bytes(out: Path, name: str = "report.json") -> bytes:
+    return (out / name).read_bytes()
+
+
+# ------------------------------------------------------------------------------------ campaign files
+
+def test_the_forty_run_file_expands_in_index_order(forty_file: Path) -> None:
+    spec = load_campaign(forty_file)
+    tasks = spec.tasks()
+    assert spec.n_runs == len(tasks) == 40 and len(spec.variants) == 4
+    assert [t.index for t in tasks] == list(range(40))
+    assert [t.seed for t in tasks[:10]] == list(range(5, 15)) and tasks[10].seed == 5
+    assert len({t.key for t in tasks}) == 40 and all(t.key.startswith(f"{t.index:05d}-") for t in tasks)
+    assert spec.variants[1].label == "alpha=0, settings.speed_walk_mps=0.6, settings.horizon_s=3"
+    sf = spec.variants[3].scenario
+    assert sf.alpha == sf.settings.alpha == sf.highway.alpha == 0.2 and sf.settings.speed_walk_mps == 0.6
+    assert tasks[0].scenario_file() == spec.variants[0].scenario
+    assert load_campaign(forty_file).tasks() == tasks          # keys are a pure function of the file
+
+
+def test_a_changed_value_changes_only_its_variants_keys(tmp_path: Path) -> None:
+    before = parse_campaign(FORTY, "c.toml").tasks()
+    after = parse_campaign(FORTY.replace("0.6]", "0.5]"), "c.toml").tasks()
+    changed = [a.key != b.key for a, b in zip(before, after)]
+    assert changed == [i // 10 in (1, 3) for i in range(40)]
+
+
+def test_the_shipped_campaign_loads() -> None:
+    spec = load_campaign("highway-sweep")
+    assert spec.n_runs == 100 and [v.label for v in spec.variants][0] == "alpha=0, settings.speed_walk_mps=0.15"
+
+
+def test_no_sweep_is_one_variant_and_scenarios_resolve_relative_to_the_file(tmp_path: Path) -> None:
+    from importlib import resources
+
+    text = resources.files("rapq_verify.scenarios").joinpath("highway.toml").read_text()
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "mine.toml").write_text(text.replace("runs = 10", "runs = 3"))
+    spec = load_campaign(_write(tmp_path, 'name = "x"\nscenario = "sub/mine.toml"\nseeds = 2\n'))
+    assert spec.n_runs == 2 and spec.variants[0].label == "base" and spec.scenario.runs == 3
+
+
+@pytest.mark.parametrize("text, key, expected", [
+    ('name = "x"\nscenario = "highway"\nseeds = 2\nsweeps = {}', "sweeps", "did you mean 'sweep'"),
+    ('name = "x"\nscenario = "highway"', "seeds", "required"),
+    ('name = "x"\nscenario = "highway"\nseeds = 0', "seeds", ">= 1"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\nconfidence = 1.5', "confidence", "(0, 1)"),
+    ('name = "x"\nscenario = "overtaking"\nseeds = 2', "scenario", "deterministic"),
+    ('name = "x"\nscenario = "nowhere.toml"\nseeds = 2', "scenario", "does not exist"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nalpa = [0.1]', "sweep.alpa", "did you mean 'alpha'"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nseed = [1, 2]', "sweep.seed", "owns seeds"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\n"vehicles[9].x_m" = [1.0]', 'sweep."vehicles[9].x_m"',
+     "[0..3]"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nalpha = []', "sweep.alpha", "non-empty array"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nalpha = [0.1, 0.1]', "sweep.alpha", "repeated"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nalpha = [0.1, -1.0]', "alpha", "variant alpha=-1"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\n"settings.method" = ["lp"]', "settings.method",
+     "'vi' or 'convex'"),
+    ('name = "x"\nscenario = "highway"\nseeds = = 2', "toml", "valid TOML"),
+])
+def test_bad_campaign_files_name_the_file_and_key(tmp_path: Path, text: str, key: str, expected: str) -> None:
+    path = _write(tmp_path, text)
+    with pytest.raises(ScenarioFileError) as info:
+        load_campaign(path)
+    message = str(info.value)
+    assert message.startswith(str(path)) and key in message
+    assert expected in message and "\n" not in message
+
+
+_VALUES = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.floats(), st.text(max_size=5),
+                    st.lists(st.one_of(st.floats(), st.integers(-3, 3)), max_size=3),
+                    st.dictionaries(st.sampled_from(["x_m", "mean", "a"]), st.floats(), max_size=2))
+_KEYS = st.sampled_from(["alpha", "settings.tau_env_s", "settings.n_samples", "ego.y_m", "vehicles[0].speed_mps",
+                         "vehicles", "grid.rows", "mdp.gamma", "rewards.sa.std", "thresholds.tau_p", "zeta",
+                         "settings", "vehicles[0]", "controller.p_turn_success"])
+
+
+@PROPERTY
+@given(key=_KEYS, values=st.lists(_VALUES, min_size=1, max_size=3), seeds=_VALUES)
+def test_fuzzed_campaigns_load_or_raise_one_named_error(key: str, values: list, seeds: Any) -> None:
+    body = {"name": "fuzz", "scenario": "highway", "seeds": seeds, "sweep": {key: values}}
+    lines = [f"{k} = {json.dumps(v)}" for k, v in body.items() if k != "sweep" and v is not None]
+    try:
+        sweep = f'"{key}" = {_toml(values)}'
+    except ValueError:
+        return
+    text = "\n".join(lines) + f"\n[sweep]\n{sweep}\n"
+    try:
+        spec = parse_campaign(text, "fuzz.toml")
+    except ScenarioFileError as err:
+        assert "\n" not in str(err) and str(err).startswith("fuzz.toml")
+    else:
+        assert spec.n_runs == spec.seeds * len(spec.variants) and len({t.key for t in spec.tasks()}) == spec.n_runs
+
+
+def _toml(value: Any) -> str:
+    """``value`` as a TOML inline value (ValueError for what TOML cannot write)."""
+    if value is None:
+        raise ValueError("TOML has no null")
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
+    if isinstance(value, (int, str)):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
+
+
+# -------------------------------------------------------------------------------------- statistics
+
+@PROPERTY
+@given(n=st.integers(1, 5000), frac=st.floats(0, 1), confidence=st.sampled_from([0.8, 0.9, 0.95, 0.99]))
+def test_wilson_interval_is_the_closed_form(n: int, frac: float, confidence: float) -> None:
+    from statistics import NormalDist
+
+    k = round(frac * n)
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    lo, hi = wilson_interval(k, n, confidence)
+    assert lo == pytest.approx(max(0.0, centre - half), abs=1e-12)
+    assert hi == pytest.approx(min(1.0, centre + half), abs=1e-12)
+    assert 0 <= lo <= p <= hi <= 1
+
+
+def test_wilson_interval_cases() -> None:
+    assert wilson_interval(0, 40, 0.95)[1] == pytest.approx(1.96**2 / (40 + 1.96**2), rel=1e-3)   # "rule of 3.84"
+    assert wilson_interval(0, 0, 0.95) == (0.0, 1.0)
+
+
+def _record(index: int, variant: int, status: str = "verified", collided: bool = False, **extra) -> dict:
+    return {"index": index, "key": f"{index:05d}-x", "variant": variant, "seed": index, "status": status,
+            "summary": status, "collided": collided, "first_collision_s": 1.5 if collided else None,
+            "min_clearance_m": -0.1 if collided else 1.0 + index, "n_plans": 3, "n_replans": index % 3,
+            "n_infeasible": 1, "first_infeasible_s": 0.4, "progress_m": 100.0, "max_certificate_relative": 1e-11,
+            "solvers": {"vi": 3}, "fallbacks": 0, "time_s": [0.0, 1.0, 2.0], "y_m": [0.0, float(index), 1.0],
+            **extra}
+
+
+def test_aggregate_counts_rates_and_the_worst_verdict() -> None:
+    spec = parse_campaign(FORTY.replace("seeds = 10", "seeds = 3"), "c.toml")
+    records = [_record(i, i // 3) for i in range(12)]
+    records[4] = _record(4, 1, "violated", collided=True)
+    records[7] = {k: v for k, v in _record(7, 2, "failed").items() if k in ("index", "key", "variant", "seed",
+                                                                           "status", "summary")}
+    report = aggregate(spec, list(reversed(records)))
+    assert report["overall"]["counts"] == {"verified": 10, "violated": 1, "failed": 1}
+    assert report["overall"]["collisions"]["k"] == 1 and report["overall"]["collisions"]["n"] == 11   # an error is no trial
+    v1 = report["variants"][1]
+    assert v1["collisions"]["rate"] == pytest.approx(1 / 3)
+    assert (v1["collisions"]["wilson_low"], v1["collisions"]["wilson_high"]) == wilson_interval(1, 3, 0.95)
+    assert v1["quantiles"]["min_clearance_m"]["q50"] == pytest.approx(np.quantile([4.0, -0.1, 6.0], 0.5))
+    assert report["variants"][0]["lateral_band"]["y_q50_m"][1] == pytest.approx(1.0)
+    assert report["verdict"]["status"] == "violated" and report["verdict"]["code"] == 1
+    assert "first: run 4" in report["verdict"]["summary"]
+    assert [r["index"] for r in report["not_verified"]] == [4, 7]
+    with pytest.raises(ValueError, match="all 12 runs"):
+        aggregate(spec, records[:-1])
+
+
+def test_infinite_clearance_without_traffic_is_kept() -> None:
+    spec = parse_campaign(FORTY.replace("seeds = 10", "seeds = 1"), "c.toml")
+    records = [_record(i, i, min_clearance_m="inf") for i in range(4)]
+    q = aggregate(spec, records)["overall"]["quantiles"]["min_clearance_m"]
+    assert q["q50"] == math.inf and q["n"] == 4
+
+
+# ---------------------------------------------------------------------------------- running
+
+def test_forty_runs_serially(serial, forty_file: Path) -> None:
+    report = serial.report
+    assert serial.executed == 40 and serial.skipped == 0 and report["n_runs"] == 40
+    assert sum(report["overall"]["counts"].values()) == 40
+    assert serial.code == {"verified": 0, "violated": 1, "failed": 2}[report["verdict"]["status"]]
+    assert sorted(p.name for p in serial.out.iterdir()) == sorted(OUTPUTS + ("campaign.json", "runs"))
+    assert len(list((serial.out / "runs").glob("*.json"))) == 40
+    record = json.loads(next((serial.out / "runs").glob("00013-*.json")).read_text())
+    assert record["seed"] == 8 and record["variant"] == 1 and len(record["y_m"]) == len(record["time_s"])
+    csv_rows = (serial.out / "runs.csv").read_text().splitlines()
+    assert len(csv_rows) == 41 and csv_rows[0].startswith("index,key,variant,label,seed,sweep:alpha,")
+    html = (serial.out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 4 and "Wilson" in html
+    spreads = [v["lateral_band"]["lateral_spread_m"] for v in report["variants"]]
+    assert len(set(spreads)) == 4                                   # the variants differ
+
+
+def test_forty_runs_on_the_process_pool_give_the_same_aggregate_json(serial, forty_file: Path, tmp_path: Path) -> None:
+    outcome = run_campaign(load_campaign(forty_file), tmp_path / "out", backend="pool", workers=2)
+    assert outcome.executed == 40 and outcome.timings["backend"] == "pool" and outcome.timings["workers"] == 2
+    assert _bytes(outcome.out) == _bytes(serial.out)
+    for name in ("runs",):
+        mine = sorted(p.name for p in (outcome.out / name).iterdir())
+        assert mine == sorted(p.name for p in (serial.out / name).iterdir())
+
+
+def test_forty_runs_on_a_dask_local_cluster_give_the_same_aggregate_json(serial, forty_file: Path,
+                                                                         tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        outcome = run_campaign(load_campaign(forty_file), tmp_path / "out", backend="dask",
+                               scheduler=cluster.scheduler_address)
+    assert outcome.executed == 40 and outcome.timings["backend"] == "dask"
+    assert _bytes(outcome.out) == _bytes(serial.out)
+
+
+def test_a_scheduler_that_is_not_there_is_a_named_error(forty_file: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"--scheduler = 'tcp://127.0.0.1:9': expected the address"):
+        run_campaign(load_campaign(forty_file), tmp_path / "out", backend="dask", scheduler="tcp://127.0.0.1:9")
+
+
+def _snapshot(runs: Path) -> dict[str, tuple[int, int]]:
+    return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in runs.glob("*.json")}
+
+
+def test_a_killed_campaign_resumes_without_redoing_or_losing_runs(serial, forty_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rapq_verify", "campaign", str(forty_file), "--out", str(out),
+                             "--workers", "1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 180
+    while len(list((out / "runs").glob("*.json"))) < 8 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)              # no clean-up at all
+    proc.wait(timeout=60)
+    before = _snapshot(out / "runs")
+    assert 8 <= len(before) < 40, "the campaign must be killed midway"
+    (out / "runs" / ".00039-stale.json.abc.tmp").write_text("{half a rec")   # what a kill mid-write leaves
+    assert not (out / "report.json").exists()
+    outcome = run_campaign(load_campaign(forty_file), out, backend="serial")
+    assert outcome.skipped == len(before) and outcome.executed == 40 - len(before)
+    after = _snapshot(out / "runs")
+    assert len(after) == 40 and all(after[name] == stamp for name, stamp in before.items())   # not redone
+    assert not list((out / "runs").glob(".*.tmp"))
+    assert _bytes(out) == _bytes(serial.out)                                                   # none lost
+
+
+def test_a_terminated_pool_campaign_keeps_its_runs_and_says_how_to_resume(serial, forty_file: Path,
+                                                                         tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rapq_verify", "campaign", str(forty_file), "--out", str(out),
+                             "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while len(list((out / "runs").glob("*.json"))) < 4 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGTERM)
+    _stdout, stderr = proc.communicate(timeout=60)
+    kept = len(list((out / "runs").glob("*.json")))
+    assert proc.returncode == 143, stderr
+    assert "rapq-verify: interrupted (SIGTERM)" in stderr and "rerun the same command to resume" in stderr
+    assert not any((out / name).exists() for name in OUTPUTS)
+    code = cli.main(["campaign", str(forty_file), "--out", str(out), "--workers", "1"])
+    assert code == serial.code
+    assert json.loads((out / "timings.json").read_text())["runs_skipped"] == kept
+    assert _bytes(out) == _bytes(serial.out)
+
+
+def test_another_campaign_in_the_same_directory_is_refused(serial, tmp_path: Path) -> None:
+    other = parse_campaign(FORTY.replace("first_seed = 5", "first_seed = 6"), "c.toml")
+    with pytest.raises(ConfigError, match=r"campaign.json: digest = .*another sweep, scenario or seeds"):
+        run_campaign(other, serial.out, backend="serial")
+
+
+def test_a_finished_campaign_rerun_executes_nothing_and_rewrites_the_same_report(serial, forty_file: Path) -> None:
+    before = _bytes(serial.out)
+    outcome = run_campaign(load_campaign(forty_file), serial.out, backend="pool")
+    assert outcome.executed == 0 and outcome.skipped == 40 and _bytes(serial.out) == before
+
+
+def test_a_failing_run_is_recorded_and_the_others_kept(tmp_path: Path, monkeypatch) -> None:
+    spec = parse_campaign(FORTY.replace("seeds = 10", "seeds = 2"), "c.toml")
+    real = campaign_runs.run_many
+
+    def flaky(n, seed, settings, scenario):
+        if seed == 6 and settings.alpha > 0:
+            raise SolverError("injected Clarabel failure", solver="convex", status="solver_error")
+        return real(n, seed, settings, scenario)
+
+    monkeypatch.setattr(campaign_runs, "run_many", flaky)
+    outcome = run_campaign(spec, tmp_path / "out", backend="serial")
+    failed = [r for r in outcome.report["not_verified"] if r["status"] == "failed"]
+    assert [r["index"] for r in failed] == [5, 7] and "injected Clarabel failure" in failed[0]["summary"]
+    assert outcome.report["overall"]["counts"]["failed"] == 2 and outcome.report["overall"]["collisions"]["n"] == 6
+    if outcome.report["verdict"]["status"] != "violated":
+        assert outcome.code == 2
+
+
+_SCALED_REWARDS = ("rewards = [{dominance_ratio = 10.0, sa = {mean = 0.0, std = 1e-4}, un = {mean = 10.0, std = 1e-4}, "
+                   "hr = {mean = 1.0, std = 1e-3, low = 0.0, high = 10.0}, "
+                   "lr = {mean = 5e-3, std = 1e-3, low = 0.0, high = 1e-2}, tg = {mean = -10.0, std = 1e-4}}]")
+CONVEX = f"""
+name = "convex"
+scenario = "highway"
+seeds = 4
+[sweep]
+"settings.method" = ["convex"]
+"settings.horizon_s" = [2.0]
+{_SCALED_REWARDS}
+"""
+
+
+@pytest.mark.parametrize("share", [True, False])
+def test_the_compiled_planner_program_is_built_once_and_shared(tmp_path: Path, share: bool) -> None:
+    spec = parse_campaign(CONVEX, "convex.toml")
+    outcome = run_campaign(spec, tmp_path / "out", backend="pool", workers=2, share_artefacts=share)
+    records = [json.loads(p.read_text()) for p in sorted((outcome.out / "runs").glob("*.json"))]
+    solved = sum(r["solvers"].get("convex-exact/CLARABEL", 0) for r in records)
+    assert solved >= 8 and solved + outcome.report["overall"]["fallbacks"] == sum(r["n_plans"] for r in records)
+    built = [r["programs_built"] for r in records]
+    if share:
+        assert outcome.timings["programs_shared"] == 1 and built == [0, 0, 0, 0]
+    else:       # each worker compiles its own: one build per worker that ran something
+        assert outcome.timings["programs_shared"] == 0 and 1 <= sum(built) <= 2
+
+
+def test_cli_campaign_bad_input_exits_2_with_one_line(tmp_path: Path, capsys) -> None:
+    path = _write(tmp_path, 'name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nalpa = [0.1]')
+    assert cli.main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rapq-verify: error: ") and "sweep.alpa" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+    assert cli.main(["campaign", "highway-sweep"]) == 2                  # --out is required
+    assert "--out" in capsys.readouterr().err
+
+
+def test_cli_campaign_runs_and_reports(tmp_path: Path, capsys) -> None:
+    path = _write(tmp_path, FORTY.replace("seeds = 10", "seeds = 1"))
+    code = cli.main(["campaign", str(path), "--out", str(tmp_path / "out"), "--workers", "1"])
+    text = capsys.readouterr().out
+    assert code in (0, 1) and "4 runs (4 variants x 1 seeds) on this process" in text
+    assert "report: " in text and text.strip().splitlines()[-1].split(":")[0] in ("verified", "violated")
+    assert os.path.exists(tmp_path / "out" / "report.html")
