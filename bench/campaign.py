@@ -19,7 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import _bench  # noqa: F401  first: keeps bench/ off sys.path
+try:
+    import _bench  # noqa: F401  first: keeps bench/ off sys.path
+except ModuleNotFoundError:     # a pool worker re-importing this script: sys.path is already fixed
+    pass
 
 from rapq_verify.campaign import parse_campaign, run_campaign  # noqa: E402
 

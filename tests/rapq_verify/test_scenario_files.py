@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import event, given, settings, strategies as st
 
 from rapq_verify.errors import ConfigError
 from rapq_verify.highway import paper_highway
@@ -340,3 +340,38 @@ def test_any_changed_value_loads_or_raises_one_named_error(case: tuple, value: A
         assert str(err).startswith(f"{SOURCE}: ") and "\n" not in str(err)
     else:
         assert from_mapping(sf.to_mapping(), SOURCE) == sf
+
+
+_EDITS = st.sampled_from(["delete", "insert", "duplicate_line", "swap_lines", "truncate"])
+_NOISE = st.text(alphabet=st.sampled_from(list("=[]{}\"'.,#\n 0123456789-+eE_xabnaif")), min_size=1, max_size=6)
+
+
+@settings(derandomize=True, deadline=None, max_examples=400)
+@given(name=st.sampled_from(SHIPPED), edits=st.lists(st.tuples(_EDITS, st.floats(0, 1), st.floats(0, 1), _NOISE),
+                                                     min_size=1, max_size=3))
+def test_mangled_toml_text_loads_or_raises_one_named_error(name: str, edits: list) -> None:
+    """Malformed TOML, not just changed values: random deletions, insertions, repeated or swapped lines."""
+    text = _shipped_text(name)
+    for kind, a, b, noise in edits:
+        i, j = sorted((int(a * len(text)), int(b * len(text))))
+        lines = text.splitlines(keepends=True) or [""]
+        k, m = int(a * (len(lines) - 1)), int(b * (len(lines) - 1))
+        if kind == "delete":
+            text = text[:i] + text[j:]
+        elif kind == "insert":
+            text = text[:i] + noise + text[i:]
+        elif kind == "duplicate_line":
+            text = "".join(lines[:k + 1] + [lines[k]] + lines[k + 1:])
+        elif kind == "swap_lines":
+            lines[k], lines[m] = lines[m], lines[k]
+            text = "".join(lines)
+        else:
+            text = text[:j]
+    try:
+        sf = parse(text, SOURCE)
+    except ScenarioFileError as err:
+        assert str(err).startswith(f"{SOURCE}: ") and "\n" not in str(err)
+        event("refused: TOML syntax" if err.field.startswith("line ") else "refused: a key or value")
+    else:
+        assert from_mapping(sf.to_mapping(), SOURCE) == sf
+        event("loaded")
