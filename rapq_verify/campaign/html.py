@@ -19,16 +19,17 @@ def _f(value: Any) -> float:
 
 def _quantile_strips(ax: Any, rows: list[tuple[str, Mapping[str, Any]]], colour: str, xlabel: str,
                      ylabel: str) -> None:
-    """One row per ``(label, quantiles)``: thin 5-95 % line, thick 25-75 % bar, open median."""
+    """One row per ``(label, quantiles)``: thin 5-95 % line, thick 25-75 % bar, open median, x at min and max."""
     for i, (_label, q) in enumerate(rows):
         if not q.get("n"):
             continue
         ax.plot([_f(q["q05"]), _f(q["q95"])], [i, i], color=colour, lw=1)
         ax.plot([_f(q["q25"]), _f(q["q75"])], [i, i], color=colour, lw=6, solid_capstyle="butt")
         ax.plot([_f(q["q50"])], [i], "o", color="white", mec=colour)
+        ax.plot([_f(q["min"]), _f(q["max"])], [i, i], "x", color=colour, ms=5)
     ax.set_yticks(np.arange(len(rows)), [label for label, _ in rows])
     ax.invert_yaxis()
-    ax.set_xlabel(f"{xlabel} (5-25-50-75-95 % quantiles)")
+    ax.set_xlabel(f"{xlabel} (5-25-50-75-95 % quantiles, x: min and max)")
     ax.set_ylabel(ylabel)
 
 
@@ -40,23 +41,23 @@ def _fig_rates(fig: Figure, report: Mapping[str, Any]) -> str:
     lo = np.array([r["collisions"]["wilson_low"] for r in rows], dtype=float)
     hi = np.array([r["collisions"]["wilson_high"] for r in rows], dtype=float)
     ax.errorbar(rate, y, xerr=[np.nan_to_num(rate - lo), np.nan_to_num(hi - rate)], fmt="o", color="tab:red",
-                capsize=4, label="collision rate, Wilson interval")
+                capsize=4)
     ax.set_yticks(y, [r["label"] for r in rows])
     ax.invert_yaxis()
     ax.set_xlim(0, max(0.05, float(np.nanmax(hi)) * 1.1))
     conf = report["campaign"]["confidence"]
     ax.set_xlabel(f"collision rate per run [-] ({conf:.0%} Wilson interval)")
     ax.set_ylabel("variant")
-    ax.legend(loc="lower right")
     return f"Collision rate of each variant with its {conf:.0%} Wilson score interval"
 
 
 def _fig_clearance(fig: Figure, report: Mapping[str, Any]) -> str:
     ax = fig.add_subplot()
-    ax.axvline(0.0, color="tab:red", ls="--", lw=1, label="contact (clearance 0)")
+    ax.axvline(0.0, color="tab:red", ls="--", lw=1)
+    ax.annotate("contact", (0.0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
+                textcoords="offset points", color="tab:red", fontsize="small")
     _quantile_strips(ax, [(r["label"], r["quantiles"]["min_clearance_m"]) for r in report["variants"]], "tab:blue",
                      "smallest clearance to any vehicle in a run [m]", "variant")
-    ax.legend(loc="lower right")
     return "Distribution of each run's smallest separating-axis clearance, per variant"
 
 

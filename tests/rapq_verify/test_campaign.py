@@ -264,11 +264,12 @@ def test_forty_runs_on_a_dask_local_cluster_give_the_same_aggregate_json(serial,
                                                                          tmp_path: Path) -> None:
     from distributed import LocalCluster
 
+    out = tmp_path / "out"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        outcome = run_campaign(load_campaign(forty_file), tmp_path / "out", backend="dask",
-                               scheduler=cluster.scheduler_address)
-    assert outcome.executed == 40 and outcome.timings["backend"] == "dask"
-    assert _bytes(outcome.out) == _bytes(serial.out)
+        code = cli.main(["campaign", str(forty_file), "--out", str(out), "--scheduler", cluster.scheduler_address])
+    timings = json.loads((out / "timings.json").read_text())
+    assert code == serial.code and timings["backend"] == "dask" and timings["runs_executed"] == 40
+    assert _bytes(out) == _bytes(serial.out)
 
 
 def test_a_scheduler_that_is_not_there_is_a_named_error(forty_file: Path, tmp_path: Path) -> None:
