@@ -358,6 +358,7 @@ def _summary(scenario: ScenarioFile, results: Mapping[str, Any]) -> list[str]:
 
 def _campaign(args: argparse.Namespace) -> int:
     from .campaign import load_campaign, run_campaign
+    from .campaign.aggregate import RATES
 
     spec = load_campaign(args.campaign)
     out = Path(args.out)
@@ -396,9 +397,10 @@ def _campaign(args: argparse.Namespace) -> int:
     timings = outcome.timings
     rate = f", {timings['runs_per_s']:.2f} runs/s" if timings.get("runs_per_s") else ""
     print(f"  executed {outcome.executed} runs, {outcome.skipped} already finished, in {timings['wall_s']:.1f} s{rate}")
+    key, did = RATES[outcome.report["scenario_kind"]]
     for row in outcome.report["variants"]:
-        col = row["collisions"]
-        print(f"  {row['label']}: {col['k']}/{col['n']} collided, Wilson [{col['wilson_low']:.3g}, "
+        col = row[key]
+        print(f"  {row['label']}: {col['k']}/{col['n']} {did}, Wilson [{col['wilson_low']:.3g}, "
               f"{col['wilson_high']:.3g}], {row['counts']['failed']} failed")
     print(f"report: {out / 'report.html'}, {out / 'report.json'}, {out / 'runs.csv'}, {out / 'timings.json'}")
     print(outcome.report["verdict"]["summary"])

@@ -144,6 +144,7 @@ __all__ = [
     "Policy",
     "POLICIES",
     "OvertakingConfig",
+    "transition_matrices",
     "OvertakingModel",
     "build_overtaking",
     "CheckWitness",
@@ -447,7 +448,8 @@ class OvertakingModel:
 
 
 def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
-                     cache_dir: FsPath | str | None = None, use_cache: bool = True) -> OvertakingModel:
+                     cache_dir: FsPath | str | None = None, use_cache: bool = True,
+                     matrices: Mapping[str, reach.TransitionMatrices] | None = None) -> OvertakingModel:
     """Offline: participants, Markov chains (cached transition matrices), grid, conflict maps, MDP.
 
     Parameters
@@ -457,6 +459,10 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
         Cache of the transition matrices (default :func:`reach.default_cache_dir`).
     use_cache : bool
         Load/save the matrices through the cache (default) or build them in memory.
+    matrices : mapping of :func:`reach.cache_key` to TransitionMatrices, optional
+        Matrices built elsewhere (e.g. by a campaign's coordinator,
+        :func:`transition_matrices`); a participant whose key is absent gets its matrices
+        from the cache or builds them.
     """
     if not isinstance(config, OvertakingConfig):
         raise ConfigError("config", config, "an OvertakingConfig")
@@ -473,7 +479,9 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
     ego_body = reach.Body(config.ego_length_m, config.ego_width_m)
     scenario = dataclasses.replace(base, ego_body=ego_body, bicycle=bicycle, side_car=side_car)
     settings = reach.PredictionSettings(dt_s=config.prediction_dt_s, n_steps=config.n_prediction_steps)
-    chains = tuple(reach.build_participant_chains(p, settings, cache_dir=cache_dir, use_cache=use_cache)
+    given = {} if matrices is None else matrices
+    chains = tuple(reach.build_participant_chains(p, settings, given.get(reach.cache_key(settings.transition_spec(p.model))),
+                                                  cache_dir=cache_dir, use_cache=use_cache)
                    for p in scenario.participants)
     lane = reach.Path.from_pieces((EGO_LANE_X_M, 0.0), math.pi / 2, [reach.Line(ROAD_LENGTH_M + 1.0)])
     dd = config.grid_dd_m
@@ -494,6 +502,11 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
                            ego_regions=ego_regions, conflict_maps=maps, lane_rows=rows, overtaking_path=path,
                            mdp=mdp, ego_model=ego_model, free_time_s=t_free, free_s_m=s_free,
                            free_speed_mps=v_free)
+
+
+def transition_matrices(model: OvertakingModel) -> dict[str, reach.TransitionMatrices]:
+    """The model's transition matrices by :func:`reach.cache_key` (for :func:`build_overtaking`'s ``matrices``)."""
+    return {reach.cache_key(chains[0].matrices.spec): chains[0].matrices for chains in model.chains}
 
 
 def _free_profile(model: reach.Example2EgoModel, config: OvertakingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

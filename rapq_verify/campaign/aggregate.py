@@ -4,16 +4,18 @@ Pure functions of the run records (sorted by index), so the aggregate JSON is th
 whichever backend ran the runs and in whatever order they finished. Wall-clock times
 are aggregated separately (:func:`timing_summary`) into ``timings.json``.
 
-* **Collision rate** of a group of runs: ``k / n`` with ``k`` the runs whose ego
-  footprint met an actual vehicle's, and its Wilson score interval at the campaign's
-  ``confidence`` (:func:`scipy.stats.binomtest`, ``method="wilson"``); runs that failed
-  are not trials and are counted apart.
-* **Quantiles** (5, 25, 50, 75, 95 %) of each run's scalar outcomes: smallest clearance,
-  plans, replans, FCU infeasibilities, first infeasibility time, progress, largest
-  relative certificate.
+* **Collision rate** of a group of runs (Example 1; ``"collisions"``): ``k / n`` with ``k``
+  the runs whose ego footprint met an actual vehicle's, and its Wilson score interval at
+  the campaign's ``confidence`` (:func:`scipy.stats.binomtest`, ``method="wilson"``); runs
+  that failed with an error are not trials and are counted apart. Example 2
+  (``"violations"``): ``k`` counts the runs whose planner exceeded ``tau_p``.
+* **Quantiles** (5, 25, 50, 75, 95 %) of each run's scalar outcomes (:data:`METRICS`):
+  Example 1's smallest clearance, plans, replans, FCU infeasibilities, first
+  infeasibility time, progress, largest relative certificate; Example 2's largest
+  per-interval collision probability and progress of the planner and both baselines.
 * **Lateral band**: the 10 / 50 / 90 % quantiles of the ego's lateral position across a
   variant's runs at every recorded time (thinned to at most :data:`BAND_POINTS` times).
-* **Verdict**: *violated* when a run collided, else *failed* when a run failed (a solver
+* **Verdict**: *violated* when a run violated its property (Example 1: collided), else *failed* when a run failed (a solver
   or run-time error, or a plan without a finite certificate), else *verified*; exit
   codes 0 / 1 / 2 as for ``rapq-verify run``.
 """
@@ -27,13 +29,26 @@ import numpy as np
 
 from .spec import CampaignSpec
 
-__all__ = ["aggregate", "timing_summary", "wilson_interval", "QUANTILES", "BAND_POINTS", "METRICS", "SCHEMA_VERSION"]
+__all__ = ["aggregate", "timing_summary", "wilson_interval", "rate_key", "QUANTILES", "BAND_POINTS", "METRICS",
+           "RATES", "SCHEMA_VERSION"]
+
+
+def rate_key(report: Mapping[str, Any]) -> str:
+    """``"collisions"`` (Example 1) or ``"violations"`` (Example 2): where a report's rates are."""
+    return RATES[report["scenario_kind"]][0]
 
 SCHEMA_VERSION = 1
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 BAND_POINTS = 121
-METRICS = ("min_clearance_m", "n_plans", "n_replans", "n_infeasible", "first_infeasible_s", "progress_m",
-           "max_certificate_relative")
+METRICS = {
+    "highway": ("min_clearance_m", "n_plans", "n_replans", "n_infeasible", "first_infeasible_s", "progress_m",
+                "max_certificate_relative"),
+    "overtaking": ("max_p_collision", "progress_m", "max_p_collision_always_overtake", "progress_always_overtake_m",
+                   "max_p_collision_never_overtake", "progress_never_overtake_m", "n_plans", "n_replans",
+                   "first_lane_change_s", "max_certificate_relative"),
+}
+#: Per scenario kind: the key of the rate in the aggregates, and what a counted run did.
+RATES = {"highway": ("collisions", "collided"), "overtaking": ("violations", "violated the property")}
 STATUSES = ("verified", "violated", "failed")
 _CODES = {"verified": 0, "violated": 1, "failed": 2}
 
@@ -79,11 +94,15 @@ def _band(records: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
             "lateral_spread_m": spread}
 
 
-def group_stats(records: Sequence[Mapping[str, Any]], confidence: float) -> dict[str, Any]:
-    """Counts, collision rate with its Wilson interval, quantiles and the lateral band of ``records``."""
+def _counted(record: Mapping[str, Any], kind: str) -> bool:
+    return bool(record.get("collided")) if kind == "highway" else record["status"] == "violated"
+
+
+def group_stats(records: Sequence[Mapping[str, Any]], confidence: float, kind: str = "highway") -> dict[str, Any]:
+    """Counts, the rate (collisions or violations) with its Wilson interval, quantiles and the lateral band."""
     counts = {s: sum(r["status"] == s for r in records) for s in STATUSES}
-    trials = [r for r in records if r["status"] != "failed" or "collided" in r]
-    k = sum(bool(r.get("collided")) for r in trials)
+    trials = [r for r in records if r["status"] != "failed" or "n_plans" in r]      # an error is no trial
+    k = sum(_counted(r, kind) for r in trials)
     n = len(trials)
     lo, hi = wilson_interval(k, n, confidence)
     solvers: dict[str, int] = {}
@@ -92,26 +111,27 @@ def group_stats(records: Sequence[Mapping[str, Any]], confidence: float) -> dict
             solvers[name] = solvers.get(name, 0) + count
     return {
         "n_runs": len(records), "counts": counts,
-        "collisions": {"k": k, "n": n, "rate": k / n if n else None, "wilson_low": lo, "wilson_high": hi,
-                       "confidence": confidence},
-        "quantiles": {m: _quantiles([r.get(m) for r in trials]) for m in METRICS},
+        RATES[kind][0]: {"k": k, "n": n, "rate": k / n if n else None, "wilson_low": lo, "wilson_high": hi,
+                         "confidence": confidence},
+        "quantiles": {m: _quantiles([r.get(m) for r in trials]) for m in METRICS[kind]},
         "lateral_band": _band(trials),
         "solvers": solvers, "fallbacks": sum(int(r.get("fallbacks") or 0) for r in records),
     }
 
 
-def _verdict(records: Sequence[Mapping[str, Any]], stats: Mapping[str, Any], labels: Mapping[int, str]) -> dict:
-    c = stats["collisions"]
-    interval = (f"collision rate {c['k']}/{c['n']}, {c['confidence']:.0%} Wilson interval "
+def _verdict(records: Sequence[Mapping[str, Any]], stats: Mapping[str, Any], labels: Mapping[int, str],
+             kind: str) -> dict:
+    key, did = RATES[kind]
+    c = stats[key]
+    interval = (f"{key[:-1]} rate {c['k']}/{c['n']}, {c['confidence']:.0%} Wilson interval "
                 f"[{c['wilson_low']:.3g}, {c['wilson_high']:.3g}]")
-    collided = [r for r in records if r.get("collided")]
+    violated = [r for r in records if r["status"] == "violated"]
     failed = [r for r in records if r["status"] == "failed"]
-    if collided:
-        first = collided[0]
+    if violated:
+        first = violated[0]
         status = "violated"
-        summary = (f"violated: {len(collided)} of {len(records)} runs collided ({interval}); first: run {first['index']} "
-                   f"(variant {labels[first['variant']]}, seed {first['seed']}) at t = "
-                   f"{_number(first['first_collision_s']):.2f} s")
+        summary = (f"violated: {len(violated)} of {len(records)} runs {did} ({interval}); first: run {first['index']} "
+                   f"(variant {labels[first['variant']]}, seed {first['seed']}): {first['summary']}")
     elif failed:
         first = failed[0]
         status = "failed"
@@ -119,7 +139,7 @@ def _verdict(records: Sequence[Mapping[str, Any]], stats: Mapping[str, Any], lab
                    f"(variant {labels[first['variant']]}, seed {first['seed']}): {first['summary']}")
     else:
         status = "verified"
-        summary = f"verified: no collision in {len(records)} runs ({interval}), every plan certified"
+        summary = f"verified: no run of {len(records)} {did} ({interval}), every plan certified"
     return {"status": status, "code": _CODES[status], "summary": summary}
 
 
@@ -129,21 +149,29 @@ def aggregate(spec: CampaignSpec, records: Iterable[Mapping[str, Any]]) -> dict[
     if [r["index"] for r in ordered] != list(range(spec.n_runs)):
         raise ValueError(f"aggregate needs all {spec.n_runs} runs, got {len(ordered)}")
     labels = {v.index: v.label for v in spec.variants}
-    overall = group_stats(ordered, spec.confidence)
+    kind = spec.scenario.kind
+    overall = group_stats(ordered, spec.confidence, kind)
     variants = []
     for v in spec.variants:
         mine = [r for r in ordered if r["variant"] == v.index]
         variants.append({"index": v.index, "label": v.label, "overrides": dict(v.overrides),
-                         "alpha": v.scenario.alpha, **group_stats(mine, spec.confidence)})
+                         "alpha": v.scenario.alpha, **group_stats(mine, spec.confidence, kind)})
     runs = [{"index": r["index"], "key": r["key"], "variant": r["variant"], "seed": r["seed"], "status": r["status"],
              "summary": r["summary"]} for r in ordered if r["status"] != "verified"]
     return {
-        "schema_version": SCHEMA_VERSION, "kind": "campaign",
+        "schema_version": SCHEMA_VERSION, "kind": "campaign", "scenario_kind": kind,
         "campaign": spec.to_mapping(), "digest": spec.digest(), "n_runs": spec.n_runs,
-        "verdict": _verdict(ordered, overall, labels),
+        "verdict": _verdict(ordered, overall, labels, kind),
         "overall": overall, "variants": variants, "not_verified": runs,
-        "property": "no run's ego footprint meets an actual vehicle's footprint (exact geometry), every plan certified",
+        "property": _PROPERTY[kind],
     }
+
+
+_PROPERTY = {
+    "highway": "no run's ego footprint meets an actual vehicle's footprint (exact geometry), every plan certified",
+    "overtaking": "in every run the planner's summed collision probability stays <= tau_p in every evaluation "
+                  "interval, every plan certified",
+}
 
 
 def timing_summary(records: Iterable[Mapping[str, Any]], *, backend: str, workers: int, wall_s: float,

@@ -9,6 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..report import _CSS, _esc, _kv, _png, _table
+from .aggregate import RATES, rate_key
 
 __all__ = ["render_campaign_html", "draw_campaign_figures"]
 
@@ -37,22 +38,29 @@ def _fig_rates(fig: Figure, report: Mapping[str, Any]) -> str:
     ax = fig.add_subplot()
     rows = report["variants"]
     y = np.arange(len(rows))
-    rate = np.array([_f(r["collisions"]["rate"]) for r in rows])
-    lo = np.array([r["collisions"]["wilson_low"] for r in rows], dtype=float)
-    hi = np.array([r["collisions"]["wilson_high"] for r in rows], dtype=float)
+    key = rate_key(report)
+    rate = np.array([_f(r[key]["rate"]) for r in rows])
+    lo = np.array([r[key]["wilson_low"] for r in rows], dtype=float)
+    hi = np.array([r[key]["wilson_high"] for r in rows], dtype=float)
     ax.errorbar(rate, y, xerr=[np.nan_to_num(rate - lo), np.nan_to_num(hi - rate)], fmt="o", color="tab:red",
                 capsize=4)
     ax.set_yticks(y, [r["label"] for r in rows])
     ax.invert_yaxis()
     ax.set_xlim(0, max(0.05, float(np.nanmax(hi)) * 1.1))
     conf = report["campaign"]["confidence"]
-    ax.set_xlabel(f"collision rate per run [-] ({conf:.0%} Wilson interval)")
+    what = key[:-1]
+    ax.set_xlabel(f"{what} rate per run [-] ({conf:.0%} Wilson interval)")
     ax.set_ylabel("variant")
-    return f"Collision rate of each variant with its {conf:.0%} Wilson score interval"
+    return f"{what.capitalize()} rate of each variant ({RATES[report['scenario_kind']][1]}) with its {conf:.0%} " \
+           "Wilson score interval"
 
 
-def _fig_clearance(fig: Figure, report: Mapping[str, Any]) -> str:
+def _fig_margin(fig: Figure, report: Mapping[str, Any]) -> str:
     ax = fig.add_subplot()
+    if report["scenario_kind"] == "overtaking":
+        _quantile_strips(ax, [(r["label"], r["quantiles"]["max_p_collision"]) for r in report["variants"]],
+                         "tab:blue", "the planner's largest summed collision probability per interval [-]", "variant")
+        return "The planner's largest per-interval collision probability (Althoff et al. 2009), per variant"
     ax.axvline(0.0, color="tab:red", ls="--", lw=1)
     ax.annotate("contact", (0.0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
                 textcoords="offset points", color="tab:red", fontsize="small")
@@ -91,8 +99,10 @@ def draw_campaign_figures(report: Mapping[str, Any], timings: Mapping[str, Any])
     n = max(1, len(report["variants"]))
     out = []
     for key, draw, height, source in (("rates", _fig_rates, 1.2 + 0.4 * n, report),
-                                      ("clearance", _fig_clearance, 1.2 + 0.4 * n, report),
+                                      ("margin", _fig_margin, 1.2 + 0.4 * n, report),
                                       ("bands", _fig_bands, 4.0, report), ("timings", _fig_timings, 2.6, timings)):
+        if key == "bands" and all(r.get("lateral_band") is None for r in report["variants"]):
+            continue
         fig = Figure(figsize=(9, max(2.6, height)), layout="constrained")
         caption = draw(fig, source)
         out.append((key, fig, caption))
@@ -114,16 +124,23 @@ def render_campaign_html(report: Mapping[str, Any], timings: Mapping[str, Any]) 
              f"&mdash; {_esc(verdict['summary'])}<br>property: {_esc(report['property'])}</div>",
              "<h2>Variants</h2>"]
     rows = []
+    key = rate_key(report)
     for r in [{"label": "all runs", **report["overall"]}] + list(report["variants"]):
-        col, q = r["collisions"], r["quantiles"]
-        rows.append({"variant": r["label"], "runs": r["n_runs"], "verified": r["counts"]["verified"],
-                     "violated": r["counts"]["violated"], "failed": r["counts"]["failed"],
-                     "collisions": f"{col['k']}/{col['n']}",
-                     "Wilson interval": f"[{col['wilson_low']:.3g}, {col['wilson_high']:.3g}]",
-                     "median clearance [m]": q["min_clearance_m"].get("q50", ""),
-                     "median replans": q["n_replans"].get("q50", ""),
-                     "lateral spread [m]": (r.get("lateral_band") or {}).get("lateral_spread_m", ""),
-                     "fallbacks": r["fallbacks"]})
+        col, q = r[key], r["quantiles"]
+        row = {"variant": r["label"], "runs": r["n_runs"], "verified": r["counts"]["verified"],
+               "violated": r["counts"]["violated"], "failed": r["counts"]["failed"],
+               key: f"{col['k']}/{col['n']}",
+               "Wilson interval": f"[{col['wilson_low']:.3g}, {col['wilson_high']:.3g}]"}
+        if report["scenario_kind"] == "overtaking":
+            row.update({"median largest p": q["max_p_collision"].get("q50", ""),
+                        "median progress [m]": q["progress_m"].get("q50", ""),
+                        "always-overtake largest p": q["max_p_collision_always_overtake"].get("q50", "")})
+        else:
+            row.update({"median clearance [m]": q["min_clearance_m"].get("q50", ""),
+                        "median replans": q["n_replans"].get("q50", ""),
+                        "lateral spread [m]": (r.get("lateral_band") or {}).get("lateral_spread_m", "")})
+        row["fallbacks"] = r["fallbacks"]
+        rows.append(row)
     parts.append(_table(rows, list(rows[0])))
     parts.append("<h2>Figures</h2>")
     for key, fig, caption in draw_campaign_figures(report, timings):

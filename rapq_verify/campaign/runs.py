@@ -8,28 +8,38 @@ it; it returns the run's record, a JSON-ready dict (canonical floats, see
 Shared artefacts
 ----------------
 What runs of a campaign would otherwise rebuild in every worker is built once by the
-coordinator (:func:`prepare_artefacts`) and shipped: the planner's compiled convex
-programs, one per problem structure (grid, discount, form; with ``method = "convex"``,
-cvxpy's compile of the 11 x 39 program takes 0.2-0.5 s, a re-solve 50 ms). A worker
-installs them once (:func:`install`), and each record counts the programs the run had to
-build itself (``programs_built``: 0 when the sharing worked). The grid transitions
-(0.3 ms) and LQR gains are cheaper to recompute than to ship.
+coordinator (:func:`prepare_artefacts`) and shipped:
+
+* the planner's compiled convex programs, one per problem structure (grid, discount,
+  form; with ``method = "convex"``, cvxpy's compile of the 11 x 39 program takes
+  0.2-0.5 s, a re-solve 50 ms);
+* Example 2's reach transition matrices, one per participant model and partition
+  (:func:`rapq_verify.overtaking.transition_matrices`; building them takes about 80 ms
+  per run without the on-disk cache, as on a fresh Dask worker).
+
+A worker installs them once (:func:`install`), and each record counts what the run had
+to build itself (``programs_built``, ``reach_matrices_built``: 0 when sharing worked).
+The grid transitions (0.3 ms) and LQR gains are cheaper to recompute than to ship.
 """
 
 from __future__ import annotations
 
 import time
 import traceback
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Mapping
 
 import numpy as np
+
+from reach import TransitionMatrices
 
 from .._json import plain
 from ..errors import VerifyError
 from ..highway import highway_local_mdp
+from ..overtaking import POLICIES, OvertakingConfig, OvertakingResult, build_overtaking, run_overtaking, \
+    transition_matrices
 from ..pipeline import HighwayRun, run_many
-from ..planner import ConvexProgram, cached_programs, draw_preview_samples, install_programs, solve
+from ..planner import ConvexProgram, draw_preview_samples, install_programs, kernel_of, program_for, solve
 from ..planner import convex as _convex
 from ..verdict import judge
 from .spec import RunTask, Variant
@@ -45,6 +55,7 @@ class SharedArtefacts:
 
     token: str
     programs: tuple[ConvexProgram, ...] = ()
+    reach_matrices: Mapping[str, TransitionMatrices] = field(default_factory=dict)
 
     @property
     def n_programs(self) -> int:
@@ -57,9 +68,22 @@ def prepare_artefacts(variants: tuple[Variant, ...], token: str) -> SharedArtefa
     For every variant planning with ``method = "convex"``: its planner problem at the
     initial state, solved once so that cvxpy compiles it (an instance the program refuses,
     e.g. out of range, compiles nothing and falls back at run time as it would anyway).
+    For every Example 2 variant with a new prediction: its transition matrices.
     """
+    matrices: dict[str, TransitionMatrices] = {}
+    seen: set[str] = set()
+    programs: list[ConvexProgram] = []
     for variant in variants:
         sf = variant.scenario
+        if sf.kind == "overtaking":
+            key = _prediction_key(sf.overtaking)
+            if key not in seen:
+                seen.add(key)
+                try:
+                    matrices.update(transition_matrices(build_overtaking(sf.overtaking)))
+                except VerifyError:
+                    pass                     # the variant's run fails and records why
+            continue
         if sf.settings.method != "convex":
             continue
         hw, settings = sf.highway, sf.settings
@@ -69,11 +93,15 @@ def prepare_artefacts(variants: tuple[Variant, ...], token: str) -> SharedArtefa
         mdp, _cell = highway_local_mdp(hw, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
         model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples,
                                                                             np.random.default_rng(0))
-        solve(model, settings.alpha, method="convex", fallback=True)
-    return SharedArtefacts(token, tuple(p for p in cached_programs() if p.solves > 0))
+        solve(model, settings.alpha, method="convex", fallback=True)   # what the pipeline's plans call
+        program = program_for(kernel_of(model, settings.alpha, "nested"))
+        if program.solves > 0 and all(program is not p for p in programs):
+            programs.append(program)
+    return SharedArtefacts(token, tuple(programs), matrices)
 
 
 _INSTALLED: set[str] = set()
+_REACH: dict[str, TransitionMatrices] = {}
 
 
 def install(artefacts: SharedArtefacts | None) -> None:
@@ -81,6 +109,7 @@ def install(artefacts: SharedArtefacts | None) -> None:
     if artefacts is None or artefacts.token in _INSTALLED:
         return
     install_programs(artefacts.programs)
+    _REACH.update(artefacts.reach_matrices)
     _INSTALLED.add(artefacts.token)
 
 
@@ -98,12 +127,18 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
                             "variant": task.variant, "seed": task.seed}
     try:
         sf = task.scenario_file()
-        runs = run_many(1, task.seed, sf.settings, sf.highway)
-        name = "averse" if sf.alpha > 0 else "neutral"
-        judged = judge({name: runs})
-        record = {**base, **_highway_record(runs.runs[0]), "status": judged.status, "summary": judged.summary,
-                  "witness": judged.witness}
-        timings = dict(runs.runs[0].timings_s)
+        if sf.kind == "overtaking":
+            model = build_overtaking(sf.overtaking, matrices=_REACH)
+            base["reach_matrices_built"] = sum(c[0].matrices is not _REACH.get(key)
+                                               for c, key in zip(model.chains, transition_matrices(model)))
+            result = run_overtaking(model)
+            judged = judge({"overtaking": result})
+            fields, timings = _overtaking_record(result), dict(result.timings_s)
+        else:
+            runs = run_many(1, task.seed, sf.settings, sf.highway)
+            judged = judge({"averse" if sf.alpha > 0 else "neutral": runs})
+            fields, timings = _highway_record(runs.runs[0]), dict(runs.runs[0].timings_s)
+        record = {**base, **fields, "status": judged.status, "summary": judged.summary, "witness": judged.witness}
     except Exception as err:  # noqa: BLE001 - recorded, never lost: the campaign reports it
         kind = "package error" if isinstance(err, VerifyError) else "unexpected error"
         record = {**base, "status": "failed", "summary": f"failed: {kind}: {type(err).__name__}: {err}",
@@ -113,6 +148,33 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
     record["programs_built"] = _convex.programs_built() - built0
     record["timings_s"] = {**timings, "wall": time.perf_counter() - t0}
     return plain(record)
+
+
+def _prediction_key(config: OvertakingConfig) -> str:
+    """What Example 2's transition matrices depend on (a variant sweeping only the planner shares them)."""
+    return repr((config.prediction_dt_s, config.n_prediction_steps, config.p_turn_right, config.p_turn_left,
+                 config.bicycle_length_m, config.bicycle_width_m, config.car_length_m, config.car_width_m,
+                 config.ego_length_m, config.ego_width_m))
+
+
+def _overtaking_record(result: OvertakingResult) -> dict[str, Any]:
+    plans = [e for e in result.events if e.certificate is not None]
+    solvers: dict[str, int] = {}
+    for e in plans:
+        solvers[e.solver] = solvers.get(e.solver, 0) + 1
+    out: dict[str, Any] = {
+        "n_plans": len(plans),
+        "n_replans": sum(e.kind == "rpl" for e in result.events),
+        "first_lane_change_s": next((e.time_s for e in result.events if e.kind == "pl"), None),
+        "max_certificate_relative": max((e.certificate.relative for e in plans), default=None),
+        "solvers": solvers,
+        "fallbacks": 0,
+    }
+    for policy in POLICIES:
+        suffix = "" if policy == "planner" else f"_{policy.replace('-', '_')}"
+        out[f"max_p_collision{suffix}"] = result.runs[policy].max_p_collision
+        out[f"progress{suffix}_m"] = result.progress_m(policy)
+    return out
 
 
 def _highway_record(run: HighwayRun) -> dict[str, Any]:

@@ -19,8 +19,12 @@ A sweep key names a value of the scenario file (``alpha``, ``settings.n_samples`
 ``vehicles[1].x_m``, ``vehicles`` for the whole traffic, i.e. its density); each of its
 values replaces that value, and every variant is checked as the scenario file itself
 would be, before anything runs. The campaign owns the seeds, so ``seed`` and ``runs`` of
-the scenario cannot be swept. Campaigns run Example 1 (``kind = "highway"``): Example 2
-draws no random numbers, so it has no rate to estimate.
+the scenario cannot be swept.
+
+Both examples can be swept. A run of Example 1 (``kind = "highway"``) is one seeded run of
+the hybrid automaton; a run of Example 2 (``kind = "overtaking"``) is the planner and both
+baselines on one prediction, which draws no random numbers, so its campaigns take
+``seeds = 1`` and sweep parameters (``"overtaking.p_turn_right"``, ``alpha``, ...).
 
 Run ``i`` of variant ``v`` has seed ``first_seed + i`` and index ``v * seeds + i``; its key
 (the name of its result file) is the index and a digest of the variant's full scenario
@@ -205,9 +209,10 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         raise CampaignError(source, "confidence", confidence, "a confidence level in (0, 1)")
     scenario_name = _string(source, "scenario", data["scenario"])
     base = _base_scenario(source, scenario_name, Path(base_dir))
-    if base.kind != "highway":
-        raise CampaignError(source, "scenario", scenario_name,
-                            "a highway scenario (kind = 'highway'): Example 2 is deterministic, one run says all")
+    if base.kind == "overtaking" and seeds != 1:
+        raise CampaignError(source, "seeds", seeds,
+                            "1 for an overtaking scenario (Example 2 draws no random numbers: every seed gives the "
+                            "same run; sweep its parameters instead)")
     sweep_table = data.get("sweep", {})
     if not isinstance(sweep_table, dict):
         raise CampaignError(source, "sweep", sweep_table, "a table of key = [values]")

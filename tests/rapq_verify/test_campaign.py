@@ -109,7 +109,7 @@ def test_no_sweep_is_one_variant_and_scenarios_resolve_relative_to_the_file(tmp_
     ('name = "x"\nscenario = "highway"', "seeds", "required"),
     ('name = "x"\nscenario = "highway"\nseeds = 0', "seeds", ">= 1"),
     ('name = "x"\nscenario = "highway"\nseeds = 2\nconfidence = 1.5', "confidence", "(0, 1)"),
-    ('name = "x"\nscenario = "overtaking"\nseeds = 2', "scenario", "deterministic"),
+    ('name = "x"\nscenario = "overtaking"\nseeds = 2', "seeds", "draws no random numbers"),
     ('name = "x"\nscenario = "nowhere.toml"\nseeds = 2', "scenario", "does not exist"),
     ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nalpa = [0.1]', "sweep.alpa", "did you mean 'alpha'"),
     ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\nseed = [1, 2]', "sweep.seed", "owns seeds"),
@@ -397,3 +397,36 @@ def test_cli_campaign_runs_and_reports(tmp_path: Path, capsys) -> None:
     assert code in (0, 1) and "4 runs (4 variants x 1 seeds) on this process" in text
     assert "report: " in text and text.strip().splitlines()[-1].split(":")[0] in ("verified", "violated")
     assert os.path.exists(tmp_path / "out" / "report.html")
+
+
+OVERTAKING = """
+name = "overtaking"
+scenario = "overtaking"
+seeds = 1
+[sweep]
+alpha = [0.0, 0.25]
+"overtaking.car_width_m" = [2.0, 2.5]
+"""
+
+
+def test_an_overtaking_campaign_matches_single_runs_on_every_backend(tmp_path: Path) -> None:
+    from rapq_verify.overtaking import build_overtaking, run_overtaking
+    from rapq_verify.verdict import judge
+
+    spec = parse_campaign(OVERTAKING, "ov.toml")
+    serial = run_campaign(spec, tmp_path / "serial", backend="serial")
+    pool = run_campaign(spec, tmp_path / "pool", backend="pool", workers=2)
+    assert _bytes(serial.out) == _bytes(pool.out)
+    assert serial.report["scenario_kind"] == "overtaking" and "violations" in serial.report["overall"]
+    assert serial.timings["programs_shared"] == 0
+    records = [json.loads(p.read_text()) for p in sorted((pool.out / "runs").glob("*.json"))]
+    assert [r["reach_matrices_built"] for r in records] == [0, 0, 0, 0]          # the coordinator's matrices
+    for variant, record in zip(spec.variants, records):
+        alone = run_overtaking(build_overtaking(variant.scenario.overtaking))
+        judged = judge({"overtaking": alone})
+        assert record["status"] == judged.status and record["summary"] == judged.summary
+        assert record["max_p_collision"] == pytest.approx(alone.runs["planner"].max_p_collision, rel=1e-7)
+    k = sum(r["status"] == "violated" for r in records)
+    assert serial.report["overall"]["violations"]["k"] == k
+    assert serial.code == (1 if k else 0)
+    assert (serial.out / "report.html").read_text().count("data:image/png;base64,") == 3     # no lateral band
