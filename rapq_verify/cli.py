@@ -36,6 +36,9 @@ from typing import Any, Callable, Mapping, NoReturn, Sequence, TextIO
 
 import numpy as np
 
+from hybrid.errors import HybridConfigError
+from reach.errors import ReachConfigError
+
 from . import __version__
 from .errors import ConfigError, VerifyError
 from .highway import paper_highway
@@ -448,7 +451,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         else None
     try:
         return _COMMANDS[args.command](args)
-    except (VerifyError, _BadInput) as err:
+    except (VerifyError, _BadInput, HybridConfigError, ReachConfigError) as err:   # the layers' bad input too
         print("rapq-verify: error: " + " ".join(str(err).split()), file=sys.stderr)
         return 2
     except KeyboardInterrupt as stop:

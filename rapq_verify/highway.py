@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid import VehicleState
+from hybrid import LateralTracker, VehicleState
+from hybrid.errors import HybridConfigError
 
 from ._validate import positive, real
 from .errors import ConfigError
@@ -76,6 +77,10 @@ class HighwayScenario:
         for name in ("ego_x_m", "ego_y_m", "ego_sideslip_rad", "ego_yaw_rate_radps"):
             object.__setattr__(self, name, real(name, getattr(self, name)))
         object.__setattr__(self, "ego_speed_mps", positive("ego_speed_mps", self.ego_speed_mps))
+        try:                                      # the speed range of the tracked vehicle model
+            LateralTracker().params.check_speed(self.ego_speed_mps, "ego_speed_mps")
+        except HybridConfigError as err:
+            raise ConfigError(err.field, err.value, err.expected) from None
         if not isinstance(self.vehicles, (tuple, list)) or not all(isinstance(v, Vehicle) for v in self.vehicles):
             raise ConfigError("vehicles", self.vehicles, "a tuple of Vehicle")
         object.__setattr__(self, "vehicles", tuple(self.vehicles))

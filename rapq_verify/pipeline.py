@@ -32,6 +32,7 @@ import numpy as np
 
 import hybrid
 from hybrid import AutomatonTiming, FeasibilityVerdict, HybridAutomaton, VehicleState, Zonotope
+from hybrid._checks import steps_of
 from hybrid.errors import HybridConfigError
 
 from ._validate import positive, positive_int, probability, real, std_dev
@@ -132,6 +133,8 @@ class HighwaySettings:
             raise ConfigError("thresholds", self.thresholds, "a RiskThresholds")
         try:
             self.timing()
+            steps_of("horizon_s", self.horizon_s, self.dt_s)          # what the automaton and the FCU's
+            steps_of("fcu_horizon_s", self.fcu_horizon_s, self.dt_s)  # closed loop will require
         except HybridConfigError as err:
             raise ConfigError(err.field, err.value, err.expected) from None
 

@@ -44,7 +44,6 @@ from __future__ import annotations
 import base64
 import dataclasses
 import html
-import importlib.metadata
 import io
 import json
 import os
@@ -61,6 +60,7 @@ from matplotlib.patches import Patch, Rectangle
 import reach
 
 from ._atomic import write_texts
+from ._provenance import versions
 from ._json import SIGNIFICANT_DIGITS, plain as _plain, canonical_json as report_json
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
@@ -96,16 +96,6 @@ _EVENT_STYLE = {"env": ("|", "0.6", 6, "env: environment update"), "pl": ("^", "
 
 
 # --------------------------------------------------------------------------------------- JSON data
-
-def _versions() -> dict[str, str | None]:
-    out: dict[str, str | None] = {}
-    for name in PACKAGES:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = None
-    return out
-
 
 def _find(obj: Any, cls: type, depth: int = 3) -> Any:
     """The first instance of ``cls`` in ``obj`` or its dataclass fields / mapping values (``depth`` levels)."""
@@ -176,7 +166,7 @@ def build_report(scenario_file: Any, results: Mapping[str, Any]) -> dict:
         kinds = {str(k): type(v).__name__ for k, v in results.items()}
         raise ConfigError("results", kinds, 'HighwayRuns per variant (Example 1) or '
                                             '{"overtaking": OvertakingResult} (Example 2)')
-    report.update(schema_version=SCHEMA_VERSION, packages=_versions(), python=platform.python_version())
+    report.update(schema_version=SCHEMA_VERSION, packages=versions(PACKAGES), python=platform.python_version())
     report["config"] = {"scenario_file": _plain(scenario_file), "resolved": report["config"]}
     return json.loads(report_json(report))
 

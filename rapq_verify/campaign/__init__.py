@@ -30,18 +30,20 @@ from typing import Any, Callable, Mapping
 
 from .._atomic import write_texts
 from .._json import canonical_json
-from ..errors import ConfigError
+from ..errors import ConfigError, VerifyError
 from .aggregate import aggregate, timing_summary, wilson_interval
-from .backends import BACKENDS, Backend, default_workers, run_dask, run_pool, run_serial
+from .backends import BACKENDS, Backend, connect, default_workers, run_dask, run_pool, run_serial
 from .runs import SharedArtefacts, execute, prepare_artefacts
 from .spec import CampaignError, CampaignSpec, RunTask, Variant, load_campaign, parse_campaign
 from .store import RunStore
 
 __all__ = ["CampaignSpec", "CampaignError", "Variant", "RunTask", "load_campaign", "parse_campaign", "run_campaign",
            "CampaignOutcome", "aggregate", "wilson_interval", "execute", "SharedArtefacts", "BACKENDS",
-           "default_workers", "runs_table", "OUTPUTS"]
+           "default_workers", "runs_table", "OUTPUTS", "WorkerError"]
 
 OUTPUTS = ("report.json", "report.html", "runs.csv", "timings.json")
+#: How long to wait for a Dask scheduler to answer.
+CONNECT_TIMEOUT_S = 30.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +94,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
     ------
     ConfigError
         A bad backend, worker count or scheduler; ``out`` holding another campaign.
+    WorkerError
+        The backend lost a run (a worker died); the runs finished before it are stored.
     KeyboardInterrupt
         Interrupted: every run finished before it is stored; nothing else is written.
     """
@@ -103,25 +107,48 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
         workers = default_workers()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError("workers", workers, "an integer number of processes >= 1")
-    store = RunStore(out, spec)
+    client = connect(scheduler, CONNECT_TIMEOUT_S) if backend == "dask" else None     # before anything is written
+    try:
+        with RunStore(out, spec) as store:
+            return _run(spec, store, backend, workers, client, scheduler, share_artefacts, on_start, on_record)
+    finally:
+        if client is not None:
+            client.close()
+
+
+class WorkerError(VerifyError, RuntimeError):
+    """A backend lost a run (a worker process died, a Dask worker was lost, ...): rerun to resume."""
+
+
+def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int, client: Any, scheduler: str | None,
+         share_artefacts: bool, on_start: Callable[[int, int], None],
+         on_record: Callable[[Mapping[str, Any]], None]) -> CampaignOutcome:
     done = store.open()
     pending = store.pending(done)
     skipped = len(done)
     on_start(len(pending), skipped)
     t0 = time.perf_counter()
-    artefacts = prepare_artefacts(spec.variants, uuid.uuid4().hex) if share_artefacts and pending else None
+    token = uuid.uuid4().hex
+    artefacts = prepare_artefacts(spec.variants, token) if share_artefacts and pending else None
     if backend == "serial" or not pending:
         stream = run_serial(pending, artefacts)
     elif backend == "pool":
         stream = run_pool(pending, artefacts, workers)
     else:
-        stream = run_dask(pending, artefacts, scheduler)
+        stream = run_dask(pending, artefacts, client, token)
     executed = 0
-    for record in stream:
-        store.put(record)
-        done[record["key"]] = record
-        executed += 1
-        on_record(record)
+    try:
+        for record in stream:
+            store.put(record)
+            done[record["key"]] = record
+            executed += 1
+            on_record(record)
+    except VerifyError:
+        raise
+    except Exception as err:      # noqa: BLE001 - a backend's own failure, told in one line
+        raise WorkerError(f"the {backend} backend failed ({type(err).__name__}: {' '.join(str(err).split())}); "
+                          f"{len(done)} of {spec.n_runs} runs are stored in {store.runs_dir}: rerun the same "
+                          "command to resume") from err
     wall = time.perf_counter() - t0
     records = sorted(done.values(), key=lambda r: r["index"])
     report = json.loads(canonical_json(aggregate(spec, records)))
@@ -129,35 +156,47 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
         records, backend=backend, workers=workers if backend == "pool" else 1 if backend == "serial" else 0,
         wall_s=wall, executed=executed, skipped=skipped,
         n_programs_shared=artefacts.n_programs if artefacts is not None else 0)))
+    timings.update(campaign_file=spec.source, out=str(store.out), unreadable_records_rerun=store.unreadable,
+                   temporaries_removed=store.removed_temporaries)
     if backend == "dask":
         timings["scheduler"] = scheduler
     from .html import render_campaign_html     # matplotlib loads only for the report
 
-    write_texts(store.out, {"report.json": canonical_json(report), "timings.json": canonical_json(timings),
-                            "runs.csv": runs_table(spec, records),
-                            "report.html": render_campaign_html(report, timings)})
+    texts = {"report.json": canonical_json(report), "timings.json": canonical_json(timings),
+             "runs.csv": runs_table(spec, records), "report.html": render_campaign_html(report, timings)}
+    for name in OUTPUTS:                       # an interrupted rewrite must not leave an old and a new file
+        (store.out / name).unlink(missing_ok=True)
+    write_texts(store.out, texts)
     return CampaignOutcome(report, timings, executed, skipped, store.out)
 
 
-_COLUMNS = ("index", "key", "variant", "label", "seed", "status", "collided", "first_collision_s", "min_clearance_m",
-            "n_plans", "n_replans", "n_fcu_checks", "n_infeasible", "first_infeasible_s", "max_certificate_relative",
-            "fallbacks", "progress_m", "final_speed_mps", "programs_built", "wall_s")
+_HEAD = ("index", "key", "variant", "label", "seed")
+_OUTCOMES = {
+    "highway": ("status", "collided", "first_collision_s", "min_clearance_m", "n_plans", "n_replans", "n_fcu_checks",
+                "n_infeasible", "first_infeasible_s", "max_certificate_relative", "fallbacks", "progress_m",
+                "final_speed_mps", "programs_built", "wall_s"),
+    "overtaking": ("status", "max_p_collision", "progress_m", "max_p_collision_always_overtake",
+                   "progress_always_overtake_m", "max_p_collision_never_overtake", "progress_never_overtake_m",
+                   "n_plans", "n_replans", "first_lane_change_s", "max_certificate_relative", "reach_matrices_built",
+                   "wall_s"),
+}
 
 
 def runs_table(spec: CampaignSpec, records: list[Mapping[str, Any]]) -> str:
     """``runs.csv``: one row per run, its sweep values as columns ``sweep:KEY``, then its outcomes."""
     labels = {v.index: v for v in spec.variants}
     sweep_keys = [key for key, _ in spec.sweep]
+    outcomes = _OUTCOMES[spec.scenario.kind]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(list(_COLUMNS[:5]) + [f"sweep:{k}" for k in sweep_keys] + list(_COLUMNS[5:]))
+    writer.writerow(list(_HEAD) + [f"sweep:{k}" for k in sweep_keys] + list(outcomes))
     for r in records:
         variant = labels[r["variant"]]
         values = dict(variant.overrides)
         row = {**r, "label": variant.label, "wall_s": (r.get("timings_s") or {}).get("wall")}
         sweep = [json.dumps(values[k]) if isinstance(values[k], (list, dict)) else values[k] for k in sweep_keys]
-        writer.writerow([_cell(row.get(c)) for c in _COLUMNS[:5]] + [_cell(v) for v in sweep]
-                        + [_cell(row.get(c)) for c in _COLUMNS[5:]])
+        writer.writerow([_cell(row.get(c)) for c in _HEAD] + [_cell(v) for v in sweep]
+                        + [_cell(row.get(c)) for c in outcomes])
     return buf.getvalue()
 
 

@@ -23,6 +23,7 @@ are aggregated separately (:func:`timing_summary`) into ``timings.json``.
 from __future__ import annotations
 
 import math
+from pathlib import PurePath
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -160,11 +161,20 @@ def aggregate(spec: CampaignSpec, records: Iterable[Mapping[str, Any]]) -> dict[
              "summary": r["summary"]} for r in ordered if r["status"] != "verified"]
     return {
         "schema_version": SCHEMA_VERSION, "kind": "campaign", "scenario_kind": kind,
-        "campaign": spec.to_mapping(), "digest": spec.digest(), "n_runs": spec.n_runs,
+        "campaign": _campaign(spec), "digest": spec.digest(), "n_runs": spec.n_runs,
         "verdict": _verdict(ordered, overall, labels, kind),
         "overall": overall, "variants": variants, "not_verified": runs,
         "property": _PROPERTY[kind],
     }
+
+
+def _campaign(spec: CampaignSpec) -> dict[str, Any]:
+    """The resolved campaign, with its file by name only: the path as typed (``./c.toml``, an
+    absolute path, an install location) must not change ``report.json``; ``timings.json``
+    keeps the full path."""
+    out = spec.to_mapping()
+    out["file"] = PurePath(out.pop("source")).name
+    return out
 
 
 _PROPERTY = {

@@ -16,13 +16,13 @@ from __future__ import annotations
 import multiprocessing
 import os
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from typing import Iterator, Literal
+from typing import Any, Iterator, Literal
 
 from ..errors import ConfigError
 from .runs import SharedArtefacts, execute, install
 from .spec import RunTask
 
-__all__ = ["Backend", "BACKENDS", "default_workers", "run_serial", "run_pool", "run_dask"]
+__all__ = ["Backend", "BACKENDS", "default_workers", "run_serial", "run_pool", "connect", "run_dask"]
 
 Backend = Literal["serial", "pool", "dask"]
 BACKENDS: tuple[Backend, ...] = ("serial", "pool", "dask")
@@ -77,33 +77,42 @@ def run_pool(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, work
     executor.shutdown(wait=True)
 
 
-def run_dask(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, scheduler: str,
-             timeout_s: float = 30.0) -> Iterator[dict]:
-    """The workers of the Dask scheduler at ``scheduler`` (``tcp://HOST:PORT``).
+def connect(scheduler: str, timeout_s: float = 30.0) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``scheduler`` (``tcp://HOST:PORT``).
 
-    The workers must have this package (same version) installed. On any exception the
-    submitted tasks are cancelled.
+    Raises
+    ------
+    ConfigError
+        No scheduler answers there within ``timeout_s``.
     """
+    from distributed import Client
+
     try:
-        from distributed import Client, as_completed
-    except ImportError as err:  # pragma: no cover - distributed is a dependency
-        raise ConfigError("--scheduler", scheduler, f"the 'distributed' package installed ({err})") from None
-    try:
-        client = Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as err:
+        return Client(scheduler, timeout=f"{timeout_s}s", set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as err:
         raise ConfigError("--scheduler", scheduler,
                           f"the address of a running Dask scheduler, tcp://HOST:PORT ({type(err).__name__}: {err})") \
             from None
+
+
+def run_dask(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, client: Any, token: str) -> Iterator[dict]:
+    """The workers of the Dask ``client``'s scheduler; ``token`` makes this invocation's task keys unique.
+
+    The workers must have this package installed (same versions: every record carries its
+    worker's versions and the coordinator refuses a mismatch). A worker may run several
+    threads: the only state runs share in a process, the compiled-program cache, is
+    locked. On any exception the submitted tasks are cancelled.
+    """
+    from distributed import as_completed
+
     futures: list = []
     try:
         shared = client.scatter(artefacts, broadcast=True, hash=False) if artefacts is not None else None
         futures = client.map(execute, tasks, artefacts=shared, pure=False,
-                             key=[f"rapq-verify-run-{task.key}" for task in tasks])
+                             key=[f"rapq-verify-{token[:12]}-{task.key}" for task in tasks])
         for future in as_completed(futures, loop=client.loop):
             yield future.result()
     except BaseException:
         if futures:
             client.cancel(futures)
         raise
-    finally:
-        client.close()

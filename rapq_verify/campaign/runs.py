@@ -34,6 +34,7 @@ import numpy as np
 from reach import TransitionMatrices
 
 from .._json import plain
+from .._provenance import versions
 from ..errors import VerifyError
 from ..highway import highway_local_mdp
 from ..overtaking import POLICIES, OvertakingConfig, OvertakingResult, build_overtaking, run_overtaking, \
@@ -44,9 +45,16 @@ from ..planner import convex as _convex
 from ..verdict import judge
 from .spec import RunTask, Variant
 
-__all__ = ["SharedArtefacts", "prepare_artefacts", "install", "execute", "RECORD_VERSION"]
+__all__ = ["SharedArtefacts", "prepare_artefacts", "install", "execute", "package_versions", "RECORD_VERSION"]
 
 RECORD_VERSION = 1
+#: The packages whose versions a run's numbers depend on; stamped into every record.
+VERSIONED = ("rapq-verify", "numpy", "scipy", "cvxpy", "clarabel", "control", "python-fcl")
+
+
+def package_versions() -> dict[str, str | None]:
+    """This process's versions of :data:`VERSIONED`."""
+    return versions(VERSIONED)
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,23 +89,31 @@ def prepare_artefacts(variants: tuple[Variant, ...], token: str) -> SharedArtefa
                 seen.add(key)
                 try:
                     matrices.update(transition_matrices(build_overtaking(sf.overtaking)))
-                except VerifyError:
-                    pass                     # the variant's run fails and records why
+                except Exception:        # noqa: BLE001 - the variant's runs fail and record why
+                    pass
             continue
         if sf.settings.method != "convex":
             continue
-        hw, settings = sf.highway, sf.settings
-        ego = hw.initial_state()
-        vehicles = hw.predicted(np.array([v.x_m for v in hw.vehicles]), np.array([v.y_m for v in hw.vehicles]),
-                                np.array([v.speed_mps for v in hw.vehicles]))
-        mdp, _cell = highway_local_mdp(hw, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
-        model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples,
-                                                                            np.random.default_rng(0))
-        solve(model, settings.alpha, method="convex", fallback=True)   # what the pipeline's plans call
-        program = program_for(kernel_of(model, settings.alpha, "nested"))
+        try:
+            program = _compiled_program(sf)
+        except Exception:                # noqa: BLE001 - as above
+            continue
         if program.solves > 0 and all(program is not p for p in programs):
             programs.append(program)
     return SharedArtefacts(token, tuple(programs), matrices)
+
+
+def _compiled_program(sf: Any) -> ConvexProgram:
+    """Example 1's planner program at the initial state, solved once (compiled unless refused)."""
+    hw, settings = sf.highway, sf.settings
+    ego = hw.initial_state()
+    vehicles = hw.predicted(np.array([v.x_m for v in hw.vehicles]), np.array([v.y_m for v in hw.vehicles]),
+                            np.array([v.speed_mps for v in hw.vehicles]))
+    mdp, _cell = highway_local_mdp(hw, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
+    model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples,
+                                                                        np.random.default_rng(0))
+    solve(model, settings.alpha, method="convex", fallback=True)   # what the pipeline's plans call
+    return program_for(kernel_of(model, settings.alpha, "nested"))
 
 
 _INSTALLED: set[str] = set()
@@ -124,7 +140,7 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
     t0 = time.perf_counter()
     built0 = _convex.programs_built()
     base: dict[str, Any] = {"record_version": RECORD_VERSION, "index": task.index, "key": task.key,
-                            "variant": task.variant, "seed": task.seed}
+                            "variant": task.variant, "seed": task.seed, "versions": package_versions()}
     try:
         sf = task.scenario_file()
         if sf.kind == "overtaking":

@@ -24,7 +24,9 @@ the scenario cannot be swept.
 Both examples can be swept. A run of Example 1 (``kind = "highway"``) is one seeded run of
 the hybrid automaton; a run of Example 2 (``kind = "overtaking"``) is the planner and both
 baselines on one prediction, which draws no random numbers, so its campaigns take
-``seeds = 1`` and sweep parameters (``"overtaking.p_turn_right"``, ``alpha``, ...).
+``seeds = 1`` and sweep parameters (``alpha``, ``"overtaking.car_width_m"``, ...; keys
+that must change together, such as ``p_turn_right`` and ``p_turn_left``, cannot be swept
+one at a time: sweep the whole ``overtaking`` table instead).
 
 Run ``i`` of variant ``v`` has seed ``first_seed + i`` and index ``v * seeds + i``; its key
 (the name of its result file) is the index and a digest of the variant's full scenario
@@ -56,6 +58,8 @@ SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep",)
 
 _KEYS = {"name", "description", "scenario", "first_seed", "seeds", "confidence", "sweep"}
 _UNSWEPT = {"kind", "name", "description", "seed", "runs"}
+#: Keys a scenario file may omit (their value is None) and a sweep may still set.
+_OPTIONAL = {("settings", "n_samples")}
 _SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
 
 
@@ -279,6 +283,8 @@ def _path(source: str, field: str, key: str, mapping: dict) -> tuple[Any, Any]:
         steps.extend(int(i) for i in re.findall(r"\[(\d+)\]", match.group(2)))
     node: Any = mapping
     for depth, step in enumerate(steps):
+        if depth == len(steps) - 1 and isinstance(node, dict) and tuple(steps) in _OPTIONAL:
+            return node, step               # an optional key the scenario leaves out (None)
         ok = (isinstance(node, dict) and isinstance(step, str) and step in node) or \
              (isinstance(node, list) and isinstance(step, int) and step < len(node))
         if not ok:

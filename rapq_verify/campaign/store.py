@@ -2,7 +2,8 @@
 
 Layout of ``OUT``::
 
-    campaign.json        the manifest: the resolved campaign, its digest, the package version
+    campaign.json        the manifest: the resolved campaign, its digest, the package versions
+    .lock                held by the running coordinator
     runs/KEY.json        one record per finished run (written atomically as it arrives)
     report.json          aggregates (deterministic: no timings)       \\
     report.html          the campaign report                           | written together at the end,
@@ -13,12 +14,14 @@ A run is finished exactly when its file exists: files are renamed into place com
 (:mod:`rapq_verify._atomic`), so a campaign killed at any instant, even by SIGKILL, leaves
 finished runs and at most temporary files, which the next start removes. Restarting the
 same campaign in the same directory loads the finished runs and executes only the rest;
-another campaign (a different digest) or another version of the package is refused
-rather than mixed in.
+another campaign (a different digest), another version of the package or of the
+numerical packages, a directory that holds something else, or a second coordinator
+running at the same time is refused rather than mixed in.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 from pathlib import Path
@@ -28,84 +31,151 @@ from .. import __version__
 from .._atomic import remove_temporaries, write_texts
 from .._json import canonical_json
 from ..errors import ConfigError
-from .runs import RECORD_VERSION
+from .runs import RECORD_VERSION, package_versions
 from .spec import CampaignSpec, RunTask
 
-__all__ = ["RunStore", "MANIFEST", "RUNS_DIR"]
+__all__ = ["RunStore", "MANIFEST", "RUNS_DIR", "LOCK"]
 
 MANIFEST = "campaign.json"
 RUNS_DIR = "runs"
 MANIFEST_VERSION = 1
+LOCK = ".lock"
 
 
 class RunStore:
-    """The result files of ``spec``'s runs in ``out``; :meth:`open` before use."""
+    """The result files of ``spec``'s runs in ``out``: :meth:`open` it (and :meth:`close`, or use ``with``).
+
+    While open, the directory is locked (``out/.lock``, :func:`fcntl.flock`): a second
+    coordinator on the same directory is refused instead of racing the first.
+    """
 
     def __init__(self, out: str | os.PathLike[str], spec: CampaignSpec) -> None:
         self.out = Path(out)
         self.runs_dir = self.out / RUNS_DIR
         self.spec = spec
         self.tasks: tuple[RunTask, ...] = spec.tasks()
-        self._keys = {t.key for t in self.tasks}
+        self._by_key = {t.key: t for t in self.tasks}
         self.removed_temporaries = 0
         self.unreadable: list[str] = []
+        self._lock_file: Any = None
 
     def manifest(self) -> dict[str, Any]:
-        return {"manifest_version": MANIFEST_VERSION, "rapq_verify": __version__, "digest": self.spec.digest(),
-                "n_runs": self.spec.n_runs, "campaign": self.spec.to_mapping()}
+        return {"manifest_version": MANIFEST_VERSION, "rapq_verify": __version__, "versions": package_versions(),
+                "digest": self.spec.digest(), "n_runs": self.spec.n_runs,
+                "campaign": self.spec.to_mapping(), "file": self.spec.source}
+
+    def __enter__(self) -> "RunStore":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the directory's lock."""
+        if self._lock_file is not None:
+            self._lock_file.close()
+            self._lock_file = None
 
     def open(self) -> dict[str, dict]:
-        """Create or check the directory; return the finished runs' records by key.
+        """Create or check the directory, lock it; return the finished runs' records by key.
 
         Raises
         ------
         ConfigError
-            ``out`` is a file, or holds another campaign (or one of another package version).
+            ``out`` is a file, not writable, a non-empty directory of something else, in
+            use by another coordinator, or holds another campaign (another digest, package
+            version or dependency versions).
         """
         if self.out.exists() and not self.out.is_dir():
             raise ConfigError("--out", str(self.out), "a directory (it is a file)")
         path = self.out / MANIFEST
-        if path.exists():
-            try:
-                found = json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-                raise ConfigError(str(path), type(err).__name__, f"a readable campaign manifest ({err})") from None
-            mine = self.manifest()
-            for field in ("manifest_version", "rapq_verify", "digest"):
-                if not isinstance(found, dict) or found.get(field) != mine[field]:
-                    value = found.get(field) if isinstance(found, dict) else type(found).__name__
-                    raise ConfigError(f"{path}: {field}", value,
-                                      f"{mine[field]!r}: this directory holds another campaign's runs "
-                                      f"({'another package version' if field == 'rapq_verify' else 'another sweep, scenario or seeds'}); "
-                                      "use another --out, or remove it to start afresh")
-        else:
-            write_texts(self.out, {MANIFEST: canonical_json(self.manifest())})
-        self.runs_dir.mkdir(parents=True, exist_ok=True)
-        self.removed_temporaries = remove_temporaries(self.runs_dir)
+        try:
+            if not path.exists() and self.out.is_dir() and any(p.name != LOCK for p in self.out.iterdir()):
+                raise ConfigError("--out", str(self.out), "a new or empty directory, or a campaign's directory "
+                                                          f"(this one has files but no {MANIFEST})")
+            self.out.mkdir(parents=True, exist_ok=True)
+            self._lock()
+            self._check_manifest(path)
+            self.runs_dir.mkdir(parents=True, exist_ok=True)
+            self.removed_temporaries = remove_temporaries(self.out) + remove_temporaries(self.runs_dir)
+            return self._finished()
+        except OSError as err:
+            self.close()
+            raise ConfigError("--out", str(self.out), f"a writable directory ({err.strerror or err})") from None
+        except BaseException:
+            self.close()
+            raise
+
+    def _lock(self) -> None:
+        handle = open(self.out / LOCK, "a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            raise ConfigError("--out", str(self.out), "a directory no other campaign is running in "
+                                                      "(another rapq-verify campaign holds its lock)") from None
+        self._lock_file = handle
+
+    def _check_manifest(self, path: Path) -> None:
+        mine = self.manifest()
+        if not path.exists():
+            write_texts(self.out, {MANIFEST: canonical_json(mine)})
+            return
+        try:
+            found = json.loads(path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise ConfigError(str(path), type(err).__name__, f"a readable campaign manifest ({err})") from None
+        for field, why in (("manifest_version", "another manifest format"), ("rapq_verify", "another package version"),
+                           ("versions", "other versions of the numerical packages"),
+                           ("digest", "another sweep, scenario or seeds")):
+            if not isinstance(found, dict) or found.get(field) != mine[field]:
+                value = found.get(field) if isinstance(found, dict) else type(found).__name__
+                raise ConfigError(f"{path}: {field}", value,
+                                  f"{mine[field]!r}: this directory holds another campaign's runs ({why}); "
+                                  "use another --out, or remove it to start afresh")
+
+    def _finished(self) -> dict[str, dict]:
         done: dict[str, dict] = {}
         self.unreadable = []
         for file in sorted(self.runs_dir.glob("*.json")):
-            key = file.stem
-            if key not in self._keys:
+            task = self._by_key.get(file.stem)
+            if task is None:
                 continue          # not a run of this campaign (the digest check makes this a stray file)
             try:
                 record = json.loads(file.read_text(encoding="utf-8"))
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            except (UnicodeDecodeError, json.JSONDecodeError):
                 self.unreadable.append(file.name)
                 continue
-            if isinstance(record, dict) and record.get("key") == key and record.get("record_version") == RECORD_VERSION:
-                done[key] = record
+            if self._matches(record, task):
+                done[task.key] = record
             else:
                 self.unreadable.append(file.name)
         return done
+
+    @staticmethod
+    def _matches(record: Any, task: RunTask) -> bool:
+        return (isinstance(record, dict) and record.get("record_version") == RECORD_VERSION
+                and all(record.get(k) == getattr(task, k) for k in ("key", "index", "variant", "seed"))
+                and record.get("status") in ("verified", "violated", "failed"))
 
     def pending(self, done: Mapping[str, dict]) -> tuple[RunTask, ...]:
         """The tasks without a finished record, in index order."""
         return tuple(t for t in self.tasks if t.key not in done)
 
     def put(self, record: Mapping[str, Any]) -> None:
-        """Store one finished run's record (atomically)."""
-        key = record.get("key")
-        if key not in self._keys:
-            raise ConfigError("record.key", key, "the key of one of this campaign's runs")
-        write_texts(self.runs_dir, {f"{key}.json": canonical_json(record)})
+        """Store one finished run's record (atomically).
+
+        Raises
+        ------
+        ConfigError
+            The record is not one of this campaign's runs, or was computed with other
+            package versions than the coordinator's (e.g. a Dask worker's environment).
+        """
+        task = self._by_key.get(record.get("key"))
+        if task is None or not self._matches(record, task):
+            raise ConfigError("record.key", record.get("key"), "the record of one of this campaign's runs")
+        mine = package_versions()
+        if record.get("versions") != mine:
+            raise ConfigError("worker versions", record.get("versions"),
+                              f"the coordinator's {mine} (install the same versions on every Dask worker)")
+        write_texts(self.runs_dir, {f"{task.key}.json": canonical_json(record)})

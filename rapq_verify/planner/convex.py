@@ -46,6 +46,7 @@ re-solved through cvxpy Parameters when only costs (and safety states) change.
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
 import warnings
 from collections import OrderedDict
@@ -171,6 +172,7 @@ class ConvexProgram:
             raise SolverError("the program is not DPP-convex", solver=self.name, status="build")
         self.build_s = time.perf_counter() - t0
         self.solves = 0
+        self._lock = threading.Lock()
 
     @property
     def key(self) -> tuple:
@@ -190,12 +192,16 @@ class ConvexProgram:
             cache.clear()
 
     def __getstate__(self) -> dict:
-        """Picklable (to share a compiled program with other processes): without the solver object."""
-        self._forget_solver()
-        return self.__dict__.copy()
+        """Picklable (to share a compiled program with other processes): without the solver object or lock."""
+        with self._lock:
+            self._forget_solver()
+            state = self.__dict__.copy()
+        del state["_lock"]
+        return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     @property
     def name(self) -> str:
@@ -257,6 +263,10 @@ class ConvexProgram:
             Status other than ``optimal``, a non-positive or non-finite exponential
             coordinate, or a certificate above ``settings.certificate_rtol``.
         """
+        with self._lock:                 # Parameters and the cvxpy problem are shared state: one solve at a time
+            return self._solve(kernel, seed=seed, model=model)
+
+    def _solve(self, kernel: Kernel, *, seed: int | None, model: str) -> QResult:
         self._check_structure(kernel)
         t0 = time.perf_counter()
         q0 = self._set_parameters(kernel)
@@ -293,12 +303,13 @@ class ConvexProgram:
 #: Compiled programs by structure, most recently used last (bounded: :data:`MAX_CACHED_PROGRAMS`).
 _PROGRAMS: "OrderedDict[tuple, ConvexProgram]" = OrderedDict()
 MAX_CACHED_PROGRAMS = 16
-_BUILT = [0]
+_CACHE_LOCK = threading.Lock()
+_BUILT = threading.local()
 
 
 def programs_built() -> int:
-    """How many programs :func:`program_for` has built in this process (cache misses)."""
-    return _BUILT[0]
+    """How many programs :func:`program_for` has built in this thread (cache misses)."""
+    return getattr(_BUILT, "count", 0)
 
 
 def _structure(next_state: np.ndarray, gamma: float, risk_averse: bool, form: str, settings: ConvexSettings) -> tuple:
@@ -315,21 +326,23 @@ def program_for(kernel: Kernel, form: Form = "exact", settings: ConvexSettings =
     same structure re-solve it (about 50 ms), with results identical to a fresh program's.
     """
     key = _structure(kernel.next_state, kernel.gamma, kernel.alpha > 0, form, settings)
-    program = _PROGRAMS.get(key)
-    if program is None:
-        program = ConvexProgram(kernel, form, settings)
-        _BUILT[0] += 1
-        _PROGRAMS[key] = program
-        while len(_PROGRAMS) > MAX_CACHED_PROGRAMS:
-            _PROGRAMS.popitem(last=False)
-    else:
-        _PROGRAMS.move_to_end(key)
-    return program
+    with _CACHE_LOCK:                   # threads (e.g. of one Dask worker) share the cache
+        program = _PROGRAMS.get(key)
+        if program is None:
+            program = ConvexProgram(kernel, form, settings)
+            _BUILT.count = programs_built() + 1
+            _PROGRAMS[key] = program
+            while len(_PROGRAMS) > MAX_CACHED_PROGRAMS:
+                _PROGRAMS.popitem(last=False)
+        else:
+            _PROGRAMS.move_to_end(key)
+        return program
 
 
 def cached_programs() -> tuple[ConvexProgram, ...]:
     """The programs :func:`program_for` holds (to ship to other processes, e.g. a campaign's workers)."""
-    return tuple(_PROGRAMS.values())
+    with _CACHE_LOCK:
+        return tuple(_PROGRAMS.values())
 
 
 def install_programs(programs: tuple[ConvexProgram, ...]) -> None:
@@ -337,6 +350,8 @@ def install_programs(programs: tuple[ConvexProgram, ...]) -> None:
     for program in programs:
         if not isinstance(program, ConvexProgram):
             raise ConfigError("programs", type(program).__name__, "ConvexProgram objects")
-        _PROGRAMS[program.key] = program
-    while len(_PROGRAMS) > MAX_CACHED_PROGRAMS:
-        _PROGRAMS.popitem(last=False)
+    with _CACHE_LOCK:
+        for program in programs:
+            _PROGRAMS[program.key] = program
+        while len(_PROGRAMS) > MAX_CACHED_PROGRAMS:
+            _PROGRAMS.popitem(last=False)

@@ -89,6 +89,12 @@ def test_a_changed_value_changes_only_its_variants_keys(tmp_path: Path) -> None:
     assert changed == [i // 10 in (1, 3) for i in range(40)]
 
 
+def test_an_optional_key_can_be_swept() -> None:
+    spec = parse_campaign('name = "x"\nscenario = "highway"\nseeds = 1\n[sweep]\n"settings.n_samples" = [50, 100]',
+                          "c.toml")
+    assert [v.scenario.settings.n_samples for v in spec.variants] == [50, 100]
+
+
 def test_the_shipped_campaign_loads() -> None:
     spec = load_campaign("highway-sweep")
     assert spec.n_runs == 100 and [v.label for v in spec.variants][0] == "alpha=0, settings.speed_walk_mps=0.15"
@@ -121,6 +127,10 @@ def test_no_sweep_is_one_variant_and_scenarios_resolve_relative_to_the_file(tmp_
     ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\n"settings.method" = ["lp"]', "settings.method",
      "'vi' or 'convex'"),
     ('name = "x"\nscenario = "highway"\nseeds = = 2', "toml", "valid TOML"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\n"settings.horizon_s" = [1e-9]', "settings.horizon_s",
+     "whole multiple"),
+    ('name = "x"\nscenario = "highway"\nseeds = 2\n[sweep]\n"ego.speed_mps" = [1e6]', "ego.speed_mps",
+     "a speed in [2.0, 40.0] m/s"),
 ])
 def test_bad_campaign_files_name_the_file_and_key(tmp_path: Path, text: str, key: str, expected: str) -> None:
     path = _write(tmp_path, text)
@@ -239,7 +249,7 @@ def test_forty_runs_serially(serial, forty_file: Path) -> None:
     assert serial.executed == 40 and serial.skipped == 0 and report["n_runs"] == 40
     assert sum(report["overall"]["counts"].values()) == 40
     assert serial.code == {"verified": 0, "violated": 1, "failed": 2}[report["verdict"]["status"]]
-    assert sorted(p.name for p in serial.out.iterdir()) == sorted(OUTPUTS + ("campaign.json", "runs"))
+    assert sorted(p.name for p in serial.out.iterdir()) == sorted(OUTPUTS + ("campaign.json", "runs", ".lock"))
     assert len(list((serial.out / "runs").glob("*.json"))) == 40
     record = json.loads(next((serial.out / "runs").glob("00013-*.json")).read_text())
     assert record["seed"] == 8 and record["variant"] == 1 and len(record["y_m"]) == len(record["time_s"])
@@ -272,9 +282,80 @@ def test_forty_runs_on_a_dask_local_cluster_give_the_same_aggregate_json(serial,
     assert _bytes(out) == _bytes(serial.out)
 
 
-def test_a_scheduler_that_is_not_there_is_a_named_error(forty_file: Path, tmp_path: Path) -> None:
+def test_a_scheduler_that_is_not_there_is_a_named_error_and_nothing_is_written(forty_file: Path, tmp_path: Path,
+                                                                               capsys, monkeypatch) -> None:
+    import rapq_verify.campaign as campaign
+
+    monkeypatch.setattr(campaign, "CONNECT_TIMEOUT_S", 2.0)
     with pytest.raises(ConfigError, match=r"--scheduler = 'tcp://127.0.0.1:9': expected the address"):
         run_campaign(load_campaign(forty_file), tmp_path / "out", backend="dask", scheduler="tcp://127.0.0.1:9")
+    assert cli.main(["campaign", str(forty_file), "--out", str(tmp_path / "out"), "--scheduler",
+                     "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rapq-verify: error: --scheduler = 'tcp://127.0.0.1:9'") and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_path_as_typed_does_not_change_the_report(serial, forty_file: Path, tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.chdir(forty_file.parent)
+    outcome = run_campaign(load_campaign(Path(".") / forty_file.name), tmp_path / "out", backend="serial")
+    assert outcome.report["campaign"]["file"] == forty_file.name
+    assert _bytes(outcome.out) == _bytes(serial.out)
+    assert json.loads(_bytes(outcome.out, "timings.json"))["campaign_file"] == forty_file.name
+
+
+def test_a_directory_is_held_by_one_coordinator_and_must_be_a_campaigns(forty_file: Path, tmp_path: Path) -> None:
+    from rapq_verify.campaign.store import RunStore
+
+    spec = load_campaign(forty_file)
+    with RunStore(tmp_path / "busy", spec) as first:
+        first.open()
+        with pytest.raises(ConfigError, match="no other campaign is running"):
+            run_campaign(spec, tmp_path / "busy", backend="serial")
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "report.json").write_text("{}")                # e.g. a `rapq-verify run` output
+    with pytest.raises(ConfigError, match="has files but no campaign.json"):
+        run_campaign(spec, other, backend="serial")
+    assert sorted(p.name for p in other.iterdir()) == ["report.json"]
+    (tmp_path / "file").write_text("")
+    with pytest.raises(ConfigError, match="a directory"):
+        run_campaign(spec, tmp_path / "file" / "sub", backend="serial")
+
+
+def test_a_record_from_other_versions_is_refused(forty_file: Path, tmp_path: Path) -> None:
+    from rapq_verify.campaign import execute
+    from rapq_verify.campaign.store import RunStore
+
+    spec = parse_campaign(FORTY.replace("seeds = 10", "seeds = 1"), "c.toml")
+    record = execute(spec.tasks()[0])
+    with RunStore(tmp_path / "out", spec) as store:
+        store.open()
+        with pytest.raises(ConfigError, match="install the same versions on every Dask worker"):
+            store.put({**record, "versions": {**record["versions"], "numpy": "0.0"}})
+        with pytest.raises(ConfigError, match="one of this campaign's runs"):
+            store.put({**record, "seed": 99})
+        store.put(record)
+    assert len(list((tmp_path / "out" / "runs").glob("*.json"))) == 1
+
+
+def test_a_lost_worker_is_one_line_that_says_how_to_resume(tmp_path: Path, monkeypatch) -> None:
+    import rapq_verify.campaign as campaign
+
+    spec = parse_campaign(FORTY.replace("seeds = 10", "seeds = 1"), "c.toml")
+    real = campaign.run_serial
+
+    def dies(tasks, artefacts):
+        stream = real(tasks, artefacts)
+        yield next(stream)
+        raise RuntimeError("A process in the process pool was terminated abruptly")
+
+    monkeypatch.setattr(campaign, "run_serial", dies)
+    with pytest.raises(campaign.WorkerError, match=r"1 of 4 runs are stored in .*rerun the same command to resume"):
+        run_campaign(spec, tmp_path / "out", backend="serial")
+    assert not (tmp_path / "out" / "report.json").exists()
+    monkeypatch.setattr(campaign, "run_serial", real)
+    assert run_campaign(spec, tmp_path / "out", backend="serial").skipped == 1
 
 
 def _snapshot(runs: Path) -> dict[str, tuple[int, int]]:
@@ -293,12 +374,13 @@ def test_a_killed_campaign_resumes_without_redoing_or_losing_runs(serial, forty_
     before = _snapshot(out / "runs")
     assert 8 <= len(before) < 40, "the campaign must be killed midway"
     (out / "runs" / ".00039-stale.json.abc.tmp").write_text("{half a rec")   # what a kill mid-write leaves
+    (out / ".report.json.abc.tmp").write_text("{half a rep")
     assert not (out / "report.json").exists()
     outcome = run_campaign(load_campaign(forty_file), out, backend="serial")
     assert outcome.skipped == len(before) and outcome.executed == 40 - len(before)
     after = _snapshot(out / "runs")
     assert len(after) == 40 and all(after[name] == stamp for name, stamp in before.items())   # not redone
-    assert not list((out / "runs").glob(".*.tmp"))
+    assert not list((out / "runs").glob(".*.tmp")) and not list(out.glob(".*.tmp"))
     assert _bytes(out) == _bytes(serial.out)                                                   # none lost
 
 
@@ -364,6 +446,17 @@ seeds = 4
 "settings.horizon_s" = [2.0]
 {_SCALED_REWARDS}
 """
+
+
+def test_a_convex_campaign_on_threaded_dask_workers_equals_the_serial_one(tmp_path: Path) -> None:
+    """Two threads per worker share the worker's compiled program: its lock keeps each solve whole."""
+    from distributed import LocalCluster
+
+    spec = parse_campaign(CONVEX.replace("seeds = 4", "seeds = 6"), "convex.toml")
+    serial = run_campaign(spec, tmp_path / "serial", backend="serial")
+    with LocalCluster(n_workers=1, threads_per_worker=3, processes=True, dashboard_address=None) as cluster:
+        threaded = run_campaign(spec, tmp_path / "dask", backend="dask", scheduler=cluster.scheduler_address)
+    assert _bytes(threaded.out) == _bytes(serial.out)
 
 
 @pytest.mark.parametrize("share", [True, False])
