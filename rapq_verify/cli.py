@@ -14,7 +14,7 @@ Commands
     Run or resume a campaign (:mod:`rapq_verify.campaign`): a sweep over scenario
     variants and seeds, aggregated into ``DIR/report.html`` and ``report.json``.
 ``report DIR``
-    Re-render ``DIR/report.html`` from ``DIR/report.json``.
+    Re-render ``DIR/report.html`` from ``DIR/report.json`` (a run's or a campaign's).
 
 Exit codes: 0 verified, 1 a safety property violated, 2 bad input or solver failure.
 For ``plan`` "violated" means the plan ends in an unsafe cell; for ``run`` see
@@ -145,10 +145,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="processes of the local pool (default: all cores; 1 runs serially in this process)")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                        help="run on the workers of this Dask distributed scheduler instead")
-    report = sub.add_parser("report", help="re-render a run's HTML report from its report.json",
+    report = sub.add_parser("report", help="re-render a run's or a campaign's HTML report from its JSON",
                             description="Re-render DIR/report.html from DIR/report.json, written by "
-                                        "'rapq-verify run ... --out DIR'.")
-    report.add_argument("dir", metavar="DIR", help="the --out directory of a run")
+                                        "'rapq-verify run ... --out DIR' or 'rapq-verify campaign ... --out DIR' "
+                                        "(with DIR/timings.json).")
+    report.add_argument("dir", metavar="DIR", help="the --out directory of a run or a campaign")
     return parser
 
 
@@ -414,6 +415,11 @@ def _report(args: argparse.Namespace) -> int:
     from .report import load_report, write_report
 
     out = Path(args.dir)
+    if (out / "campaign.json").is_file():
+        from .campaign import rerender
+
+        print(f"report: {rerender(out)}")
+        return 0
     write_report(out, load_report(out))
     print(f"report: {out / 'report.html'}")
     return 0

@@ -326,6 +326,9 @@ def load_report(out_dir: str | os.PathLike) -> dict:
         raise ConfigError(str(path), "missing", "a report.json written by rapq-verify run") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ConfigError(str(path), type(exc).__name__, f"a readable JSON report ({exc})") from None
+    if isinstance(report, dict) and report.get("kind") == "campaign":
+        raise ConfigError(f"{path}: kind", "campaign", "a run's report (a campaign's is re-drawn by "
+                                                       "rapq_verify.campaign.rerender)")
     if not isinstance(report, dict) or report.get("schema_version") != SCHEMA_VERSION:
         found = report.get("schema_version") if isinstance(report, dict) else type(report).__name__
         raise ConfigError(f"{path}: schema_version", found, f"schema version {SCHEMA_VERSION}")

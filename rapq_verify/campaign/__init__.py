@@ -31,7 +31,7 @@ from typing import Any, Callable, Mapping
 from .._atomic import write_texts
 from .._json import canonical_json
 from ..errors import ConfigError, VerifyError
-from .aggregate import aggregate, timing_summary, wilson_interval
+from .aggregate import SCHEMA_VERSION, aggregate, timing_summary, wilson_interval
 from .backends import BACKENDS, Backend, connect, default_workers, run_dask, run_pool, run_serial
 from .runs import SharedArtefacts, execute, prepare_artefacts
 from .spec import CampaignError, CampaignSpec, RunTask, Variant, load_campaign, parse_campaign
@@ -39,7 +39,7 @@ from .store import RunStore
 
 __all__ = ["CampaignSpec", "CampaignError", "Variant", "RunTask", "load_campaign", "parse_campaign", "run_campaign",
            "CampaignOutcome", "aggregate", "wilson_interval", "execute", "SharedArtefacts", "BACKENDS",
-           "default_workers", "runs_table", "OUTPUTS", "WorkerError"]
+           "default_workers", "runs_table", "rerender", "OUTPUTS", "WorkerError"]
 
 OUTPUTS = ("report.json", "report.html", "runs.csv", "timings.json")
 #: How long to wait for a Dask scheduler to answer.
@@ -160,6 +160,7 @@ def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int, cl
                    temporaries_removed=store.removed_temporaries)
     if backend == "dask":
         timings["scheduler"] = scheduler
+    timings = json.loads(canonical_json(timings))   # drawn from what timings.json holds, as a re-render is
     from .html import render_campaign_html     # matplotlib loads only for the report
 
     texts = {"report.json": canonical_json(report), "timings.json": canonical_json(timings),
@@ -168,6 +169,34 @@ def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int, cl
         (store.out / name).unlink(missing_ok=True)
     write_texts(store.out, texts)
     return CampaignOutcome(report, timings, executed, skipped, store.out)
+
+
+def rerender(out: str | Path) -> Path:
+    """Re-draw ``out/report.html`` from ``out/report.json`` and ``out/timings.json`` (``rapq-verify report DIR``).
+
+    Raises
+    ------
+    ConfigError
+        Either file is missing or unreadable, or ``report.json`` is not a campaign's.
+    """
+    out = Path(out)
+    data = {}
+    for name in ("report.json", "timings.json"):
+        path = out / name
+        try:
+            data[name] = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(str(path), "missing", "the file a finished campaign writes") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise ConfigError(str(path), type(err).__name__, f"readable JSON ({err})") from None
+    report = data["report.json"]
+    if not isinstance(report, dict) or report.get("kind") != "campaign" \
+            or report.get("schema_version") != SCHEMA_VERSION:
+        raise ConfigError(str(out / "report.json"), "kind", f"a campaign report of schema {SCHEMA_VERSION}")
+    from .html import render_campaign_html
+
+    write_texts(out, {"report.html": render_campaign_html(report, data["timings.json"])})
+    return out / "report.html"
 
 
 _HEAD = ("index", "key", "variant", "label", "seed")

@@ -119,7 +119,7 @@ def render_campaign_html(report: Mapping[str, Any], timings: Mapping[str, Any]) 
              f"<p>{_esc(c['description'])}</p>",
              f"<p>{report['n_runs']} runs: {len(report['variants'])} variants &times; {c['seeds']} seeds "
              f"(from {c['first_seed']}) of scenario <b>{_esc(c['scenario']['name'])}</b> &middot; "
-             f"campaign file {_esc(timings.get('campaign_file', c['file']))} &middot; digest "
+             f"campaign file {_esc(timings.get('campaign_file', c.get('file')))} &middot; digest "
              f"{_esc(report['digest'])}</p>",
              f"<div class='verdict {_esc(verdict['status'])}'>Verdict: <b>{_esc(verdict['status'].upper())}</b> "
              f"&mdash; {_esc(verdict['summary'])}<br>property: {_esc(report['property'])}</div>",

@@ -483,6 +483,25 @@ def test_cli_campaign_bad_input_exits_2_with_one_line(tmp_path: Path, capsys) ->
     assert "--out" in capsys.readouterr().err
 
 
+def test_report_redraws_a_campaigns_html_from_its_json(serial, tmp_path: Path, capsys) -> None:
+    import html
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(serial.out, out)
+    (out / "report.html").unlink()
+    assert cli.main(["report", str(out)]) == 0
+    redrawn = (out / "report.html").read_text().replace(html.escape(str(out)), html.escape(str(serial.out)))
+    assert redrawn == (serial.out / "report.html").read_text()      # timings.json names the directory
+    (out / "timings.json").unlink()
+    assert cli.main(["report", str(out)]) == 2
+    assert "timings.json = 'missing': expected the file a finished campaign writes" in capsys.readouterr().err
+    from rapq_verify.report import load_report
+
+    with pytest.raises(ConfigError, match="a run's report"):
+        load_report(out)
+
+
 def test_cli_campaign_runs_and_reports(tmp_path: Path, capsys) -> None:
     path = _write(tmp_path, FORTY.replace("seeds = 10", "seeds = 1"))
     code = cli.main(["campaign", str(path), "--out", str(tmp_path / "out"), "--workers", "1"])
