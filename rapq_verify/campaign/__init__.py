@@ -152,10 +152,10 @@ def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int, cl
     wall = time.perf_counter() - t0
     records = sorted(done.values(), key=lambda r: r["index"])
     report = json.loads(canonical_json(aggregate(spec, records)))
-    timings = json.loads(canonical_json(timing_summary(
+    timings = timing_summary(
         records, backend=backend, workers=workers if backend == "pool" else 1 if backend == "serial" else 0,
         wall_s=wall, executed=executed, skipped=skipped,
-        n_programs_shared=artefacts.n_programs if artefacts is not None else 0)))
+        n_programs_shared=artefacts.n_programs if artefacts is not None else 0)
     timings.update(campaign_file=spec.source, out=str(store.out), unreadable_records_rerun=store.unreadable,
                    temporaries_removed=store.removed_temporaries)
     if backend == "dask":
@@ -213,14 +213,14 @@ _OUTCOMES = {
 
 def runs_table(spec: CampaignSpec, records: list[Mapping[str, Any]]) -> str:
     """``runs.csv``: one row per run, its sweep values as columns ``sweep:KEY``, then its outcomes."""
-    labels = {v.index: v for v in spec.variants}
+    variants = {v.index: v for v in spec.variants}
     sweep_keys = [key for key, _ in spec.sweep]
     outcomes = _OUTCOMES[spec.scenario.kind]
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(list(_HEAD) + [f"sweep:{k}" for k in sweep_keys] + list(outcomes))
     for r in records:
-        variant = labels[r["variant"]]
+        variant = variants[r["variant"]]
         values = dict(variant.overrides)
         row = {**r, "label": variant.label, "wall_s": (r.get("timings_s") or {}).get("wall")}
         sweep = [json.dumps(values[k]) if isinstance(values[k], (list, dict)) else values[k] for k in sweep_keys]

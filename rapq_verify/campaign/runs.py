@@ -31,16 +31,16 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from reach import TransitionMatrices
+from reach import TransitionMatrices, cache_key
 
 from .._json import plain
 from .._provenance import versions
-from ..errors import VerifyError
+from ..errors import SolverError, VerifyError
 from ..highway import highway_local_mdp
 from ..overtaking import POLICIES, OvertakingConfig, OvertakingResult, build_overtaking, run_overtaking, \
     transition_matrices
 from ..pipeline import HighwayRun, run_many
-from ..planner import ConvexProgram, draw_preview_samples, install_programs, kernel_of, program_for, solve
+from ..planner import ConvexProgram, draw_preview_samples, install_programs, kernel_of, program_for
 from ..planner import convex as _convex
 from ..verdict import judge
 from .spec import RunTask, Variant
@@ -112,8 +112,13 @@ def _compiled_program(sf: Any) -> ConvexProgram:
     mdp, _cell = highway_local_mdp(hw, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
     model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples,
                                                                         np.random.default_rng(0))
-    solve(model, settings.alpha, method="convex", fallback=True)   # what the pipeline's plans call
-    return program_for(kernel_of(model, settings.alpha, "nested"))
+    kernel = kernel_of(model, settings.alpha, "nested")      # the structure the pipeline's plans solve
+    program = program_for(kernel)
+    try:
+        program.solve(kernel)
+    except SolverError:
+        pass                          # refused or failed: nothing compiled to share, the runs fall back
+    return program
 
 
 _INSTALLED: set[str] = set()
@@ -145,8 +150,8 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
         sf = task.scenario_file()
         if sf.kind == "overtaking":
             model = build_overtaking(sf.overtaking, matrices=_REACH)
-            base["reach_matrices_built"] = sum(c[0].matrices is not _REACH.get(key)
-                                               for c, key in zip(model.chains, transition_matrices(model)))
+            base["reach_matrices_built"] = sum(c[0].matrices is not _REACH.get(cache_key(c[0].matrices.spec))
+                                               for c in model.chains)
             result = run_overtaking(model)
             judged = judge({"overtaking": result})
             fields, timings = _overtaking_record(result), dict(result.timings_s)

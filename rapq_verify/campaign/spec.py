@@ -90,9 +90,7 @@ class Variant:
     @property
     def label(self) -> str:
         """``alpha=0.2, settings.speed_walk_mps=0.3`` (``base`` without overrides)."""
-        if not self.overrides:
-            return "base"
-        return ", ".join(f"{key}={_short(value)}" for key, value in self.overrides)
+        return _label(self.overrides)
 
 
 @dataclass(frozen=True, slots=True)
@@ -241,8 +239,7 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         for key, value in overrides:
             container, last = _path(source, f"sweep.{_quoted(key)}", key, mapping)
             container[last] = copy.deepcopy(value)
-        label = Variant(index, overrides, base).label
-        scenario = from_mapping(mapping, f"{source} (variant {label})")
+        scenario = from_mapping(mapping, f"{source} (variant {_label(overrides)})")
         variants.append(Variant(index, overrides, scenario))
     spec = CampaignSpec(name=name, description=description, source=source, scenario=base, first_seed=first_seed,
                         seeds=seeds, confidence=float(confidence), sweep=tuple(sweep), variants=tuple(variants))
@@ -314,6 +311,10 @@ def _integer(source: str, key: str, value: Any, minimum: int) -> int:
 
 def _quoted(key: Any) -> str:
     return key if isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(str(key))
+
+
+def _label(overrides: tuple[tuple[str, Any], ...]) -> str:
+    return ", ".join(f"{key}={_short(value)}" for key, value in overrides) if overrides else "base"
 
 
 def _short(value: Any) -> str:
