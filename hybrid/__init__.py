@@ -17,7 +17,13 @@ Modules
     :func:`reference_from_waypoints`: planner waypoints -> smooth :class:`LateralReference`
     within a lateral-acceleration limit.
 :mod:`hybrid.simulate`
-    :func:`simulate_tracking`: the closed loop by exact discretisation.
+    :func:`simulate_tracking` (and :func:`simulate_tracking_batch`): the LQR-tracked
+    closed loop on the saturated plant (steering lock, friction circles), exact
+    discretisation of the linear loop wherever no limit is active.
+:mod:`hybrid.manoeuvre`
+    :func:`lane_change_reference` (the lane-change profile), :func:`lane_change_columns`
+    (its length in grid columns) and :func:`measure_outcomes` (measured end-row
+    probabilities of the straight action and the lane change).
 :mod:`hybrid.zonotope`, :mod:`hybrid.tube`
     :class:`Zonotope` and :func:`reach_tube`, the exact sampled-data reach tube of the
     tracked vehicle under bounded initial states and disturbances.
@@ -60,9 +66,18 @@ from hybrid.automaton import (
     transition_table,
 )
 from hybrid.lqr import LateralTracker, LQRWeights, lqr_gain
+from hybrid.manoeuvre import (
+    ActionOutcome,
+    ManoeuvreOutcomes,
+    ManoeuvreSpec,
+    lane_change_columns,
+    lane_change_sweep,
+    lane_change_reference,
+    measure_outcomes,
+)
 from hybrid.reference import LateralReference, reference_from_waypoints
 from hybrid.safety import HoldLaneAndBrake, SafetyManoeuvre
-from hybrid.simulate import TrackingTrajectory, simulate_tracking
+from hybrid.simulate import TrackingBatch, TrackingTrajectory, simulate_tracking, simulate_tracking_batch
 from hybrid.tube import ReachTube, reach_tube
 from hybrid.vehicle import (
     TABLE_II_INITIAL_STATE,
@@ -70,6 +85,7 @@ from hybrid.vehicle import (
     Example2Longitudinal,
     SingleTrackParams,
     VehicleState,
+    single_track_forces,
     single_track_matrices,
 )
 from hybrid.zonotope import Zonotope
@@ -80,9 +96,11 @@ __all__ = [
     "LateralTracker", "LQRWeights", "lqr_gain",
     "LateralReference", "reference_from_waypoints",
     "HoldLaneAndBrake", "SafetyManoeuvre",
-    "TrackingTrajectory", "simulate_tracking",
+    "TrackingTrajectory", "TrackingBatch", "simulate_tracking", "simulate_tracking_batch",
+    "lane_change_reference", "lane_change_columns", "lane_change_sweep", "ManoeuvreSpec", "ActionOutcome", "ManoeuvreOutcomes",
+    "measure_outcomes",
     "ReachTube", "reach_tube",
     "TABLE_II_INITIAL_STATE", "ConstantSpeedLongitudinal", "Example2Longitudinal", "SingleTrackParams",
-    "VehicleState", "single_track_matrices",
+    "VehicleState", "single_track_matrices", "single_track_forces",
     "Zonotope",
 ]

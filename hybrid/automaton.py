@@ -32,10 +32,12 @@ with its time, label, cause, pre- and post-state.
 
 Interface for the consumer (the end-to-end pipeline plugs in plain callables):
 
-``planner(env_state, vehicle) -> waypoints``
+``planner(env_state, vehicle) -> waypoints | (waypoints, reference)``
     :math:`pl(S_k)`: array (N, 2) of waypoints :math:`(x_m, y_m)` covering the plan horizon,
-    ``x`` strictly increasing (e.g. the centres of the planned grid cells). It is turned into
-    a smooth reference by :func:`~hybrid.reference.reference_from_waypoints`.
+    ``x`` strictly increasing (e.g. the centres of the planned grid cells). Waypoints alone
+    are turned into a smooth reference by :func:`~hybrid.reference.reference_from_waypoints`;
+    a planner whose plan already is a followable :class:`~hybrid.reference.LateralReference`
+    returns it with the waypoints, and the vehicle tracks exactly that.
 ``feasibility(env_state, vehicle, plan) -> bool | FeasibilityVerdict``
     The FCU: ``True`` / ``FeasibilityVerdict(True)`` means :math:`\Delta = \neg`. Called at
     every env transition while tracking and for every new plan (our reading of "the FCU
@@ -460,8 +462,13 @@ class HybridAutomaton:
 
     # -- the pieces of a transition -------------------------------------------------------
     def _plan(self, env: Any, vehicle: VehicleState, time_s: float) -> Plan:
-        waypoints = np.array(self.planner(env, vehicle), dtype=float)
-        reference = reference_from_waypoints(waypoints, vehicle.speed_mps, self.tracker.params, self.accel_fraction)
+        out = self.planner(env, vehicle)
+        if isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], LateralReference):
+            waypoints, reference = np.array(out[0], dtype=float), out[1]     # the plan is the reference
+        else:
+            waypoints = np.array(out, dtype=float)
+            reference = reference_from_waypoints(waypoints, vehicle.speed_mps, self.tracker.params,
+                                                 self.accel_fraction)
         return Plan(waypoints, reference, time_s)
 
     def _check(self, env: Any, vehicle: VehicleState, plan: Plan) -> tuple[Delta, str]:

@@ -31,10 +31,16 @@ from hybrid._checks import array_of, finite, positive
 from hybrid.errors import HybridConfigError
 from hybrid.vehicle import SingleTrackParams
 
-__all__ = ["LateralReference", "reference_from_waypoints", "check_accel_fraction", "SMOOTHSTEP_PEAK_CURVATURE"]
+__all__ = ["smoothstep", "LateralReference", "reference_from_waypoints", "check_accel_fraction", "SMOOTHSTEP_PEAK_CURVATURE"]
 
 SMOOTHSTEP_PEAK_CURVATURE = 10.0 / np.sqrt(3.0)
 """Peak of :math:`|\\sigma''|` for the quintic smoothstep on [0, 1]."""
+
+
+def smoothstep(xi: np.ndarray | float) -> np.ndarray:
+    """The quintic smoothstep :math:`\\sigma(\\xi) = 10\\xi^3 - 15\\xi^4 + 6\\xi^5` on [0, 1] (clipped outside)."""
+    xi = np.clip(np.asarray(xi, dtype=float), 0.0, 1.0)
+    return xi**3 * (10.0 - 15.0 * xi + 6.0 * xi * xi)
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,8 +93,7 @@ class LateralReference:
     def y_m(self, x_m: np.ndarray | float) -> np.ndarray:
         """:math:`Y_p(x)` [m], vectorised over ``x_m``."""
         xi, _ = self._xi(x_m)
-        sigma = xi**3 * (10.0 - 15.0 * xi + 6.0 * xi * xi)
-        return self.initial_y_m + sigma @ self.delta_y_m
+        return self.initial_y_m + smoothstep(xi) @ self.delta_y_m
 
     def slope(self, x_m: np.ndarray | float) -> np.ndarray:
         """:math:`dY_p/dx` [m/m], vectorised over ``x_m``."""

@@ -1,8 +1,8 @@
-r"""Closed-loop simulation of the LQR-tracked single-track vehicle by exact discretisation.
+r"""Closed-loop simulation of the LQR-tracked single-track vehicle: a saturated plant, exact where linear.
 
 With the steering law :math:`\delta = -K(x - r\,e_1)` (:mod:`hybrid.lqr`), reference
 :math:`r = Y_p` and an additive disturbance :math:`w \in \mathbb{R}^4` on the state
-derivative, the lateral closed loop is
+derivative, the lateral closed loop of the design model eq. (46) is
 
 .. math:: \dot x = (A - BK)\,x + B K e_1\, r + w .
 
@@ -14,11 +14,25 @@ For that system the recursion
 
 is exact; :math:`\Phi, \Gamma_0, \Gamma_1, \Gamma_w` are blocks of
 :math:`\exp(M \Delta t)` for the augmented matrix :math:`M` of :math:`(x, r, \dot r, w)`
-(``scipy.linalg.expm``), cached per speed and step. The speed is constant, or falls at a
-constant deceleration down to a floor (the safety mode); while braking the lateral model is
-frozen per step at the step's starting speed
+(``scipy.linalg.expm``), cached per speed and step.
+
+The simulated vehicle is physical: the applied steering is the command clipped to
+:math:`\pm\delta_{max}` and each axle's lateral force is clipped to its friction circle
+(:func:`hybrid.vehicle.single_track_forces`). A run is first computed by the linear
+recursion; the steering command and both axle forces are checked (vectorised) at every
+sample and at every step's midpoint (the exact half-step state). Up to the first step where a
+limit is exceeded the linear run *is* the plant's run. From there the plant is integrated
+step by step: a step whose linear trial stays within every limit (start, middle, end) is
+taken from the recursion, any other step is integrated on the saturated plant by classical
+RK4 with sub-steps (:math:`|\lambda| h \le 0.05` for the fastest open- or closed-loop mode),
+with the same continuous control law, first-order-hold reference and held :math:`w`. At the
+first step that no run saturates, the vectorised linear recursion takes over again.
+
+The speed is constant, or falls at a constant deceleration down to a floor (the safety mode);
+while braking the lateral model is frozen per step at the step's starting speed
 (linear-parameter-varying, frozen-speed approximation), with the LQR gain scheduled on a
-grid of :data:`SPEED_QUANTUM_MPS` (a gain table, as in a real controller).
+grid of :data:`SPEED_QUANTUM_MPS` (a gain table, as in a real controller), and the step's
+braking force (its mean deceleration) shrinks the axles' lateral friction budget.
 """
 
 from __future__ import annotations
@@ -29,7 +43,8 @@ from functools import lru_cache
 import numpy as np
 import scipy.linalg
 
-from hybrid._checks import array_of, non_negative, positive, steps_of
+from hybrid._checks import array_of, finite, non_negative, positive, steps_of
+from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import LateralReference
 from hybrid.vehicle import SingleTrackParams, VehicleState, single_track_matrices
@@ -39,7 +54,9 @@ __all__ = [
     "Discretisation",
     "discretise",
     "TrackingTrajectory",
+    "TrackingBatch",
     "simulate_tracking",
+    "simulate_tracking_batch",
     "speed_profile",
 ]
 
@@ -112,7 +129,7 @@ def _discretise(tracker: LateralTracker, speed_mps: float, gain: np.ndarray, dt_
 
 @dataclass(frozen=True, slots=True)
 class TrackingTrajectory:
-    """Time-stamped states of a closed-loop run, N + 1 samples.
+    """Time-stamped states of a closed-loop run, N + 1 samples (every field is per sample).
 
     Parameters
     ----------
@@ -125,7 +142,15 @@ class TrackingTrajectory:
     reference_y_m : ndarray, shape (N+1,)
         :math:`Y_p(x_k)` [m].
     steering_rad : ndarray, shape (N+1,)
-        :math:`\\delta_k = -K(x_k - r_k e_1)` [rad].
+        Applied steering [rad]: the command :math:`-K(x_k - r_k e_1)` clipped to
+        :math:`\\pm\\delta_{max}` (equal to the command with ``saturate=False``).
+    lateral_accel_mps2 : ndarray, shape (N+1,)
+        Lateral acceleration :math:`(F_f + F_r)/m` [m/s^2] of the plant (axle forces after the
+        friction limit; with ``saturate=False`` the unclipped linear-tyre forces).
+    saturated : ndarray of bool, shape (N+1,)
+        Whether a limit (steering lock, front or rear friction circle) is active at sample k,
+        or was found active inside the step from k to k + 1 (step midpoint and integrator
+        stages). With ``saturate=False``: where the linear loop would violate a limit.
     """
 
     time_s: np.ndarray
@@ -134,6 +159,8 @@ class TrackingTrajectory:
     lateral: np.ndarray
     reference_y_m: np.ndarray
     steering_rad: np.ndarray
+    lateral_accel_mps2: np.ndarray
+    saturated: np.ndarray
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -145,6 +172,37 @@ class TrackingTrajectory:
     def state(self, k: int) -> VehicleState:
         """The vehicle state at sample ``k``."""
         return VehicleState.from_lateral(float(self.x_m[k]), self.lateral[k], float(self.speed_mps[k]))
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingBatch:
+    """R closed-loop runs along one reference and speed profile (see :func:`simulate_tracking_batch`).
+
+    Parameters
+    ----------
+    time_s, x_m, speed_mps, reference_y_m : ndarray, shape (N+1,)
+        Shared sample times [s], positions [m], speeds [m/s] and :math:`Y_p(x_k)` [m].
+    lateral : ndarray, shape (R, N+1, 4)
+        Lateral states of every run.
+    steering_rad, lateral_accel_mps2 : ndarray, shape (R, N+1)
+        Applied steering [rad] and lateral acceleration [m/s^2] of every run.
+    saturated : ndarray of bool, shape (R, N+1)
+        As :attr:`TrackingTrajectory.saturated`, per run.
+    """
+
+    time_s: np.ndarray
+    x_m: np.ndarray
+    speed_mps: np.ndarray
+    reference_y_m: np.ndarray
+    lateral: np.ndarray
+    steering_rad: np.ndarray
+    lateral_accel_mps2: np.ndarray
+    saturated: np.ndarray
+
+    def run(self, i: int) -> TrackingTrajectory:
+        """Run ``i`` as a :class:`TrackingTrajectory`."""
+        return TrackingTrajectory(self.time_s, self.x_m, self.speed_mps, self.lateral[i], self.reference_y_m,
+                                  self.steering_rad[i], self.lateral_accel_mps2[i], self.saturated[i])
 
 
 def speed_profile(
@@ -173,8 +231,13 @@ def simulate_tracking(
     disturbance: np.ndarray | None = None,
     decel_mps2: float = 0.0,
     floor_mps: float | None = None,
+    saturate: bool = True,
 ) -> TrackingTrajectory:
-    """Simulate the LQR-tracked vehicle along ``reference`` (exact for the sampled-data loop).
+    """Simulate the LQR-tracked vehicle along ``reference``: the saturated plant (see module doc).
+
+    Where no limit is active the run is the exact sampled-data recursion of the linear loop;
+    steps where the steering lock or a friction circle is active are integrated on the
+    saturated plant (RK4 with sub-steps, same control law and first-order-hold reference).
 
     Parameters
     ----------
@@ -194,6 +257,10 @@ def simulate_tracking(
         Constant deceleration [m/s^2] >= 0 (0: Example 1's constant speed).
     floor_mps : float, optional
         Speed [m/s] at which braking stops; default the model's ``min_speed_mps``.
+    saturate : bool
+        ``True`` (default): the physical, saturated plant. ``False``: the linear loop of
+        eq. (46) everywhere (the LQR design model, as :func:`reach_tube` assumes), with
+        :attr:`TrackingTrajectory.saturated` marking where it violates a limit.
 
     Returns
     -------
@@ -201,33 +268,391 @@ def simulate_tracking(
     """
     dt = positive("dt_s", dt_s)
     n = steps_of("horizon_s", horizon_s, dt)
+    w = None if disturbance is None else array_of("disturbance", disturbance, (n, 4))[None]
+    batch = _simulate(tracker, reference, initial.x_m, initial.speed_mps, initial.lateral[None], n, dt, w,
+                      decel_mps2, floor_mps, saturate, "initial.speed_mps")
+    return batch.run(0)
+
+
+def simulate_tracking_batch(
+    tracker: LateralTracker,
+    reference: LateralReference,
+    initial_lateral: np.ndarray,
+    x0_m: float,
+    speed_mps: float,
+    horizon_s: float,
+    dt_s: float = 0.01,
+    disturbance: np.ndarray | None = None,
+    decel_mps2: float = 0.0,
+    floor_mps: float | None = None,
+    saturate: bool = True,
+) -> TrackingBatch:
+    """R runs of :func:`simulate_tracking` from different lateral states and disturbances, vectorised.
+
+    All runs share the reference, the start position ``x0_m`` and the speed profile; run i
+    equals ``simulate_tracking`` from ``initial_lateral[i]`` with ``disturbance[i]``.
+
+    Parameters
+    ----------
+    tracker : LateralTracker
+        Vehicle model and LQR weights.
+    reference : LateralReference
+        :math:`Y_p(x)`.
+    initial_lateral : array_like, shape (R, 4)
+        Initial :math:`[Y, \\Psi, \\alpha_T, \\dot\\Psi]` of each run.
+    x0_m : float
+        Initial longitudinal position [m].
+    speed_mps : float
+        Initial speed [m/s], inside the model's range.
+    horizon_s : float
+        Duration [s], a whole multiple of ``dt_s``.
+    dt_s : float
+        Step [s], > 0.
+    disturbance : array_like, shape (R, N, 4), optional
+        :math:`w_k` of each run (zero if omitted).
+    decel_mps2 : float
+        Constant deceleration [m/s^2] >= 0.
+    floor_mps : float, optional
+        Speed [m/s] at which braking stops; default the model's ``min_speed_mps``.
+    saturate : bool
+        As in :func:`simulate_tracking`.
+
+    Returns
+    -------
+    TrackingBatch
+    """
+    dt = positive("dt_s", dt_s)
+    n = steps_of("horizon_s", horizon_s, dt)
+    x0 = array_of("initial_lateral", initial_lateral, (None, 4))
+    if x0.shape[0] < 1:
+        raise HybridConfigError("initial_lateral", initial_lateral, "at least one initial state")
+    w = None if disturbance is None else array_of("disturbance", disturbance, (x0.shape[0], n, 4))
+    return _simulate(tracker, reference, finite("x0_m", x0_m), speed_mps, x0, n, dt, w, decel_mps2, floor_mps,
+                     saturate, "speed_mps")
+
+
+def _simulate(
+    tracker: LateralTracker,
+    reference: LateralReference,
+    x0_m: float,
+    speed_mps: float,
+    x0: np.ndarray,
+    n: int,
+    dt: float,
+    w: np.ndarray | None,
+    decel_mps2: float,
+    floor_mps: float | None,
+    saturate: bool,
+    speed_field: str,
+) -> TrackingBatch:
     params = tracker.params
-    v0 = params.check_speed(initial.speed_mps, "initial.speed_mps")
+    v0 = params.check_speed(speed_mps, speed_field)
     decel = non_negative("decel_mps2", decel_mps2)
     floor = params.min_speed_mps if floor_mps is None else params.check_speed(floor_mps, "floor_mps")
-    if disturbance is None:
-        w = np.zeros((n, 4))
-    else:
-        w = array_of("disturbance", disturbance, (n, 4))
-    x_m, speed = speed_profile(initial.x_m, v0, dt, n, decel, floor)
+    x_m, speed = speed_profile(x0_m, v0, dt, n, decel, floor)
     r = reference.y_m(x_m)
-    lateral = np.empty((n + 1, 4))
-    lateral[0] = initial.lateral
     if decel == 0.0 or v0 <= floor:
-        d = discretise(tracker, v0, dt)
-        forcing = np.outer(r[:-1], d.gamma_ref0) + np.outer(r[1:], d.gamma_ref1) + w @ d.gamma_w.T
-        _propagate(d.phi, forcing, lateral)
-        gains = np.broadcast_to(d.gain[0], (n + 1, 4))
+        steps = _Stack.of([_step_model(tracker, v0, v0, dt, 0.0)], [0])
+        samples = steps
     else:
-        steps = [_discretise_braking(tracker, float(v), _scheduled(params, v), dt) for v in speed[:-1]]
-        for k, d in enumerate(steps):
-            lateral[k + 1] = d.phi @ lateral[k] + d.gamma_ref0 * r[k] + d.gamma_ref1 * r[k + 1] + d.gamma_w @ w[k]
-        gains = np.array([d.gain[0] for d in steps] + [tracker.gain(_scheduled(params, speed[-1]))[0]])
-    error = lateral.copy()
-    error[:, 0] -= r
-    steering = -np.einsum("ij,ij->i", gains, error)
+        step_decel = (speed[:-1] - speed[1:]) / dt
+        models = [_step_model(tracker, float(v), _scheduled(params, v), dt, float(d)) for v, d in zip(speed[:-1], step_decel)]
+        models.append(_step_model(tracker, float(speed[-1]), _scheduled(params, speed[-1]), dt, float(step_decel[-1])))
+        steps = _Stack.of(models[:-1], range(n))
+        samples = _Stack.of(models, range(n + 1))
+    lateral = np.empty((x0.shape[0], n + 1, 4))
+    lateral[:, 0] = x0
+    step_active = np.zeros((x0.shape[0], n), dtype=bool)
+    k = 0
+    while k < n:
+        _linear_fill(steps, lateral, k, r, w)
+        if not saturate:
+            break
+        flagged = _flag_steps(steps, lateral, k, r, w).any(axis=0)
+        if not flagged.any():
+            break
+        k = _stepwise(steps, lateral, k + int(np.argmax(flagged)), r, w, dt, step_active)
+    command = _rows(samples.gain[:, None, :], lateral)[..., 0] * -1.0 + samples.gain_y * r
+    delta = np.clip(command, -params.max_steering_rad, params.max_steering_rad) if saturate else command
+    kc = params.cornering_stiffness_npr
+    front = kc * (delta - lateral[..., 2] - samples.a_over_v * lateral[..., 3])
+    rear = kc * (-lateral[..., 2] + samples.b_over_v * lateral[..., 3])
+    active = ((np.abs(command) > params.max_steering_rad) | (np.abs(front) > samples.limits[:, 1])
+              | (np.abs(rear) > samples.limits[:, 2]))
+    if saturate:
+        front = np.clip(front, -samples.limits[:, 1], samples.limits[:, 1])
+        rear = np.clip(rear, -samples.limits[:, 2], samples.limits[:, 2])
+    active[:, :-1] |= step_active
+    accel = (front + rear) / params.mass_kg
     time = dt * np.arange(n + 1)
-    return TrackingTrajectory(time, x_m, speed, lateral, r, steering)
+    return TrackingBatch(time, x_m, speed, r, lateral, delta, accel, active)
+
+
+@dataclass(frozen=True, slots=True)
+class _StepModel:
+    """One step's exact linear blocks plus what the saturated plant needs (private).
+
+    ``rows`` (3, 4) and ``ref`` (3,) give the commanded steering and the two linear-tyre axle
+    forces as ``rows @ x + ref * r``; ``limits`` (3,) are their bounds.
+    """
+
+    disc: Discretisation
+    half: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    rows: np.ndarray
+    ref: np.ndarray
+    limits: np.ndarray
+    speed_mps: float
+    a_over_v: float
+    b_over_v: float
+    sub_steps: int
+    plant: tuple[float, ...]
+    gain_tuple: tuple[float, float, float, float]
+
+    def over(self, x: np.ndarray, r: float) -> np.ndarray:
+        """Whether any limit is exceeded for the states ``x`` (R, 4) at reference ``r``, shape (R,)."""
+        return (np.abs(x @ self.rows.T + r * self.ref) > self.limits).any(axis=-1)
+
+
+@lru_cache(maxsize=8192)
+def _step_model(tracker: LateralTracker, speed_mps: float, scheduled_mps: float, dt_s: float,
+                decel_mps2: float) -> _StepModel:
+    params = tracker.params
+    if scheduled_mps == speed_mps:
+        disc = _discretise_cached(tracker, speed_mps, dt_s)
+    else:
+        disc = _discretise_braking(tracker, speed_mps, scheduled_mps, dt_s)
+    gain = disc.gain[0]
+    A, B = single_track_matrices(params, speed_mps)
+    half = _blocks(A, B, disc.gain, 0.5 * dt_s, dt_s)
+    kc, a, b, v = params.cornering_stiffness_npr, params.front_axle_m, params.rear_axle_m, speed_mps
+    rows = np.array([-gain, kc * (-gain - np.array([0.0, 0.0, 1.0, a / v])), kc * np.array([0.0, 0.0, -1.0, b / v])])
+    ref = np.array([gain[0], kc * gain[0], 0.0])
+    limits = np.array([params.max_steering_rad, *params.lateral_force_limits_n(decel_mps2)])
+    rho = max(np.abs(np.linalg.eigvals(A - B @ disc.gain)).max(), np.abs(np.linalg.eigvals(A)).max())
+    sub_steps = max(2, int(np.ceil(dt_s * rho / _RK4_STEP_SCALE)))
+    for array in (*half, rows, ref, limits):
+        array.setflags(write=False)
+    plant = (v, params.mass_kg * v, params.inertia_kgm2, kc, a, b, float(limits[0]), float(limits[1]), float(limits[2]))
+    return _StepModel(disc, half, rows, ref, limits, v, a / v, b / v, sub_steps, plant,
+                      tuple(float(g) for g in gain))
+
+
+_RK4_STEP_SCALE = 0.05
+"""Largest |lambda| h of an RK4 sub-step (lambda: fastest linear mode, open or closed loop)."""
+
+
+def _blocks(A: np.ndarray, B: np.ndarray, gain: np.ndarray, span_s: float, dt_s: float) -> tuple[np.ndarray, ...]:
+    """Exact blocks over ``span_s`` of a step of length ``dt_s`` (first-order hold of slope (r1 - r0)/dt)."""
+    M = np.zeros((10, 10))
+    M[:4, :4] = A - B @ gain
+    M[:4, 4] = (B @ gain)[:, 0]
+    M[:4, 6:] = np.eye(4)
+    M[4, 5] = 1.0
+    E = scipy.linalg.expm(M * span_s)
+    return E[:4, :4].copy(), E[:4, 4] - E[:4, 5] / dt_s, E[:4, 5] / dt_s, E[:4, 6:].copy()
+
+
+@dataclass(frozen=True, slots=True)
+class _Stack:
+    """Per-step (or per-sample) models and their stacked arrays; one entry if the speed is constant."""
+
+    models: tuple[_StepModel, ...]
+    index: np.ndarray
+    gain: np.ndarray
+    gain_y: np.ndarray
+    rows: np.ndarray
+    ref: np.ndarray
+    limits: np.ndarray
+    a_over_v: np.ndarray
+    b_over_v: np.ndarray
+
+    @classmethod
+    def of(cls, models: list[_StepModel], index: object) -> _Stack:
+        gain = np.array([m.disc.gain[0] for m in models])
+        return cls(tuple(models), np.asarray(index), gain, gain[:, 0], np.array([m.rows for m in models]),
+                   np.array([m.ref for m in models]), np.array([m.limits for m in models]),
+                   np.array([m.a_over_v for m in models]), np.array([m.b_over_v for m in models]))
+
+    @property
+    def constant(self) -> bool:
+        return len(self.models) == 1
+
+
+def _rows(mats: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``mats @ x`` over the last axis; ``mats`` (1 or K, p, 4) against ``x`` (R, K, 4) -> (R, K, p)."""
+    if mats.shape[0] == 1:
+        return x @ mats[0].T
+    return np.matmul(mats, x[..., None])[..., 0]
+
+
+def _linear_fill(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None) -> None:
+    """Fill ``lateral[:, k+1:]`` by the exact linear recursion from ``lateral[:, k]`` (in place)."""
+    n = r.size - 1
+    if steps.constant:
+        d = steps.models[0].disc
+        forcing = np.outer(r[k:-1], d.gamma_ref0) + np.outer(r[k + 1:], d.gamma_ref1)
+        if w is not None:
+            forcing = forcing + w[:, k:] @ d.gamma_w.T
+        if lateral.shape[0] == 1:
+            _propagate(d.phi, forcing[0] if forcing.ndim == 3 else forcing, lateral[0, k:])
+            return
+        phi_t = d.phi.T
+        x = lateral[:, k]
+        for i in range(n - k):
+            x = x @ phi_t + forcing[..., i, :]
+            lateral[:, k + 1 + i] = x
+        return
+    for i in range(k, n):
+        d = steps.models[i].disc
+        x = lateral[:, i] @ d.phi.T + d.gamma_ref0 * r[i] + d.gamma_ref1 * r[i + 1]
+        if w is not None:
+            x = x + w[:, i] @ d.gamma_w.T
+        lateral[:, i + 1] = x
+
+
+def _over(steps: _Stack, sel: slice, x: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Whether any limit is exceeded, (R, K): states ``x`` (R, K, 4), references ``r`` (K,), models ``sel``."""
+    pick = slice(None) if steps.constant else sel
+    q = _rows(steps.rows[pick], x) + r[:, None] * steps.ref[pick]
+    return (np.abs(q) > steps.limits[pick]).any(axis=-1)
+
+
+def _midpoints(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None) -> np.ndarray:
+    """Linear-loop states half-way through steps k..N-1 from ``lateral[:, k:-1]``, (R, N-k, 4)."""
+    x = lateral[:, k:-1]
+    if steps.constant:
+        phi, g0, g1, gw = steps.models[0].half
+        mid = x @ phi.T + np.outer(r[k:-1], g0) + np.outer(r[k + 1:], g1)
+        return mid if w is None else mid + w[:, k:] @ gw.T
+    half = [steps.models[i].half for i in range(k, r.size - 1)]
+    phi, g0, g1, gw = (np.array([h[j] for h in half]) for j in range(4))
+    mid = np.matmul(phi, x[..., None])[..., 0] + r[k:-1, None] * g0 + r[k + 1:, None] * g1
+    return mid if w is None else mid + np.matmul(gw, w[:, k:, :, None])[..., 0]
+
+
+def _flag_steps(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None) -> np.ndarray:
+    """(R, N-k): steps k..N-1 of the linear run in ``lateral`` where a limit is exceeded (start, middle or end)."""
+    n = r.size - 1
+    sel = slice(k, n)
+    mid_r = 0.5 * (r[k:-1] + r[k + 1:])
+    return (_over(steps, sel, lateral[:, k:-1], r[k:-1]) | _over(steps, sel, lateral[:, k + 1:], r[k + 1:])
+            | _over(steps, sel, _midpoints(steps, lateral, k, r, w), mid_r))
+
+
+def _stepwise(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None, dt: float,
+              step_active: np.ndarray) -> int:
+    """Advance from step k, integrating the saturated runs; return the first step none of them saturates."""
+    n = r.size - 1
+    while k < n:
+        model = steps.models[0 if steps.constant else k]
+        x = lateral[:, k]
+        w_k = None if w is None else w[:, k]
+        d = model.disc
+        end = x @ d.phi.T + d.gamma_ref0 * r[k] + d.gamma_ref1 * r[k + 1]
+        phi_h, g0_h, g1_h, gw_h = model.half
+        mid = x @ phi_h.T + g0_h * r[k] + g1_h * r[k + 1]
+        if w_k is not None:
+            end += w_k @ d.gamma_w.T
+            mid += w_k @ gw_h.T
+        flagged = model.over(x, r[k]) | model.over(mid, 0.5 * (r[k] + r[k + 1])) | model.over(end, r[k + 1])
+        if not flagged.any():
+            return k
+        lateral[:, k + 1] = end
+        runs = np.flatnonzero(flagged)
+        if runs.size == 1:
+            i = int(runs[0])
+            x_next, active = _rk4_scalar(model, lateral[i, k], r[k], r[k + 1], None if w_k is None else w_k[i], dt)
+            lateral[i, k + 1] = x_next
+            step_active[i, k] = active
+        else:
+            x_next, active = _rk4_batch(model, lateral[runs, k], r[k], r[k + 1],
+                                        None if w_k is None else w_k[runs], dt)
+            lateral[runs, k + 1] = x_next
+            step_active[runs, k] = active
+        k += 1
+    return n
+
+
+def _rk4_scalar(model: _StepModel, x0: np.ndarray, r0: float, r1: float, w: np.ndarray | None,
+                dt: float) -> tuple[list[float], bool]:
+    """One step of the saturated plant for a single run, RK4 on Python floats (fast for one state)."""
+    v, mass_v, inertia, kc, a, b, dmax, f_max, r_max = model.plant
+    k0, k1, k2, k3 = model.gain_tuple
+    a_v, b_v = model.a_over_v, model.b_over_v
+    w0, w1, w2, w3 = (0.0, 0.0, 0.0, 0.0) if w is None else (float(c) for c in w)
+    slope = (r1 - r0) / dt
+    h = dt / model.sub_steps
+    y, psi, slip, rate = (float(c) for c in x0)
+    active = False
+
+    def rhs(y: float, psi: float, slip: float, rate: float, ref: float) -> tuple[float, float, float, float, bool]:
+        cmd = -(k0 * (y - ref) + k1 * psi + k2 * slip + k3 * rate)
+        hit = False
+        if cmd > dmax:
+            cmd, hit = dmax, True
+        elif cmd < -dmax:
+            cmd, hit = -dmax, True
+        front = kc * (cmd - slip - a_v * rate)
+        if front > f_max:
+            front, hit = f_max, True
+        elif front < -f_max:
+            front, hit = -f_max, True
+        rear = kc * (b_v * rate - slip)
+        if rear > r_max:
+            rear, hit = r_max, True
+        elif rear < -r_max:
+            rear, hit = -r_max, True
+        return (v * (psi + slip) + w0, rate + w1, (front + rear) / mass_v - rate + w2,
+                (a * front - b * rear) / inertia + w3, hit)
+
+    for i in range(model.sub_steps):
+        ref0 = r0 + slope * (i * h)
+        ref_m = ref0 + slope * (0.5 * h)
+        ref1 = ref0 + slope * h
+        a1, a2, a3, a4, h1 = rhs(y, psi, slip, rate, ref0)
+        b1, b2, b3, b4, h2 = rhs(y + 0.5 * h * a1, psi + 0.5 * h * a2, slip + 0.5 * h * a3, rate + 0.5 * h * a4, ref_m)
+        c1, c2, c3, c4, h3 = rhs(y + 0.5 * h * b1, psi + 0.5 * h * b2, slip + 0.5 * h * b3, rate + 0.5 * h * b4, ref_m)
+        d1, d2, d3, d4, h4 = rhs(y + h * c1, psi + h * c2, slip + h * c3, rate + h * c4, ref1)
+        y += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        psi += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        slip += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        rate += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        active = active or h1 or h2 or h3 or h4
+    return [y, psi, slip, rate], active
+
+
+def _rk4_batch(model: _StepModel, x: np.ndarray, r0: float, r1: float, w: np.ndarray | None,
+               dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """One step of the saturated plant for many runs (rows of ``x``), RK4 vectorised over runs."""
+    v, mass_v, inertia, kc, a, b, dmax, f_max, r_max = model.plant
+    gain = model.disc.gain[0]
+    a_v, b_v = model.a_over_v, model.b_over_v
+    slope = (r1 - r0) / dt
+    h = dt / model.sub_steps
+    active = np.zeros(x.shape[0], dtype=bool)
+
+    def rhs(z: np.ndarray, ref: float) -> np.ndarray:
+        cmd = gain[0] * ref - z @ gain
+        front = kc * (np.clip(cmd, -dmax, dmax) - z[:, 2] - a_v * z[:, 3])
+        rear = kc * (b_v * z[:, 3] - z[:, 2])
+        active[:] |= (np.abs(cmd) > dmax) | (np.abs(front) > f_max) | (np.abs(rear) > r_max)
+        front = np.clip(front, -f_max, f_max)
+        rear = np.clip(rear, -r_max, r_max)
+        dz = np.empty_like(z)
+        dz[:, 0] = v * (z[:, 1] + z[:, 2])
+        dz[:, 1] = z[:, 3]
+        dz[:, 2] = (front + rear) / mass_v - z[:, 3]
+        dz[:, 3] = (a * front - b * rear) / inertia
+        return dz if w is None else dz + w
+
+    for i in range(model.sub_steps):
+        ref0 = r0 + slope * (i * h)
+        k1 = rhs(x, ref0)
+        k2 = rhs(x + 0.5 * h * k1, ref0 + 0.5 * h * slope)
+        k3 = rhs(x + 0.5 * h * k2, ref0 + 0.5 * h * slope)
+        k4 = rhs(x + h * k3, ref0 + h * slope)
+        x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    return x, active
 
 
 def _propagate(phi: np.ndarray, forcing: np.ndarray, out: np.ndarray) -> None:

@@ -15,6 +15,13 @@ where :math:`\bar x_k` is the nominal trajectory from the centre of :math:`\math
 Example 1's :math:`X = X_0 + v t` exactly. The tube holds the states at the sample times
 :math:`k\,\Delta t`; an FCU that needs the motion between samples either chooses a small
 ``dt_s`` or enlarges the footprint by the distance travelled in :math:`\Delta t / 2`.
+The tube is that of the linear loop (eq. (46), the LQR design model). The simulated vehicle
+saturates (steering lock, friction circles; :mod:`hybrid.simulate`); where the nominal run
+reaches a limit the linear superposition no longer describes the vehicle and the tube is
+not sound for it. :attr:`ReachTube.saturated` says whether that happens. Its centres are the
+*linear* nominal run either way (``simulate_tracking(..., saturate=False)``), so the tube's
+maths does not depend on the limits. The flag only covers the nominal run: a member of the
+tube far from the centre can reach a limit when the nominal does not.
 The generators are computed in one batch from the powers :math:`\Phi^i` (no order
 reduction: 4 + 4k generators at step k), so the tube is exact, not only an enclosure.
 """
@@ -56,6 +63,10 @@ class ReachTube:
         :math:`\\bar w` [units of :math:`\\dot x`].
     speed_mps, dt_s : float
         Speed and step the tube was computed for.
+    saturated : bool
+        Whether the nominal run reaches a limit of the saturated plant (steering lock or a
+        friction circle) at some sample or step midpoint. If ``True`` the tube, exact for the
+        linear loop, is not sound for the simulated vehicle.
     """
 
     time_s: np.ndarray
@@ -67,6 +78,7 @@ class ReachTube:
     disturbance_bound: np.ndarray
     speed_mps: float
     dt_s: float
+    saturated: bool
 
     def at(self, k: int) -> Zonotope:
         """:math:`\\mathcal X_k` as a :class:`Zonotope`."""
@@ -129,6 +141,8 @@ def reach_tube(
     Returns
     -------
     ReachTube
+        The linear loop's tube; :attr:`ReachTube.saturated` flags a nominal run that reaches
+        a limit of the saturated plant (then the tube is not sound for the vehicle).
     """
     if initial.dim != 4:
         raise HybridConfigError("initial", f"zonotope of dimension {initial.dim}", "a zonotope in R^4")
@@ -141,7 +155,7 @@ def reach_tube(
     dt = positive("dt_s", dt_s)
     d = discretise(tracker, speed_mps, dt)
     start = VehicleState.from_lateral(x0_m, initial.center, speed_mps)
-    nominal = simulate_tracking(tracker, reference, start, n * dt, dt)
+    nominal = simulate_tracking(tracker, reference, start, n * dt, dt, saturate=False)
     powers = np.empty((n + 1, 4, 4))
     powers[0] = np.eye(4)
     for i in range(n):
@@ -155,4 +169,4 @@ def reach_tube(
     generators = np.concatenate([g0, blocks.transpose(0, 2, 1, 3).reshape(n + 1, 4, n * nw)], axis=2)
     counts = initial.generators.shape[1] + nw * np.arange(n + 1)
     return ReachTube(nominal.time_s, nominal.x_m, nominal.lateral, generators, counts, initial, w_bar,
-                     float(speed_mps), dt)
+                     float(speed_mps), dt, bool(nominal.saturated.any()))

@@ -16,7 +16,18 @@ and :math:`b` (rear) from the centre of gravity, eq. (46) is the standard linear
     \ddot\Psi = \frac{K (b - a)}{I}\alpha_T - \frac{K (a^2 + b^2)}{I v}\dot\Psi + \frac{K a}{I}\delta .
 
 The paper's numbers 1.6154 and 0.2692 are :math:`a` and :math:`b - a` with
-:math:`a + b = 3.5` m (the ego length). Longitudinally, Example 1 drives at constant speed,
+:math:`a + b = 3.5` m (the ego length).
+
+Eq. (46) is the small-angle, linear-tyre case of a physical single-track plant
+(:func:`single_track_forces`): each axle's lateral force is the cornering stiffness times its
+slip angle, :math:`F_f = K(\delta - \alpha_T - a\dot\Psi/v)`,
+:math:`F_r = K(-\alpha_T + b\dot\Psi/v)`, and
+:math:`m v(\dot\alpha_T + \dot\Psi) = F_f + F_r`, :math:`I\ddot\Psi = a F_f - b F_r`,
+:math:`\dot Y = v(\Psi + \alpha_T)`; substituting gives exactly eq. (46)'s A and B. The
+simulated vehicle adds two limits eq. (46) does not have: the road-wheel angle
+:math:`|\delta| \le \delta_{max}` and each axle's friction circle
+:math:`|F| \le \sqrt{(\mu F_z)^2 - F_x^2}` (static loads, braking force shared in proportion
+to load). Longitudinally, Example 1 drives at constant speed,
 :math:`X(t) = X_0 + v t`. Example 2 uses Althoff's longitudinal model (:class:`Example2Longitudinal`).
 """
 
@@ -36,6 +47,7 @@ __all__ = [
     "VehicleState",
     "TABLE_II_INITIAL_STATE",
     "single_track_matrices",
+    "single_track_forces",
     "ConstantSpeedLongitudinal",
     "Example2Longitudinal",
     "LongitudinalTrajectory",
@@ -67,6 +79,11 @@ class SingleTrackParams:
         Speed range [m/s] in which the linear model is used. Below a few m/s the
         :math:`1/v` terms make the model meaningless; the range is what the LQR design is
         tested over.
+    max_steering_rad : float
+        Road-wheel steering limit :math:`\\delta_{max}` [rad], > 0 (default 0.5 rad, about
+        29 degrees, a typical passenger-car road-wheel lock). The paper gives no steering
+        limit; this one is ours. The simulated plant clips the commanded steering to
+        :math:`[-\\delta_{max}, \\delta_{max}]`; the LQR design (eq. (46)) ignores it.
     """
 
     mass_kg: float = 1300.0
@@ -77,10 +94,11 @@ class SingleTrackParams:
     friction_mu: float = 0.8
     min_speed_mps: float = 2.0
     max_speed_mps: float = 40.0
+    max_steering_rad: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("mass_kg", "inertia_kgm2", "cornering_stiffness_npr", "front_axle_m",
-                     "rear_axle_m", "friction_mu", "min_speed_mps", "max_speed_mps"):
+                     "rear_axle_m", "friction_mu", "min_speed_mps", "max_speed_mps", "max_steering_rad"):
             object.__setattr__(self, name, positive(name, getattr(self, name)))
         if self.max_speed_mps <= self.min_speed_mps:
             raise HybridConfigError("max_speed_mps", self.max_speed_mps, f"> min_speed_mps = {self.min_speed_mps}")
@@ -89,6 +107,31 @@ class SingleTrackParams:
     def max_lateral_accel_mps2(self) -> float:
         """Friction limit :math:`\\mu g` [m/s^2] on the lateral acceleration."""
         return self.friction_mu * GRAVITY_MPS2
+
+    @property
+    def axle_loads_n(self) -> tuple[float, float]:
+        """Static vertical loads :math:`(F_{z,f}, F_{z,r}) = (m g b, m g a) / (a + b)` [N]."""
+        weight = self.mass_kg * GRAVITY_MPS2
+        wheelbase = self.front_axle_m + self.rear_axle_m
+        return weight * self.rear_axle_m / wheelbase, weight * self.front_axle_m / wheelbase
+
+    def lateral_force_limits_n(self, decel_mps2: float = 0.0) -> tuple[float, float]:
+        """Largest lateral force [N] the front and rear axle can carry while braking at ``decel_mps2``.
+
+        Each axle's friction circle is :math:`\\sqrt{F_x^2 + F_y^2} \\le \\mu F_z` with its
+        static load :math:`F_z` (:attr:`axle_loads_n`); the braking force is shared in
+        proportion to the load, :math:`F_x = m d\\, F_z / (m g)`, so the lateral limit is
+        :math:`F_z\\sqrt{\\mu^2 - (d/g)^2}` (0 when :math:`d \\ge \\mu g`).
+
+        Parameters
+        ----------
+        decel_mps2 : float
+            Braking deceleration :math:`d` [m/s^2], >= 0 (0: constant speed).
+        """
+        decel = non_negative("decel_mps2", decel_mps2)
+        share = float(np.sqrt(max(self.friction_mu**2 - (decel / GRAVITY_MPS2) ** 2, 0.0)))
+        front, rear = self.axle_loads_n
+        return front * share, rear * share
 
     def check_speed(self, speed_mps: float, field_name: str = "speed_mps") -> float:
         """Return ``speed_mps`` as a float, or raise if it is not in the model's speed range."""
@@ -133,6 +176,54 @@ def single_track_matrices(params: SingleTrackParams, speed_mps: float) -> tuple[
     ])
     B = np.array([[0.0], [0.0], [k / (m * v)], [k * a / inertia]])
     return A, B
+
+
+def single_track_forces(
+    params: SingleTrackParams,
+    speed_mps: float,
+    lateral: np.ndarray,
+    steering_rad: np.ndarray | float,
+    decel_mps2: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Applied steering and axle lateral forces of the saturated single-track plant (vectorised).
+
+    The commanded steering is clipped to :math:`\\pm\\delta_{max}`; each axle's linear tyre
+    force :math:`K \\cdot` slip (front slip :math:`\\delta - \\alpha_T - a\\dot\\Psi/v`, rear slip
+    :math:`-\\alpha_T + b\\dot\\Psi/v`) is clipped to its friction limit
+    (:meth:`SingleTrackParams.lateral_force_limits_n`). The plant is then
+    :math:`m v(\\dot\\alpha_T + \\dot\\Psi) = F_f + F_r`, :math:`I\\ddot\\Psi = a F_f - b F_r`,
+    :math:`\\dot Y = v(\\Psi + \\alpha_T)`; without active limits this is eq. (46).
+
+    Parameters
+    ----------
+    params : SingleTrackParams
+        Vehicle parameters.
+    speed_mps : float
+        Speed :math:`v` [m/s], inside the model's range.
+    lateral : array_like, shape (..., 4)
+        :math:`[Y, \\Psi, \\alpha_T, \\dot\\Psi]` [m, rad, rad, rad/s].
+    steering_rad : array_like, shape (...)
+        Commanded steering [rad].
+    decel_mps2 : float
+        Braking deceleration [m/s^2], >= 0.
+
+    Returns
+    -------
+    steering_rad : ndarray, shape (...)
+        Applied (clipped) steering [rad].
+    front_n, rear_n : ndarray, shape (...)
+        Axle lateral forces [N] after the friction limit; their sum over the mass is the
+        lateral acceleration [m/s^2].
+    """
+    v = params.check_speed(speed_mps)
+    x = np.asarray(lateral, dtype=float)
+    limit = params.max_steering_rad
+    delta = np.clip(np.asarray(steering_rad, dtype=float), -limit, limit)
+    front_max, rear_max = params.lateral_force_limits_n(decel_mps2)
+    k = params.cornering_stiffness_npr
+    front = k * (delta - x[..., 2] - params.front_axle_m * x[..., 3] / v)
+    rear = k * (-x[..., 2] + params.rear_axle_m * x[..., 3] / v)
+    return delta, np.clip(front, -front_max, front_max), np.clip(rear, -rear_max, rear_max)
 
 
 @dataclass(frozen=True, slots=True)

@@ -163,14 +163,29 @@ def highway_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: floa
 
 def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float, speed_mps: float,
                       vehicles: tuple[PredictedVehicle, ...], thresholds: RiskThresholds,
-                      ) -> tuple[LocalMDP, tuple[int, int]]:
+                      controller: ControllerModel | None = None, ego_width_m: float | None = None,
+                      ego_length_m: float | None = None) -> tuple[LocalMDP, tuple[int, int]]:
     """The ego-centred local MDP at one instant, from predicted traffic, and the ego's cell.
 
     The MDP reads the occupancy's space-time diagonal (cell ``(row, c)`` during interval
     ``c``); road-edge rows are at least ``lr``; the last column's lane centres are the goal.
+    ``controller`` (default the scenario's) says what the actions do: with
+    ``turn_columns = k > 1`` a lane change is a manoeuvre over ``k`` columns whose cost is
+    that of every cell the ego's footprint (``ego_width_m`` wide, default one cell) sweeps.
+
+    With ``ego_length_m`` the cell's probability is the largest over the intervals in which
+    the ego's body overlaps the cell's column (a body of length ``l`` centred in column
+    ``k`` reaches ``ceil(l / 2L)`` columns either side): the cells the FCU compares the
+    body with. Default: the diagonal alone, the paper's point ego.
     """
     grid, p, _times, _dt = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles)
-    diag = p[np.arange(grid.cols), :, np.arange(grid.cols)].T                       # (rows, cols)
+    cols = np.arange(grid.cols)
+    diag = p[cols, :, cols].T                                                         # (rows, cols)
+    reach = 0 if ego_length_m is None else math.ceil(positive("ego_length_m", ego_length_m)
+                                                       / (2 * grid.cell_length_m) - 1e-12)
+    for j in range(1, reach + 1):        # the body overlaps column c while the ego is in columns c -+ j
+        diag[:, j:] = np.maximum(diag[:, j:], p[cols[:-j], :, cols[j:]].T)
+        diag[:, :-j] = np.maximum(diag[:, :-j], p[cols[j:], :, cols[:-j]].T)
     z = categorise(diag, thresholds)
     for row in scenario.edge_rows:
         z[row, z[row] == SafetyState.SA.code] = SafetyState.LR.code
@@ -179,5 +194,7 @@ def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float,
     z[goal & (z == SafetyState.SA.code)] = SafetyState.TG.code
     row = min(max(int(np.floor((ego_y_m - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
     z[row, 0] = SafetyState.CP.code
-    mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma, controller=scenario.controller)
+    mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma,
+                           controller=scenario.controller if controller is None else controller,
+                           footprint_width_m=ego_width_m)
     return mdp, (row, 0)

@@ -29,6 +29,9 @@ from typing import Iterable, Literal
 
 import numpy as np
 
+from hybrid.manoeuvre import ManoeuvreOutcomes
+from hybrid.reference import smoothstep
+
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .rewards import RewardModel
@@ -111,33 +114,95 @@ class GridSpec:
         return row, col
 
 
+ControllerSource = Literal["constant", "measured"]
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerModel:
-    """Success probabilities of the low-level controller for each high-level action.
+    """What the low-level controller makes of each high-level action.
 
-    A move succeeds with ``p_straight_success`` (straight) or ``p_turn_success`` (left,
-    right), landing in the intended row of the next column. A failed move slips to one
-    of the two rows adjacent to the intended row, with equal probability. The road
-    edges act as walls: an intended row off the road becomes the edge row, and a slip
-    off the road stays in the edge row. The paper
-    (Section III) only requires turns to succeed less often than going straight.
+    ``straight`` moves one column forward in the same row. ``left`` and ``right`` are
+    lane-change *manoeuvres*: one row over, across ``turn_columns`` columns,
+    :math:`(r, c) \\to (r \\pm 1, c + k)` (docs/manoeuvre-mdp.md). A move lands in its
+    intended row with ``p_straight_success`` (straight) or ``p_turn_success`` (left,
+    right); otherwise it ends in one of the two rows adjacent to the intended one. A
+    failed straight move goes either way with equal probability; a failed turn ends
+    *short* (in the row it started from) with probability ``p_turn_short`` and
+    *overshoots* by one row otherwise. The road edges act as walls: an intended row off
+    the road becomes the edge row, and a slip off the road stays in the edge row.
+
+    Parameters
+    ----------
+    p_straight_success, p_turn_success : float
+        Success probabilities; the paper (Section III) only requires turns to succeed no
+        more often than going straight.
+    turn_columns : int
+        Columns ``k`` a lane change takes (the paper's grid moves a row per column, ``k = 1``).
+    p_turn_short : float
+        Share of failed turns that end in the start row.
+    source : {"constant", "measured"}
+        Where the numbers come from: set by hand, or measured by closed-loop simulation of
+        the tracked vehicle (:func:`rapq_verify.manoeuvres.controller_model`).
+    turn_sweep : tuple of (lo, hi) or None
+        Lateral extent of the ego's body in each of the ``turn_columns`` columns of a
+        successful left lane change, in rows relative to the start row's centre (a right
+        one is its mirror image), e.g. from the tracked vehicle
+        (:func:`hybrid.manoeuvre.lane_change_sweep`). ``None``: the ideal profile with the
+        footprint width (:func:`sweep_pattern`).
+    evidence : hybrid.manoeuvre.ManoeuvreOutcomes or None
+        The closed-loop measurement behind measured probabilities (counts, intervals).
     """
 
     p_straight_success: float = 0.95
     p_turn_success: float = 0.8
+    turn_columns: int = 1
+    p_turn_short: float = 0.5
+    source: ControllerSource = "constant"
+    turn_sweep: tuple[tuple[float, float], ...] | None = None
+    evidence: ManoeuvreOutcomes | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
+        if self.source not in ("constant", "measured"):
+            raise ConfigError("controller.source", self.source, "'constant' or 'measured'")
+        object.__setattr__(self, "turn_columns", positive_int("controller.turn_columns", self.turn_columns))
+        if self.turn_sweep is not None:
+            try:
+                sweep = tuple((float(lo), float(hi)) for lo, hi in self.turn_sweep)
+            except (TypeError, ValueError):
+                sweep = ()
+            if len(sweep) != self.turn_columns or not all(math.isfinite(lo) and math.isfinite(hi) and lo <= hi
+                                                          for lo, hi in sweep):
+                raise ConfigError("controller.turn_sweep", self.turn_sweep,
+                                  f"{self.turn_columns} finite (lo, hi) row extents, one per column of a lane change")
+            object.__setattr__(self, "turn_sweep", sweep)
         p_s = probability("controller.p_straight_success", self.p_straight_success)
         p_t = probability("controller.p_turn_success", self.p_turn_success)
-        if p_t > p_s:
+        if p_t > p_s and self.source == "constant":       # measured rates are what they are
             raise ConfigError("controller.p_turn_success", p_t,
                               f"a turn success probability <= p_straight_success = {p_s}")
         object.__setattr__(self, "p_straight_success", p_s)
         object.__setattr__(self, "p_turn_success", p_t)
+        object.__setattr__(self, "p_turn_short", probability("controller.p_turn_short", self.p_turn_short))
 
     def success(self, action: Action) -> float:
         """Probability that ``action`` lands in its intended row."""
         return self.p_straight_success if action is Action.STRAIGHT else self.p_turn_success
+
+    def columns(self, action: Action) -> int:
+        """Columns the manoeuvre of ``action`` takes (1 for straight)."""
+        return 1 if action is Action.STRAIGHT else self.turn_columns
+
+    def outcomes(self, action: Action) -> tuple[tuple[int, float], ...]:
+        """``(row offset from the start row, probability)`` of each end row of ``action``.
+
+        The intended row first; a straight slip goes to either side, a turn ends short
+        (offset 0) or overshoots (offset 2 in the turn's direction).
+        """
+        step = action.row_step
+        p = self.success(action)
+        if step == 0:
+            return ((0, p), (-1, (1.0 - p) / 2), (1, (1.0 - p) / 2))
+        return ((step, p), (0, (1.0 - p) * self.p_turn_short), (2 * step, (1.0 - p) * (1.0 - self.p_turn_short)))
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,17 +212,31 @@ class Transitions:
     Parameters
     ----------
     next_state : ndarray of int, shape (S, A, K)
-        Successor state indices; entries with ``exits`` set are ignored.
+        Successor state indices. For an entry with ``exits`` set, the cell of the last
+        column in the row it leaves the grid in (kept when it is a valid index, else 0);
+        it carries no value.
     prob : ndarray of float, shape (S, A, K)
         :math:`\\bar P(s' \\mid s, a)` per successor; every ``prob[s, a]`` sums to 1.
         Padding entries have probability 0.
     exits : ndarray of bool, shape (S, A, K)
-        Successor is "off the grid": the run ends there at no cost.
+        Successor is "off the grid": the run ends there, at no cost beyond the cells swept
+        on the way.
+    steps : ndarray of int, shape (A,), optional
+        Columns (discount periods) each action takes: the value of the successor is
+        discounted by :math:`\\gamma^{steps}`. Default 1 for every action.
+    sweep_state, sweep_delay : ndarray of int, shape (S, A, K, J), optional
+        The cells whose cost successor ``k`` of ``(s, a)`` pays, and after how many
+        periods (cost discounted by :math:`\\gamma^{delay}`); ``delay = -1`` marks
+        padding. Default: the successor itself with delay 0 (none for an exit), the
+        one-step model of the paper.
     """
 
     next_state: np.ndarray
     prob: np.ndarray
     exits: np.ndarray
+    steps: np.ndarray | None = None
+    sweep_state: np.ndarray | None = None
+    sweep_delay: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         prob = np.asarray(self.prob, dtype=float)
@@ -183,8 +262,32 @@ class Transitions:
         if np.any(live & ((nxt < 0) | (nxt >= n_states))):
             bad = tuple(int(i) for i in np.argwhere(live & ((nxt < 0) | (nxt >= n_states)))[0])
             raise ConfigError(f"transitions.next_state[{bad}]", int(nxt[bad]), f"a state index in [0, {n_states})")
-        nxt = np.where(live, nxt, 0).astype(np.intp)
-        for name, arr in (("next_state", nxt), ("prob", prob), ("exits", exits)):
+        # an exit keeps its successor index when it names a state (the row it leaves in)
+        keep = live | (exits & (nxt >= 0) & (nxt < n_states))
+        nxt = np.where(keep, nxt, 0).astype(np.intp)
+        steps = np.ones(prob.shape[1], dtype=np.intp) if self.steps is None else np.asarray(self.steps)
+        if steps.shape != (prob.shape[1],) or not np.issubdtype(steps.dtype, np.integer) or np.any(steps < 1):
+            raise ConfigError("transitions.steps", self.steps, f"{prob.shape[1]} integers >= 1 (columns per action)")
+        if (self.sweep_state is None) != (self.sweep_delay is None):
+            raise ConfigError("transitions.sweep_state", "only one of sweep_state, sweep_delay",
+                              "both or neither")
+        if self.sweep_state is None:
+            sweep = nxt[..., None]
+            delay = np.where(exits | (prob == 0), -1, 0)[..., None]
+        else:
+            sweep, delay = np.asarray(self.sweep_state), np.asarray(self.sweep_delay)
+            if sweep.ndim != 4 or sweep.shape[:3] != prob.shape or delay.shape != sweep.shape \
+                    or not np.issubdtype(sweep.dtype, np.integer) or not np.issubdtype(delay.dtype, np.integer):
+                raise ConfigError("transitions.sweep_state", f"{sweep.shape}",
+                                  f"integer arrays of shape {prob.shape + ('J',)}")
+            used = delay >= 0
+            if np.any(used & ((sweep < 0) | (sweep >= n_states))) \
+                    or np.any(delay >= steps[None, :, None, None]) or np.any(delay < -1):
+                raise ConfigError("transitions.sweep_state", "an index or delay out of range",
+                                  f"states in [0, {n_states}) and delays in [-1, steps)")
+            sweep = np.where(used, sweep, 0)
+        for name, arr in (("next_state", nxt), ("prob", prob), ("exits", exits), ("steps", steps.astype(np.intp)),
+                          ("sweep_state", sweep.astype(np.intp)), ("sweep_delay", delay.astype(np.intp))):
             arr = np.array(arr, copy=True)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -217,38 +320,104 @@ class Transitions:
 
 
 def grid_transitions(grid: GridSpec, controller: ControllerModel = ControllerModel(),
-                     forward_edge: ForwardEdge = "exit") -> Transitions:
+                     forward_edge: ForwardEdge = "exit", footprint_width_m: float | None = None) -> Transitions:
     """Transitions of the grid world under ``controller`` (vectorised, no per-cell loops).
 
-    Every action moves one column forward; see :class:`ControllerModel` for the rows.
-    ``forward_edge`` says what a move from the last column does: ``"exit"`` leaves the
-    preview (terminal, no cost), ``"stay"`` keeps the column (the row still changes).
-    The result depends on the grid's shape only and is shared (its arrays are read-only).
+    ``straight`` moves one column forward; ``left``/``right`` move one row over across
+    ``controller.turn_columns = k`` columns, ending in a row given by
+    :meth:`ControllerModel.outcomes`. With ``k = 1`` this is the paper's grid: a move pays
+    the cost of the cell it lands in. With ``k > 1`` a manoeuvre pays the cost of every
+    cell the ego's footprint (``footprint_width_m`` wide, default one cell) sweeps while
+    its centre follows the quintic smoothstep from the start row's centre to the end
+    row's centre over ``k`` columns (:func:`sweep_pattern`), the cell of column ``c + j``
+    discounted by :math:`\\gamma^{j - 1}`, and the successor's value by :math:`\\gamma^k`.
+
+    ``forward_edge`` says what a move past the last column does: ``"exit"`` leaves the
+    preview (terminal, no cost beyond the cells swept inside the grid), ``"stay"`` ends
+    in the last column. The result depends on the grid's shape only and is shared (its
+    arrays are read-only).
     """
     if forward_edge not in ("exit", "stay"):
         raise ConfigError("forward_edge", forward_edge, "'exit' or 'stay'")
     if not isinstance(controller, ControllerModel):
         raise ConfigError("controller", type(controller).__name__, "a ControllerModel")
-    return _grid_transitions(grid.rows, grid.cols, controller, forward_edge)
+    ratio = 1.0 if footprint_width_m is None else positive("footprint_width_m", footprint_width_m) / grid.cell_width_m
+    return _grid_transitions(grid.rows, grid.cols, controller, forward_edge, ratio)
+
+
+def sweep_pattern(delta_rows: int, columns: int, width_ratio: float = 1.0) -> tuple[tuple[int, ...], ...]:
+    """Row offsets swept in each of the ``columns`` columns of a manoeuvre of ``delta_rows`` rows.
+
+    The footprint's centre follows :math:`y = \\Delta\\,\\sigma(x / (kL))` (rows, from the
+    start row's centre), :math:`\\sigma(\\xi) = 10\\xi^3 - 15\\xi^4 + 6\\xi^5`, the same
+    profile as the tracked reference (:func:`hybrid.manoeuvre.lane_change_reference`);
+    its lateral extent is ``width_ratio`` rows. Column ``j`` (1-based) covers
+    :math:`x \\in [(j - \\frac12)L, (j + \\frac12)L]`; a row is swept when the footprint
+    overlaps it by more than 1e-9 rows while the centre is in the column.
+    """
+    half = width_ratio / 2.0
+    extents = []
+    for j in range(1, columns + 1):
+        y = delta_rows * smoothstep(np.array([(j - 0.5) / columns, (j + 0.5) / columns]))
+        extents.append((float(y.min()) - half, float(y.max()) + half))
+    return rows_of_extents(extents)
+
+
+def rows_of_extents(extents: Iterable[tuple[float, float]]) -> tuple[tuple[int, ...], ...]:
+    """Per column, the row offsets that the lateral extent ``(lo, hi)`` (in rows) overlaps by more than 1e-9."""
+    out = []
+    for lo, hi in extents:
+        rows = range(math.floor(lo) - 1, math.ceil(hi) + 2)
+        out.append(tuple(o for o in rows if min(hi, o + 0.5) - max(lo, o - 0.5) > 1e-9))
+    return tuple(out)
 
 
 @functools.lru_cache(maxsize=64)
-def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge: ForwardEdge) -> Transitions:
+def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge: ForwardEdge,
+                      width_ratio: float) -> Transitions:
     rows, cols = np.divmod(np.arange(m * n), n)
     actions = tuple(Action)
-    step = np.array([a.row_step for a in actions])
-    p_ok = np.array([controller.success(a) for a in actions])
-    target = np.clip(rows[:, None] + step[None, :], 0, m - 1)          # (S, A)
-    cand = np.stack([target, target - 1, target + 1], axis=2)           # (S, A, 3)
-    prob = np.broadcast_to(np.stack([p_ok, (1 - p_ok) / 2, (1 - p_ok) / 2], axis=1)[None], cand.shape)
-    cand = np.clip(cand, 0, m - 1)
-    next_col = cols + 1
-    exits = np.broadcast_to((next_col >= n)[:, None, None], cand.shape)
+    steps = np.array([controller.columns(a) for a in actions])
+    outcomes = [controller.outcomes(a) for a in actions]
+    n_k = max(len(o) for o in outcomes)
+    prob = np.zeros((m * n, len(actions), n_k))
+    end_row = np.zeros(prob.shape, dtype=np.intp)
+    for a, (action, outs) in enumerate(zip(actions, outcomes)):
+        target = np.clip(rows + action.row_step, 0, m - 1)
+        for k, (offset, p) in enumerate(outs):
+            prob[:, a, k] = p
+            # the intended row is clipped to the road first, then the slip around it
+            end_row[:, a, k] = np.clip(target + (offset - action.row_step), 0, m - 1)
+    next_col = cols[:, None, None] + steps[None, :, None]
+    exits = np.broadcast_to(next_col >= n, prob.shape).copy()
     if forward_edge == "stay":
-        next_col = np.minimum(next_col, n - 1)
-        exits = np.zeros(cand.shape, dtype=bool)
-    nxt = cand * n + next_col[:, None, None]
-    return Transitions(next_state=nxt, prob=prob, exits=exits)
+        exits[:] = False
+    nxt = end_row * n + np.minimum(next_col, n - 1)
+    if controller.turn_columns == 1:
+        return Transitions(next_state=nxt, prob=prob, exits=exits, steps=steps)
+    # swept cells: one pattern per (row change, columns), placed at every start cell
+    delta = end_row - rows[:, None, None]
+    patterns = {(d, int(s)): sweep_pattern(d, int(s), width_ratio)
+                for d in np.unique(delta).tolist() for s in set(steps.tolist())}
+    if controller.turn_sweep is not None:          # a successful lane change sweeps what the tracked body does
+        k = controller.turn_columns
+        patterns[(1, k)] = rows_of_extents(controller.turn_sweep)
+        patterns[(-1, k)] = rows_of_extents((-hi, -lo) for lo, hi in controller.turn_sweep)
+    n_j = max(sum(len(col) for col in pat) for pat in patterns.values())
+    sweep = np.zeros(prob.shape + (n_j,), dtype=np.intp)
+    delay = np.full(prob.shape + (n_j,), -1, dtype=np.intp)
+    for (d, s), pattern in patterns.items():
+        slot = 0
+        for j, offsets in enumerate(pattern, start=1):
+            col = cols + j
+            for o in offsets:
+                row = np.clip(rows + o, 0, m - 1)
+                inside = col < n
+                mask = (delta == d) & (steps[None, :, None] == s) & inside[:, None, None]
+                sweep[..., slot] = np.where(mask, (row * n + np.minimum(col, n - 1))[:, None, None], sweep[..., slot])
+                delay[..., slot] = np.where(mask, j - 1, delay[..., slot])
+                slot += 1
+    return Transitions(next_state=nxt, prob=prob, exits=exits, steps=steps, sweep_state=sweep, sweep_delay=delay)
 
 
 @dataclass(frozen=True, slots=True)
@@ -339,14 +508,16 @@ class LocalMDP:
     @classmethod
     def on_grid(cls, grid: GridSpec, safety_map: np.ndarray, rewards: RewardModel, gamma: float, *,
                 controller: ControllerModel = ControllerModel(), forward_edge: ForwardEdge = "exit",
-                absorbing: Iterable[SafetyState] = (SafetyState.UN, SafetyState.TG)) -> "LocalMDP":
+                absorbing: Iterable[SafetyState] = (SafetyState.UN, SafetyState.TG),
+                footprint_width_m: float | None = None) -> "LocalMDP":
         """The grid-world local MDP with the safety map ``safety_map`` of shape (rows, cols).
 
-        ``safety_map`` holds :class:`SafetyState` values, their string values or codes.
+        ``safety_map`` holds :class:`SafetyState` values, their string values or codes;
+        see :func:`grid_transitions` for ``controller``, ``forward_edge`` and ``footprint_width_m``.
         """
         if not isinstance(grid, GridSpec):
             raise ConfigError("grid", type(grid).__name__, "a GridSpec")
-        return cls(transitions=grid_transitions(grid, controller, forward_edge),
+        return cls(transitions=grid_transitions(grid, controller, forward_edge, footprint_width_m),
                    safety=_safety_codes(safety_map, (grid.rows, grid.cols)).ravel(),
                    rewards=rewards, gamma=gamma, absorbing=frozenset(absorbing), grid=grid)
 

@@ -39,11 +39,13 @@ from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from .highway import HighwayScenario, highway_local_mdp, highway_occupancy, paper_highway
-from .planner import Plan, QResult, draw_preview_samples, plan_path, solve
+from .manoeuvres import controller_model
+from .mdp import ControllerModel, LocalMDP
+from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_reference, solve
 from .rau import PredictedVehicle, RiskThresholds, risk_set
 
 __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
-           "assess_risk", "plan_waypoints", "check_plan", "safest_lane_manoeuvre"]
+           "assess_risk", "plan_mdp", "plan_waypoints", "check_plan", "safest_lane_manoeuvre", "safety_horizon_s"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,7 +64,7 @@ class HighwaySettings:
     fcu_dt_s : float
         Sampling of the tracked footprint (:math:`\\tau_{FCU} \\ll \\tau_{env}`).
     fcu_horizon_s : float
-        How far ahead the FCU checks the tracked plan.
+        How far ahead the FCU checks the tracked plan: the paper's :math:`n\\tau_{env}` = 7.8 s.
     p_threshold : float
         :math:`\\Delta = +` when an overlap with :math:`R_h` has a larger collision probability.
     check_tube : bool
@@ -82,10 +84,20 @@ class HighwaySettings:
         tolerance, solver error) is solved by value iteration, and the plan records why
         (``QResult.fallback_reason``).
     slip_execution : bool
-        The waypoints handed to the tracker are one sampled run of the greedy policy in
-        the local MDP (each move succeeds with the controller's success probability,
-        else slips to a neighbouring row): the paper's "randomness in traversing between
-        the waypoints". ``False``: the intended moves.
+        The plan handed to the tracker is one sampled run of the greedy policy in the
+        local MDP (each move succeeds with the controller's success probability, else
+        slips to a neighbouring row). ``False`` (default): the intended moves; the
+        randomness of traversing between waypoints is then the tracked vehicle's own
+        response to its disturbance, from which the success probabilities are measured.
+    controller : {"measured", "constant"}
+        Where the local MDP's success probabilities come from: closed-loop simulations of
+        the tracked vehicle under ``lateral_noise`` (:mod:`rapq_verify.manoeuvres`), or
+        the scenario's constants. Either way a lane change takes the derived number of
+        columns ``k``.
+    accel_fraction : float
+        Lateral-acceleration limit of a lane change, as a fraction of :math:`\\mu g`.
+    success_runs : int
+        Closed-loop simulations per action behind the measured success probabilities.
     thresholds : RiskThresholds
     """
 
@@ -96,7 +108,7 @@ class HighwaySettings:
     tau_safe_s: float = 1.0
     dt_s: float = 0.02
     fcu_dt_s: float = 0.05
-    fcu_horizon_s: float = 4.0
+    fcu_horizon_s: float = 7.8
     p_threshold: float = 0.1
     check_tube: bool = True
     tube_initial_m: float = 0.05
@@ -105,7 +117,10 @@ class HighwaySettings:
     lateral_noise: float = 0.05
     n_samples: int | None = None
     method: str = "vi"
-    slip_execution: bool = True
+    slip_execution: bool = False
+    controller: str = "measured"
+    accel_fraction: float = 0.5
+    success_runs: int = 400
     thresholds: RiskThresholds = RiskThresholds()
 
     def __post_init__(self) -> None:
@@ -126,6 +141,13 @@ class HighwaySettings:
         object.__setattr__(self, "tube_disturbance", tuple(float(x) for x in w))
         if self.method not in ("vi", "convex"):
             raise ConfigError("method", self.method, "'vi' or 'convex'")
+        if self.controller not in ("measured", "constant"):
+            raise ConfigError("controller", self.controller, "'measured' or 'constant'")
+        a_frac = positive("accel_fraction", self.accel_fraction)
+        if a_frac > 1.0:
+            raise ConfigError("accel_fraction", a_frac, "a fraction of mu g in (0, 1]")
+        object.__setattr__(self, "accel_fraction", a_frac)
+        positive_int("success_runs", self.success_runs)
         for name in ("check_tube", "slip_execution"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, getattr(self, name), "true or false")
@@ -134,7 +156,7 @@ class HighwaySettings:
         try:
             self.timing()
             steps_of("horizon_s", self.horizon_s, self.dt_s)          # what the automaton and the FCU's
-            steps_of("fcu_horizon_s", self.fcu_horizon_s, self.dt_s)  # closed loop will require
+            steps_of("fcu_horizon_s", self.fcu_horizon_s, self.fcu_dt_s)  # closed loop will require
         except HybridConfigError as err:
             raise ConfigError(err.field, err.value, err.expected) from None
 
@@ -145,13 +167,23 @@ class HighwaySettings:
 
 @dataclass(frozen=True, slots=True)
 class PlanRecord:
-    """One plan: when, the planner's result (with certificate), its cells and end."""
+    """One plan: when, the planner's result (with certificate), its cells and end.
+
+    ``waypoints_m`` is the planned centre line at every column (the reference the
+    vehicle tracks, sampled); ``controller`` the local MDP's controller model (lane-change
+    columns, success probabilities and where they come from); ``safety_map`` the safety
+    codes (rows, cols) of the MDP that was solved. ``cells[0]`` is where the plan starts:
+    the ego's cell, or where a lane change under way ends.
+    """
 
     time_s: float
     result: QResult
     cells: tuple[tuple[int, int], ...]
     end: str
     solve_s: float
+    waypoints_m: np.ndarray
+    controller: ControllerModel
+    safety_map: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,6 +239,9 @@ class HighwayRun:
     min_clearance_m : float
         Smallest separating-axis gap between the ego and any vehicle over the run
         (``inf`` without traffic; negative when the footprints overlapped).
+    plan_deviation_m : ndarray, shape (T,)
+        :math:`|Y - Y_p(X)|` of the tracked vehicle against the plan it tracks at every
+        sample; NaN in safety mode (the vehicle then tracks the safety manoeuvre).
     timings_s : dict
         Seconds spent in RAU, planning and FCU, and in total.
     """
@@ -227,6 +262,7 @@ class HighwayRun:
     first_collision_s: float | None
     min_clearance_m: float
     timings_s: dict
+    plan_deviation_m: np.ndarray
 
     def replan_times_s(self) -> np.ndarray:
         """Times of the rpl transitions."""
@@ -251,17 +287,80 @@ def assess_risk(scenario: HighwayScenario, settings: HighwaySettings, time_s: fl
     return risk_set(grid, time_s + times, dt_col, p, settings.thresholds)
 
 
+def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
+             vehicles: tuple[PredictedVehicle, ...], tracker: hybrid.LateralTracker | None = None,
+             ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> tuple[LocalMDP, tuple[int, int], ControllerModel]:
+    """The local manoeuvre MDP the planner solves at ``ego``'s state, the ego's cell, and its controller model.
+
+    Lane changes take the columns derived from the tracked vehicle at the ego's speed,
+    with the settings' success probabilities (:func:`rapq_verify.manoeuvres.controller_model`);
+    the swept cells are those of the ego's body (``ego_length_m`` x ``ego_width_m``)
+    widened on each side by the FCU's initial-state margin ``tube_initial_m``, and the
+    cells' probabilities are taken over the intervals in which the body overlaps them, as
+    the FCU checks it.
+    """
+    tracker = hybrid.LateralTracker() if tracker is None else tracker
+    controller = controller_model(scenario.grid, tracker, ego.speed_mps, source=settings.controller,
+                                  accel_fraction=settings.accel_fraction, constants=scenario.controller,
+                                  yaw_accel_noise=settings.lateral_noise, dt_s=settings.dt_s,
+                                  n_runs=settings.success_runs, body_length_m=ego_length_m, body_width_m=ego_width_m,
+                                  margin_m=settings.tube_initial_m)
+    mdp, cell = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds,
+                                  controller=controller, ego_width_m=ego_width_m + 2 * settings.tube_initial_m,
+                                  ego_length_m=ego_length_m)
+    return mdp, cell, controller
+
+
 def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
                    vehicles: tuple[PredictedVehicle, ...], rng: np.random.Generator,
-                   ) -> tuple[np.ndarray, QResult, Plan]:
-    """Planner: the local MDP, its risk-averse solution and the waypoints from the ego's position."""
-    mdp, cell = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
+                   tracker: hybrid.LateralTracker | None = None, ego_length_m: float = 3.5,
+                   ego_width_m: float = 2.0, active: hybrid.LateralReference | None = None,
+                   ) -> tuple[np.ndarray, hybrid.LateralReference, QResult, Plan, ControllerModel, LocalMDP]:
+    """Planner: the local manoeuvre MDP, its risk-averse solution, the plan and the reference it is.
+
+    Returns the plan's waypoints (its centre line at every column from the ego on), the
+    reference the vehicle is to track (the same curve,
+    :func:`~rapq_verify.planner.plan_reference`), the planner's result, the plan, the
+    controller model of the MDP and the MDP itself (:func:`plan_mdp`).
+
+    ``active`` is the reference the vehicle is tracking now. A lateral move of it that is
+    under way is finished, not dropped: the new plan starts from the column and row where
+    that move ends (the MDP's state has no notion of half a lane change, and restarting
+    one from where the car happens to be would ask for a move the car cannot make).
+    """
+    mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker, ego_length_m, ego_width_m)
+    grid = mdp.grid
+    committed = None if active is None else _move_under_way(active, ego.x_m)
+    start_y = ego.y_m
+    if committed is not None:
+        x_end = committed[0] + committed[1]
+        col = min(grid.cols - 1, int(np.ceil((x_end - ego.x_m) / grid.cell_length_m - 1e-9)))
+        start_y = float(active.y_m(x_end))
+        row = min(max(int(np.floor((start_y - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
+        cell = (row, col)
     model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
     result = solve(model, settings.alpha, method=settings.method, fallback=True)
     path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None)
-    points = np.array(path.waypoints_m, dtype=float)
-    points[0] = (ego.x_m, ego.y_m)
-    return points, result, path
+    reference = plan_reference(grid, cell[0], path.moves, start_y, controller.turn_columns)
+    if committed is not None:              # the move under way, then the plan from where it ends
+        x0, length, delta = committed
+        reference = hybrid.LateralReference(
+            float(active.y_m(x0)), np.concatenate([[x0], reference.start_x_m]),
+            np.concatenate([[length], reference.length_m]), np.concatenate([[delta], reference.delta_y_m]),
+            np.zeros(reference.start_x_m.size + 1))
+    x_cols = ego.x_m + grid.cell_length_m * np.arange(int(round((path.waypoints_m[-1, 0] - ego.x_m)
+                                                                 / grid.cell_length_m)) + 1)
+    points = np.column_stack([x_cols, reference.y_m(x_cols)])
+    return points, reference, result, path, controller, mdp
+
+
+def _move_under_way(reference: hybrid.LateralReference, x_m: float) -> tuple[float, float, float] | None:
+    """``(start_x_m, length_m, delta_y_m)`` of the move of ``reference`` that ``x_m`` is inside, if any."""
+    inside = (reference.start_x_m < x_m) & (x_m < reference.start_x_m + reference.length_m)
+    if not inside.any():
+        return None
+    i = int(np.argmax(inside))
+    return float(reference.start_x_m[i]), float(reference.length_m[i]), float(reference.delta_y_m[i])
 
 
 def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
@@ -277,9 +376,8 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     tube's interval hull of lateral position and yaw, lengthened by the distance covered
     in one sample (the tube is exact at the samples only).
     """
-    every = max(1, int(round(settings.fcu_dt_s / settings.dt_s)))
-    run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.dt_s)
-    nominal = checker.check(_footprints_of(run, time_s, every, ego_length_m, ego_width_m), risk)
+    run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.fcu_dt_s)
+    nominal = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
     if not settings.check_tube:
         return nominal, None, None
     n = int(round(settings.fcu_horizon_s / settings.fcu_dt_s))
@@ -295,36 +393,60 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     return nominal, checker.check(fp, risk), fp
 
 
+def safety_horizon_s(settings: HighwaySettings, speed_mps: float, decel_mps2: float) -> float:
+    """How far ahead the safety mode compares its candidates: :math:`\\tau_{safe}` plus the time to
+    brake to a stop from ``speed_mps`` at ``decel_mps2``, at most ``fcu_horizon_s``, in whole FCU samples.
+
+    After :math:`\\tau_{safe}` the planner takes over with fresh information; a candidate
+    is safe when, flown for :math:`\\tau_{safe}`, it still leaves the car the room to stop.
+    Judging it over the whole look-ahead instead (as if no replan followed) makes braking
+    to a crawl win against any far-away threat.
+    """
+    horizon = min(settings.fcu_horizon_s, settings.tau_safe_s + speed_mps / decel_mps2)
+    return max(1, round(horizon / settings.fcu_dt_s - 1e-9)) * settings.fcu_dt_s
+
+
 def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
                           time_s: float, ego: VehicleState, risk: RiskSet, lane_centres_m: tuple[float, ...],
-                          ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> hybrid.SafetyManoeuvre:
-    """Safety mode: hold a lane centre, braking or not, whichever manoeuvre meets :math:`R_h` least.
+                          ego_length_m: float = 3.5, ego_width_m: float = 2.0,
+                          current: hybrid.LateralReference | None = None) -> hybrid.SafetyManoeuvre:
+    """Safety mode: the least risky of going on with the plan, or holding a lane centre, braking or not.
 
-    The candidates are :class:`hybrid.HoldLaneAndBrake` towards each lane centre, and the
-    same lateral move at constant speed. Each one's tracked trajectory over
-    ``fcu_horizon_s`` (simulated at the FCU's sampling step) is checked with the FCU; the
-    smallest violation probability wins, then fewer overlaps, then braking, then the
-    nearest lane. The nearest-lane default of :mod:`hybrid.safety` can steer into, or
-    brake to a crawl in front of, oncoming traffic (at the speed floor the car can
-    hardly move sideways); this one picks what the FCU sees as least risky.
+    The candidates are the ``current`` plan's reference at constant speed (when given),
+    and, towards each lane centre, :class:`hybrid.HoldLaneAndBrake` and the same lateral
+    move at constant speed. Each one's tracked trajectory over :func:`safety_horizon_s`
+    (simulated at the FCU's sampling step) is checked with the FCU; the smallest violation
+    probability wins, then fewer overlaps, then going on with the plan, then holding the
+    speed, then the nearest lane. The car brakes only when braking is what the FCU sees as
+    safer: braking to the speed floor when holding speed is as safe leaves it crawling
+    (below a few m/s it can hardly move sideways, and every later plan starts from the
+    crawl). The nearest-lane default of :mod:`hybrid.safety` can steer into, or brake to
+    a crawl in front of, oncoming traffic; this one picks what the FCU sees as least risky.
     """
-    best = None
+    candidates: list[tuple[int, float, hybrid.SafetyManoeuvre]] = []
+    if current is not None:
+        candidates.append((0, 0.0, hybrid.SafetyManoeuvre(current, 0.0, None,
+                                                          "go on with the current plan at constant speed")))
+    decel = 0.0
     for centre in lane_centres_m:
         braking = hybrid.HoldLaneAndBrake(lane_centres_m=(centre,), params=tracker.params)(None, ego)
+        decel = braking.decel_mps2
         coasting = hybrid.SafetyManoeuvre(braking.reference, 0.0, None,
                                           f"hold lane centre y = {centre:g} m at constant speed")
-        for rank, manoeuvre in enumerate((braking, coasting)):
-            run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, settings.fcu_horizon_s,
-                                           settings.fcu_dt_s, decel_mps2=manoeuvre.decel_mps2,
-                                           floor_mps=manoeuvre.floor_mps)
-            verdict = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
-            key = (verdict.p_violation, verdict.n_overlaps, rank, abs(centre - ego.y_m))
-            if best is None or key < best[0]:
-                best = (key, manoeuvre)
+        candidates += [(1, abs(centre - ego.y_m), coasting), (2, abs(centre - ego.y_m), braking)]
+    horizon = safety_horizon_s(settings, ego.speed_mps, decel)
+    best = None
+    for rank, distance, manoeuvre in candidates:
+        run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, horizon, settings.fcu_dt_s,
+                                       decel_mps2=manoeuvre.decel_mps2, floor_mps=manoeuvre.floor_mps)
+        verdict = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
+        key = (verdict.p_violation, verdict.n_overlaps, rank, distance)
+        if best is None or key < best[0]:
+            best = (key, manoeuvre)
     (p, n, _, _), manoeuvre = best
     return hybrid.SafetyManoeuvre(manoeuvre.reference, manoeuvre.decel_mps2, manoeuvre.floor_mps,
-                                  f"{manoeuvre.description} (least risky of {2 * len(lane_centres_m)} manoeuvres: "
-                                  f"largest R_h probability {p:.3f}, {n} overlaps)")
+                                  f"{manoeuvre.description} (least risky of {len(candidates)} manoeuvres over "
+                                  f"{horizon:g} s: largest R_h probability {p:.3f}, {n} overlaps)")
 
 
 def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettings = HighwaySettings(),
@@ -363,15 +485,22 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     def agent_update(env: _Env, ego: VehicleState) -> _Env:
         return assess(env, ego)
 
-    def planner(env: _Env, ego: VehicleState) -> np.ndarray:
+    def planner(env: _Env, ego: VehicleState) -> tuple[np.ndarray, hybrid.LateralReference]:
         t0 = time.perf_counter()
-        points, result, path = plan_waypoints(scenario, settings, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps), rng)
+        points, reference, result, path, controller, mdp = plan_waypoints(
+            scenario, settings, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps), rng, tracker, ego_length_m,
+            ego_width_m, active=tracked["reference"])
         solve_s = time.perf_counter() - t0
         clock["plan"] += solve_s
-        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s))
-        return points
+        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller,
+                                mdp.safety_map()))
+        return points, reference
+
+    # the reference the vehicle tracks: the plan the FCU last checked, or the safety manoeuvre
+    tracked: dict[str, hybrid.LateralReference | None] = {"reference": None}
 
     def feasibility(env: _Env, ego: VehicleState, plan: hybrid.Plan) -> FeasibilityVerdict:
+        tracked["reference"] = plan.reference
         t0 = time.perf_counter()
         nominal, tube_result, tube_fp = check_plan(checker, tracker, settings, env.time_s, ego, plan.reference,
                                                    env.risk, ego_length_m, ego_width_m)
@@ -391,8 +520,10 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     ego0 = scenario.initial_state()
     t_start = time.perf_counter()
     def safety_mode(env: _Env, ego: VehicleState) -> hybrid.SafetyManoeuvre:
-        return safest_lane_manoeuvre(checker, tracker, settings, env.time_s, ego, env.risk, lane_centres,
-                                     ego_length_m, ego_width_m)
+        manoeuvre = safest_lane_manoeuvre(checker, tracker, settings, env.time_s, ego, env.risk, lane_centres,
+                                          ego_length_m, ego_width_m, current=tracked["reference"])
+        tracked["reference"] = manoeuvre.reference
+        return manoeuvre
 
     def flow_disturbance(_time_s: float, steps: int) -> np.ndarray:
         w = np.zeros((steps, 4))
@@ -417,11 +548,14 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     ty = np.array([env_states[i].y_m for i in idx])
     collided, first, clearance = _contacts(samples, tx, ty, scenario, ego_length_m, ego_width_m)
     events = tuple((e.time_s, e.label.value, e.cause) for e in fragment.events)
+    tracking = np.concatenate([np.full(p.samples.time_s.size - (i > 0), p.istate.mode is hybrid.Mode.TRACK)
+                               for i, p in enumerate(q for q in fragment.pieces if q.samples is not None)])
+    deviation = np.where(tracking, np.abs(samples.lateral[:, 0] - samples.reference_y_m), np.nan)
     return HighwayRun(seed=int(seed), settings=settings, time_s=samples.time_s, x_m=samples.x_m,
                       y_m=samples.lateral[:, 0], yaw_rad=samples.lateral[:, 1], speed_mps=samples.speed_mps,
                       traffic_x_m=tx, traffic_y_m=ty, events=events, plans=tuple(plans), fcu=tuple(checks),
                       collided=collided, first_collision_s=first, min_clearance_m=clearance,
-                      timings_s=dict(clock, total=total))
+                      timings_s=dict(clock, total=total), plan_deviation_m=deviation)
 
 
 def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,

@@ -24,12 +24,11 @@ Entities, Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``)
 ``tracked``
     The executed (LQR-tracked) path from the start, one strip per environment period.
 ``plan/waypoints``, ``plan/path``
-    At each plan time: the planned cell centres (the first one the ego's position, as
-    handed to the tracker) as points and as a strip.
+    At each plan time: the plan's centre line at every column from the ego on (the
+    reference handed to the tracker, sampled) as points and as a strip.
 ``grid/safety``
-    At each plan time: the plan's local MDP, rebuilt with
-    :func:`~rapq_verify.highway.highway_local_mdp` from the run's state at that instant
-    (so it is the MDP the planner solved), as a segmentation image of safety-state codes
+    At each plan time: the safety map of the local MDP the planner solved (as recorded
+    in its :class:`~rapq_verify.pipeline.PlanRecord`), as a segmentation image of safety-state codes
     (:attr:`~rapq_verify.safety.SafetyState.code`; the root annotation context names and
     colours them) placed on the ego-centred grid by the entity's transform.
 ``grid/occupancy``, ``grid/occupancy/p``
@@ -117,7 +116,6 @@ from .errors import ConfigError
 from .fcu import RiskSet
 from .highway import (
     HighwayScenario,
-    highway_local_mdp,
     highway_occupancy,
     paper_highway,
 )
@@ -436,22 +434,18 @@ def _log_plans(rec: rr.RecordingStream, base: str, run: HighwayRun, scenario: Hi
     for plan in run.plans:
         i = _sample(run, plan.time_s)
         grid = replace(scenario.grid, x_min_m=float(run.x_m[i]) - scenario.grid.cell_length_m / 2)
-        way = np.array([grid.centre_m(r, c) for r, c in plan.cells], dtype=float).reshape(-1, 2)
-        way[0] = (run.x_m[i], run.y_m[i])
-        points.append(way)
+        points.append(np.asarray(plan.waypoints_m, dtype=float).reshape(-1, 2))
         q = plan.result
         entries.append((plan.time_s, "INFO", (f"plan: {len(plan.cells)} cells from {plan.cells[0]} to "
                                               f"{plan.cells[-1]}, ends '{plan.end}'; {q.solver} {q.status}, "
                                               f"alpha = {q.alpha:g}, {plan.solve_s * 1e3:.1f} ms")))
         if i == run.time_s.size - 1:      # the last sample has no forward difference of the traffic
             continue
-        mdp, _cell = highway_local_mdp(scenario, float(run.x_m[i]), float(run.y_m[i]), float(run.speed_mps[i]),
-                                       _traffic_at(run, i, scenario), run.settings.thresholds)
         _grid, p, _risk = _full_risk(run, i, scenario)
         mapped.append(plan.time_s)
-        safety.append(mdp.safety_map().astype(np.uint8))
+        safety.append(np.asarray(plan.safety_map).astype(np.uint8))      # the map the planner solved
         diag.append(p[np.arange(grid.cols), :, np.arange(grid.cols)].T.astype(np.float32))
-        x_min.append(mdp.grid.x_min_m)
+        x_min.append(grid.x_min_m)
     if mapped:
         m_idx = _indexes(np.array(mapped), dt)
         for entity in ("grid/safety", "grid/occupancy"):

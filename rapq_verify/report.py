@@ -194,6 +194,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
                   for name, runs in variants.items() if runs.runs[0].plans},
     }
     paths, probability, events, timings, certificates, summary = {}, {}, {}, {}, [], {}
+    controllers: list[dict] = []
     for name, runs in variants.items():
         alpha = runs.runs[0].settings.alpha
         x = np.vstack([r.x_m for r in runs.runs])
@@ -229,11 +230,24 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
                                      "alpha": res.alpha, "gamma": res.gamma, "variant_operator": res.variant,
                                      "model": res.model, "plan_end": p.end,
                                      "fallback_reason": res.fallback_reason})
+        deviation = np.concatenate([r.plan_deviation_m[np.isfinite(r.plan_deviation_m)] for r in runs.runs])
         summary[name] = {"alpha": alpha, "runs": len(runs.runs), "collisions": runs.collisions,
                          "min_clearance_m": min(r.min_clearance_m for r in runs.runs),
                          "lateral_spread_m": runs.lateral_spread_m,
                          "replans": sum(int(r.replan_times_s().size) for r in runs.runs),
-                         "plans": sum(len(r.plans) for r in runs.runs)}
+                         "plans": sum(len(r.plans) for r in runs.runs),
+                         "plans_infeasible_when_made": sum(not f.feasible for r in runs.runs for f in r.fcu
+                                                           if f.time_s == f.plan_created_s),
+                         "plan_deviation_median_m": float(np.median(deviation)) if deviation.size else None,
+                         "plan_deviation_max_m": float(deviation.max()) if deviation.size else None}
+        for r in runs.runs:
+            for p in r.plans:
+                row = _controller_row(name, p.controller)
+                match = next((c for c in controllers if c["key"] == row["key"]), None)
+                if match is None:
+                    controllers.append(row)
+                else:
+                    match["plans"] += 1
     timings_all = {"per_run": timings,
                    "mean_per_run": {name: {key: float(np.mean([r.timings_s[key] for r in runs.runs]))
                                            for key in runs.runs[0].timings_s} for name, runs in variants.items()}}
@@ -244,6 +258,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
         "summary": summary,
         "figures": {"road": road, "paths": paths, "collision_probability": probability, "events": events},
         "certificates": certificates,
+        "controllers": [{k: v for k, v in c.items() if k != "key"} for c in controllers],
         "config": {"settings": {name: runs.runs[0].settings for name, runs in variants.items()},
                    "road_scenario": scenario, "road_scenario_source": source},
         "seeds": {name: [r.seed for r in runs.runs] for name, runs in variants.items()},
@@ -251,15 +266,25 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
     }
 
 
+def _controller_row(variant: str, controller: Any) -> dict:
+    """One row of the report's controller table: what the local MDP's actions did, and the evidence."""
+    ev = controller.evidence
+    row = {"variant": variant, "source": controller.source, "lane_change_columns": controller.turn_columns,
+           "p_straight_success": controller.p_straight_success, "p_turn_success": controller.p_turn_success,
+           "p_turn_short": controller.p_turn_short, "plans": 1}
+    if ev is not None:
+        row.update(speed_mps=ev.spec.speed_mps, runs_per_action=ev.spec.n_runs,
+                   yaw_accel_noise=ev.spec.yaw_accel_noise,
+                   p_straight_interval=list(ev.success_interval("straight")),
+                   p_turn_interval=list(ev.success_interval("lane_change")),
+                   max_deviation_m=max(ev.straight.max_deviation_m, ev.lane_change.max_deviation_m))
+    row["key"] = json.dumps({k: v for k, v in row.items() if k != "plans"}, sort_keys=True)
+    return row
+
+
 def _waypoints(run: HighwayRun, plan: Any, scenario: HighwayScenario) -> list[list[float]]:
-    """Cell centres of a plan in road coordinates (its grid is centred on the ego at the plan's time)."""
-    grid = scenario.grid
-    x0 = float(np.interp(plan.time_s, run.time_s, run.x_m))
-    y0 = float(np.interp(plan.time_s, run.time_s, run.y_m))
-    points = [[x0 + c * grid.cell_length_m, grid.y_min_m + (r + 0.5) * grid.cell_width_m] for r, c in plan.cells]
-    if points:
-        points[0] = [x0, y0]
-    return points
+    """The plan's centre line at every column (the reference the vehicle tracked), in road coordinates."""
+    return np.asarray(plan.waypoints_m, dtype=float).tolist()
 
 
 # ------------------------------------------------------------------------------------- Example 2
@@ -443,6 +468,17 @@ def render_html(report: Mapping[str, Any]) -> str:
     for key, title, fig, alt in draw_figures(report):
         parts.append(f"<figure id='fig-{_esc(key)}'><img alt='{_esc(alt)}' src='data:image/png;base64,{_png(fig)}'>"
                      f"<figcaption><b>{_esc(title)}</b> &mdash; {_esc(alt)}</figcaption></figure>")
+    if report.get("controllers"):
+        parts.append("<h2>Low-level controller in the local MDP</h2><p>What a left or right action is: a "
+                     "lane change over the given number of columns, derived from the tracked, saturated vehicle; "
+                     "success probabilities measured by closed-loop runs (estimates with their 95 % Wilson "
+                     "intervals) or set as constants. One row per distinct model, with the number of plans "
+                     "that used it.</p>")
+        columns = [c for c in ("variant", "source", "lane_change_columns", "speed_mps", "p_straight_success",
+                               "p_straight_interval", "p_turn_success", "p_turn_interval", "p_turn_short",
+                               "runs_per_action", "yaw_accel_noise", "max_deviation_m", "plans")
+                   if any(row.get(c) is not None for row in report["controllers"])]
+        parts.append(_table(report["controllers"], columns))
     parts.append("<h2>Planner certificates</h2>")
     certs = report["certificates"]
     if certs:

@@ -36,10 +36,9 @@ from reach import TransitionMatrices, cache_key
 from .._json import plain
 from .._provenance import versions
 from ..errors import SolverError, VerifyError
-from ..highway import highway_local_mdp
 from ..overtaking import POLICIES, OvertakingConfig, OvertakingResult, build_overtaking, run_overtaking, \
     transition_matrices
-from ..pipeline import HighwayRun, run_many
+from ..pipeline import HighwayRun, plan_mdp, run_many
 from ..planner import ConvexProgram, draw_preview_samples, install_programs, kernel_of, program_for
 from ..planner import convex as _convex
 from ..verdict import judge
@@ -47,7 +46,7 @@ from .spec import RunTask, Variant
 
 __all__ = ["SharedArtefacts", "prepare_artefacts", "install", "execute", "package_versions", "RECORD_VERSION"]
 
-RECORD_VERSION = 1
+RECORD_VERSION = 2
 #: The packages whose versions a run's numbers depend on; stamped into every record.
 VERSIONED = ("rapq-verify", "numpy", "scipy", "cvxpy", "clarabel", "control", "python-fcl")
 
@@ -109,7 +108,7 @@ def _compiled_program(sf: Any) -> ConvexProgram:
     ego = hw.initial_state()
     vehicles = hw.predicted(np.array([v.x_m for v in hw.vehicles]), np.array([v.y_m for v in hw.vehicles]),
                             np.array([v.speed_mps for v in hw.vehicles]))
-    mdp, _cell = highway_local_mdp(hw, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds)
+    mdp, _cell, _controller = plan_mdp(hw, settings, ego, vehicles)
     model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples,
                                                                         np.random.default_rng(0))
     kernel = kernel_of(model, settings.alpha, "nested")      # the structure the pipeline's plans solve
@@ -218,6 +217,10 @@ def _highway_record(run: HighwayRun) -> dict[str, Any]:
         "fallbacks": sum(p.result.fallback_reason is not None for p in run.plans),
         "progress_m": float(run.x_m[-1] - run.x_m[0]),
         "final_speed_mps": float(run.speed_mps[-1]),
+        "n_infeasible_at_creation": sum(not r.feasible for r in run.fcu if r.time_s == r.plan_created_s),
+        "plan_s": [p.solve_s for p in run.plans],
+        "lane_change_columns": [p.controller.turn_columns for p in run.plans],
+        "tracking_deviation_m": run.plan_deviation_m[np.isfinite(run.plan_deviation_m)],
         "time_s": run.time_s,
         "y_m": run.y_m,
     }

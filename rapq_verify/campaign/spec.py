@@ -53,7 +53,7 @@ from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapp
 
 __all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign"]
 
-SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep",)
+SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep", "fidelity")
 """Names of the campaign files shipped in :mod:`rapq_verify.campaigns`."""
 
 _KEYS = {"name", "description", "scenario", "first_seed", "seeds", "confidence", "sweep"}

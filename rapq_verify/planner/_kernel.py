@@ -45,7 +45,10 @@ class Kernel:
 
     ``next_state``, ``cont``, ``prob`` have shape (S, A, K); ``logw`` (``alpha > 0``) or
     ``cost`` (``alpha = 0``) too; ``terminal`` has shape (S,). Rows of terminal states
-    are never used: their Q is 0 by definition.
+    are never used: their Q is 0 by definition. ``discount`` (A,) is the factor on the
+    successor's value per action, :math:`\\gamma^{k_a}` for a manoeuvre of ``k_a``
+    columns (default ``gamma`` for every action); ``gamma``, the largest of them, is the
+    operator's contraction modulus.
     """
 
     next_state: np.ndarray
@@ -58,12 +61,18 @@ class Kernel:
     gamma: float
     variant: Variant
     horizon: int | None
+    discount: np.ndarray | None = None
     fast_succ: np.ndarray = field(init=False, repr=False, compare=False)
     fast_weight: np.ndarray = field(init=False, repr=False, compare=False)
     fast_cost: np.ndarray | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        n_s = self.prob.shape[0]
+        n_s, n_a = self.prob.shape[0], self.prob.shape[1]
+        discount = np.full(n_a, self.gamma) if self.discount is None else np.asarray(self.discount, dtype=float)
+        if discount.shape != (n_a,) or np.any(discount <= 0) or np.any(discount > self.gamma):
+            raise ConfigError("kernel.discount", self.discount, f"{n_a} discounts in (0, gamma = {self.gamma}]")
+        discount.setflags(write=False)
+        object.__setattr__(self, "discount", discount)
         term = self.terminal[:, None, None]
         first = np.zeros(self.prob.shape, dtype=bool)
         first[:, :, 0] = True
@@ -131,12 +140,13 @@ def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
 def build_kernel(next_state: np.ndarray, cont: np.ndarray, prob: np.ndarray, *,
                  logmgf_alpha: np.ndarray | None, logmgf_alpha_gamma: np.ndarray | None,
                  mean_cost: np.ndarray | None, terminal: np.ndarray, alpha: float, gamma: float,
-                 variant: Variant, horizon: int | None) -> Kernel:
+                 variant: Variant, horizon: int | None, steps: np.ndarray | None = None) -> Kernel:
     """Assemble a :class:`Kernel` from per-entry cost moments.
 
     ``logmgf_alpha[s,a,k]`` is :math:`\\log\\mathbb{E}e^{\\alpha R_k}`, ``logmgf_alpha_gamma``
     the same at :math:`\\alpha\\gamma`, ``mean_cost`` is :math:`\\mathbb{E}R_k`; only those
-    that the variant and ``alpha`` need are read.
+    that the variant and ``alpha`` need are read. ``steps`` (A,) are the columns each
+    action takes (default 1): the successor's value is discounted by :math:`\\gamma^{steps}`.
     """
     with np.errstate(divide="ignore"):
         logp = np.log(prob)
@@ -150,5 +160,6 @@ def build_kernel(next_state: np.ndarray, cont: np.ndarray, prob: np.ndarray, *,
     else:
         factor = 1.0 if variant == "nested" else gamma
         cost = factor * np.where(prob > 0, mean_cost, 0.0)
+    discount = None if steps is None or np.all(np.asarray(steps) == 1) else gamma ** np.asarray(steps, dtype=float)
     return Kernel(next_state=next_state, cont=cont, prob=prob, logw=logw, cost=cost,
-                  terminal=terminal, alpha=alpha, gamma=gamma, variant=variant, horizon=horizon)
+                  terminal=terminal, alpha=alpha, gamma=gamma, variant=variant, horizon=horizon, discount=discount)

@@ -115,12 +115,17 @@ class ConvexProgram:
         self.settings = settings
         self.risk_averse = kernel.alpha > 0
         self.gamma = kernel.gamma
+        self.discount = tuple(float(d) for d in kernel.discount)
         self._next = np.array(kernel.next_state, copy=True)
         n_s, n_a, n_k = kernel.next_state.shape
         self._shape = (n_s, n_a)
         n_sa = n_s * n_a
         nxt = kernel.next_state.reshape(n_sa, n_k)
         own_state = np.repeat(np.arange(n_s), n_a)
+        # one power variable per distinct discount (gamma^k for a manoeuvre of k columns);
+        # row (s, a) reads the one of its action
+        exponents = sorted(set(self.discount))
+        block = np.tile(np.array([exponents.index(d) for d in self.discount]), n_s)[:, None]   # (S*A, 1)
         # one Parameter per successor slot k: sum_k coef_k * x[next_k] needs no summation
         # matrix, which keeps cvxpy's DPP compile small
         self._coefs = [cp.Parameter(n_sa, nonneg=self.risk_averse, name=f"coef{k}") for k in range(n_k)]
@@ -130,7 +135,6 @@ class ConvexProgram:
             return cp.sum([cp.multiply(self._coefs[k], x[index[:, k]]) for k in range(n_k)]) + self._const
 
         self._const = cp.Parameter(n_sa, nonneg=self.risk_averse, name="const")
-        g = self.gamma
         # Every auxiliary variable is bounded above by a monotone function of U and
         # enters the objective with a positive weight: the feasible set has a greatest
         # element (the fixed point), which therefore is the unique optimum of any
@@ -141,19 +145,14 @@ class ConvexProgram:
             u = cp.Variable(n_sa, name="U")
             if form == "exact":
                 w = cp.Variable(n_s, name="W")
-                zw = w if g == 1.0 else cp.Variable(n_s, name="W_pow_gamma")
-                cons = [w[own_state] <= u,
-                        u <= expectation(zw, nxt)]
-                aux = [w] if g == 1.0 else [w, zw]
-                if g != 1.0:
-                    cons.append(zw <= cp.power(w, g, approx=False))
+                zw, cons, aux = _powers(w, exponents, "W")
+                cons += [w[own_state] <= u,
+                         u <= expectation(zw, nxt + block * n_s)]
+                aux.append(w)
             else:
-                zu = u if g == 1.0 else cp.Variable(n_sa, name="U_pow_gamma")
-                cons = [u <= expectation(zu, nxt * n_a + b)
-                        for b in range(n_a)]
-                aux = [] if g == 1.0 else [zu]
-                if g != 1.0:
-                    cons.append(zu <= cp.power(u, g, approx=False))
+                zu, cons, aux = _powers(u, exponents, "U")
+                cons += [u <= expectation(zu, nxt * n_a + b + block * n_sa)
+                         for b in range(n_a)]
         else:
             u = cp.Variable(n_sa, name="Q")
             if form == "exact":
@@ -177,7 +176,7 @@ class ConvexProgram:
     @property
     def key(self) -> tuple:
         """The structure this program solves (see :func:`program_for`)."""
-        return _structure(self._next, self.gamma, self.risk_averse, self.form, self.settings)
+        return _structure(self._next, self.discount, self.risk_averse, self.form, self.settings)
 
     def _forget_solver(self) -> None:
         """Drop the Clarabel object cvxpy keeps from the previous solve.
@@ -208,7 +207,7 @@ class ConvexProgram:
         return ("convex" if self.risk_averse else "lp") + f"-{self.form}/CLARABEL"
 
     def _check_structure(self, kernel: Kernel) -> None:
-        if (kernel.alpha > 0) != self.risk_averse or kernel.gamma != self.gamma \
+        if (kernel.alpha > 0) != self.risk_averse or tuple(kernel.discount) != self.discount \
                 or kernel.next_state.shape != self._next.shape or not np.array_equal(kernel.next_state, self._next):
             raise ConfigError("kernel", "another structure",
                               "a model with the successor pattern, gamma and alpha > 0 / = 0 this program was built for")
@@ -217,13 +216,13 @@ class ConvexProgram:
         """Load ``kernel`` into the Parameters; return the shift ``q0``."""
         term_rows = np.repeat(kernel.terminal, kernel.shape[1])
         if not self.risk_averse:
-            coef = np.where(kernel.cont, kernel.gamma * kernel.prob, 0.0).reshape(-1, kernel.prob.shape[2])
+            coef = np.where(kernel.cont, kernel.discount[:, None] * kernel.prob, 0.0).reshape(-1, kernel.prob.shape[2])
             const = (kernel.prob * kernel.cost).sum(axis=2).ravel()
             coef[term_rows] = 0.0
             const[term_rows] = 0.0
             self._load(coef, const)
             return 0.0
-        a, g = kernel.alpha, kernel.gamma
+        a, g = kernel.alpha, kernel.discount[:, None]
         lo, hi = kernel.q_bounds()
         log_range = a * (hi - lo)
         if not log_range <= self.settings.max_log_range:
@@ -312,9 +311,27 @@ def programs_built() -> int:
     return getattr(_BUILT, "count", 0)
 
 
-def _structure(next_state: np.ndarray, gamma: float, risk_averse: bool, form: str, settings: ConvexSettings) -> tuple:
+def _structure(next_state: np.ndarray, discount: tuple[float, ...], risk_averse: bool, form: str,
+               settings: ConvexSettings) -> tuple:
     digest = hashlib.sha256(np.ascontiguousarray(next_state, dtype=np.int64).tobytes()).hexdigest()
-    return (next_state.shape, digest, float(gamma), bool(risk_averse), form, settings)
+    return (next_state.shape, digest, tuple(float(d) for d in discount), bool(risk_averse), form, settings)
+
+
+def _powers(x: cp.Variable, exponents: list[float], name: str) -> tuple[cp.Expression, list, list]:
+    """``x**e`` for every exponent, stacked: auxiliaries ``z_e <= x**e`` (``x`` itself for ``e = 1``).
+
+    Returns the stacked expression, its constraints and the auxiliary variables.
+    """
+    parts, cons, aux = [], [], []
+    for e in exponents:
+        if e == 1.0:
+            parts.append(x)
+            continue
+        z = cp.Variable(x.shape[0], name=f"{name}_pow_{e:.6g}")
+        cons.append(z <= cp.power(x, e, approx=False))
+        parts.append(z)
+        aux.append(z)
+    return (parts[0] if len(parts) == 1 else cp.hstack(parts)), cons, aux
 
 
 def program_for(kernel: Kernel, form: Form = "exact", settings: ConvexSettings = ConvexSettings()) -> ConvexProgram:
@@ -325,7 +342,7 @@ def program_for(kernel: Kernel, form: Form = "exact", settings: ConvexSettings =
     program on its first solve (about 0.2-0.5 s for the 11 x 39 grid); later plans of the
     same structure re-solve it (about 50 ms), with results identical to a fresh program's.
     """
-    key = _structure(kernel.next_state, kernel.gamma, kernel.alpha > 0, form, settings)
+    key = _structure(kernel.next_state, tuple(kernel.discount), kernel.alpha > 0, form, settings)
     with _CACHE_LOCK:                   # threads (e.g. of one Dask worker) share the cache
         program = _PROGRAMS.get(key)
         if program is None:

@@ -79,14 +79,41 @@ def draw_preview_samples(mdp: LocalMDP, n_samples: int, rng: np.random.Generator
     pick = np.minimum(pick, tr.prob.shape[2] - 1)
     nxt = np.take_along_axis(tr.next_state, pick, axis=2)
     exits = np.take_along_axis(tr.exits, pick, axis=2)
-    zone = np.where(exits, -1, mdp.safety[nxt])
-    cost = np.zeros(nxt.shape)
+    # every swept cell of the sampled outcome draws its own cost, discounted by its delay
+    delay = np.take_along_axis(tr.sweep_delay, pick[..., None], axis=2)
+    zone = np.where(delay >= 0, mdp.safety[np.take_along_axis(tr.sweep_state, pick[..., None], axis=2)], -1)
+    cell_cost = np.zeros(zone.shape)
     for state in SafetyState:
         mask = zone == state.code
         count = int(mask.sum())
         if count:
-            cost[mask] = mdp.rewards.distribution(state).sample(rng, count)
+            cell_cost[mask] = mdp.rewards.distribution(state).sample(rng, count)
+    cost = (cell_cost * mdp.gamma ** np.maximum(delay, 0)).sum(axis=3)
     return PreviewSamples(mdp=mdp, next_state=nxt, exits=exits, cost=cost, seed=seed)
+
+
+def swept_cost_moments(mdp: LocalMDP, scales: tuple[float, ...]) -> tuple[list[np.ndarray], np.ndarray]:
+    """Cost moments of every successor entry ``(s, a, k)`` from the cells it sweeps.
+
+    The cost of an entry is :math:`C = \\sum_j \\gamma^{d_j} R_j` over its swept cells
+    (:attr:`Transitions.sweep_state`, delays :math:`d_j`), the :math:`R_j` independent
+    with the law of their cell's safety state. Returns
+    :math:`\\log\\mathbb{E}e^{tC} = \\sum_j \\log\\mathbb{E}e^{t\\gamma^{d_j}R_j}` for each
+    ``t`` in ``scales``, and :math:`\\mathbb{E}C`, each of shape (S, A, K). For the
+    paper's one-cell moves this is the landing cell's moment (0 for an exit).
+    Raises OverflowError when a moment overflows.
+    """
+    tr = mdp.transitions
+    used = tr.sweep_delay >= 0
+    delay = np.maximum(tr.sweep_delay, 0)
+    zone = mdp.safety[tr.sweep_state]
+    factors = [float(mdp.gamma) ** d for d in range(int(tr.steps.max()))]     # Python floats: overflow raises
+    logmgf = []
+    for t in scales:
+        table = np.stack([mdp.rewards.log_mgf_table(float(t) * f) for f in factors])        # (D, Z)
+        logmgf.append(np.where(used, table[delay, zone], 0.0).sum(axis=3))
+    mean = np.where(used, np.array(factors)[delay] * mdp.rewards.mean_table()[zone], 0.0).sum(axis=3)
+    return logmgf, mean
 
 
 def kernel_of(model: LocalMDP | PreviewSamples, alpha: float, variant: Variant) -> Kernel:
@@ -102,14 +129,11 @@ def kernel_of(model: LocalMDP | PreviewSamples, alpha: float, variant: Variant) 
         mdp = model
         tr = mdp.transitions
         nxt, exits, prob = tr.next_state, tr.exits, tr.prob
-        zone = mdp.safety[nxt]
         try:
-            table_a, table_ag = mdp.rewards.log_mgf_table(alpha), mdp.rewards.log_mgf_table(alpha * mdp.gamma)
+            (lm_a, lm_ag), mean = swept_cost_moments(mdp, (alpha, alpha * mdp.gamma))
         except OverflowError:
-            table_a = table_ag = np.array([np.inf])
-        lm_a = np.where(exits, 0.0, table_a[zone] if table_a.size > 1 else np.inf)
-        lm_ag = np.where(exits, 0.0, table_ag[zone] if table_ag.size > 1 else np.inf)
-        mean = np.where(exits, 0.0, mdp.rewards.mean_table()[zone])
+            lm_a = lm_ag = np.full(prob.shape, np.inf)
+            mean = np.zeros(prob.shape)
     else:
         raise ConfigError("model", type(model).__name__, "a LocalMDP or PreviewSamples")
     if not (np.all(np.isfinite(lm_a)) and np.all(np.isfinite(lm_ag))):
@@ -118,4 +142,4 @@ def kernel_of(model: LocalMDP | PreviewSamples, alpha: float, variant: Variant) 
     cont = (prob > 0) & ~exits & ~mdp.terminal[nxt]
     return build_kernel(nxt, cont, prob, logmgf_alpha=lm_a, logmgf_alpha_gamma=lm_ag, mean_cost=mean,
                         terminal=mdp.terminal, alpha=alpha, gamma=mdp.gamma, variant=variant,
-                        horizon=mdp.horizon)
+                        horizon=mdp.horizon, steps=mdp.transitions.steps)

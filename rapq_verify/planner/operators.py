@@ -8,8 +8,9 @@
   action for all next states, minimised outside:
   :math:`\\min_{a'} \\frac1\\alpha\\log\\sum_k e^{w_k + \\alpha\\gamma Q(s'_k, a')}`.
 
-Both are monotone and satisfy :math:`T(Q + c) = TQ + \\gamma c`, hence are
-:math:`\\gamma`-contractions in the sup norm. All sums of exponentials are log-sum-exp,
+Both are monotone and satisfy :math:`TQ + \\gamma_{min} c \\le T(Q + c) \\le TQ + \\gamma c`
+for ``c >= 0`` (an action of ``k`` columns discounts by :math:`\\gamma^k \\le \\gamma`), hence
+are :math:`\\gamma`-contractions in the sup norm. All sums of exponentials are log-sum-exp,
 exact for any cost magnitude.
 """
 
@@ -32,7 +33,8 @@ def _lse0(x: np.ndarray) -> np.ndarray:
 
 def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarray:
     """:math:`TQ` on the transposed layout: ``qt`` and the result have shape (A, S)."""
-    a, g = kernel.alpha, kernel.gamma
+    a = kernel.alpha
+    g = kernel.discount[:, None]                              # (A, 1): gamma^(columns of the action)
     succ, weight = kernel.fast_succ, kernel.fast_weight
     if form == "exact":
         v = np.append(qt.min(axis=0), 0.0)                    # (S + 1,), sentinel value 0

@@ -6,12 +6,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid.reference import LateralReference
+
 from ..errors import ConfigError
-from ..mdp import LocalMDP
+from ..mdp import GridSpec, LocalMDP
 from ..safety import Action, SafetyState
 from .result import QResult
 
-__all__ = ["Plan", "plan_path"]
+__all__ = ["Move", "Plan", "plan_path", "plan_reference"]
+
+
+@dataclass(frozen=True, slots=True)
+class Move:
+    """One executed action of a plan: from ``(row, col)`` to ``end_row`` across ``columns`` columns."""
+
+    action: Action
+    row: int
+    col: int
+    end_row: int
+    columns: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -21,11 +34,18 @@ class Plan:
     Attributes
     ----------
     cells : tuple of (row, col)
-        Visited cells, the start first.
+        The cells the actions end in, the start first (a lane change of ``k`` columns
+        jumps ``k`` columns).
     actions : tuple of Action
         Action taken in each cell but the last.
-    waypoints_m : ndarray, shape (len(cells), 2)
-        Cell centres ``(x_m, y_m)``.
+    moves : tuple of Move
+        The same actions with their start cell, end row and columns (also the last
+        action when it leaves the grid).
+    waypoints_m : ndarray, shape (C, 2)
+        The planned centre line at every column centre from the start to the last
+        column the plan reaches: each move follows the quintic smoothstep from its start
+        row's centre to its end row's centre across its columns (the profile the tracked
+        reference uses, :func:`plan_reference`).
     end : {"goal", "unsafe", "exit", "terminal", "horizon"}
         Why the path ends: a ``tg`` cell, an ``un`` cell, leaving the grid, another
         absorbing state, or the step limit.
@@ -38,10 +58,43 @@ class Plan:
     waypoints_m: np.ndarray
     end: str
     expected_cost: float
+    moves: tuple[Move, ...] = ()
 
     @property
     def reached_goal(self) -> bool:
         return self.end == "goal"
+
+
+def plan_reference(grid: GridSpec, start_row: int, moves: tuple[Move, ...], start_y_m: float | None = None,
+                   settle_columns: int = 1) -> LateralReference:
+    """The plan's centre line :math:`Y_p(x)`: the start row's centre plus one smoothstep per move.
+
+    A move from column ``c`` over ``k`` columns spans :math:`[x_c, x_c + kL]` (``x_c`` the
+    column's centre) between its rows' centres: the same profile the local MDP's swept
+    cells are computed from (:func:`rapq_verify.mdp.sweep_pattern`), so the reference
+    the vehicle tracks is the plan.
+
+    ``start_y_m`` is where the vehicle actually is (default: the start row's centre). An
+    offset from the row's centre is not stepped but blended in: when the first lane change
+    starts within ``settle_columns`` columns, it starts at column 0 instead, from
+    ``start_y_m``, and ends where it ends; otherwise a move from ``start_y_m`` to the row's
+    centre over ``settle_columns`` columns comes first. Either is gentler than a lane change.
+    """
+    centre = grid.centre_m(start_row, 0)[1]
+    x0 = grid.centre_m(start_row, 0)[0]
+    rows = [(grid.centre_m(mv.row, mv.col)[0], mv.columns * grid.cell_length_m, (mv.end_row - mv.row) * grid.cell_width_m)
+            for mv in moves if mv.end_row != mv.row]
+    y0 = centre if start_y_m is None else float(start_y_m)
+    offset = centre - y0
+    if offset != 0.0:
+        if rows and rows[0][0] - x0 < settle_columns * grid.cell_length_m:
+            x1, length, delta = rows[0]
+            rows[0] = (x0, x1 - x0 + length, delta + offset)
+        else:
+            rows.insert(0, (x0, settle_columns * grid.cell_length_m, offset))
+    start, length, delta = (np.array([r[i] for r in rows], dtype=float) for i in range(3))
+    return LateralReference(initial_y_m=y0, start_x_m=start, length_m=length, delta_y_m=delta,
+                            arrival_delay_m=np.zeros(len(rows)))
 
 
 def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps: int | None = None,
@@ -66,6 +119,7 @@ def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps:
     actions = tuple(Action)
     cells = [grid.cell(state)]
     taken: list[Action] = []
+    moves: list[Move] = []
     end = "horizon"
     for _ in range(limit):
         if mdp.terminal[state]:
@@ -73,6 +127,9 @@ def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps:
         a = int(result.policy[state])
         k = int(np.argmax(tr.prob[state, a])) if rng is None else int(rng.choice(tr.prob.shape[2], p=tr.prob[state, a]))
         taken.append(actions[a])
+        row, col = grid.cell(state)
+        end_row = grid.cell(int(tr.next_state[state, a, k]))[0]
+        moves.append(Move(actions[a], row, col, end_row, int(tr.steps[a])))
         if tr.exits[state, a, k]:
             end = "exit"
             break
@@ -81,6 +138,8 @@ def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps:
     code = int(mdp.safety[state])
     if mdp.terminal[state]:
         end = {SafetyState.TG.code: "goal", SafetyState.UN.code: "unsafe"}.get(code, "terminal")
-    waypoints = np.array([grid.centre_m(r, c) for r, c in cells])
+    last_col = min(grid.cols - 1, moves[-1].col + moves[-1].columns) if moves else start[1]
+    x_cols = np.array([grid.centre_m(0, c)[0] for c in range(start[1], last_col + 1)])
+    waypoints = np.column_stack([x_cols, plan_reference(grid, start[0], tuple(moves)).y_m(x_cols)])
     return Plan(cells=tuple(cells), actions=tuple(taken), waypoints_m=waypoints, end=end,
-                expected_cost=float(result.values[grid.state(*start)]))
+                expected_cost=float(result.values[grid.state(*start)]), moves=tuple(moves))

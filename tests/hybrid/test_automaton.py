@@ -21,6 +21,7 @@ from hybrid.automaton import (
     transition_table,
 )
 from hybrid.errors import HybridConfigError
+from hybrid.manoeuvre import lane_change_reference
 from hybrid.reference import LateralReference
 from hybrid.safety import SafetyManoeuvre
 from hybrid.vehicle import TABLE_II_INITIAL_STATE, VehicleState
@@ -169,7 +170,10 @@ def test_infeasible_initial_plan_goes_to_safety_mode_at_time_zero() -> None:
 
 def test_user_safety_mode_replaces_the_default() -> None:
     def to_right_lane(env: object, vehicle: VehicleState) -> SafetyManoeuvre:
-        return SafetyManoeuvre(LateralReference.constant(-6.0), 0.0, description="jump to the right lane")
+        # a smooth 6 m move over 38 m (a -6 m step reference would saturate the steering and
+        # spin the physical, saturated plant; the linear loop used to absorb it)
+        move = lane_change_reference(vehicle.x_m, vehicle.y_m, -6.0 - vehicle.y_m, 38.0)
+        return SafetyManoeuvre(move, 0.0, description="jump to the right lane")
 
     automaton = HybridAutomaton(straight_planner, infeasible_at({1}), AutomatonTiming(0.2, 7.8, 3.0, 0.01),
                                 env_counter, safety_mode=to_right_lane)

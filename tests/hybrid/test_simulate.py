@@ -61,7 +61,10 @@ def test_exact_discretisation_matches_an_independent_integrator() -> None:
     dt, n = 0.05, 60
     reference = reference_from_waypoints(lane_change_waypoints(), V0, SingleTrackParams())
     w = rng.uniform(-0.05, 0.05, size=(n, 4))
-    run = simulate_tracking(TRACKER, reference, TABLE_II_INITIAL_STATE, n * dt, dt, disturbance=w)
+    # Table II's initial state saturates the physical plant (rear slip 0.28 rad): the exact
+    # discretisation is that of the linear loop (saturate=False); the saturated plant is
+    # checked against its own oracle in test_saturation.py
+    run = simulate_tracking(TRACKER, reference, TABLE_II_INITIAL_STATE, n * dt, dt, disturbance=w, saturate=False)
     expected = integrate_loop(TRACKER, V0, run.reference_y_m, TABLE_II_INITIAL_STATE.lateral, w, dt)
     np.testing.assert_allclose(run.lateral, expected, atol=1e-8)
 

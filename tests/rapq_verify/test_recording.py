@@ -191,24 +191,24 @@ def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway:
                                                    abs=1e-4)
             assert _at(chunks, "Transform3D:scale", plan.time_s)[0] == [scenario.grid.cell_length_m,
                                                                         scenario.grid.cell_width_m, 1.0]
-            assert z[plan.cells[0]] == SafetyState.CP.code
+            ego_row = int(np.floor((run.y_m[i] - scenario.grid.y_min_m) / scenario.grid.cell_width_m))
+            assert z[ego_row, 0] == SafetyState.CP.code
             mdp = LocalMDP.on_grid(scenario.grid, z.astype(np.int8), scenario.rewards, scenario.gamma,
-                                   controller=scenario.controller)
+                                   controller=plan.controller, footprint_width_m=2.0 + 2 * run.settings.tube_initial_m)
             np.testing.assert_allclose(solve(mdp, run.settings.alpha).values, plan.result.values, rtol=1e-12)
 
 
-def test_waypoints_are_the_plans_cells(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
     grid = paper_highway().grid
     run = highway["averse"].runs[1]
     plan = run.plans[0]
     points = np.array(_at(highway_chunks[f"{run_path('averse', run.seed)}/plan/waypoints"], "Points2D:positions",
                           plan.time_s))
-    assert points.shape == (len(plan.cells), 2)
+    np.testing.assert_allclose(points, plan.waypoints_m, atol=1e-4)
     i = int(np.argmin(np.abs(run.time_s - plan.time_s)))
+    # one point per column from the ego on, on the plan's reference, which starts where the ego is
     np.testing.assert_allclose(points[0], (run.x_m[i], run.y_m[i]), atol=1e-4)
-    rows = np.array([r for r, _c in plan.cells[1:]])
-    np.testing.assert_allclose(points[1:, 1], grid.y_min_m + (rows + 0.5) * grid.cell_width_m, atol=1e-5)
-    np.testing.assert_allclose(np.diff(points[1:, 0]), grid.cell_length_m, atol=1e-4)
+    np.testing.assert_allclose(np.diff(points[:, 0]), grid.cell_length_m, atol=1e-4)
 
 
 def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
