@@ -64,6 +64,7 @@ def main() -> None:
         ("lane change within 1.0 mu g (not 0.5)", dataclasses.replace(base, accel_fraction=1.0), paper),
         ("sampled slips executed", dataclasses.replace(base, slip_execution=True, controller="constant"), paper),
         ("no reach tube in the FCU", dataclasses.replace(base, check_tube=False), paper),
+        ("gamma = 0.9 (sensitivity only, not a choice)", base, dataclasses.replace(paper, gamma=0.9)),
     ]
     columns = ["collisions", "infeasible when made", "first detection", "spread", "dev", "braked", "progress"]
     print(f"Example 1, alpha = {args.alpha:g}, seeds 0-{args.seeds - 1}\n")

@@ -97,10 +97,11 @@ def main() -> None:
     run_campaign(spec, args.out, workers=args.workers)
     wall = time.perf_counter() - t0
     records = _records(args.out)
+    alpha_of = {v["index"]: float(v["alpha"]) for v in json.loads((args.out / "report.json").read_text())["variants"]}
     by_alpha: dict[float, list[dict]] = {}
     for r in records:
         if "collided" in r:
-            by_alpha.setdefault(float(r["variant"]["alpha"]), []).append(r)
+            by_alpha.setdefault(alpha_of[r["variant"]], []).append(r)
     for runs in by_alpha.values():
         runs.sort(key=lambda r: r["seed"])
     print(f"campaign: {len(records)} runs in {args.out}/ ({wall:.0f} s this call)\n")
@@ -133,6 +134,9 @@ def main() -> None:
         else:
             value = f"0/{len(runs)} runs flag"
         _row(f"first FCU detection, alpha = {alpha:g}", value, f"paper: about {PAPER_FIRST_DETECTION_S:g} s")
+    final = np.array([r["final_speed_mps"] for r in records if "collided" in r])
+    _row("final speed [m/s]", f"min {final.min():.2f}, median {np.median(final):.2f}; "
+         f"{int((final <= 2.5).sum())} runs end at the 2 m/s floor", "no crawling at the speed floor")
     ks = sorted({k for r in records if "collided" in r for k in r["lane_change_columns"]})
     _row("lane-change columns k seen", ", ".join(map(str, ks)), "derived from the tracked vehicle")
     plan_s = [s for r in records if "collided" in r for s in r["plan_s"]]

@@ -437,7 +437,7 @@ def _step_model(tracker: LateralTracker, speed_mps: float, scheduled_mps: float,
                       tuple(float(g) for g in gain))
 
 
-_RK4_STEP_SCALE = 0.05
+_RK4_STEP_SCALE = 0.1
 """Largest |lambda| h of an RK4 sub-step (lambda: fastest linear mode, open or closed loop)."""
 
 

@@ -74,19 +74,20 @@ def plan_reference(grid: GridSpec, start_row: int, moves: tuple[Move, ...], star
     cells are computed from (:func:`rapq_verify.mdp.sweep_pattern`), so the reference
     the vehicle tracks is the plan.
 
-    ``start_y_m`` is where the vehicle actually is (default: the start row's centre). An
-    offset from the row's centre is not stepped but blended in: when the first lane change
-    starts within ``settle_columns`` columns, it starts at column 0 instead, from
-    ``start_y_m``, and ends where it ends; otherwise a move from ``start_y_m`` to the row's
-    centre over ``settle_columns`` columns comes first. Either is gentler than a lane change.
+    ``start_y_m`` is where the vehicle actually is when the plan starts (default: the start
+    row's centre). An offset from the row's centre is not stepped but blended in: when the
+    first lane change starts within ``settle_columns`` columns of the plan's start, it starts
+    at the plan's start instead, from ``start_y_m``, and ends where it ends; otherwise a move
+    from ``start_y_m`` to the row's centre over ``settle_columns`` columns comes first.
+    Either is gentler than a lane change.
     """
     centre = grid.centre_m(start_row, 0)[1]
-    x0 = grid.centre_m(start_row, 0)[0]
+    x0 = grid.centre_m(start_row, moves[0].col if moves else 0)[0]          # where the plan starts
     rows = [(grid.centre_m(mv.row, mv.col)[0], mv.columns * grid.cell_length_m, (mv.end_row - mv.row) * grid.cell_width_m)
             for mv in moves if mv.end_row != mv.row]
     y0 = centre if start_y_m is None else float(start_y_m)
     offset = centre - y0
-    if offset != 0.0:
+    if abs(offset) > 1e-9 * grid.cell_width_m:
         if rows and rows[0][0] - x0 < settle_columns * grid.cell_length_m:
             x1, length, delta = rows[0]
             rows[0] = (x0, x1 - x0 + length, delta + offset)

@@ -33,9 +33,10 @@ TABLE_II_SETTLE_S = 4.0
 """Stated: from Table II's state, |e| < 0.05 after this time (measured: 2.54 s)."""
 STEP_SETTLE_S = 8.0
 """Stated: after a 2 m step of the reference, |e| < 0.05 after this time (measured: 5.75 s)."""
-ORACLE_TOL = 1e-3
+ORACLE_TOL = 2e-3
 """Stated agreement [state units] of the sub-stepped RK4 with solve_ivp on saturated runs (measured
-up to ~2.2e-4: the clip kinks cost RK4 its order, and the saturated transient amplifies it)."""
+up to 1.0e-3 with sub-steps of |lambda| h <= 0.1: the clip kinks cost RK4 its order, so the error
+falls only linearly with the sub-step, and the saturated transient amplifies it)."""
 
 
 def saturated_oracle(params: SingleTrackParams, speed: float, reference: np.ndarray, x0: np.ndarray,

@@ -114,3 +114,25 @@ def test_measured_success_falls_with_the_disturbance_and_is_reported_with_its_ev
     assert controller_model(GRID, TRACKER, 16.75, yaw_accel_noise=12.0, n_runs=200).evidence is rough.evidence
     assert controller_model(GRID, TRACKER, 16.75, yaw_accel_noise=12.0, n_runs=200, seed=1).evidence \
         is not rough.evidence
+
+
+def test_a_replan_finishes_the_lane_change_under_way() -> None:
+    """A plan made mid-lane-change keeps the move, and plans from the row and column where it ends."""
+    from rapq_verify.highway import paper_highway
+    from rapq_verify.pipeline import HighwaySettings, plan_waypoints
+
+    scenario, settings = paper_highway(), HighwaySettings()
+    k = controller_model(scenario.grid, TRACKER, 16.75).turn_columns
+    # the car is 10 m into a lane change from row 6 (y = 2) to row 7 (y = 4) that started at x = -10 m;
+    # its end (x = -10 + k L) lands a rounding error off the row centre
+    active = hybrid.manoeuvre.lane_change_reference(-10.0, 2.0, 2.0 + 1e-13, k * 3.5)
+    ego = hybrid.VehicleState(0.0, float(active.y_m(0.0)), 0.05, 0.0, 0.0, 16.75)
+    points, reference, _result, path, _ctrl, _mdp = plan_waypoints(
+        scenario, settings, ego, scenario.predicted(), np.random.default_rng(0), TRACKER, active=active)
+    x_end = -10.0 + k * 3.5
+    assert reference.start_x_m[0] == pytest.approx(-10.0) and reference.length_m[0] == pytest.approx(k * 3.5)
+    assert np.all(reference.start_x_m[1:] >= x_end - 1e-9)               # the rest starts after it ends
+    row, col = path.cells[0]
+    assert row == 7 and col == int(np.ceil(x_end / 3.5 - 1e-9))
+    np.testing.assert_allclose(points[:, 1], reference.y_m(points[:, 0]))
+    assert points[0, 0] == 0.0 and reference.y_m(0.0) == pytest.approx(ego.y_m)

@@ -46,9 +46,11 @@ def test_the_car_follows_the_plans_it_is_checked_on(averse, neutral) -> None:
     (Whether risk aversion narrows the lateral band is a measured figure of
     ``bench/fidelity.py``, not a property the software can promise.)
     """
+    # over all runs and times, as bench/fidelity.py measures it (there: 0.14 m over 200 runs)
+    dev = np.concatenate([r.plan_deviation_m[np.isfinite(r.plan_deviation_m)]
+                          for runs in (averse, neutral) for r in runs.runs])
+    assert dev.size > 0 and np.median(dev) <= 0.3
     for runs in (averse, neutral):
-        dev = np.concatenate([r.plan_deviation_m[np.isfinite(r.plan_deviation_m)] for r in runs.runs])
-        assert dev.size > 0 and np.median(dev) <= 0.3
         for run in runs.runs:
             for plan in run.plans:
                 assert plan.controller.turn_columns > 1        # lane changes are manoeuvres, not one-cell jumps

@@ -363,3 +363,19 @@ def test_a_failed_rewrite_keeps_the_previous_report(overtaking, written, monkeyp
         rpt.write_report(out, overtaking)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(before) == ["report.html", "report.json"]
+
+
+# ------------------------------------------------------------------ the controller and the plan fidelity
+
+def test_report_states_the_controller_model_and_how_closely_the_car_followed_its_plans(highway, written) -> None:
+    rows = highway["controllers"]
+    assert rows and sum(r["plans"] for r in rows) == sum(s["plans"] for s in highway["summary"].values())
+    for row in rows:
+        assert row["source"] == "measured" and row["lane_change_columns"] > 1
+        lo, hi = row["p_turn_interval"]
+        assert 0.0 <= lo <= row["p_turn_success"] <= hi <= 1.0 and row["runs_per_action"] > 0
+    for summary in highway["summary"].values():
+        assert 0.0 <= summary["plan_deviation_median_m"] <= summary["plan_deviation_max_m"]
+        assert 0 <= summary["plans_infeasible_when_made"] <= summary["plans"]
+    page = (written["highway"] / "report.html").read_text()
+    assert "Low-level controller in the local MDP" in page and "p_turn_interval" in page
