@@ -422,27 +422,29 @@ def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTr
     (below a few m/s it can hardly move sideways, and every later plan starts from the
     crawl). The nearest-lane default of :mod:`hybrid.safety` can steer into, or brake to
     a crawl in front of, oncoming traffic; this one picks what the FCU sees as least risky.
+    Candidates are checked in order of preference, and the first one that meets no part
+    of :math:`R_h` at all is taken without checking the rest (none of them could beat it).
     """
     candidates: list[tuple[int, float, hybrid.SafetyManoeuvre]] = []
     if current is not None:
         candidates.append((0, 0.0, hybrid.SafetyManoeuvre(current, 0.0, None,
                                                           "go on with the current plan at constant speed")))
-    decel = 0.0
     for centre in lane_centres_m:
         braking = hybrid.HoldLaneAndBrake(lane_centres_m=(centre,), params=tracker.params)(None, ego)
-        decel = braking.decel_mps2
         coasting = hybrid.SafetyManoeuvre(braking.reference, 0.0, None,
                                           f"hold lane centre y = {centre:g} m at constant speed")
         candidates += [(1, abs(centre - ego.y_m), coasting), (2, abs(centre - ego.y_m), braking)]
-    horizon = safety_horizon_s(settings, ego.speed_mps, decel)
+    horizon = safety_horizon_s(settings, ego.speed_mps, hybrid.HoldLaneAndBrake(params=tracker.params).decel_mps2)
     best = None
-    for rank, distance, manoeuvre in candidates:
+    for rank, distance, manoeuvre in sorted(candidates, key=lambda c: c[:2]):
         run = hybrid.simulate_tracking(tracker, manoeuvre.reference, ego, horizon, settings.fcu_dt_s,
                                        decel_mps2=manoeuvre.decel_mps2, floor_mps=manoeuvre.floor_mps)
         verdict = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
         key = (verdict.p_violation, verdict.n_overlaps, rank, distance)
         if best is None or key < best[0]:
             best = (key, manoeuvre)
+        if key[:2] == (0.0, 0):          # no later candidate (higher rank or farther) can beat it
+            break
     (p, n, _, _), manoeuvre = best
     return hybrid.SafetyManoeuvre(manoeuvre.reference, manoeuvre.decel_mps2, manoeuvre.floor_mps,
                                   f"{manoeuvre.description} (least risky of {len(candidates)} manoeuvres over "

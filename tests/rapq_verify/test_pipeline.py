@@ -129,3 +129,25 @@ def test_convex_planner_falls_back_at_paper_magnitudes_and_records_why() -> None
     assert all(p.result.certificate.relative <= 1e-8 for p in run.plans)
     with pytest.raises(ConfigError, match=r"method = 'newton'"):
         HighwaySettings(method="newton")
+
+
+def test_the_safety_mode_goes_on_with_the_plan_unless_something_else_is_safer() -> None:
+    import hybrid
+    from rapq_verify.fcu import FeasibilityChecker, RiskSet
+    from rapq_verify.pipeline import safest_lane_manoeuvre, safety_horizon_s
+
+    settings = HighwaySettings()
+    assert safety_horizon_s(settings, 16.75, 4.0) == pytest.approx(5.2)      # tau_safe + 16.75 / 4, in FCU samples
+    assert safety_horizon_s(settings, 40.0, 4.0) == pytest.approx(settings.fcu_horizon_s)
+    tracker, checker = hybrid.LateralTracker(), FeasibilityChecker(settings.p_threshold)
+    ego = hybrid.VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 16.75)
+    plan = hybrid.manoeuvre.lane_change_reference(0.0, 0.0, 2.0, 40.0)
+    free = safest_lane_manoeuvre(checker, tracker, settings, 0.0, ego, RiskSet.empty(), (-6.0, 0.0, 6.0),
+                                 current=plan)
+    assert free.reference is plan and free.decel_mps2 == 0.0
+    # a high-risk box on the plan's path 2-3 s ahead: the car holds its lane (y = 0) instead, at speed
+    box = RiskSet(np.array([2.0]), np.array([3.0]), np.array([30.0]), np.array([60.0]), np.array([1.3]),
+                  np.array([3.0]), np.array([0.9]), np.array([[6, 9]]))
+    blocked = safest_lane_manoeuvre(checker, tracker, settings, 0.0, ego, box, (-6.0, 0.0, 6.0), current=plan)
+    assert blocked.reference is not plan and blocked.decel_mps2 == 0.0
+    assert "y = 0 m at constant speed" in blocked.description
