@@ -39,17 +39,14 @@ def main() -> None:
         return plan_waypoints(scenario, settings, ego, vehicles, rng)
 
     risk = rau()
-    points, _, _ = plan()
-    reference = hybrid.reference_from_waypoints(points, ego.speed_mps, tracker.params)
+    reference = plan()[1]                 # the plan is the reference the car tracks
 
     def fcu():
         return check_plan(checker, tracker, settings, 0.0, ego, reference, risk)
 
     def cycle():
         r = rau()
-        p, _, _ = plan()
-        ref = hybrid.reference_from_waypoints(p, ego.speed_mps, tracker.params)
-        return check_plan(checker, tracker, settings, 0.0, ego, ref, r)
+        return check_plan(checker, tracker, settings, 0.0, ego, plan()[1], r)
 
     run_highway(seed=0)  # warm-up
     t_rau, t_plan, t_fcu = (median_s(f, args.repeats * 5) for f in (rau, plan, fcu))
@@ -59,7 +56,7 @@ def main() -> None:
 
     rows = [
         ("RAU (occupancy 39 x 11 x 39, R_h)", t_rau, t_rau / t_cycle, ""),
-        ("plan (local MDP + VI + certificate + path)", t_plan, t_plan / t_cycle, ""),
+        ("plan (manoeuvre MDP + VI + certificate + path)", t_plan, t_plan / t_cycle, ""),
         ("FCU (tracked footprint + reach tube, FCL)", t_fcu, t_fcu / t_cycle, f"{len(risk)} R_h boxes"),
         ("replan cycle: RAU + plan + FCU", t_cycle, 1.0, "target <= 10 ms"),
         ("Example 1 run, 12 s, alpha 0.2", t_run, t_run / 12.0, "x real time; target <= 0.5 s"),
