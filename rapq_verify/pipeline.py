@@ -48,6 +48,11 @@ __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayR
            "assess_risk", "plan_mdp", "plan_waypoints", "check_plan", "safest_lane_manoeuvre", "safety_horizon_s"]
 
 
+MAX_SUCCESS_RUNS = 100_000
+"""Largest ``success_runs``. Time and memory grow linearly with it (measured: 20,000 runs per action
+take 1.8 s and about 0.4 GB; 400, the default, 30 ms), so far beyond this is a typo, not a measurement."""
+
+
 @dataclass(frozen=True, slots=True)
 class HighwaySettings:
     """Settings of an Example 1 run (defaults: the paper's, NOTES §3).
@@ -147,7 +152,9 @@ class HighwaySettings:
         if a_frac > 1.0:
             raise ConfigError("accel_fraction", a_frac, "a fraction of mu g in (0, 1]")
         object.__setattr__(self, "accel_fraction", a_frac)
-        positive_int("success_runs", self.success_runs)
+        if positive_int("success_runs", self.success_runs) > MAX_SUCCESS_RUNS:
+            raise ConfigError("success_runs", self.success_runs,
+                              f"at most {MAX_SUCCESS_RUNS} closed-loop runs per action")
         for name in ("check_tube", "slip_execution"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, getattr(self, name), "true or false")

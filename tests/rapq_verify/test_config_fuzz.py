@@ -41,7 +41,8 @@ def test_grid_spec(field, value) -> None:
 
 
 @FUZZ
-@given(field=st.sampled_from(["p_straight_success", "p_turn_success"]), value=anything)
+@given(field=st.sampled_from(["p_straight_success", "p_turn_success", "turn_columns", "p_turn_short", "source",
+                              "turn_sweep"]), value=anything)
 def test_controller(field, value) -> None:
     _builds_or_config_error(lambda: ControllerModel(**{field: value}))
 
@@ -66,7 +67,8 @@ def test_reward_model_from_mapping(name, key, value) -> None:
 @FUZZ
 @given(field=st.sampled_from(["alpha", "horizon_s", "tau_env_s", "n_plan", "tau_safe_s", "dt_s", "fcu_dt_s",
                               "fcu_horizon_s", "p_threshold", "tube_initial_m", "speed_walk_mps", "lateral_noise",
-                              "n_samples", "tube_disturbance"]), value=anything)
+                              "n_samples", "tube_disturbance", "controller", "accel_fraction", "success_runs",
+                              "slip_execution"]), value=anything)
 def test_highway_settings(field, value) -> None:
     _builds_or_config_error(lambda: HighwaySettings(**{field: value}))
 
