@@ -80,6 +80,8 @@ from hybrid.safety import HoldLaneAndBrake, SafetyManoeuvre
 from hybrid.simulate import TrackingBatch, TrackingTrajectory, simulate_tracking, simulate_tracking_batch
 from hybrid.tube import ReachTube, reach_tube
 from hybrid.vehicle import (
+    EGO_LENGTH_M,
+    EGO_WIDTH_M,
     TABLE_II_INITIAL_STATE,
     ConstantSpeedLongitudinal,
     Example2Longitudinal,
@@ -100,7 +102,7 @@ __all__ = [
     "lane_change_reference", "lane_change_columns", "lane_change_sweep", "ManoeuvreSpec", "ActionOutcome", "ManoeuvreOutcomes",
     "measure_outcomes",
     "ReachTube", "reach_tube",
-    "TABLE_II_INITIAL_STATE", "ConstantSpeedLongitudinal", "Example2Longitudinal", "SingleTrackParams",
+    "EGO_LENGTH_M", "EGO_WIDTH_M", "TABLE_II_INITIAL_STATE", "ConstantSpeedLongitudinal", "Example2Longitudinal", "SingleTrackParams",
     "VehicleState", "single_track_matrices", "single_track_forces",
     "Zonotope",
 ]

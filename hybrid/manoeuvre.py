@@ -31,7 +31,7 @@ from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import SMOOTHSTEP_PEAK_CURVATURE, LateralReference, check_accel_fraction
 from hybrid.simulate import simulate_tracking, simulate_tracking_batch
-from hybrid.vehicle import VehicleState
+from hybrid.vehicle import EGO_LENGTH_M, VehicleState
 
 __all__ = [
     "lane_change_reference",
@@ -88,7 +88,7 @@ def lane_change_columns(
     accel_fraction: float = 0.5,
     max_columns: int = 200,
     settle_m: float | None = None,
-    body_length_m: float = 3.5,
+    body_length_m: float = EGO_LENGTH_M,
 ) -> int:
     """Least number of columns k >= 1 a one-row lane change needs at ``speed_mps`` (cached).
 
@@ -141,7 +141,7 @@ def lane_change_columns(
 @lru_cache(maxsize=1024)
 def _lane_change_columns(tracker: LateralTracker, speed: float, cell_length: float, cell_width: float,
                          fraction: float, max_columns: int, settle_m: float | None = None,
-                         body_length_m: float = 3.5) -> int:
+                         body_length_m: float = EGO_LENGTH_M) -> int:
     params = tracker.params
     a_lat = fraction * params.max_lateral_accel_mps2
     needed_m = speed * math.sqrt(SMOOTHSTEP_PEAK_CURVATURE * cell_width / a_lat)

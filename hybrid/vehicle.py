@@ -43,6 +43,8 @@ from hybrid.errors import HybridConfigError
 
 __all__ = [
     "GRAVITY_MPS2",
+    "EGO_LENGTH_M",
+    "EGO_WIDTH_M",
     "SingleTrackParams",
     "VehicleState",
     "TABLE_II_INITIAL_STATE",
@@ -55,6 +57,11 @@ __all__ = [
 
 GRAVITY_MPS2 = 9.81
 """Standard gravity [m/s^2], used for the friction limit :math:`\\mu g`."""
+
+EGO_LENGTH_M = 3.5
+"""Example 1's ego body length [m] (Section V: 2 m x 3.5 m; also a + b of eq. (46))."""
+EGO_WIDTH_M = 2.0
+"""Example 1's ego body width [m] (Section V)."""
 
 
 @dataclass(frozen=True, slots=True)

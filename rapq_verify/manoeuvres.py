@@ -6,14 +6,16 @@ itself (:mod:`hybrid.manoeuvre`):
 
 * ``k``, the columns a lane change takes: the least number of columns over which the
   LQR-tracked, saturated single-track vehicle moves one row within the lateral
-  acceleration limit ``accel_fraction * mu g`` and the steering limit;
+  acceleration limit ``accel_fraction * mu g`` and the steering limit, and has settled
+  in the new row; and the cells its body sweeps on the way;
 * the end-row distribution of each action: seeded closed-loop simulations of that
   vehicle under the run's disturbance.
 
 :func:`controller_model` turns them into the :class:`~rapq_verify.mdp.ControllerModel` of
 the local MDP. Both are cached by every parameter they depend on; the speed is rounded
-*up* to :data:`SPEED_QUANTUM_MPS` first (a faster car needs more columns, so the rounding
-errs on the long side) so that runs whose speed changes share their measurements.
+*up* to the tracker's gain-table grid :data:`hybrid.simulate.SPEED_QUANTUM_MPS` first (a
+faster car needs more columns, so the rounding errs on the long side) so that runs whose
+speed changes share their measurements.
 """
 
 from __future__ import annotations
@@ -26,15 +28,13 @@ from typing import Literal
 import hybrid
 from hybrid import manoeuvre as hm
 from hybrid.errors import HybridConfigError
+from hybrid.simulate import SPEED_QUANTUM_MPS
 
 from ._validate import positive, positive_int, std_dev
 from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec
 
-__all__ = ["SPEED_QUANTUM_MPS", "ControllerSource", "controller_model", "measure_controller"]
-
-SPEED_QUANTUM_MPS = 0.5
-"""Speeds are rounded up to this grid [m/s] before k and the success rates are derived."""
+__all__ = ["ControllerSource", "controller_model", "measure_controller"]
 
 ControllerSource = Literal["measured", "constant"]
 
@@ -46,8 +46,8 @@ def _quantised(speed_mps: float) -> float:
 def controller_model(grid: GridSpec, tracker: hybrid.LateralTracker, speed_mps: float, *,
                      source: ControllerSource = "measured", accel_fraction: float = 0.5,
                      constants: ControllerModel = ControllerModel(), yaw_accel_noise: float = 0.05,
-                     dt_s: float = 0.02, n_runs: int = 400, seed: int = 0, body_length_m: float = 3.5,
-                     body_width_m: float = 2.0, margin_m: float = 0.05) -> ControllerModel:
+                     dt_s: float = 0.02, n_runs: int = 400, seed: int = 0, body_length_m: float = hybrid.EGO_LENGTH_M,
+                     body_width_m: float = hybrid.EGO_WIDTH_M, margin_m: float = 0.05) -> ControllerModel:
     """The controller model of the local MDP at ``speed_mps`` (see the module docstring).
 
     A lane change takes the least number of columns ``k`` within the acceleration and

@@ -296,7 +296,7 @@ def assess_risk(scenario: HighwayScenario, settings: HighwaySettings, time_s: fl
 
 def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
              vehicles: tuple[PredictedVehicle, ...], tracker: hybrid.LateralTracker | None = None,
-             ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> tuple[LocalMDP, tuple[int, int], ControllerModel]:
+             ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M) -> tuple[LocalMDP, tuple[int, int], ControllerModel]:
     """The local manoeuvre MDP the planner solves at ``ego``'s state, the ego's cell, and its controller model.
 
     Lane changes take the columns derived from the tracked vehicle at the ego's speed,
@@ -320,8 +320,8 @@ def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleS
 
 def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
                    vehicles: tuple[PredictedVehicle, ...], rng: np.random.Generator,
-                   tracker: hybrid.LateralTracker | None = None, ego_length_m: float = 3.5,
-                   ego_width_m: float = 2.0, active: hybrid.LateralReference | None = None,
+                   tracker: hybrid.LateralTracker | None = None, ego_length_m: float = hybrid.EGO_LENGTH_M,
+                   ego_width_m: float = hybrid.EGO_WIDTH_M, active: hybrid.LateralReference | None = None,
                    ) -> tuple[np.ndarray, hybrid.LateralReference, QResult, Plan, ControllerModel, LocalMDP]:
     """Planner: the local manoeuvre MDP, its risk-averse solution, the plan and the reference it is.
 
@@ -372,7 +372,7 @@ def _move_under_way(reference: hybrid.LateralReference, x_m: float) -> tuple[flo
 
 def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
                time_s: float, ego: VehicleState, reference: hybrid.LateralReference, risk: RiskSet,
-               ego_length_m: float = 3.5, ego_width_m: float = 2.0,
+               ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M,
                ) -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
     """FCU: the tracked footprint and (optionally) the reach tube over ``fcu_horizon_s`` against ``risk``.
 
@@ -415,7 +415,7 @@ def safety_horizon_s(settings: HighwaySettings, speed_mps: float, decel_mps2: fl
 
 def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
                           time_s: float, ego: VehicleState, risk: RiskSet, lane_centres_m: tuple[float, ...],
-                          ego_length_m: float = 3.5, ego_width_m: float = 2.0,
+                          ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M,
                           current: hybrid.LateralReference | None = None) -> hybrid.SafetyManoeuvre:
     """Safety mode: the least risky of going on with the plan, or holding a lane centre, braking or not.
 
@@ -459,7 +459,7 @@ def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTr
 
 
 def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettings = HighwaySettings(),
-                seed: int = 0, ego_length_m: float = 3.5, ego_width_m: float = 2.0) -> HighwayRun:
+                seed: int = 0, ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M) -> HighwayRun:
     """One seeded Example 1 run of the hybrid automaton; see the module docstring."""
     scenario = paper_highway() if scenario is None else scenario
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):

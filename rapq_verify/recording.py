@@ -112,6 +112,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.error_utils import RerunWarning
 
+import hybrid
+
 from .errors import ConfigError
 from .fcu import RiskSet
 from .highway import (
@@ -129,9 +131,9 @@ from .scenario_files import ScenarioFile
 __all__ = ["EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "highway_blueprint", "overtaking_blueprint", "run_path",
            "write_recording"]
 
-EGO_LENGTH_M = 3.5
+EGO_LENGTH_M = hybrid.EGO_LENGTH_M
 """Ego body length [m] (the pipeline's default, :func:`~rapq_verify.pipeline.run_highway`)."""
-EGO_WIDTH_M = 2.0
+EGO_WIDTH_M = hybrid.EGO_WIDTH_M
 """Ego body width [m] (the pipeline's default)."""
 
 SAFETY_COLOURS: Mapping[SafetyState, tuple[int, int, int, int]] = MappingProxyType({

@@ -57,6 +57,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 
+import hybrid
 import reach
 
 from ._atomic import write_texts
@@ -79,7 +80,7 @@ PACKAGES = ("rapq-verify", "numpy", "scipy", "cvxpy", "clarabel", "control", "py
 JSON_NAME = "report.json"
 HTML_NAME = "report.html"
 
-_EGO_LENGTH_M, _EGO_WIDTH_M = 3.5, 2.0   # run_highway's defaults
+_EGO_LENGTH_M, _EGO_WIDTH_M = hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M   # run_highway's defaults
 _POLICY_LABEL = {"planner": "risk-averse planner", "always_overtake": "always overtake",
                  "never_overtake": "never overtake"}
 # the planner often drives exactly as never-overtake: drawn dashed over a wide, light line
