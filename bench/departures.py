@@ -32,7 +32,7 @@ def _figures(runs) -> dict:
     plans = sum(len(r.plans) for r in runs.runs)
     made = sum(not f.feasible for r in runs.runs for f in r.fcu if f.time_s == f.plan_created_s)
     first = [r.first_infeasible().time_s for r in runs.runs if r.first_infeasible() is not None]
-    dev = np.concatenate([r.plan_deviation_m[np.isfinite(r.plan_deviation_m)] for r in runs.runs])
+    dev = np.concatenate([r.plan_deviation_m for r in runs.runs])
     return {"collisions": f"{runs.collisions}/{len(runs.runs)}",
             "infeasible when made": f"{made}/{plans}",
             "first detection": f"{np.median(first):.2f} s ({len(first)} runs)" if first else "none",

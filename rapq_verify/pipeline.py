@@ -247,8 +247,8 @@ class HighwayRun:
         Smallest separating-axis gap between the ego and any vehicle over the run
         (``inf`` without traffic; negative when the footprints overlapped).
     plan_deviation_m : ndarray, shape (T,)
-        :math:`|Y - Y_p(X)|` of the tracked vehicle against the plan it tracks at every
-        sample; NaN in safety mode (the vehicle then tracks the safety manoeuvre).
+        :math:`|Y - Y_p(X)|` of the tracked vehicle at every sample against the reference it
+        is asked to follow: the plan's, or in safety mode the safety manoeuvre's.
     timings_s : dict
         Seconds spent in RAU, planning and FCU, and in total.
     """
@@ -557,9 +557,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     ty = np.array([env_states[i].y_m for i in idx])
     collided, first, clearance = _contacts(samples, tx, ty, scenario, ego_length_m, ego_width_m)
     events = tuple((e.time_s, e.label.value, e.cause) for e in fragment.events)
-    tracking = np.concatenate([np.full(p.samples.time_s.size - (i > 0), p.istate.mode is hybrid.Mode.TRACK)
-                               for i, p in enumerate(q for q in fragment.pieces if q.samples is not None)])
-    deviation = np.where(tracking, np.abs(samples.lateral[:, 0] - samples.reference_y_m), np.nan)
+    deviation = np.abs(samples.lateral[:, 0] - samples.reference_y_m)       # against what it is asked to follow
     return HighwayRun(seed=int(seed), settings=settings, time_s=samples.time_s, x_m=samples.x_m,
                       y_m=samples.lateral[:, 0], yaw_rad=samples.lateral[:, 1], speed_mps=samples.speed_mps,
                       traffic_x_m=tx, traffic_y_m=ty, events=events, plans=tuple(plans), fcu=tuple(checks),

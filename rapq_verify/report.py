@@ -202,7 +202,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
         paths[name] = {
             "alpha": alpha, "time_s": runs.time_s, "x_mean_m": x.mean(axis=0), "y_mean_m": runs.y_mean_m,
             "y_q10_m": runs.y_q10_m, "y_q90_m": runs.y_q90_m, "lateral_spread_m": runs.lateral_spread_m,
-            "runs": [{"seed": r.seed, "x_m": r.x_m, "y_m": r.y_m,
+            "runs": [{"seed": r.seed, "x_m": r.x_m, "y_m": r.y_m, "plan_deviation_m": r.plan_deviation_m,
                       "plans": [{"time_s": p.time_s, "end": p.end, "waypoints_m": _waypoints(r, p, scenario)}
                                 for p in r.plans]} for r in runs.runs],
             "traffic": {"seed": runs.runs[0].seed, "x_m": runs.runs[0].traffic_x_m.T,
@@ -231,7 +231,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
                                      "alpha": res.alpha, "gamma": res.gamma, "variant_operator": res.variant,
                                      "model": res.model, "plan_end": p.end,
                                      "fallback_reason": res.fallback_reason})
-        deviation = np.concatenate([r.plan_deviation_m[np.isfinite(r.plan_deviation_m)] for r in runs.runs])
+        deviation = np.concatenate([r.plan_deviation_m for r in runs.runs])
         summary[name] = {"alpha": alpha, "runs": len(runs.runs), "collisions": runs.collisions,
                          "min_clearance_m": min(r.min_clearance_m for r in runs.runs),
                          "lateral_spread_m": runs.lateral_spread_m,
@@ -659,6 +659,26 @@ def _fig_highway_compare(fig: Figure, report: Mapping[str, Any]) -> str:
     return "Risk averse against risk neutral: lateral position, mean and [10 %, 90 %] band over the runs"
 
 
+def _fig_highway_tracking(fig: Figure, report: Mapping[str, Any]) -> str:
+    paths = report["figures"]["paths"]
+    ax = fig.subplots()
+    for i, (name, data) in enumerate(paths.items()):
+        colour = _VARIANT_COLOUR[i % 4]
+        t = _arr(data["time_s"])
+        dev = np.vstack([_arr(run["plan_deviation_m"]) for run in data["runs"]])
+        q50, q90 = np.quantile(dev, [0.5, 0.9], axis=0)
+        median = float(np.median(dev))
+        ax.fill_between(t, 0.0, q90, color=colour, alpha=0.2)
+        ax.plot(t, q50, color=colour, lw=1.5,
+                label=f"{_variant_label(name, data['alpha'])}: median over runs (band: 90 %); overall median "
+                      f"{median:.3f} m")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("|Y - Y_p| of the tracked car [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    return "Distance of the tracked car from the reference it follows: the plan the FCU checks, or the safety manoeuvre"
+
+
 def _fig_highway_probability(fig: Figure, report: Mapping[str, Any]) -> str:
     prob = report["figures"]["collision_probability"]
     axes = fig.subplots(1, len(prob), sharey=True, squeeze=False)[0]
@@ -849,7 +869,7 @@ def _fig_overtaking_timings(fig: Figure, report: Mapping[str, Any]) -> str:
 _Maker = Callable[[Figure, Mapping[str, Any]], str]
 _HIGHWAY_FIGURES: tuple[tuple[str, _Maker], ...] = (
     ("road", _fig_highway_road), ("paths", _fig_highway_paths), ("averse_vs_neutral", _fig_highway_compare),
-    ("collision_probability", _fig_highway_probability), ("events", _fig_highway_events),
+    ("tracking", _fig_highway_tracking), ("collision_probability", _fig_highway_probability), ("events", _fig_highway_events),
     ("timings", _fig_highway_timings))
 _OVERTAKING_FIGURES: tuple[tuple[str, _Maker], ...] = (
     ("road", _fig_overtaking_road), ("paths", _fig_overtaking_paths),

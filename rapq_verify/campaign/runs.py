@@ -220,7 +220,7 @@ def _highway_record(run: HighwayRun) -> dict[str, Any]:
         "n_infeasible_at_creation": sum(not r.feasible for r in run.fcu if r.time_s == r.plan_created_s),
         "plan_s": [p.solve_s for p in run.plans],
         "lane_change_columns": [p.controller.turn_columns for p in run.plans],
-        "tracking_deviation_m": run.plan_deviation_m[np.isfinite(run.plan_deviation_m)],
+        "tracking_deviation_m": run.plan_deviation_m,
         "time_s": run.time_s,
         "y_m": run.y_m,
     }

@@ -47,8 +47,7 @@ def test_the_car_follows_the_plans_it_is_checked_on(averse, neutral) -> None:
     ``bench/fidelity.py``, not a property the software can promise.)
     """
     # over all runs and times, as bench/fidelity.py measures it (there: 0.14 m over 200 runs)
-    dev = np.concatenate([r.plan_deviation_m[np.isfinite(r.plan_deviation_m)]
-                          for runs in (averse, neutral) for r in runs.runs])
+    dev = np.concatenate([r.plan_deviation_m for runs in (averse, neutral) for r in runs.runs])
     assert dev.size > 0 and np.median(dev) <= 0.3
     for runs in (averse, neutral):
         for run in runs.runs:

@@ -155,7 +155,7 @@ def test_another_seed_changes_the_stochastic_figures(highway) -> None:
 
 # -------------------------------------------------------------------------------------- the HTML
 
-@pytest.mark.parametrize("kind, n_figures", [("highway", 6), ("overtaking", 5)])
+@pytest.mark.parametrize("kind, n_figures", [("highway", 7), ("overtaking", 5)])
 def test_html_is_self_contained_with_every_figure(kind, n_figures, written) -> None:
     text = (written[kind] / "report.html").read_text(encoding="utf-8")
     assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
@@ -206,7 +206,7 @@ def test_figures_drawn_from_the_dict_only(highway) -> None:
     report = json.loads(rpt.report_json(highway))
     figures = rpt.draw_figures(report)
     assert [key for key, *_ in figures] == [
-        "road", "paths", "averse_vs_neutral", "collision_probability", "events", "timings"]
+        "road", "paths", "averse_vs_neutral", "tracking", "collision_probability", "events", "timings"]
     assert plt.get_fignums() == before == []
     assert all(type(fig.canvas).__name__ == "FigureCanvasBase" for _k, _t, fig, _a in figures)
 
