@@ -59,10 +59,9 @@ def _speed() -> tuple[float, float, float, float]:
     """Median replan cycle (manoeuvre MDP, and the paper's grid as baseline), success-rate build, cached lookup."""
     import hybrid
     from rapq_verify import manoeuvres
-    from rapq_verify.highway import paper_highway
+    from rapq_verify.highway import highway_local_mdp, paper_highway
     from rapq_verify.pipeline import HighwaySettings, plan_waypoints
     from rapq_verify.planner import plan_path, solve
-    from rapq_verify.highway import highway_local_mdp
 
     scenario, settings = paper_highway(), HighwaySettings()
     ego, vehicles, tracker = scenario.initial_state(), scenario.predicted(), hybrid.LateralTracker()

@@ -34,6 +34,7 @@ import hybrid
 from hybrid import AutomatonTiming, FeasibilityVerdict, HybridAutomaton, VehicleState, Zonotope
 from hybrid._checks import steps_of
 from hybrid.errors import HybridConfigError
+from hybrid.reference import check_accel_fraction
 
 from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
@@ -148,10 +149,6 @@ class HighwaySettings:
             raise ConfigError("method", self.method, "'vi' or 'convex'")
         if self.controller not in ("measured", "constant"):
             raise ConfigError("controller", self.controller, "'measured' or 'constant'")
-        a_frac = positive("accel_fraction", self.accel_fraction)
-        if a_frac > 1.0:
-            raise ConfigError("accel_fraction", a_frac, "a fraction of mu g in (0, 1]")
-        object.__setattr__(self, "accel_fraction", a_frac)
         if positive_int("success_runs", self.success_runs) > MAX_SUCCESS_RUNS:
             raise ConfigError("success_runs", self.success_runs,
                               f"at most {MAX_SUCCESS_RUNS} closed-loop runs per action")
@@ -161,6 +158,7 @@ class HighwaySettings:
         if not isinstance(self.thresholds, RiskThresholds):
             raise ConfigError("thresholds", self.thresholds, "a RiskThresholds")
         try:
+            object.__setattr__(self, "accel_fraction", check_accel_fraction(self.accel_fraction))
             self.timing()
             steps_of("horizon_s", self.horizon_s, self.dt_s)          # what the automaton and the FCU's
             steps_of("fcu_horizon_s", self.fcu_horizon_s, self.fcu_dt_s)  # closed loop will require

@@ -66,7 +66,7 @@ from ._json import SIGNIFICANT_DIGITS, plain as _plain, canonical_json as report
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
 from .overtaking import LANE_WIDTH_M, OvertakingResult, build_overtaking
-from .pipeline import HighwayRun, HighwayRuns
+from .pipeline import HighwayRuns
 from .rau import combine
 from .safety import SafetyState
 from .verdict import judge_highway, judge_overtaking
@@ -191,7 +191,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
         "ego": {"x_m": scenario.ego_x_m, "y_m": scenario.ego_y_m, "length_m": _EGO_LENGTH_M,
                 "width_m": _EGO_WIDTH_M},
         "lane_centres_m": [grid.centre_m(r, 0)[1] for r in scenario.goal_rows],
-        "plans": {name: _waypoints(runs.runs[0], runs.runs[0].plans[0], scenario)
+        "plans": {name: _waypoints(runs.runs[0].plans[0])
                   for name, runs in variants.items() if runs.runs[0].plans},
     }
     paths, probability, events, timings, certificates, summary = {}, {}, {}, {}, [], {}
@@ -203,7 +203,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
             "alpha": alpha, "time_s": runs.time_s, "x_mean_m": x.mean(axis=0), "y_mean_m": runs.y_mean_m,
             "y_q10_m": runs.y_q10_m, "y_q90_m": runs.y_q90_m, "lateral_spread_m": runs.lateral_spread_m,
             "runs": [{"seed": r.seed, "x_m": r.x_m, "y_m": r.y_m, "plan_deviation_m": r.plan_deviation_m,
-                      "plans": [{"time_s": p.time_s, "end": p.end, "waypoints_m": _waypoints(r, p, scenario)}
+                      "plans": [{"time_s": p.time_s, "end": p.end, "waypoints_m": _waypoints(p)}
                                 for p in r.plans]} for r in runs.runs],
             "traffic": {"seed": runs.runs[0].seed, "x_m": runs.runs[0].traffic_x_m.T,
                         "y_m": runs.runs[0].traffic_y_m.T},
@@ -283,7 +283,7 @@ def _controller_row(variant: str, controller: Any) -> dict:
     return row
 
 
-def _waypoints(run: HighwayRun, plan: Any, scenario: HighwayScenario) -> list[list[float]]:
+def _waypoints(plan: Any) -> list[list[float]]:
     """The plan's centre line at every column (the reference the vehicle tracked), in road coordinates."""
     return np.asarray(plan.waypoints_m, dtype=float).tolist()
 
