@@ -14,17 +14,17 @@ occupancy (:mod:`rapq_verify.rau`): safety states by thresholds, road-edge rows 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from hybrid import LateralTracker, VehicleState
 from hybrid.errors import HybridConfigError
 
-from ._validate import positive, real
+from ._validate import positive, positive_int, real
 from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec, LocalMDP
-from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy
+from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy, strip_grid
 from .rewards import RewardModel, paper_reward_model
 from .safety import SafetyState
 
@@ -146,25 +146,39 @@ def paper_highway(rewards: RewardModel | None = None) -> HighwayScenario:
 
 
 def highway_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
-                      vehicles: tuple[PredictedVehicle, ...]) -> tuple[GridSpec, np.ndarray, np.ndarray, float]:
+                      vehicles: tuple[PredictedVehicle, ...], strips: int = 1,
+                      ) -> tuple[GridSpec, np.ndarray, np.ndarray, float]:
     """The ego-centred space-time grid and its occupancy ``p[k, row, col]``.
 
     Column ``c`` is centred ``c`` cells ahead of the ego and reached after ``c * dt_col``;
     returns the grid, ``p`` (cell during interval ``k``), the interval centres relative to
-    now and the column period ``dt_col = cell_length / speed``.
+    now and the column period ``dt_col = cell_length / speed``. With ``strips = m > 1``,
+    ``p`` is that of the grid's rows split into ``m`` strips each (shape (T, rows * m,
+    cols), :func:`rapq_verify.rau.strip_grid`); the grid returned is still the whole-row one.
     """
     base = scenario.grid
     grid = GridSpec(rows=base.rows, cols=base.cols, cell_width_m=base.cell_width_m, cell_length_m=base.cell_length_m,
                     y_min_m=base.y_min_m, x_min_m=ego_x_m - base.cell_length_m / 2)
     dt_col = grid.cell_length_m / speed_mps
     times = dt_col * np.arange(grid.cols)
-    return grid, cv_occupancy(grid, times, dt_col, vehicles), times, dt_col
+    fine = grid if strips == 1 else strip_grid(grid, strips)
+    return grid, cv_occupancy(fine, times, dt_col, vehicles), times, dt_col
+
+
+def _body_diagonal(p: np.ndarray, reach: int) -> np.ndarray:
+    """Per (row, col), the largest probability over the intervals in which the ego's body overlaps the column."""
+    cols = np.arange(p.shape[2])
+    diag = p[cols, :, cols].T                                                         # (rows, cols)
+    for j in range(1, reach + 1):        # the body overlaps column c while the ego is in columns c -+ j
+        diag[:, j:] = np.maximum(diag[:, j:], p[cols[:-j], :, cols[j:]].T)
+        diag[:, :-j] = np.maximum(diag[:, :-j], p[cols[j:], :, cols[:-j]].T)
+    return diag
 
 
 def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float, speed_mps: float,
                       vehicles: tuple[PredictedVehicle, ...], thresholds: RiskThresholds,
                       controller: ControllerModel | None = None, ego_width_m: float | None = None,
-                      ego_length_m: float | None = None) -> tuple[LocalMDP, tuple[int, int]]:
+                      ego_length_m: float | None = None, strips: int = 1) -> tuple[LocalMDP, tuple[int, int]]:
     """The ego-centred local MDP at one instant, from predicted traffic, and the ego's cell.
 
     The MDP reads the occupancy's space-time diagonal (cell ``(row, c)`` during interval
@@ -177,18 +191,19 @@ def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float,
     the ego's body overlaps the cell's column (a body of length ``l`` centred in column
     ``k`` reaches ``ceil(l / 2L)`` columns either side): the cells the FCU compares the
     body with. Default: the diagonal alone, the paper's point ego.
+
+    With ``strips = m > 1`` a swept cell that the footprint covers only in part (its edge
+    reaching into a neighbouring row) pays the safety state of the strips it covers: the
+    largest probability of those of the row's ``m`` strips it overlaps, categorised alike,
+    road-edge rows at least ``lr`` (:attr:`LocalMDP.sweep_safety`). Cells covered whole,
+    and the cells' own states, are those of the whole cell. The high-risk boxes the FCU
+    checks are cut to the same strips (:func:`rapq_verify.rau.risk_set`).
     """
+    m = positive_int("strips", strips)
     grid, p, _times, _dt = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles)
-    cols = np.arange(grid.cols)
-    diag = p[cols, :, cols].T                                                         # (rows, cols)
     reach = 0 if ego_length_m is None else math.ceil(positive("ego_length_m", ego_length_m)
                                                        / (2 * grid.cell_length_m) - 1e-12)
-    for j in range(1, reach + 1):        # the body overlaps column c while the ego is in columns c -+ j
-        diag[:, j:] = np.maximum(diag[:, j:], p[cols[:-j], :, cols[j:]].T)
-        diag[:, :-j] = np.maximum(diag[:, :-j], p[cols[j:], :, cols[:-j]].T)
-    z = categorise(diag, thresholds)
-    for row in scenario.edge_rows:
-        z[row, z[row] == SafetyState.SA.code] = SafetyState.LR.code
+    z = _safety_of(scenario, _body_diagonal(p, reach), thresholds)
     goal = np.zeros(z.shape, dtype=bool)
     goal[list(scenario.goal_rows), -1] = True
     z[goal & (z == SafetyState.SA.code)] = SafetyState.TG.code
@@ -197,4 +212,30 @@ def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float,
     mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma,
                            controller=scenario.controller if controller is None else controller,
                            footprint_width_m=ego_width_m)
+    if m > 1 and mdp.transitions.sweep_state.shape[3] > 1:
+        strips_p = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles, m)[1]
+        mdp = replace(mdp, sweep_safety=_partial_cells(mdp, scenario, _body_diagonal(strips_p, reach), m, thresholds))
     return mdp, (row, 0)
+
+
+def _safety_of(scenario: HighwayScenario, p: np.ndarray, thresholds: RiskThresholds,
+               rows: np.ndarray | None = None) -> np.ndarray:
+    """Safety codes of probabilities ``p``, road-edge rows (``rows``: the row of each entry) at least ``lr``."""
+    z = categorise(p, thresholds)
+    edge = np.isin(np.arange(p.shape[0])[:, None] if rows is None else rows, scenario.edge_rows)
+    z[edge & (z == SafetyState.SA.code)] = SafetyState.LR.code
+    return z
+
+
+def _partial_cells(mdp: LocalMDP, scenario: HighwayScenario, strips_p: np.ndarray, m: int,
+                   thresholds: RiskThresholds) -> np.ndarray:
+    """:attr:`LocalMDP.sweep_safety`: cells covered in part pay the largest probability of the strips they cover."""
+    tr, cols = mdp.transitions, mdp.grid.cols
+    rows, col = np.divmod(tr.sweep_state, cols)
+    lo, hi = tr.sweep_extent[..., 0], tr.sweep_extent[..., 1]
+    worst = np.zeros(lo.shape)
+    for i in range(m):                               # strip i of the row covers [i / m, (i + 1) / m]
+        covered = (np.minimum(hi, (i + 1) / m) - np.maximum(lo, i / m)) > 1e-9
+        worst = np.where(covered, np.maximum(worst, strips_p[rows * m + i, col]), worst)
+    partial = (lo > 1e-9) | (hi < 1.0 - 1e-9)
+    return np.where(partial, _safety_of(scenario, worst, thresholds, rows), mdp.swept_safety).astype(np.int8)

@@ -229,6 +229,11 @@ class Transitions:
         periods (cost discounted by :math:`\\gamma^{delay}`); ``delay = -1`` marks
         padding. Default: the successor itself with delay 0 (none for an exit), the
         one-step model of the paper.
+    sweep_extent : ndarray of float, shape (S, A, K, J, 2), optional
+        The part of each swept cell's row that the footprint covers, as ``(lo, hi)``
+        fractions of the row width from its lower edge, ``0 <= lo < hi <= 1``. Default:
+        the whole row ``(0, 1)``. The risk assessment may charge a swept cell with the
+        risk of that part only (:attr:`LocalMDP.sweep_safety`).
     """
 
     next_state: np.ndarray
@@ -237,6 +242,7 @@ class Transitions:
     steps: np.ndarray | None = None
     sweep_state: np.ndarray | None = None
     sweep_delay: np.ndarray | None = None
+    sweep_extent: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         prob = np.asarray(self.prob, dtype=float)
@@ -286,8 +292,19 @@ class Transitions:
                 raise ConfigError("transitions.sweep_state", "an index or delay out of range",
                                   f"states in [0, {n_states}) and delays in [-1, steps)")
             sweep = np.where(used, sweep, 0)
+        if self.sweep_extent is None:
+            extent = np.broadcast_to(np.array([0.0, 1.0]), sweep.shape + (2,))
+        else:
+            extent = np.asarray(self.sweep_extent, dtype=float)
+            if extent.shape != sweep.shape + (2,):
+                raise ConfigError("transitions.sweep_extent", f"{extent.shape}", f"an array of shape {sweep.shape + (2,)}")
+            if not np.all(np.isfinite(extent)) or np.any(extent[..., 0] < 0) or np.any(extent[..., 1] > 1) \
+                    or np.any(extent[..., 0] >= extent[..., 1]):
+                raise ConfigError("transitions.sweep_extent", "a fraction out of range",
+                                  "row fractions 0 <= lo < hi <= 1")
         for name, arr in (("next_state", nxt), ("prob", prob), ("exits", exits), ("steps", steps.astype(np.intp)),
-                          ("sweep_state", sweep.astype(np.intp)), ("sweep_delay", delay.astype(np.intp))):
+                          ("sweep_state", sweep.astype(np.intp)), ("sweep_delay", delay.astype(np.intp)),
+                          ("sweep_extent", extent)):
             arr = np.array(arr, copy=True)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -355,20 +372,39 @@ def sweep_pattern(delta_rows: int, columns: int, width_ratio: float = 1.0) -> tu
     :math:`x \\in [(j - \\frac12)L, (j + \\frac12)L]`; a row is swept when the footprint
     overlaps it by more than 1e-9 rows while the centre is in the column.
     """
+    return rows_of_extents(sweep_extents(delta_rows, columns, width_ratio))
+
+
+def sweep_extents(delta_rows: int, columns: int, width_ratio: float = 1.0) -> tuple[tuple[float, float], ...]:
+    """The footprint's lateral extent ``(lo, hi)`` (rows from the start row's centre) per column of
+    :func:`sweep_pattern`'s manoeuvre."""
     half = width_ratio / 2.0
     extents = []
     for j in range(1, columns + 1):
         y = delta_rows * smoothstep(np.array([(j - 0.5) / columns, (j + 0.5) / columns]))
         extents.append((float(y.min()) - half, float(y.max()) + half))
-    return rows_of_extents(extents)
+    return tuple(extents)
 
 
 def rows_of_extents(extents: Iterable[tuple[float, float]]) -> tuple[tuple[int, ...], ...]:
     """Per column, the row offsets that the lateral extent ``(lo, hi)`` (in rows) overlaps by more than 1e-9."""
+    return tuple(tuple(o for o, _, _ in column) for column in slices_of_extents(extents))
+
+
+def slices_of_extents(extents: Iterable[tuple[float, float]]) -> tuple[tuple[tuple[int, float, float], ...], ...]:
+    """Per column, ``(offset, lo, hi)`` for every row the lateral extent ``(lo, hi)`` overlaps by more than 1e-9.
+
+    Extents are in rows from the start row's centre; ``lo, hi`` of a slice are the covered
+    part of row ``offset`` as fractions of the row from its lower edge (``0 <= lo < hi <= 1``).
+    """
     out = []
     for lo, hi in extents:
-        rows = range(math.floor(lo) - 1, math.ceil(hi) + 2)
-        out.append(tuple(o for o in rows if min(hi, o + 0.5) - max(lo, o - 0.5) > 1e-9))
+        column = []
+        for o in range(math.floor(lo) - 1, math.ceil(hi) + 2):
+            a, b = max(lo, o - 0.5), min(hi, o + 0.5)
+            if b - a > 1e-9:
+                column.append((o, min(max(a - o + 0.5, 0.0), 1.0), min(max(b - o + 0.5, 0.0), 1.0)))
+        out.append(tuple(column))
     return tuple(out)
 
 
@@ -397,27 +433,34 @@ def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge:
         return Transitions(next_state=nxt, prob=prob, exits=exits, steps=steps)
     # swept cells: one pattern per (row change, columns), placed at every start cell
     delta = end_row - rows[:, None, None]
-    patterns = {(d, int(s)): sweep_pattern(d, int(s), width_ratio)
+    patterns = {(d, int(s)): slices_of_extents(sweep_extents(d, int(s), width_ratio))
                 for d in np.unique(delta).tolist() for s in set(steps.tolist())}
     if controller.turn_sweep is not None:          # a successful lane change sweeps what the tracked body does
         k = controller.turn_columns
-        patterns[(1, k)] = rows_of_extents(controller.turn_sweep)
-        patterns[(-1, k)] = rows_of_extents((-hi, -lo) for lo, hi in controller.turn_sweep)
+        patterns[(1, k)] = slices_of_extents(controller.turn_sweep)
+        patterns[(-1, k)] = slices_of_extents((-hi, -lo) for lo, hi in controller.turn_sweep)
     n_j = max(sum(len(col) for col in pat) for pat in patterns.values())
     sweep = np.zeros(prob.shape + (n_j,), dtype=np.intp)
     delay = np.full(prob.shape + (n_j,), -1, dtype=np.intp)
+    extent = np.zeros(prob.shape + (n_j, 2))
+    extent[..., 1] = 1.0
     for (d, s), pattern in patterns.items():
         slot = 0
-        for j, offsets in enumerate(pattern, start=1):
+        for j, slices in enumerate(pattern, start=1):
             col = cols + j
-            for o in offsets:
+            for o, lo, hi in slices:
+                on_road = (rows + o >= 0) & (rows + o < m)        # off the road: the edge row, all of it
                 row = np.clip(rows + o, 0, m - 1)
                 inside = col < n
                 mask = (delta == d) & (steps[None, :, None] == s) & inside[:, None, None]
                 sweep[..., slot] = np.where(mask, (row * n + np.minimum(col, n - 1))[:, None, None], sweep[..., slot])
                 delay[..., slot] = np.where(mask, j - 1, delay[..., slot])
+                part = mask & on_road[:, None, None]
+                extent[..., slot, 0] = np.where(part, lo, extent[..., slot, 0])
+                extent[..., slot, 1] = np.where(part, hi, extent[..., slot, 1])
                 slot += 1
-    return Transitions(next_state=nxt, prob=prob, exits=exits, steps=steps, sweep_state=sweep, sweep_delay=delay)
+    return Transitions(next_state=nxt, prob=prob, exits=exits, steps=steps, sweep_state=sweep, sweep_delay=delay,
+                       sweep_extent=extent)
 
 
 @dataclass(frozen=True, slots=True)
@@ -447,6 +490,11 @@ class LocalMDP:
         Safety states that end a run (default ``{un, tg}``; may be empty).
     grid : GridSpec or None
         The grid geometry when the MDP is a grid world (``S = rows * cols``).
+    sweep_safety : ndarray of int8, shape (S, A, K, J), optional
+        The safety state whose cost each swept entry of :attr:`Transitions.sweep_state`
+        pays, when it differs from its cell's: the risk of the part of the cell that the
+        footprint covers (:attr:`Transitions.sweep_extent`). Default: the cell's
+        ``safety[sweep_state]``. Read it as :attr:`swept_safety`.
     """
 
     transitions: Transitions
@@ -455,6 +503,7 @@ class LocalMDP:
     gamma: float
     absorbing: frozenset = frozenset({SafetyState.UN, SafetyState.TG})
     grid: GridSpec | None = None
+    sweep_safety: np.ndarray | None = field(default=None, repr=False)
     terminal: np.ndarray = field(init=False, repr=False, compare=False)
     horizon: int | None = field(init=False, repr=False, compare=False)
 
@@ -474,15 +523,13 @@ class LocalMDP:
             raise ConfigError("absorbing", self.absorbing,
                               f"safety states among {[z.value for z in SafetyState]}") from None
         object.__setattr__(self, "absorbing", absorbing)
-        safety = np.asarray(self.safety)
         n_states = self.transitions.n_states
-        if safety.shape != (n_states,) or not np.issubdtype(safety.dtype, np.integer) \
-                or safety.min() < 0 or safety.max() >= len(SafetyState):
-            raise ConfigError("safety", f"{safety.dtype}{safety.shape}",
-                              f"{n_states} safety-state codes in [0, {len(SafetyState)})")
-        safety = safety.astype(np.int8)
-        safety.setflags(write=False)
+        safety = _code_array("safety", self.safety, (n_states,), f"{n_states} safety-state codes")
         object.__setattr__(self, "safety", safety)
+        if self.sweep_safety is not None:
+            shape = self.transitions.sweep_state.shape
+            object.__setattr__(self, "sweep_safety", _code_array("sweep_safety", self.sweep_safety, shape,
+                                                                 f"safety-state codes of shape {shape}"))
         if self.grid is not None and self.grid.n_states != n_states:
             raise ConfigError("grid", f"{self.grid.rows} x {self.grid.cols}",
                               f"a grid of {n_states} cells to match the transitions")
@@ -505,6 +552,13 @@ class LocalMDP:
     def n_actions(self) -> int:
         return self.transitions.n_actions
 
+    @property
+    def swept_safety(self) -> np.ndarray:
+        """The safety code each swept entry pays, shape (S, A, K, J) (padding entries: their cell's)."""
+        if self.sweep_safety is not None:
+            return self.sweep_safety
+        return self.safety[self.transitions.sweep_state]
+
     @classmethod
     def on_grid(cls, grid: GridSpec, safety_map: np.ndarray, rewards: RewardModel, gamma: float, *,
                 controller: ControllerModel = ControllerModel(), forward_edge: ForwardEdge = "exit",
@@ -522,7 +576,7 @@ class LocalMDP:
                    rewards=rewards, gamma=gamma, absorbing=frozenset(absorbing), grid=grid)
 
     def with_safety(self, safety_map: np.ndarray) -> "LocalMDP":
-        """The next local MDP of the ground MDP: same transitions, a new safety map."""
+        """The next local MDP of the ground MDP: same transitions, a new safety map (swept entries pay their cells')."""
         shape = (self.grid.rows, self.grid.cols) if self.grid is not None else (self.n_states,)
         return LocalMDP(transitions=self.transitions, safety=_safety_codes(safety_map, shape).ravel(),
                         rewards=self.rewards, gamma=self.gamma, absorbing=self.absorbing, grid=self.grid)
@@ -530,16 +584,26 @@ class LocalMDP:
     def with_rewards(self, rewards: RewardModel) -> "LocalMDP":
         """The same MDP with other cost distributions."""
         return LocalMDP(transitions=self.transitions, safety=self.safety, rewards=rewards,
-                        gamma=self.gamma, absorbing=self.absorbing, grid=self.grid)
+                        gamma=self.gamma, absorbing=self.absorbing, grid=self.grid, sweep_safety=self.sweep_safety)
 
     def with_gamma(self, gamma: float) -> "LocalMDP":
         """The same MDP with another discount factor."""
         return LocalMDP(transitions=self.transitions, safety=self.safety, rewards=self.rewards,
-                        gamma=gamma, absorbing=self.absorbing, grid=self.grid)
+                        gamma=gamma, absorbing=self.absorbing, grid=self.grid, sweep_safety=self.sweep_safety)
 
     def safety_map(self) -> np.ndarray:
         """Safety codes shaped (rows, cols) for a grid, (S,) otherwise."""
         return self.safety.reshape(self.grid.rows, self.grid.cols) if self.grid is not None else self.safety
+
+
+def _code_array(name: str, value: object, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``value`` as a read-only int8 array of safety codes of ``shape`` (raises ConfigError naming ``name``)."""
+    arr = np.asarray(value)
+    if arr.shape != shape or not np.issubdtype(arr.dtype, np.integer) or arr.min() < 0 or arr.max() >= len(SafetyState):
+        raise ConfigError(name, f"{arr.dtype}{arr.shape}", f"{what} in [0, {len(SafetyState)})")
+    arr = arr.astype(np.int8)
+    arr.setflags(write=False)
+    return arr
 
 
 def _safety_codes(safety_map: object, shape: tuple[int, ...]) -> np.ndarray:

@@ -42,7 +42,7 @@ from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from .highway import HighwayScenario, highway_local_mdp, highway_occupancy, paper_highway
 from .manoeuvres import controller_model
 from .mdp import ControllerModel, LocalMDP
-from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_reference, solve
+from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
 from .rau import PredictedVehicle, RiskThresholds, risk_set
 
 __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
@@ -52,6 +52,10 @@ __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayR
 MAX_SUCCESS_RUNS = 100_000
 """Largest ``success_runs``. Time and memory grow linearly with it (measured: 20,000 runs per action
 take 1.8 s and about 0.4 GB; 400, the default, 30 ms), so far beyond this is a typo, not a measurement."""
+
+
+MAX_STRIPS_PER_ROW = 64
+"""Largest ``strips_per_row``: strips far narrower than the prediction's lateral uncertainty change nothing."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +108,18 @@ class HighwaySettings:
         Lateral-acceleration limit of a lane change, as a fraction of :math:`\\mu g`.
     success_runs : int
         Closed-loop simulations per action behind the measured success probabilities.
+    shield : bool
+        Plan under the planner's shield (:func:`rapq_verify.planner.shield_of`): where an
+        intended path free of ``hr``/``un`` cells to the end of the preview exists, the
+        plan takes the allowed action of least risk-averse cost; elsewhere the
+        unrestricted policy (whose plan the FCU then flags). ``False``: the paper's
+        unrestricted greedy policy.
+    strips_per_row : int
+        Lateral resolution of the risk assessment: every row's occupancy is also computed
+        in this many strips, the high-risk boxes span only the strips above
+        :math:`\\tau_p`, and a swept cell the ego's footprint covers only in part pays the
+        risk of the strips it covers (:func:`rapq_verify.highway.highway_local_mdp`).
+        1: whole cells, as the paper.
     thresholds : RiskThresholds
     """
 
@@ -127,6 +143,8 @@ class HighwaySettings:
     controller: str = "measured"
     accel_fraction: float = 0.5
     success_runs: int = 400
+    shield: bool = True
+    strips_per_row: int = 4
     thresholds: RiskThresholds = RiskThresholds()
 
     def __post_init__(self) -> None:
@@ -152,9 +170,11 @@ class HighwaySettings:
         if positive_int("success_runs", self.success_runs) > MAX_SUCCESS_RUNS:
             raise ConfigError("success_runs", self.success_runs,
                               f"at most {MAX_SUCCESS_RUNS} closed-loop runs per action")
-        for name in ("check_tube", "slip_execution"):
+        for name in ("check_tube", "slip_execution", "shield"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(name, getattr(self, name), "true or false")
+        if positive_int("strips_per_row", self.strips_per_row) > MAX_STRIPS_PER_ROW:
+            raise ConfigError("strips_per_row", self.strips_per_row, f"at most {MAX_STRIPS_PER_ROW} strips per row")
         if not isinstance(self.thresholds, RiskThresholds):
             raise ConfigError("thresholds", self.thresholds, "a RiskThresholds")
         try:
@@ -176,9 +196,11 @@ class PlanRecord:
 
     ``waypoints_m`` is the planned centre line at every column (the reference the
     vehicle tracks, sampled); ``controller`` the local MDP's controller model (lane-change
-    columns, success probabilities and where they come from); ``safety_map`` the safety
-    codes (rows, cols) of the MDP that was solved. ``cells[0]`` is where the plan starts:
-    the ego's cell, or where a lane change under way ends.
+    columns, success probabilities and where they come from); ``mdp`` the local MDP that
+    was solved; ``shielded`` whether the plan follows a path the planner's shield found
+    free of high risk to the end of the preview (:attr:`rapq_verify.planner.Plan.shielded`).
+    ``cells[0]`` is where the plan starts: the ego's cell, or where a lane change under
+    way ends.
     """
 
     time_s: float
@@ -188,7 +210,13 @@ class PlanRecord:
     solve_s: float
     waypoints_m: np.ndarray
     controller: ControllerModel
-    safety_map: np.ndarray
+    mdp: LocalMDP
+    shielded: bool = False
+
+    @property
+    def safety_map(self) -> np.ndarray:
+        """The safety codes (rows, cols) of the MDP that was solved."""
+        return self.mdp.safety_map()
 
 
 @dataclass(frozen=True, slots=True)
@@ -289,7 +317,9 @@ def assess_risk(scenario: HighwayScenario, settings: HighwaySettings, time_s: fl
                 vehicles: tuple[PredictedVehicle, ...]) -> RiskSet:
     """RAU: the high-risk set :math:`R_h` (absolute times) of the preview seen from ``ego`` at ``time_s``."""
     grid, p, times, dt_col = highway_occupancy(scenario, ego.x_m, ego.speed_mps, vehicles)
-    return risk_set(grid, time_s + times, dt_col, p, settings.thresholds)
+    strips = None if settings.strips_per_row == 1 else \
+        highway_occupancy(scenario, ego.x_m, ego.speed_mps, vehicles, settings.strips_per_row)[1]
+    return risk_set(grid, time_s + times, dt_col, p, settings.thresholds, strips)
 
 
 def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
@@ -312,7 +342,7 @@ def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleS
                                   margin_m=settings.tube_initial_m)
     mdp, cell = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, vehicles, settings.thresholds,
                                   controller=controller, ego_width_m=ego_width_m + 2 * settings.tube_initial_m,
-                                  ego_length_m=ego_length_m)
+                                  ego_length_m=ego_length_m, strips=settings.strips_per_row)
     return mdp, cell, controller
 
 
@@ -345,7 +375,8 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
         cell = (row, col)
     model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
     result = solve(model, settings.alpha, method=settings.method, fallback=True)
-    path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None)
+    path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None,
+                     shield=shield_of(mdp) if settings.shield else None)
     reference = plan_reference(grid, cell[0], path.moves, start_y, controller.turn_columns)
     if committed is not None:              # the move under way, then the plan from where it ends
         x0, length, delta = committed
@@ -499,8 +530,8 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
             ego_width_m, active=tracked["reference"])
         solve_s = time.perf_counter() - t0
         clock["plan"] += solve_s
-        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller,
-                                mdp.safety_map()))
+        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller, mdp,
+                                path.shielded))
         return points, reference
 
     # the reference the vehicle tracks: the plan the FCU last checked, or the safety manoeuvre

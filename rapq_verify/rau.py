@@ -35,13 +35,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-from ._validate import positive, probability, real, std_dev
+from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import RiskSet
 from .mdp import GridSpec
 from .safety import SafetyState
 
-__all__ = ["RiskThresholds", "categorise", "PredictedVehicle", "cv_occupancy", "risk_set", "combine"]
+__all__ = ["RiskThresholds", "categorise", "PredictedVehicle", "cv_occupancy", "risk_set", "combine", "strip_grid"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -156,11 +156,18 @@ def combine(*p_occupancy: np.ndarray) -> np.ndarray:
 
 
 def risk_set(grid: GridSpec, times_s: np.ndarray, dt_s: float, p_occupancy: np.ndarray,
-             thresholds: RiskThresholds = RiskThresholds()) -> RiskSet:
+             thresholds: RiskThresholds = RiskThresholds(), p_strips: np.ndarray | None = None) -> RiskSet:
     """The high-risk set :math:`R_h`: every (interval, cell) whose state is ``hr`` or ``un``.
 
     Each becomes an axis-aligned box valid over ``[t_k - dt_s / 2, t_k + dt_s / 2]`` with the
     cell's occupancy probability as its collision probability.
+
+    ``p_strips`` (shape (T, rows * m, cols)) is the occupancy of the same grid with every
+    row split into ``m`` strips (:func:`strip_grid`). With it a box spans only the strips
+    of its cell whose own probability is at least ``tau_p`` (from the lowest to the
+    highest, so the box is still one box per cell); a cell that is high risk as a whole
+    but in none of its strips keeps its whole box. A footprint that meets a box still
+    gets the whole cell's probability.
     """
     p = np.asarray(p_occupancy, dtype=float)
     t = np.asarray(times_s, dtype=float)
@@ -169,6 +176,25 @@ def risk_set(grid: GridSpec, times_s: np.ndarray, dt_s: float, p_occupancy: np.n
     k, r, c = np.nonzero(p >= thresholds.tau_p)
     x0 = grid.x_min_m + c * grid.cell_length_m
     y0 = grid.y_min_m + r * grid.cell_width_m
+    y_lo, y_hi = y0, y0 + grid.cell_width_m
+    if p_strips is not None:
+        strips = np.asarray(p_strips, dtype=float)
+        m = strips.shape[1] // grid.rows if strips.ndim == 3 and strips.shape[1] % grid.rows == 0 else 0
+        if m < 1 or strips.shape != (t.size, grid.rows * m, grid.cols):
+            raise ConfigError("p_strips", strips.shape, f"an array of shape {(t.size, 'rows * m', grid.cols)}")
+        high = strips[k, :, c].reshape(k.size, grid.rows, m)[np.arange(k.size), r] >= thresholds.tau_p   # (n, m)
+        some = high.any(axis=1)
+        first = np.argmax(high, axis=1)
+        last = m - 1 - np.argmax(high[:, ::-1], axis=1)
+        width = grid.cell_width_m / m
+        y_lo = np.where(some, y0 + first * width, y_lo)
+        y_hi = np.where(some, y0 + (last + 1) * width, y_hi)
     return RiskSet(t_start_s=t[k] - dt_s / 2, t_end_s=t[k] + dt_s / 2, x_min_m=x0, x_max_m=x0 + grid.cell_length_m,
-                   y_min_m=y0, y_max_m=y0 + grid.cell_width_m, p_collision=p[k, r, c],
-                   cells=np.column_stack([r, c]))
+                   y_min_m=y_lo, y_max_m=y_hi, p_collision=p[k, r, c], cells=np.column_stack([r, c]))
+
+
+def strip_grid(grid: GridSpec, strips: int) -> GridSpec:
+    """``grid`` with every row split into ``strips`` equal strips (row ``r`` is strips ``r * m ... r * m + m - 1``)."""
+    m = positive_int("strips", strips)
+    return GridSpec(rows=grid.rows * m, cols=grid.cols, cell_width_m=grid.cell_width_m / m,
+                    cell_length_m=grid.cell_length_m, y_min_m=grid.y_min_m, x_min_m=grid.x_min_m)

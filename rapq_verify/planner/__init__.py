@@ -17,14 +17,14 @@ from ._kernel import FORMS, VARIANTS, Form, Kernel, Variant, check_alpha, check_
 from .convex import ConvexProgram, ConvexSettings, cached_programs, install_programs, program_for
 from .models import PreviewSamples, draw_preview_samples, kernel_of
 from .operators import bellman, greedy
-from .policy import Move, Plan, plan_path, plan_reference
+from .policy import Move, Plan, Shield, plan_path, plan_reference, shield_of
 from .result import Certificate, QResult, certify
 from .value_iteration import value_iteration
 
 __all__ = [
     "solve", "Method", "QResult", "Certificate", "certify", "Kernel", "kernel_of", "bellman", "greedy",
     "value_iteration", "ConvexProgram", "ConvexSettings", "program_for", "cached_programs", "install_programs", "PreviewSamples", "draw_preview_samples",
-    "Move", "Plan", "plan_path", "plan_reference",
+    "Move", "Plan", "Shield", "shield_of", "plan_path", "plan_reference",
 ]
 
 Method = Literal["vi", "convex"]

@@ -81,7 +81,7 @@ def draw_preview_samples(mdp: LocalMDP, n_samples: int, rng: np.random.Generator
     exits = np.take_along_axis(tr.exits, pick, axis=2)
     # every swept cell of the sampled outcome draws its own cost, discounted by its delay
     delay = np.take_along_axis(tr.sweep_delay, pick[..., None], axis=2)
-    zone = np.where(delay >= 0, mdp.safety[np.take_along_axis(tr.sweep_state, pick[..., None], axis=2)], -1)
+    zone = np.where(delay >= 0, np.take_along_axis(mdp.swept_safety, pick[..., None], axis=2), -1)
     cell_cost = np.zeros(zone.shape)
     for state in SafetyState:
         mask = zone == state.code
@@ -106,7 +106,7 @@ def swept_cost_moments(mdp: LocalMDP, scales: tuple[float, ...]) -> tuple[list[n
     tr = mdp.transitions
     used = tr.sweep_delay >= 0
     delay = np.maximum(tr.sweep_delay, 0)
-    zone = mdp.safety[tr.sweep_state]
+    zone = mdp.swept_safety
     factors = [float(mdp.gamma) ** d for d in range(int(tr.steps.max()))]     # Python floats: overflow raises
     logmgf = []
     for t in scales:

@@ -13,7 +13,7 @@ from ..mdp import GridSpec, LocalMDP
 from ..safety import Action, SafetyState
 from .result import QResult
 
-__all__ = ["Move", "Plan", "plan_path", "plan_reference"]
+__all__ = ["Move", "Plan", "Shield", "shield_of", "plan_path", "plan_reference"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,6 +51,10 @@ class Plan:
         absorbing state, or the step limit.
     expected_cost : float
         :math:`V(s_0)`, the risk-averse cost-to-go of the start cell.
+    shielded : bool
+        The plan was chosen under a :class:`Shield` from a state it declares safe: its
+        intended path avoids every ``hr`` and ``un`` cell it sweeps up to the end of the
+        preview. ``False``: no such path existed (or no shield was used).
     """
 
     cells: tuple[tuple[int, int], ...]
@@ -59,6 +63,7 @@ class Plan:
     end: str
     expected_cost: float
     moves: tuple[Move, ...] = ()
+    shielded: bool = False
 
     @property
     def reached_goal(self) -> bool:
@@ -98,14 +103,66 @@ def plan_reference(grid: GridSpec, start_row: int, moves: tuple[Move, ...], star
                             arrival_delay_m=np.zeros(len(rows)))
 
 
+@dataclass(frozen=True, slots=True)
+class Shield:
+    """Which actions keep a path free of high risk to the end of the preview.
+
+    An action is *allowed* in a state when its intended outcome (the most likely
+    successor) sweeps no ``hr`` or ``un`` cell (:attr:`LocalMDP.swept_safety`) and ends
+    off the grid, in a ``tg`` cell, or in a *safe* state: one that is not itself ``hr`` or
+    ``un`` and has an allowed action. This is the set of intended paths the FCU would
+    find free of :math:`R_h` cells; a post-posed shield in the sense of Alshiekh et al.
+    (AAAI 2018): the planner's ranking (its Q) is kept, and only actions that leave no
+    such path are overridden.
+
+    Attributes
+    ----------
+    safe : ndarray of bool, shape (S,)
+    allowed : ndarray of bool, shape (S, A)
+    """
+
+    safe: np.ndarray
+    allowed: np.ndarray
+
+
+def shield_of(mdp: LocalMDP) -> Shield:
+    """The :class:`Shield` of a grid-world ``mdp``: one backward sweep over its columns, vectorised per column."""
+    grid = mdp.grid
+    if grid is None:
+        raise ConfigError("mdp.grid", None, "a grid-world MDP (LocalMDP.on_grid) to shield")
+    tr = mdp.transitions
+    risky = [SafetyState.HR.code, SafetyState.UN.code]
+    intended = np.argmax(tr.prob, axis=2)[..., None]                                       # (S, A, 1)
+    swept = np.take_along_axis(mdp.swept_safety, intended[..., None], axis=2)[:, :, 0]     # (S, A, J)
+    used = np.take_along_axis(tr.sweep_delay, intended[..., None], axis=2)[:, :, 0] >= 0
+    clear = ~(np.isin(swept, risky) & used).any(axis=2)
+    nxt = np.take_along_axis(tr.next_state, intended, axis=2)[..., 0]
+    leaves = np.take_along_axis(tr.exits, intended, axis=2)[..., 0]
+    goal = mdp.safety == SafetyState.TG.code
+    passable = ~np.isin(mdp.safety, risky) & ~(mdp.terminal & ~goal)
+    safe = goal.copy()
+    allowed = np.zeros(clear.shape, dtype=bool)
+    by_col = np.arange(mdp.n_states).reshape(grid.rows, grid.cols)
+    for col in range(grid.cols - 1, -1, -1):        # every action moves at least one column forward
+        s = by_col[:, col]
+        allowed[s] = clear[s] & (leaves[s] | safe[nxt[s]]) & passable[s, None]
+        safe[s] |= allowed[s].any(axis=1)
+    for arr in (safe, allowed):
+        arr.setflags(write=False)
+    return Shield(safe=safe, allowed=allowed)
+
+
 def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps: int | None = None,
-              rng: np.random.Generator | None = None) -> Plan:
+              rng: np.random.Generator | None = None, shield: Shield | None = None) -> Plan:
     """Follow the greedy policy from ``start``.
 
     Without ``rng`` the path takes each action's most likely successor (the intended
     move). With ``rng`` it is one sampled run of the policy in the MDP: every move lands
     where :math:`\\bar P(\\cdot\\mid s, a)` puts it, i.e. with the low-level controller's
     failures (the paper's "randomness in traversing between the waypoints").
+
+    With ``shield`` (:func:`shield_of`), in every state the shield calls safe the path takes
+    the allowed action of least Q instead of the policy's; elsewhere the policy's.
     """
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise ConfigError("rng", rng, "a numpy.random.Generator or None")
@@ -122,10 +179,13 @@ def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps:
     taken: list[Action] = []
     moves: list[Move] = []
     end = "horizon"
+    shielded = shield is not None and bool(shield.safe[state])
     for _ in range(limit):
         if mdp.terminal[state]:
             break
         a = int(result.policy[state])
+        if shield is not None and shield.safe[state] and not shield.allowed[state, a]:
+            a = int(np.argmin(np.where(shield.allowed[state], result.q[state], np.inf)))
         k = int(np.argmax(tr.prob[state, a])) if rng is None else int(rng.choice(tr.prob.shape[2], p=tr.prob[state, a]))
         taken.append(actions[a])
         row, col = grid.cell(state)
@@ -143,4 +203,4 @@ def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps:
     x_cols = np.array([grid.centre_m(0, c)[0] for c in range(start[1], last_col + 1)])
     waypoints = np.column_stack([x_cols, plan_reference(grid, start[0], tuple(moves)).y_m(x_cols)])
     return Plan(cells=tuple(cells), actions=tuple(taken), waypoints_m=waypoints, end=end,
-                expected_cost=float(result.values[grid.state(*start)]), moves=tuple(moves))
+                expected_cost=float(result.values[grid.state(*start)]), moves=tuple(moves), shielded=shielded)

@@ -257,8 +257,10 @@ def test_forty_runs_serially(serial, forty_file: Path) -> None:
     assert len(csv_rows) == 41 and csv_rows[0].startswith("index,key,variant,label,seed,sweep:alpha,")
     html = (serial.out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 4 and "Wilson" in html
+    # the variants differ: alpha changes the path; with alpha = 0.2 so does the traffic's speed walk (the
+    # risk-neutral 3 s runs meet no replan, so their path does not depend on the walk)
     spreads = [v["lateral_band"]["lateral_spread_m"] for v in report["variants"]]
-    assert len(set(spreads)) == 4                                   # the variants differ
+    assert spreads[2] != spreads[3] and set(spreads[:2]).isdisjoint(spreads[2:])
 
 
 def test_forty_runs_on_the_process_pool_give_the_same_aggregate_json(serial, forty_file: Path, tmp_path: Path) -> None:
@@ -465,7 +467,8 @@ def test_the_compiled_planner_program_is_built_once_and_shared(tmp_path: Path, s
     outcome = run_campaign(spec, tmp_path / "out", backend="pool", workers=2, share_artefacts=share)
     records = [json.loads(p.read_text()) for p in sorted((outcome.out / "runs").glob("*.json"))]
     solved = sum(r["solvers"].get("convex-exact/CLARABEL", 0) for r in records)
-    assert solved >= 8 and solved + outcome.report["overall"]["fallbacks"] == sum(r["n_plans"] for r in records)
+    assert solved >= len(records) == 4                 # every run's plans, the first at least, by the program
+    assert solved + outcome.report["overall"]["fallbacks"] == sum(r["n_plans"] for r in records)
     built = [r["programs_built"] for r in records]
     if share:
         assert outcome.timings["programs_shared"] == 1 and built == [0, 0, 0, 0]

@@ -68,7 +68,7 @@ def test_reward_model_from_mapping(name, key, value) -> None:
 @given(field=st.sampled_from(["alpha", "horizon_s", "tau_env_s", "n_plan", "tau_safe_s", "dt_s", "fcu_dt_s",
                               "fcu_horizon_s", "p_threshold", "tube_initial_m", "speed_walk_mps", "lateral_noise",
                               "n_samples", "tube_disturbance", "controller", "accel_fraction", "success_runs",
-                              "slip_execution"]), value=anything)
+                              "slip_execution", "shield", "strips_per_row"]), value=anything)
 def test_highway_settings(field, value) -> None:
     _builds_or_config_error(lambda: HighwaySettings(**{field: value}))
 

@@ -193,9 +193,13 @@ def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway:
                                                                         scenario.grid.cell_width_m, 1.0]
             ego_row = int(np.floor((run.y_m[i] - scenario.grid.y_min_m) / scenario.grid.cell_width_m))
             assert z[ego_row, 0] == SafetyState.CP.code
+            np.testing.assert_array_equal(z, plan.mdp.safety_map())
             mdp = LocalMDP.on_grid(scenario.grid, z.astype(np.int8), scenario.rewards, scenario.gamma,
                                    controller=plan.controller, footprint_width_m=2.0 + 2 * run.settings.tube_initial_m)
-            np.testing.assert_allclose(solve(mdp, run.settings.alpha).values, plan.result.values, rtol=1e-12)
+            # the map's cells and the whole cells the plan's footprint sweeps are those of the MDP solved
+            whole = np.all(mdp.transitions.sweep_extent == [0.0, 1.0], axis=-1)
+            np.testing.assert_array_equal(mdp.swept_safety[whole], plan.mdp.swept_safety[whole])
+            np.testing.assert_allclose(solve(plan.mdp, run.settings.alpha).values, plan.result.values, rtol=1e-12)
 
 
 def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
@@ -270,8 +274,8 @@ def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: dict[str, 
     assert len(cells) == len(egos) == len(witnesses)
     np.testing.assert_allclose(egos, [w.ego_xy_m for w in witnesses], atol=1e-4)
     grid = paper_highway().grid
-    for (x, y), w in zip(cells, witnesses):     # the witness cell's row is the box's lateral place
-        assert y == pytest.approx(grid.y_min_m + (w.cell[0] + 0.5) * grid.cell_width_m, abs=1e-4)
+    for (x, y), w in zip(cells, witnesses):     # the box lies in the witness cell's row (cut to its high-risk strips)
+        assert grid.y_min_m + w.cell[0] * grid.cell_width_m < y < grid.y_min_m + (w.cell[0] + 1) * grid.cell_width_m
     assert len(_at(chunks[f"{base}/fcu/witness_cells"], "Boxes2D:centers", 0.0)) == 0
     tube = np.array(_at(chunks[f"{base}/fcu/reach_tube"], "Boxes2D:centers", bad.time_s))
     expected = [r.tube_footprints for r in run.fcu if r.time_s == bad.time_s]
