@@ -24,11 +24,12 @@ from hybrid.errors import HybridConfigError
 from ._validate import positive, positive_int, real
 from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec, LocalMDP
-from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy, strip_grid
+from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy_strips
 from .rewards import RewardModel, paper_reward_model
 from .safety import SafetyState
 
-__all__ = ["Vehicle", "HighwayScenario", "paper_highway", "highway_occupancy", "highway_local_mdp"]
+__all__ = ["Vehicle", "HighwayScenario", "paper_highway", "highway_occupancy", "highway_local_mdp", "RiskMap",
+           "highway_risk_map", "highway_occupancy_strips"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,23 +147,32 @@ def paper_highway(rewards: RewardModel | None = None) -> HighwayScenario:
 
 
 def highway_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
-                      vehicles: tuple[PredictedVehicle, ...], strips: int = 1,
-                      ) -> tuple[GridSpec, np.ndarray, np.ndarray, float]:
+                      vehicles: tuple[PredictedVehicle, ...]) -> tuple[GridSpec, np.ndarray, np.ndarray, float]:
     """The ego-centred space-time grid and its occupancy ``p[k, row, col]``.
 
     Column ``c`` is centred ``c`` cells ahead of the ego and reached after ``c * dt_col``;
     returns the grid, ``p`` (cell during interval ``k``), the interval centres relative to
-    now and the column period ``dt_col = cell_length / speed``. With ``strips = m > 1``,
-    ``p`` is that of the grid's rows split into ``m`` strips each (shape (T, rows * m,
-    cols), :func:`rapq_verify.rau.strip_grid`); the grid returned is still the whole-row one.
+    now and the column period ``dt_col = cell_length / speed``.
+    """
+    grid, p, _strips, times, dt_col = highway_occupancy_strips(scenario, ego_x_m, speed_mps, vehicles, 1)
+    return grid, p, times, dt_col
+
+
+def highway_occupancy_strips(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
+                             vehicles: tuple[PredictedVehicle, ...], strips: int,
+                             ) -> tuple[GridSpec, np.ndarray, np.ndarray | None, np.ndarray, float]:
+    """:func:`highway_occupancy` plus, for ``strips = m > 1``, the occupancy of the rows' ``m`` strips each.
+
+    Returns ``(grid, p, p_strips, times, dt_col)``; ``p_strips`` has shape (T, rows * m, cols)
+    (:func:`rapq_verify.rau.strip_grid`), ``None`` for ``m = 1``.
     """
     base = scenario.grid
     grid = GridSpec(rows=base.rows, cols=base.cols, cell_width_m=base.cell_width_m, cell_length_m=base.cell_length_m,
                     y_min_m=base.y_min_m, x_min_m=ego_x_m - base.cell_length_m / 2)
     dt_col = grid.cell_length_m / speed_mps
     times = dt_col * np.arange(grid.cols)
-    fine = grid if strips == 1 else strip_grid(grid, strips)
-    return grid, cv_occupancy(fine, times, dt_col, vehicles), times, dt_col
+    p, p_strips = cv_occupancy_strips(grid, times, dt_col, vehicles, strips)
+    return grid, p, p_strips, times, dt_col
 
 
 def _body_diagonal(p: np.ndarray, reach: int) -> np.ndarray:
@@ -175,10 +185,62 @@ def _body_diagonal(p: np.ndarray, reach: int) -> np.ndarray:
     return diag
 
 
+@dataclass(frozen=True, slots=True)
+class RiskMap:
+    """What the ego's body risks in each cell of the preview, read along the space-time diagonal.
+
+    Attributes
+    ----------
+    grid : GridSpec
+        The ego-centred grid.
+    cells : ndarray, shape (rows, cols)
+        Occupancy probability of cell ``(row, c)`` over the intervals in which the ego's body
+        overlaps column ``c`` (the ego in column ``c`` at ``c * dt_col``).
+    strips : ndarray, shape (rows * m, cols), or None
+        The same for each of the ``m`` strips of every row (``None``: ``m = 1``).
+    """
+
+    grid: GridSpec
+    cells: np.ndarray
+    strips: np.ndarray | None
+
+    @property
+    def strips_per_row(self) -> int:
+        return 1 if self.strips is None else self.strips.shape[0] // self.grid.rows
+
+    def probability(self, rows: np.ndarray, cols: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """The probability charged to a footprint covering ``[lo, hi]`` (row fractions) of cell ``(rows, cols)``.
+
+        A cell covered whole charges its own probability; a cell covered in part, the
+        largest of the strips it overlaps (by more than 1e-9 of a row). Arrays broadcast.
+        """
+        rows, cols, lo, hi = np.broadcast_arrays(rows, cols, lo, hi)
+        whole = self.cells[rows, cols]
+        m = self.strips_per_row
+        if m == 1:
+            return whole
+        worst = np.zeros(lo.shape)
+        for i in range(m):                               # strip i of the row covers [i / m, (i + 1) / m]
+            covered = (np.minimum(hi, (i + 1) / m) - np.maximum(lo, i / m)) > 1e-9
+            worst = np.where(covered, np.maximum(worst, self.strips[rows * m + i, cols]), worst)
+        return np.where((lo > 1e-9) | (hi < 1.0 - 1e-9), worst, whole)
+
+
+def highway_risk_map(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
+                     vehicles: tuple[PredictedVehicle, ...], ego_length_m: float | None = None,
+                     strips: int = 1) -> RiskMap:
+    """The :class:`RiskMap` of the ego-centred preview (see :func:`highway_local_mdp` for ``ego_length_m``)."""
+    grid, p, p_strips, _times, _dt = highway_occupancy_strips(scenario, ego_x_m, speed_mps, vehicles, strips)
+    reach = 0 if ego_length_m is None else math.ceil(positive("ego_length_m", ego_length_m)
+                                                       / (2 * grid.cell_length_m) - 1e-12)
+    return RiskMap(grid, _body_diagonal(p, reach), None if p_strips is None else _body_diagonal(p_strips, reach))
+
+
 def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float, speed_mps: float,
                       vehicles: tuple[PredictedVehicle, ...], thresholds: RiskThresholds,
                       controller: ControllerModel | None = None, ego_width_m: float | None = None,
-                      ego_length_m: float | None = None, strips: int = 1) -> tuple[LocalMDP, tuple[int, int]]:
+                      ego_length_m: float | None = None, strips: int = 1,
+                      risk: RiskMap | None = None) -> tuple[LocalMDP, tuple[int, int]]:
     """The ego-centred local MDP at one instant, from predicted traffic, and the ego's cell.
 
     The MDP reads the occupancy's space-time diagonal (cell ``(row, c)`` during interval
@@ -198,12 +260,13 @@ def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float,
     road-edge rows at least ``lr`` (:attr:`LocalMDP.sweep_safety`). Cells covered whole,
     and the cells' own states, are those of the whole cell. The high-risk boxes the FCU
     checks are cut to the same strips (:func:`rapq_verify.rau.risk_set`).
+
+    ``risk``: the :func:`highway_risk_map` of the same arguments, if already computed.
     """
-    m = positive_int("strips", strips)
-    grid, p, _times, _dt = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles)
-    reach = 0 if ego_length_m is None else math.ceil(positive("ego_length_m", ego_length_m)
-                                                       / (2 * grid.cell_length_m) - 1e-12)
-    z = _safety_of(scenario, _body_diagonal(p, reach), thresholds)
+    if risk is None:
+        risk = highway_risk_map(scenario, ego_x_m, speed_mps, vehicles, ego_length_m, strips)
+    grid = risk.grid
+    z = _safety_of(scenario, risk.cells, thresholds)
     goal = np.zeros(z.shape, dtype=bool)
     goal[list(scenario.goal_rows), -1] = True
     z[goal & (z == SafetyState.SA.code)] = SafetyState.TG.code
@@ -212,9 +275,13 @@ def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float,
     mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma,
                            controller=scenario.controller if controller is None else controller,
                            footprint_width_m=ego_width_m)
-    if m > 1 and mdp.transitions.sweep_state.shape[3] > 1:
-        strips_p = highway_occupancy(scenario, ego_x_m, speed_mps, vehicles, m)[1]
-        mdp = replace(mdp, sweep_safety=_partial_cells(mdp, scenario, _body_diagonal(strips_p, reach), m, thresholds))
+    if risk.strips is not None and mdp.transitions.sweep_state.shape[3] > 1:
+        tr = mdp.transitions
+        rows, cols = np.divmod(tr.sweep_state, grid.cols)
+        lo, hi = tr.sweep_extent[..., 0], tr.sweep_extent[..., 1]
+        partial = (lo > 1e-9) | (hi < 1.0 - 1e-9)
+        codes = _safety_of(scenario, risk.probability(rows, cols, lo, hi), thresholds, rows)
+        mdp = replace(mdp, sweep_safety=np.where(partial, codes, mdp.swept_safety).astype(np.int8))
     return mdp, (row, 0)
 
 
@@ -225,17 +292,3 @@ def _safety_of(scenario: HighwayScenario, p: np.ndarray, thresholds: RiskThresho
     edge = np.isin(np.arange(p.shape[0])[:, None] if rows is None else rows, scenario.edge_rows)
     z[edge & (z == SafetyState.SA.code)] = SafetyState.LR.code
     return z
-
-
-def _partial_cells(mdp: LocalMDP, scenario: HighwayScenario, strips_p: np.ndarray, m: int,
-                   thresholds: RiskThresholds) -> np.ndarray:
-    """:attr:`LocalMDP.sweep_safety`: cells covered in part pay the largest probability of the strips they cover."""
-    tr, cols = mdp.transitions, mdp.grid.cols
-    rows, col = np.divmod(tr.sweep_state, cols)
-    lo, hi = tr.sweep_extent[..., 0], tr.sweep_extent[..., 1]
-    worst = np.zeros(lo.shape)
-    for i in range(m):                               # strip i of the row covers [i / m, (i + 1) / m]
-        covered = (np.minimum(hi, (i + 1) / m) - np.maximum(lo, i / m)) > 1e-9
-        worst = np.where(covered, np.maximum(worst, strips_p[rows * m + i, col]), worst)
-    partial = (lo > 1e-9) | (hi < 1.0 - 1e-9)
-    return np.where(partial, _safety_of(scenario, worst, thresholds, rows), mdp.swept_safety).astype(np.int8)

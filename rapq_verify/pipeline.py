@@ -39,14 +39,15 @@ from hybrid.reference import check_accel_fraction
 from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
-from .highway import HighwayScenario, highway_local_mdp, highway_occupancy, paper_highway
+from .highway import HighwayScenario, highway_local_mdp, highway_occupancy_strips, paper_highway
 from .manoeuvres import controller_model
 from .mdp import ControllerModel, LocalMDP
-from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
+from .planner import Move, Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
 from .rau import PredictedVehicle, RiskThresholds, risk_set
+from .safety import Action
 
 __all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
-           "assess_risk", "plan_mdp", "plan_waypoints", "check_plan", "safest_lane_manoeuvre", "safety_horizon_s"]
+           "assess_risk", "plan_mdp", "start_clear", "plan_waypoints", "check_plan", "safest_lane_manoeuvre", "safety_horizon_s"]
 
 
 MAX_SUCCESS_RUNS = 100_000
@@ -112,8 +113,9 @@ class HighwaySettings:
         Plan under the planner's shield (:func:`rapq_verify.planner.shield_of`): where an
         intended path free of ``hr``/``un`` cells to the end of the preview exists, the
         plan takes the allowed action of least risk-averse cost; elsewhere the
-        unrestricted policy (whose plan the FCU then flags). ``False``: the paper's
-        unrestricted greedy policy.
+        unrestricted policy (whose plan the FCU then flags). A first move that, flown
+        from the car's actual (possibly unsettled) state, meets high risk is shielded
+        off too (:func:`start_clear`). ``False``: the paper's unrestricted greedy policy.
     strips_per_row : int
         Lateral resolution of the risk assessment: every row's occupancy is also computed
         in this many strips, the high-risk boxes span only the strips above
@@ -316,9 +318,8 @@ def _footprints_of(run: hybrid.TrackingTrajectory, t0: float, every: int, length
 def assess_risk(scenario: HighwayScenario, settings: HighwaySettings, time_s: float, ego: VehicleState,
                 vehicles: tuple[PredictedVehicle, ...]) -> RiskSet:
     """RAU: the high-risk set :math:`R_h` (absolute times) of the preview seen from ``ego`` at ``time_s``."""
-    grid, p, times, dt_col = highway_occupancy(scenario, ego.x_m, ego.speed_mps, vehicles)
-    strips = None if settings.strips_per_row == 1 else \
-        highway_occupancy(scenario, ego.x_m, ego.speed_mps, vehicles, settings.strips_per_row)[1]
+    grid, p, strips, times, dt_col = highway_occupancy_strips(scenario, ego.x_m, ego.speed_mps, vehicles,
+                                                              settings.strips_per_row)
     return risk_set(grid, time_s + times, dt_col, p, settings.thresholds, strips)
 
 
@@ -346,10 +347,38 @@ def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleS
     return mdp, cell, controller
 
 
+def start_clear(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
+                time_s: float, ego: VehicleState, reference: hybrid.LateralReference, risk: RiskSet,
+                until_x_m: float, max_stretch_m: float, ego_length_m: float = hybrid.EGO_LENGTH_M,
+                ego_width_m: float = hybrid.EGO_WIDTH_M) -> bool:
+    """Whether the FCU passes the start of a plan, flown from the vehicle's *actual* state.
+
+    The local MDP's swept cells assume that a move starts settled on its row's centre.
+    After a safety manoeuvre, or from Table II's initial yaw rate, the car may still swing,
+    and the plan's reference blends its offset into the first move. The start is the
+    reference up to ``until_x_m`` (where the plan's first action ends) or, if later, the
+    end of the move under way there, and on until the tracked car has settled on it (its
+    body within ``tube_initial_m`` of the reference), at most ``max_stretch_m`` of travel;
+    :func:`check_plan` over that stretch (nominal footprint and reach tube) decides.
+    """
+    dt = settings.fcu_dt_s
+    steps = max(1, int(np.ceil(max_stretch_m / ego.speed_mps / dt)))
+    run = hybrid.simulate_tracking(tracker, reference, ego, steps * dt, dt)
+    y, yaw = run.lateral[:, 0], run.lateral[:, 1]
+    ends = reference.start_x_m + reference.length_m
+    end_x = float(np.max(ends[reference.start_x_m < until_x_m], initial=until_x_m))
+    unsettled = np.abs(y - run.reference_y_m) + ego_length_m / 2 * np.abs(np.sin(yaw)) > settings.tube_initial_m
+    last = int(np.max(np.nonzero((run.x_m < end_x) | unsettled)[0], initial=0))
+    nominal, tube, _fp = check_plan(checker, tracker, settings, time_s, ego, reference, risk, ego_length_m,
+                                    ego_width_m, horizon_s=max(last, 1) * dt)
+    return nominal.feasible and (tube is None or tube.feasible)
+
+
 def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
                    vehicles: tuple[PredictedVehicle, ...], rng: np.random.Generator,
                    tracker: hybrid.LateralTracker | None = None, ego_length_m: float = hybrid.EGO_LENGTH_M,
                    ego_width_m: float = hybrid.EGO_WIDTH_M, active: hybrid.LateralReference | None = None,
+                   risk: RiskSet | None = None, checker: FeasibilityChecker | None = None, time_s: float = 0.0,
                    ) -> tuple[np.ndarray, hybrid.LateralReference, QResult, Plan, ControllerModel, LocalMDP]:
     """Planner: the local manoeuvre MDP, its risk-averse solution, the plan and the reference it is.
 
@@ -362,7 +391,13 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     under way is finished, not dropped: the new plan starts from the column and row where
     that move ends (the MDP's state has no notion of half a lane change, and restarting
     one from where the car happens to be would ask for a move the car cannot make).
+
+    With the shield on, a plan whose start the FCU (``checker`` against ``risk``, the
+    :math:`R_h` at ``time_s``; default: the RAU's of this preview at time 0 and a fresh
+    checker) rejects when flown from the car's actual state (:func:`start_clear`) has its
+    first move shielded off and is planned again.
     """
+    tracker = hybrid.LateralTracker() if tracker is None else tracker
     mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker, ego_length_m, ego_width_m)
     grid = mdp.grid
     committed = None if active is None else _move_under_way(active, ego.x_m)
@@ -375,19 +410,46 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
         cell = (row, col)
     model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
     result = solve(model, settings.alpha, method=settings.method, fallback=True)
-    path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None,
-                     shield=shield_of(mdp) if settings.shield else None)
-    reference = plan_reference(grid, cell[0], path.moves, start_y, controller.turn_columns)
-    if committed is not None:              # the move under way, then the plan from where it ends
-        x0, length, delta = committed
-        reference = hybrid.LateralReference(
-            float(active.y_m(x0)), np.concatenate([[x0], reference.start_x_m]),
-            np.concatenate([[length], reference.length_m]), np.concatenate([[delta], reference.delta_y_m]),
-            np.zeros(reference.start_x_m.size + 1))
+    shield = shield_of(mdp) if settings.shield else None
+    start = grid.state(*cell)
+    first = None
+    while True:
+        path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None, shield=shield)
+        reference = _with_move_under_way(plan_reference(grid, cell[0], path.moves, start_y, controller.turn_columns),
+                                         active, committed)
+        if first is None:
+            first = path, reference
+        if not (path.shielded and path.actions):
+            if first[0].shielded:       # every first move was shielded off: the first shielded plan it is
+                path, reference = first
+            break
+        if risk is None:
+            risk = assess_risk(scenario, settings, time_s, ego, vehicles)
+        checker = FeasibilityChecker(settings.p_threshold) if checker is None else checker
+        first_end = grid.centre_m(cell[0], cell[1] + path.moves[0].columns)[0]       # the grid is ego-centred
+        if start_clear(checker, tracker, settings, time_s, ego, reference, risk, first_end,
+                       (cell[1] + 2 * controller.turn_columns) * grid.cell_length_m, ego_length_m, ego_width_m):
+            break
+        # the first move, flown from where the car actually is, meets high risk: shield it off and plan again
+        keep = shield.allowed[start].copy()
+        keep[list(Action).index(path.actions[0])] = False
+        shield = shield.restricted(start, keep)
     x_cols = ego.x_m + grid.cell_length_m * np.arange(int(round((path.waypoints_m[-1, 0] - ego.x_m)
                                                                  / grid.cell_length_m)) + 1)
     points = np.column_stack([x_cols, reference.y_m(x_cols)])
     return points, reference, result, path, controller, mdp
+
+
+def _with_move_under_way(reference: hybrid.LateralReference, active: hybrid.LateralReference | None,
+                         committed: tuple[float, float, float] | None) -> hybrid.LateralReference:
+    """``reference`` preceded by the move of ``active`` under way (``committed``, from :func:`_move_under_way`)."""
+    if committed is None:
+        return reference
+    x0, length, delta = committed
+    return hybrid.LateralReference(
+        float(active.y_m(x0)), np.concatenate([[x0], reference.start_x_m]),
+        np.concatenate([[length], reference.length_m]), np.concatenate([[delta], reference.delta_y_m]),
+        np.zeros(reference.start_x_m.size + 1))
 
 
 def _move_under_way(reference: hybrid.LateralReference, x_m: float) -> tuple[float, float, float] | None:
@@ -402,8 +464,10 @@ def _move_under_way(reference: hybrid.LateralReference, x_m: float) -> tuple[flo
 def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
                time_s: float, ego: VehicleState, reference: hybrid.LateralReference, risk: RiskSet,
                ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M,
-               ) -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
+               horizon_s: float | None = None) -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
     """FCU: the tracked footprint and (optionally) the reach tube over ``fcu_horizon_s`` against ``risk``.
+
+    ``horizon_s`` (a whole number of ``fcu_dt_s``) checks a shorter stretch instead.
 
     Returns the nominal verdict, the tube's verdict and the tube's footprint boxes (both
     ``None`` without ``check_tube``).
@@ -412,11 +476,12 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     tube's interval hull of lateral position and yaw, lengthened by the distance covered
     in one sample (the tube is exact at the samples only).
     """
-    run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.fcu_dt_s)
+    horizon = settings.fcu_horizon_s if horizon_s is None else horizon_s
+    run = hybrid.simulate_tracking(tracker, reference, ego, horizon, settings.fcu_dt_s)
     nominal = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
     if not settings.check_tube:
         return nominal, None, None
-    n = int(round(settings.fcu_horizon_s / settings.fcu_dt_s))
+    n = int(round(horizon / settings.fcu_dt_s))
     start = Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
     tube = hybrid.reach_tube(tracker, reference, start, ego.x_m, ego.speed_mps, settings.fcu_dt_s, n,
                              np.array(settings.tube_disturbance))
@@ -527,7 +592,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
         t0 = time.perf_counter()
         points, reference, result, path, controller, mdp = plan_waypoints(
             scenario, settings, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps), rng, tracker, ego_length_m,
-            ego_width_m, active=tracked["reference"])
+            ego_width_m, active=tracked["reference"], risk=env.risk, checker=checker, time_s=env.time_s)
         solve_s = time.perf_counter() - t0
         clock["plan"] += solve_s
         plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller, mdp,

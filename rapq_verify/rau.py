@@ -41,7 +41,8 @@ from .fcu import RiskSet
 from .mdp import GridSpec
 from .safety import SafetyState
 
-__all__ = ["RiskThresholds", "categorise", "PredictedVehicle", "cv_occupancy", "risk_set", "combine", "strip_grid"]
+__all__ = ["RiskThresholds", "categorise", "PredictedVehicle", "cv_occupancy", "risk_set", "combine", "strip_grid",
+           "cv_occupancy_strips"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,13 +128,26 @@ def cv_occupancy(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicles: tup
     independent events, :math:`1 - \\prod_i (1 - p_i)`. Vectorised over intervals, rows,
     columns; a loop over vehicles only.
     """
+    return cv_occupancy_strips(grid, times_s, dt_s, vehicles, 1)[0]
+
+
+def cv_occupancy_strips(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicles: tuple[PredictedVehicle, ...],
+                        strips: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`cv_occupancy` of ``grid`` and, for ``strips = m > 1``, of its :func:`strip_grid` (else ``None``).
+
+    One pass: the along-road probabilities are shared by the rows and their strips.
+    """
     t = np.asarray(times_s, dtype=float)
     if t.ndim != 1 or not np.all(np.isfinite(t)):
         raise ConfigError("times_s", t.shape, "a 1-d array of finite times")
     dt = positive("dt_s", dt_s)
+    m = positive_int("strips", strips)
     x_lo = grid.x_min_m + np.arange(grid.cols) * grid.cell_length_m
-    y_lo = grid.y_min_m + np.arange(grid.rows) * grid.cell_width_m
-    free = np.ones((t.size, grid.rows, grid.cols))
+    bands = [(grid.y_min_m + np.arange(grid.rows) * grid.cell_width_m, grid.cell_width_m)]
+    if m > 1:
+        fine = strip_grid(grid, m)
+        bands.append((fine.y_min_m + np.arange(fine.rows) * fine.cell_width_m, fine.cell_width_m))
+    free = [np.ones((t.size, y_lo.size, grid.cols)) for y_lo, _w in bands]
     for v in vehicles:
         sweep = 0.5 * abs(v.speed_mps) * dt
         mean_x = v.x_m + v.speed_mps * t                              # (T,)
@@ -141,10 +155,12 @@ def cv_occupancy(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicles: tup
         px = _interval_probability(x_lo[None, :] - v.length_m / 2 - sweep,
                                    x_lo[None, :] + grid.cell_length_m + v.length_m / 2 + sweep,
                                    mean_x[:, None], std_x[:, None])    # (T, cols)
-        py = _interval_probability(y_lo - v.width_m / 2, y_lo + grid.cell_width_m + v.width_m / 2,
-                                   np.full(grid.rows, v.y_m), np.full(grid.rows, v.sigma_y_m))  # (rows,)
-        free *= 1.0 - py[None, :, None] * px[:, None, :]
-    return np.clip(1.0 - free, 0.0, 1.0)
+        for out, (y_lo, width) in zip(free, bands):
+            py = _interval_probability(y_lo - v.width_m / 2, y_lo + width + v.width_m / 2,
+                                       np.full(y_lo.size, v.y_m), np.full(y_lo.size, v.sigma_y_m))  # (rows,)
+            out *= 1.0 - py[None, :, None] * px[:, None, :]
+    p = [np.clip(1.0 - f, 0.0, 1.0) for f in free]
+    return p[0], (p[1] if m > 1 else None)
 
 
 def combine(*p_occupancy: np.ndarray) -> np.ndarray:

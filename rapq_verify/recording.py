@@ -118,13 +118,13 @@ from .errors import ConfigError
 from .fcu import RiskSet
 from .highway import (
     HighwayScenario,
-    highway_occupancy,
+    highway_occupancy_strips,
     paper_highway,
 )
 from .mdp import GridSpec
 from .overtaking import LANE_WIDTH_M, POLICIES, OvertakingResult
 from .pipeline import HighwayRun, HighwayRuns
-from .rau import PredictedVehicle, cv_occupancy, risk_set, strip_grid
+from .rau import PredictedVehicle, cv_occupancy_strips, risk_set
 from .safety import SafetyState
 from .scenario_files import ScenarioFile
 
@@ -472,9 +472,8 @@ def _full_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[Grid
     The box count is checked against the FCU's record at that instant, if there is one.
     """
     time_s = float(run.time_s[i])
-    traffic, m = _traffic_at(run, i, scenario), run.settings.strips_per_row
-    grid, p, times, dt_col = highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]), traffic)
-    strips = None if m == 1 else highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]), traffic, m)[1]
+    grid, p, strips, times, dt_col = highway_occupancy_strips(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
+                                                              _traffic_at(run, i, scenario), run.settings.strips_per_row)
     risk = risk_set(grid, time_s + times, dt_col, p, run.settings.thresholds, strips)
     check = next((f for f in run.fcu if abs(f.time_s - time_s) < run.settings.dt_s / 2), None)
     if check is not None and len(risk) != check.n_risk_boxes:
@@ -494,9 +493,7 @@ def _near_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[Grid
     grid = replace(base, x_min_m=float(run.x_m[i]) - base.cell_length_m / 2)
     dt_col = grid.cell_length_m / float(run.speed_mps[i])
     times = dt_col * np.arange(2)
-    traffic, m = _traffic_at(run, i, scenario), run.settings.strips_per_row
-    p = cv_occupancy(grid, times, dt_col, traffic)
-    strips = None if m == 1 else cv_occupancy(strip_grid(grid, m), times, dt_col, traffic)
+    p, strips = cv_occupancy_strips(grid, times, dt_col, _traffic_at(run, i, scenario), run.settings.strips_per_row)
     return grid, p, risk_set(grid, float(run.time_s[i]) + times, dt_col, p, run.settings.thresholds, strips)
 
 

@@ -124,6 +124,21 @@ class Shield:
     safe: np.ndarray
     allowed: np.ndarray
 
+    def restricted(self, state: int, keep: np.ndarray) -> "Shield":
+        """The same shield with only the actions ``keep`` (bool, shape (A,)) of ``state`` allowed.
+
+        For a state whose actions are known to fare worse than the model says (e.g. the
+        vehicle's actual, unsettled state at the plan's start); states before it are not
+        revisited, so use it for a plan's start.
+        """
+        allowed = self.allowed.copy()
+        allowed[state] &= np.asarray(keep, dtype=bool)
+        safe = self.safe.copy()
+        safe[state] = bool(allowed[state].any()) or (self.safe[state] and not self.allowed[state].any())
+        for arr in (safe, allowed):
+            arr.setflags(write=False)
+        return Shield(safe=safe, allowed=allowed)
+
 
 def shield_of(mdp: LocalMDP) -> Shield:
     """The :class:`Shield` of a grid-world ``mdp``: one backward sweep over its columns, vectorised per column."""

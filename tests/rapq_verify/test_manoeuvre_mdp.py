@@ -9,6 +9,7 @@ Oracles independent of the kernel and value iteration:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -83,10 +84,10 @@ def _oracle_q(mdp: LocalMDP, alpha: float) -> np.ndarray:
                         continue
                     log_cost = 0.0        # log E exp(alpha * C): independent swept cells
                     mean_cost = 0.0
-                    for cell, delay in zip(tr.sweep_state[s, a, k], tr.sweep_delay[s, a, k]):
+                    for code, delay in zip(mdp.swept_safety[s, a, k], tr.sweep_delay[s, a, k]):
                         if delay < 0:
                             continue
-                        law = rewards.distribution(SafetyState.from_code(mdp.safety[cell]))
+                        law = rewards.distribution(SafetyState.from_code(code))
                         if alpha > 0:
                             log_cost += law.log_mgf(alpha * g**delay)
                         mean_cost += g**delay * law.expected
@@ -125,6 +126,24 @@ def test_value_iteration_equals_backward_induction_on_manoeuvre_mdps(seed: int, 
     live = ~mdp.terminal
     assert np.max(np.abs(result.q[live] - oracle[live])) <= max(result.certificate.bound, 1e-9) + 1e-9
     assert result.certificate.bound < 1e-6
+
+
+@SLOW_PROPERTY
+@given(seed=st.integers(0, 2**31), alpha=st.sampled_from([0.0, 0.2, 1.0]))
+def test_swept_entries_pay_their_own_safety_states_when_given(seed: int, alpha: float) -> None:
+    """``sweep_safety`` (what a footprint covering part of a cell risks) reaches every solver's costs."""
+    mdp = _random_manoeuvre_mdp(seed, rows=4, cols=9, k=3, gamma=0.8)
+    rng = np.random.default_rng(seed)
+    codes = rng.choice([SafetyState.SA.code, SafetyState.LR.code, SafetyState.HR.code],
+                       size=mdp.transitions.sweep_state.shape).astype(np.int8)
+    own = dataclasses.replace(mdp, sweep_safety=codes)
+    np.testing.assert_array_equal(own.swept_safety, codes)
+    result = solve(own, alpha, rtol=1e-13)
+    live = ~own.terminal
+    assert np.max(np.abs(result.q[live] - _oracle_q(own, alpha)[live])) <= max(result.certificate.bound, 1e-9) + 1e-9
+    assert not np.allclose(result.q[live], solve(mdp, alpha, rtol=1e-13).q[live])
+    np.testing.assert_array_equal(own.with_gamma(0.5).sweep_safety, codes)
+    assert own.with_safety(own.safety_map()).sweep_safety is None
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.3])
