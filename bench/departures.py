@@ -65,6 +65,9 @@ def main() -> None:
         ("sampled slips executed", dataclasses.replace(base, slip_execution=True, controller="constant"), paper),
         ("no reach tube in the FCU", dataclasses.replace(base, check_tube=False), paper),
         ("gamma = 0.9 (sensitivity only, not a choice)", base, dataclasses.replace(paper, gamma=0.9)),
+        ("whole 2 m cells in R_h and the MDP (paper)", dataclasses.replace(base, strips_per_row=1), paper),
+        ("no shield (paper's greedy policy)", dataclasses.replace(base, shield=False), paper),
+        ("neither strips nor shield", dataclasses.replace(base, strips_per_row=1, shield=False), paper),
     ]
     columns = ["collisions", "infeasible when made", "first detection", "spread", "dev", "braked", "progress"]
     print(f"Example 1, alpha = {args.alpha:g}, seeds 0-{args.seeds - 1}\n")

@@ -37,7 +37,7 @@ braking force (its mean deceleration) shrinks the axles' lateral friction budget
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import lru_cache
 
 import numpy as np
@@ -168,6 +168,13 @@ class TrackingTrajectory:
         error = self.lateral.copy()
         error[:, 0] -= self.reference_y_m
         return error
+
+    def head(self, steps: int) -> "TrackingTrajectory":
+        """The first ``steps`` steps (``steps + 1`` samples) of the run."""
+        n = int(steps)
+        if not 0 <= n < self.time_s.size:
+            raise HybridConfigError("steps", steps, f"a number of steps in [0, {self.time_s.size - 1}]")
+        return TrackingTrajectory(*(getattr(self, f.name)[:n + 1] for f in fields(self)))
 
     def state(self, k: int) -> VehicleState:
         """The vehicle state at sample ``k``."""

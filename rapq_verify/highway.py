@@ -14,7 +14,8 @@ occupancy (:mod:`rapq_verify.rau`): safety states by thresholds, road-edge rows 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from hybrid.errors import HybridConfigError
 
 from ._validate import positive, positive_int, real
 from .errors import ConfigError
-from .mdp import ControllerModel, GridSpec, LocalMDP
+from .mdp import ControllerModel, GridSpec, LocalMDP, Transitions, grid_transitions
 from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy_strips
 from .rewards import RewardModel, paper_reward_model
 from .safety import SafetyState
@@ -164,14 +165,24 @@ def highway_occupancy_strips(scenario: HighwayScenario, ego_x_m: float, speed_mp
     """:func:`highway_occupancy` plus, for ``strips = m > 1``, the occupancy of the rows' ``m`` strips each.
 
     Returns ``(grid, p, p_strips, times, dt_col)``; ``p_strips`` has shape (T, rows * m, cols)
-    (:func:`rapq_verify.rau.strip_grid`), ``None`` for ``m = 1``.
+    (:func:`rapq_verify.rau.strip_grid`), ``None`` for ``m = 1``. The arrays are read-only:
+    the last few results are kept, keyed by every argument, since a replan reads the same
+    preview as the risk assessment of the same instant.
     """
-    base = scenario.grid
+    return _occupancy_strips(scenario.grid, float(ego_x_m), float(speed_mps), tuple(vehicles), int(strips))
+
+
+@lru_cache(maxsize=8)
+def _occupancy_strips(base: GridSpec, ego_x_m: float, speed_mps: float, vehicles: tuple[PredictedVehicle, ...],
+                      strips: int) -> tuple[GridSpec, np.ndarray, np.ndarray | None, np.ndarray, float]:
     grid = GridSpec(rows=base.rows, cols=base.cols, cell_width_m=base.cell_width_m, cell_length_m=base.cell_length_m,
                     y_min_m=base.y_min_m, x_min_m=ego_x_m - base.cell_length_m / 2)
     dt_col = grid.cell_length_m / speed_mps
     times = dt_col * np.arange(grid.cols)
     p, p_strips = cv_occupancy_strips(grid, times, dt_col, vehicles, strips)
+    for arr in (p, p_strips, times):
+        if arr is not None:
+            arr.setflags(write=False)
     return grid, p, p_strips, times, dt_col
 
 
@@ -207,23 +218,6 @@ class RiskMap:
     @property
     def strips_per_row(self) -> int:
         return 1 if self.strips is None else self.strips.shape[0] // self.grid.rows
-
-    def probability(self, rows: np.ndarray, cols: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        """The probability charged to a footprint covering ``[lo, hi]`` (row fractions) of cell ``(rows, cols)``.
-
-        A cell covered whole charges its own probability; a cell covered in part, the
-        largest of the strips it overlaps (by more than 1e-9 of a row). Arrays broadcast.
-        """
-        rows, cols, lo, hi = np.broadcast_arrays(rows, cols, lo, hi)
-        whole = self.cells[rows, cols]
-        m = self.strips_per_row
-        if m == 1:
-            return whole
-        worst = np.zeros(lo.shape)
-        for i in range(m):                               # strip i of the row covers [i / m, (i + 1) / m]
-            covered = (np.minimum(hi, (i + 1) / m) - np.maximum(lo, i / m)) > 1e-9
-            worst = np.where(covered, np.maximum(worst, self.strips[rows * m + i, cols]), worst)
-        return np.where((lo > 1e-9) | (hi < 1.0 - 1e-9), worst, whole)
 
 
 def highway_risk_map(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
@@ -272,17 +266,39 @@ def highway_local_mdp(scenario: HighwayScenario, ego_x_m: float, ego_y_m: float,
     z[goal & (z == SafetyState.SA.code)] = SafetyState.TG.code
     row = min(max(int(np.floor((ego_y_m - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
     z[row, 0] = SafetyState.CP.code
-    mdp = LocalMDP.on_grid(grid, z, scenario.rewards, scenario.gamma,
-                           controller=scenario.controller if controller is None else controller,
-                           footprint_width_m=ego_width_m)
-    if risk.strips is not None and mdp.transitions.sweep_state.shape[3] > 1:
-        tr = mdp.transitions
-        rows, cols = np.divmod(tr.sweep_state, grid.cols)
-        lo, hi = tr.sweep_extent[..., 0], tr.sweep_extent[..., 1]
-        partial = (lo > 1e-9) | (hi < 1.0 - 1e-9)
-        codes = _safety_of(scenario, risk.probability(rows, cols, lo, hi), thresholds, rows)
-        mdp = replace(mdp, sweep_safety=np.where(partial, codes, mdp.swept_safety).astype(np.int8))
-    return mdp, (row, 0)
+    tr = grid_transitions(grid, scenario.controller if controller is None else controller, "exit", ego_width_m)
+    swept = None
+    if risk.strips is not None and tr.sweep_state.shape[3] > 1:
+        partial, rows, strip_index = _strip_layout(tr, grid.cols, risk.strips_per_row)
+        worst = np.take(np.append(risk.strips.ravel(), 0.0), strip_index).max(axis=0)
+        swept = z.ravel()[tr.sweep_state]
+        swept[partial] = _safety_of(scenario, worst, thresholds, rows)
+    return LocalMDP(transitions=tr, safety=z.ravel(), rewards=scenario.rewards, gamma=scenario.gamma, grid=grid,
+                    sweep_safety=swept), (row, 0)
+
+
+_LAYOUTS: dict[tuple[int, int, int], tuple[Transitions, tuple[np.ndarray, ...], np.ndarray, np.ndarray]] = {}
+
+
+def _strip_layout(tr: Transitions, cols: int, m: int) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+    """For the swept entries of ``tr`` that cover part of a row: the entries, their rows, and, shape
+    (m, N), the flat indices into a (rows * m, cols) strip map of the strips each covers (by more than
+    1e-9 of a row; -1 for a strip not covered: the last element, read from the map with a 0 appended). Depends on
+    the (shared, cached) transitions only, so it is computed once per them."""
+    key = (id(tr), cols, m)
+    hit = _LAYOUTS.get(key)
+    if hit is None or hit[0] is not tr:
+        partial = tr.partial_entries
+        rows, col = np.divmod(tr.sweep_state[partial], cols)
+        lo, hi = tr.sweep_extent[partial][:, 0], tr.sweep_extent[partial][:, 1]
+        index = np.empty((m, rows.size), dtype=np.intp)
+        for i in range(m):                               # strip i of the row covers [i / m, (i + 1) / m]
+            covered = (np.minimum(hi, (i + 1) / m) - np.maximum(lo, i / m)) > 1e-9
+            index[i] = np.where(covered, (rows * m + i) * cols + col, -1)
+        if len(_LAYOUTS) >= 32:
+            _LAYOUTS.clear()
+        hit = _LAYOUTS[key] = (tr, partial, rows, index)      # the entry keeps tr alive: its id stays its own
+    return hit[1], hit[2], hit[3]
 
 
 def _safety_of(scenario: HighwayScenario, p: np.ndarray, thresholds: RiskThresholds,

@@ -234,6 +234,11 @@ class Transitions:
         fractions of the row width from its lower edge, ``0 <= lo < hi <= 1``. Default:
         the whole row ``(0, 1)``. The risk assessment may charge a swept cell with the
         risk of that part only (:attr:`LocalMDP.sweep_safety`).
+
+    Attributes
+    ----------
+    partial_entries : tuple of ndarray
+        ``np.nonzero`` of the used swept entries that cover only part of their cell's row.
     """
 
     next_state: np.ndarray
@@ -243,6 +248,7 @@ class Transitions:
     sweep_state: np.ndarray | None = None
     sweep_delay: np.ndarray | None = None
     sweep_extent: np.ndarray | None = None
+    partial_entries: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         prob = np.asarray(self.prob, dtype=float)
@@ -308,6 +314,11 @@ class Transitions:
             arr = np.array(arr, copy=True)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        part = ((extent[..., 0] > 1e-9) | (extent[..., 1] < 1.0 - 1e-9)) & (self.sweep_delay >= 0)
+        entries = np.nonzero(part)
+        for arr in entries:
+            arr.setflags(write=False)
+        object.__setattr__(self, "partial_entries", entries)
 
     @property
     def n_states(self) -> int:

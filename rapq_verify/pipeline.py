@@ -359,7 +359,10 @@ def start_clear(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, set
     reference up to ``until_x_m`` (where the plan's first action ends) or, if later, the
     end of the move under way there, and on until the tracked car has settled on it (its
     body within ``tube_initial_m`` of the reference), at most ``max_stretch_m`` of travel;
-    :func:`check_plan` over that stretch (nominal footprint and reach tube) decides.
+    :func:`check_plan` over that stretch (nominal footprint and reach tube) decides. A car
+    that stays within ``tube_initial_m`` of the reference over the whole stretch is inside
+    the footprint the MDP charged (body plus that margin on the reference): clear, without
+    the FCU.
     """
     dt = settings.fcu_dt_s
     steps = max(1, int(np.ceil(max_stretch_m / ego.speed_mps / dt)))
@@ -368,10 +371,26 @@ def start_clear(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, set
     ends = reference.start_x_m + reference.length_m
     end_x = float(np.max(ends[reference.start_x_m < until_x_m], initial=until_x_m))
     unsettled = np.abs(y - run.reference_y_m) + ego_length_m / 2 * np.abs(np.sin(yaw)) > settings.tube_initial_m
+    if not unsettled.any():
+        return True
     last = int(np.max(np.nonzero((run.x_m < end_x) | unsettled)[0], initial=0))
     nominal, tube, _fp = check_plan(checker, tracker, settings, time_s, ego, reference, risk, ego_length_m,
-                                    ego_width_m, horizon_s=max(last, 1) * dt)
+                                    ego_width_m, run=run.head(max(last, 1)))
     return nominal.feasible and (tube is None or tube.feasible)
+
+
+def _settled(tracker: hybrid.LateralTracker, settings: HighwaySettings, ego: VehicleState, centre_m: float,
+             stretch_m: float, ego_length_m: float) -> bool:
+    """Whether the car, holding ``centre_m``, keeps its body within ``tube_initial_m`` of it over ``stretch_m``.
+
+    The linear loop (eq. 46) is used: a car that close to its row's centre is far from any limit.
+    """
+    hold = hybrid.LateralReference(centre_m, np.array([]), np.array([]), np.array([]), np.array([]))
+    dt = settings.fcu_dt_s
+    run = hybrid.simulate_tracking(tracker, hold, ego, max(1, int(np.ceil(stretch_m / ego.speed_mps / dt))) * dt, dt,
+                                   saturate=False)
+    spread = np.abs(run.lateral[:, 0] - centre_m) + ego_length_m / 2 * np.abs(np.sin(run.lateral[:, 1]))
+    return bool(np.all(spread <= settings.tube_initial_m)) and not run.saturated.any()
 
 
 def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
@@ -395,7 +414,9 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     With the shield on, a plan whose start the FCU (``checker`` against ``risk``, the
     :math:`R_h` at ``time_s``; default: the RAU's of this preview at time 0 and a fresh
     checker) rejects when flown from the car's actual state (:func:`start_clear`) has its
-    first move shielded off and is planned again.
+    first move shielded off and is planned again. A car settled on its row's centre (no
+    move under way, its body within ``tube_initial_m`` of the centre line while holding it)
+    starts where the MDP's moves start, and its plan is not checked again here.
     """
     tracker = hybrid.LateralTracker() if tracker is None else tracker
     mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker, ego_length_m, ego_width_m)
@@ -412,6 +433,7 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     result = solve(model, settings.alpha, method=settings.method, fallback=True)
     shield = shield_of(mdp) if settings.shield else None
     start = grid.state(*cell)
+    stretch = (cell[1] + 2 * controller.turn_columns) * grid.cell_length_m
     first = None
     while True:
         path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None, shield=shield)
@@ -423,12 +445,14 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
             if first[0].shielded:       # every first move was shielded off: the first shielded plan it is
                 path, reference = first
             break
+        if committed is None and _settled(tracker, settings, ego, grid.centre_m(cell[0], 0)[1], stretch, ego_length_m):
+            break                       # the car is where the MDP's moves start from: its swept cells hold
         if risk is None:
             risk = assess_risk(scenario, settings, time_s, ego, vehicles)
         checker = FeasibilityChecker(settings.p_threshold) if checker is None else checker
         first_end = grid.centre_m(cell[0], cell[1] + path.moves[0].columns)[0]       # the grid is ego-centred
-        if start_clear(checker, tracker, settings, time_s, ego, reference, risk, first_end,
-                       (cell[1] + 2 * controller.turn_columns) * grid.cell_length_m, ego_length_m, ego_width_m):
+        if start_clear(checker, tracker, settings, time_s, ego, reference, risk, first_end, stretch, ego_length_m,
+                       ego_width_m):
             break
         # the first move, flown from where the car actually is, meets high risk: shield it off and plan again
         keep = shield.allowed[start].copy()
@@ -464,10 +488,12 @@ def _move_under_way(reference: hybrid.LateralReference, x_m: float) -> tuple[flo
 def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, settings: HighwaySettings,
                time_s: float, ego: VehicleState, reference: hybrid.LateralReference, risk: RiskSet,
                ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M,
-               horizon_s: float | None = None) -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
+               run: hybrid.TrackingTrajectory | None = None,
+               ) -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
     """FCU: the tracked footprint and (optionally) the reach tube over ``fcu_horizon_s`` against ``risk``.
 
-    ``horizon_s`` (a whole number of ``fcu_dt_s``) checks a shorter stretch instead.
+    ``run``: the tracked run of ``reference`` from ``ego`` at ``fcu_dt_s``, if already
+    simulated; its length is then the stretch checked.
 
     Returns the nominal verdict, the tube's verdict and the tube's footprint boxes (both
     ``None`` without ``check_tube``).
@@ -476,12 +502,12 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     tube's interval hull of lateral position and yaw, lengthened by the distance covered
     in one sample (the tube is exact at the samples only).
     """
-    horizon = settings.fcu_horizon_s if horizon_s is None else horizon_s
-    run = hybrid.simulate_tracking(tracker, reference, ego, horizon, settings.fcu_dt_s)
+    if run is None:
+        run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.fcu_dt_s)
     nominal = checker.check(_footprints_of(run, time_s, 1, ego_length_m, ego_width_m), risk)
     if not settings.check_tube:
         return nominal, None, None
-    n = int(round(horizon / settings.fcu_dt_s))
+    n = run.time_s.size - 1
     start = Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
     tube = hybrid.reach_tube(tracker, reference, start, ego.x_m, ego.speed_mps, settings.fcu_dt_s, n,
                              np.array(settings.tube_disturbance))
