@@ -274,6 +274,9 @@ class HighwayRun:
     min_clearance_m : float
         Smallest separating-axis gap between the ego and any vehicle over the run
         (``inf`` without traffic; negative when the footprints overlapped).
+    first_off_road_s : float or None
+        First time the ego's body (rotated by its yaw) reaches beyond the road's edges (the
+        grid's lateral extent); ``None`` if it never does.
     plan_deviation_m : ndarray, shape (T,)
         :math:`|Y - Y_p(X)|` of the tracked vehicle at every sample against the reference it
         is asked to follow: the plan's, or in safety mode the safety manoeuvre's.
@@ -298,6 +301,7 @@ class HighwayRun:
     min_clearance_m: float
     timings_s: dict
     plan_deviation_m: np.ndarray
+    first_off_road_s: float | None = None
 
     def replan_times_s(self) -> np.ndarray:
         """Times of the rpl transitions."""
@@ -678,11 +682,17 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     collided, first, clearance = _contacts(samples, tx, ty, scenario, ego_length_m, ego_width_m)
     events = tuple((e.time_s, e.label.value, e.cause) for e in fragment.events)
     deviation = np.abs(samples.lateral[:, 0] - samples.reference_y_m)       # against what it is asked to follow
+    yaw = samples.lateral[:, 1]
+    reach = ego_width_m / 2 * np.abs(np.cos(yaw)) + ego_length_m / 2 * np.abs(np.sin(yaw))
+    grid = scenario.grid
+    off = (samples.lateral[:, 0] - reach < grid.y_min_m) \
+        | (samples.lateral[:, 0] + reach > grid.y_min_m + grid.rows * grid.cell_width_m)
     return HighwayRun(seed=int(seed), settings=settings, time_s=samples.time_s, x_m=samples.x_m,
                       y_m=samples.lateral[:, 0], yaw_rad=samples.lateral[:, 1], speed_mps=samples.speed_mps,
                       traffic_x_m=tx, traffic_y_m=ty, events=events, plans=tuple(plans), fcu=tuple(checks),
                       collided=collided, first_collision_s=first, min_clearance_m=clearance,
-                      timings_s=dict(clock, total=total), plan_deviation_m=deviation)
+                      timings_s=dict(clock, total=total), plan_deviation_m=deviation,
+                      first_off_road_s=float(samples.time_s[np.argmax(off)]) if off.any() else None)
 
 
 def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,

@@ -239,6 +239,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
                          "plans": sum(len(r.plans) for r in runs.runs),
                          "plans_infeasible_when_made": sum(not f.feasible for r in runs.runs for f in r.fcu
                                                            if f.time_s == f.plan_created_s),
+                         "plans_clear_of_high_risk": sum(p.shielded for r in runs.runs for p in r.plans),
                          "plan_deviation_median_m": float(np.median(deviation)) if deviation.size else None,
                          "plan_deviation_max_m": float(deviation.max()) if deviation.size else None}
         for r in runs.runs:

@@ -74,7 +74,8 @@ def judge_highway(results: Mapping[str, HighwayRuns]) -> Judgement:
         if not any(runs is seen for seen in variants.values()):
             variants[name] = runs
     order = {name: i for i, name in enumerate(variants)}
-    prop = "no run's ego footprint meets an actual vehicle's footprint (exact geometry), every plan certified"
+    prop = ("no run's ego footprint meets an actual vehicle's footprint (exact geometry) or leaves the road, "
+            "every plan certified")
     first = _first_infeasible(variants, order)
     collided = [(r.first_collision_s, order[name], name, r) for name, runs in variants.items()
                 for r in runs.runs if r.collided]
@@ -91,6 +92,17 @@ def judge_highway(results: Mapping[str, HighwayRuns]) -> Judgement:
                    "nearest_vehicle": nearest, "min_clearance_m": run.min_clearance_m}
         summary = (f"violated: collision at t = {t:.2f} s in the risk {name} run with seed {run.seed} "
                    f"({_n(len(collided), 'colliding run')})")
+        return Judgement("violated", summary, prop, witness, {"first_infeasible": first})
+    departed = [(r.first_off_road_s, order[name], name, r) for name, runs in variants.items() for r in runs.runs
+                if r.first_off_road_s is not None]
+    if departed:
+        t, _, name, run = min(departed, key=lambda c: (c[0], c[1], c[3].seed))
+        k = int(np.argmin(np.abs(run.time_s - t)))
+        witness = {"type": "road departure", "variant": name, "seed": run.seed, "time_s": t,
+                   "ego": {"x_m": run.x_m[k], "y_m": run.y_m[k], "yaw_rad": run.yaw_rad[k],
+                           "speed_mps": run.speed_mps[k]}}
+        summary = (f"violated: the ego leaves the road at t = {t:.2f} s in the risk {name} run with seed {run.seed} "
+                   f"({_n(len(departed), 'run')} off the road)")
         return Judgement("violated", summary, prop, witness, {"first_infeasible": first})
     plans = [(p.time_s, order[name], name, r, p) for name, runs in variants.items() for r in runs.runs
              for p in r.plans]

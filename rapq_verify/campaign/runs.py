@@ -46,7 +46,7 @@ from .spec import RunTask, Variant
 
 __all__ = ["SharedArtefacts", "prepare_artefacts", "install", "execute", "package_versions", "RECORD_VERSION"]
 
-RECORD_VERSION = 2
+RECORD_VERSION = 3
 #: The packages whose versions a run's numbers depend on; stamped into every record.
 VERSIONED = ("rapq-verify", "numpy", "scipy", "cvxpy", "clarabel", "control", "python-fcl")
 
@@ -206,6 +206,7 @@ def _highway_record(run: HighwayRun) -> dict[str, Any]:
     return {
         "collided": run.collided,
         "first_collision_s": run.first_collision_s,
+        "first_off_road_s": run.first_off_road_s,
         "min_clearance_m": run.min_clearance_m,
         "n_plans": len(run.plans),
         "n_replans": int(run.replan_times_s().size),
@@ -218,6 +219,7 @@ def _highway_record(run: HighwayRun) -> dict[str, Any]:
         "progress_m": float(run.x_m[-1] - run.x_m[0]),
         "final_speed_mps": float(run.speed_mps[-1]),
         "n_infeasible_at_creation": sum(not r.feasible for r in run.fcu if r.time_s == r.plan_created_s),
+        "n_clear_of_high_risk": sum(p.shielded for p in run.plans),
         "plan_s": [p.solve_s for p in run.plans],
         "lane_change_columns": [p.controller.turn_columns for p in run.plans],
         "tracking_deviation_m": run.plan_deviation_m,

@@ -215,6 +215,11 @@ def test_verdict_of_example_1(neutral_run) -> None:
     assert judged.code == 1 and judged.summary.startswith("violated: collision at t = 4.20 s in the risk neutral run")
     report = build_report(sf, {"averse": results["averse"], "neutral": crashed})      # the report agrees
     assert report["verdict"]["status"] == "violated" and report["verdict"]["witness"]["time_s"] == 4.2
+    departed = dataclasses.replace(results["averse"], runs=(dataclasses.replace(run, first_off_road_s=3.1),))
+    judged = verdict(sf, {"averse": departed, "neutral": departed})
+    assert judged.code == 1 and judged.summary.startswith("violated: the ego leaves the road at t = 3.10 s")
+    report = build_report(sf, {"averse": departed, "neutral": departed})
+    assert report["verdict"]["witness"]["type"] == "road departure"
     plan = run.plans[0]
     broken = dataclasses.replace(plan.result, certificate=dataclasses.replace(plan.result.certificate, bound=np.inf))
     uncertified = dataclasses.replace(run, plans=(dataclasses.replace(plan, result=broken),) + run.plans[1:])

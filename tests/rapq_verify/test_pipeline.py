@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -150,3 +152,13 @@ def test_the_safety_mode_goes_on_with_the_plan_unless_something_else_is_safer() 
     blocked = safest_lane_manoeuvre(checker, tracker, settings, 0.0, ego, box, (-6.0, 0.0, 6.0), current=plan)
     assert blocked.reference is not plan and blocked.decel_mps2 == 0.0
     assert "y = 0 m at constant speed" in blocked.description
+
+
+def test_a_body_beyond_the_road_edge_is_a_road_departure() -> None:
+    """The ego starts with its 2 m body half off the 22 m road (centre 0.2 m inside the edge)."""
+    scenario = paper_highway()
+    edge = dataclasses.replace(scenario, ego_y_m=scenario.grid.y_min_m + 0.2)
+    run = run_highway(edge, HighwaySettings(horizon_s=0.4), seed=0)
+    assert run.first_off_road_s == 0.0
+    inside = run_highway(scenario, HighwaySettings(horizon_s=0.4), seed=0)
+    assert inside.first_off_road_s is None

@@ -377,5 +377,6 @@ def test_report_states_the_controller_model_and_how_closely_the_car_followed_its
     for summary in highway["summary"].values():
         assert 0.0 <= summary["plan_deviation_median_m"] <= summary["plan_deviation_max_m"]
         assert 0 <= summary["plans_infeasible_when_made"] <= summary["plans"]
+        assert 0 < summary["plans_clear_of_high_risk"] <= summary["plans"]
     page = (written["highway"] / "report.html").read_text()
     assert "Low-level controller in the local MDP" in page and "p_turn_interval" in page
