@@ -594,36 +594,31 @@ def _rk4_scalar(model: _StepModel, x0: np.ndarray, r0: float, r1: float, w: np.n
 
     def rhs(y: float, psi: float, slip: float, rate: float, ref: float) -> tuple[float, float, float, float, bool]:
         cmd = -(k0 * (y - ref) + k1 * psi + k2 * slip + k3 * rate)
-        hit = False
-        if cmd > dmax:
-            cmd, hit = dmax, True
-        elif cmd < -dmax:
-            cmd, hit = -dmax, True
+        hit = cmd > dmax or cmd < -dmax
+        if hit:
+            cmd = dmax if cmd > 0.0 else -dmax
         front = kc * (cmd - slip - a_v * rate)
-        if front > f_max:
-            front, hit = f_max, True
-        elif front < -f_max:
-            front, hit = -f_max, True
+        if front > f_max or front < -f_max:
+            front, hit = (f_max if front > 0.0 else -f_max), True
         rear = kc * (b_v * rate - slip)
-        if rear > r_max:
-            rear, hit = r_max, True
-        elif rear < -r_max:
-            rear, hit = -r_max, True
+        if rear > r_max or rear < -r_max:
+            rear, hit = (r_max if rear > 0.0 else -r_max), True
         return (v * (psi + slip) + w0, rate + w1, (front + rear) / mass_v - rate + w2,
                 (a * front - b * rear) / inertia + w3, hit)
 
+    half, sixth = 0.5 * h, h / 6.0
     for i in range(model.sub_steps):
         ref0 = r0 + slope * (i * h)
-        ref_m = ref0 + slope * (0.5 * h)
+        ref_m = ref0 + slope * half
         ref1 = ref0 + slope * h
         a1, a2, a3, a4, h1 = rhs(y, psi, slip, rate, ref0)
-        b1, b2, b3, b4, h2 = rhs(y + 0.5 * h * a1, psi + 0.5 * h * a2, slip + 0.5 * h * a3, rate + 0.5 * h * a4, ref_m)
-        c1, c2, c3, c4, h3 = rhs(y + 0.5 * h * b1, psi + 0.5 * h * b2, slip + 0.5 * h * b3, rate + 0.5 * h * b4, ref_m)
+        b1, b2, b3, b4, h2 = rhs(y + half * a1, psi + half * a2, slip + half * a3, rate + half * a4, ref_m)
+        c1, c2, c3, c4, h3 = rhs(y + half * b1, psi + half * b2, slip + half * b3, rate + half * b4, ref_m)
         d1, d2, d3, d4, h4 = rhs(y + h * c1, psi + h * c2, slip + h * c3, rate + h * c4, ref1)
-        y += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        psi += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        slip += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        rate += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        y += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        psi += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        slip += sixth * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        rate += sixth * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
         active = active or h1 or h2 or h3 or h4
     return [y, psi, slip, rate], active
 
