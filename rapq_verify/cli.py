@@ -16,9 +16,12 @@ Commands
 ``report DIR``
     Re-render ``DIR/report.html`` from ``DIR/report.json`` (a run's or a campaign's).
 
-Exit codes: 0 verified, 1 a safety property violated, 2 bad input or solver failure.
-For ``plan`` "violated" means the plan ends in an unsafe cell; for ``run`` see
-:func:`verdict`. Bad input prints one line ``rapq-verify: error: ...`` on stderr and
+Exit codes (:func:`main`, the one place they are made): 0 verified, 1 a safety property
+violated, 2 bad input, solver failure or an environment fault (a full disk, a read-only or
+missing directory: one line naming the path), 3 an internal error (one line, the traceback
+saved to a file it names; ``--debug`` shows it instead), 130 / 143 interrupted. An error is
+never a verdict. For ``plan`` "violated" means the plan ends in an unsafe cell; for ``run``
+see :func:`verdict`. Bad input prints one line ``rapq-verify: error: ...`` on stderr and
 writes nothing.
 """
 
@@ -26,10 +29,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
+import tempfile
 import threading
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, NoReturn, Sequence, TextIO
@@ -64,6 +70,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"rapq-verify: error: {message} (see '{self.prog} --help')\n")
 
 
+def _subparser(debug: argparse.ArgumentParser) -> type[_Parser]:
+    """The subcommands' parser class: :class:`_Parser` that also takes ``--debug``."""
+
+    class _Sub(_Parser):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            kwargs["parents"] = [*kwargs.get("parents", ()), debug]
+            super().__init__(*args, **kwargs)
+
+    return _Sub
+
+
 def _integer(minimum: int, what: str) -> Callable[[str], int]:
     """An argparse type: an integer ``>= minimum`` (``what`` names it in the error)."""
     def parse(text: str) -> int:
@@ -90,7 +107,11 @@ def _alpha(text: str) -> float:
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rapq-verify", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"rapq-verify {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser.add_argument("--debug", action="store_true", default=False,
+                        help="on an internal error, show its traceback instead of saving it to a file")
+    debug = argparse.ArgumentParser(add_help=False)        # also accepted after the command
+    debug.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_subparser(debug))
     plan = sub.add_parser(
         "plan", help="plan on the paper's 11 x 39 highway grid (Example 1, t = 0) and print the certificate",
         description="Build the local MDP of the paper's Example 1 at t = 0, solve the risk-averse Q "
@@ -117,7 +138,8 @@ def _parser() -> argparse.ArgumentParser:
                     "comparison, over N independent runs; Example 2 (overtaking) with the planner and both "
                     "baselines. Exit 0 verified, 1 a safety property violated (Example 1: a collision in any "
                     "run; Example 2: the planner's collision probability in an interval exceeds the "
-                    "high-risk threshold tau_p), 2 bad input or solver failure.")
+                    "high-risk threshold tau_p), 2 bad input, solver failure or an environment fault (a full "
+                    "disk, an unwritable output), 3 an internal error (its traceback saved to a named file).")
     run.add_argument("scenario", metavar="SCENARIO|FILE",
                      help=f"a shipped scenario ({', '.join(SHIPPED)}; see 'rapq-verify scenarios') or a TOML file")
     run.add_argument("--runs", type=_integer(1, "a number of runs"), default=None,
@@ -134,8 +156,8 @@ def _parser() -> argparse.ArgumentParser:
                     "pool (default, all cores), serially, or on a Dask scheduler. Each finished run is stored at once "
                     "as DIR/runs/KEY.json; rerunning the same command resumes an interrupted campaign. At the end "
                     "DIR holds report.html, report.json (collision rates with Wilson intervals, quantiles, verdict "
-                    "counts), runs.csv and timings.json. Exit 0 verified, 1 a run collided, 2 bad input or a run "
-                    "failed.")
+                    "counts), runs.csv and timings.json. Exit 0 verified, 1 a run collided, 2 bad input, an "
+                    "environment fault or a run failed, 3 an internal error.")
     campaign.add_argument("campaign", metavar="CAMPAIGN|FILE",
                           help=f"a shipped campaign ({', '.join(SHIPPED_CAMPAIGNS)}) or a campaign TOML file")
     campaign.add_argument("--out", metavar="DIR", required=True,
@@ -312,10 +334,13 @@ def _run(args: argparse.Namespace) -> int:
         raise _BadInput(f"--{err.field} = {err.value!r}: expected {err.expected} ({scenario.source})") from None
     out = None if args.out is None else Path(args.out)
     rrd = None if args.rrd is None else Path(args.rrd)
-    if out is not None and out.exists() and not out.is_dir():
-        raise _BadInput(f"--out {out}: expected a directory (it is a file)")
-    if rrd is not None and (rrd.is_dir() or not rrd.parent.is_dir()):
-        raise _BadInput(f"--rrd {rrd}: expected a file path in an existing directory")
+    if out is not None:
+        _check_output_dir("--out", out)
+    if rrd is not None:
+        if rrd.is_dir() or not rrd.parent.is_dir():
+            raise _BadInput(f"--rrd {rrd}: expected a file path in an existing directory")
+        if not os.access(rrd.parent, os.W_OK | os.X_OK):
+            raise _BadInput(f"--rrd {rrd}: its directory {rrd.parent} is not writable")
     progress = _Progress(_steps(scenario), sys.stderr)
     try:
         results = run_scenario(scenario, progress.start, progress.advance)
@@ -342,6 +367,27 @@ def _run(args: argparse.Namespace) -> int:
     return judged.code
 
 
+def _check_output_dir(option: str, out: Path) -> None:
+    """Before any work: ``out`` is a writable directory, or can be made below a writable one."""
+    if out.is_symlink() and not out.exists():
+        raise _BadInput(f"{option} {out}: expected a directory (it is a dangling symbolic link)")
+    if out.exists():
+        if not out.is_dir():
+            raise _BadInput(f"{option} {out}: expected a directory (it is a file)")
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise _BadInput(f"{option} {out}: the directory is not writable")
+        return
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        if parent.is_symlink():
+            raise _BadInput(f"{option} {out}: {parent} is a dangling symbolic link")
+        parent = parent.parent
+    if not parent.is_dir():
+        raise _BadInput(f"{option} {out}: cannot be made, {parent} is a file")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise _BadInput(f"{option} {out}: cannot be made, {parent} is not writable")
+
+
 def _summary(scenario: ScenarioFile, results: Mapping[str, Any]) -> list[str]:
     if scenario.kind == "highway":
         lines = []
@@ -366,6 +412,7 @@ def _campaign(args: argparse.Namespace) -> int:
 
     spec = load_campaign(args.campaign)
     out = Path(args.out)
+    _check_output_dir("--out", out)
     if args.scheduler is not None:
         backend, where = "dask", f"Dask scheduler {args.scheduler}"
     elif args.workers == 1:
@@ -440,13 +487,42 @@ def _on_sigterm(_signum: int, _frame: object) -> None:
     raise _Terminated()
 
 
+def _internal_error(err: BaseException) -> int:
+    """Exit 3: one line naming the error and where its traceback was saved."""
+    text = "".join(traceback.format_exception(type(err), err, err.__traceback__))
+    where = "not saved"
+    try:
+        fd, path = tempfile.mkstemp(prefix="rapq-verify-traceback-", suffix=".txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as out:
+            out.write(f"rapq-verify {__version__}: {' '.join(sys.argv)}\n{text}")
+        where = f"saved to {path}"
+    except OSError as save:
+        where = f"not saved ({save.strerror or save})"
+    message = " ".join(str(err).split())[:300]
+    print(f"rapq-verify: internal error: {type(err).__name__}{': ' + message if message else ''} "
+          f"(traceback {where}; rerun with --debug to show it)", file=sys.stderr)
+    return 3
+
+
+def _environment_error(err: OSError) -> int:
+    """Exit 2: an operating-system fault (disk full, read-only, not a directory...) with its path."""
+    path = err.filename if err.filename is not None else ""
+    reason = err.strerror or type(err).__name__
+    print(f"rapq-verify: error: {path}{': ' if path else ''}{reason}", file=sys.stderr)
+    return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code.
 
-    Exit codes: 0 verified, 1 a safety property violated, 2 bad input or solver failure,
-    130 interrupted (SIGINT), 143 terminated (SIGTERM). An interrupted command leaves no
-    partial output (reports and recordings are written under temporary names and
-    renamed) and says on stderr which outputs, if any, were completed.
+    Exit codes: 0 verified, 1 a safety property violated, 2 bad input, solver failure or an
+    environment fault (:class:`OSError`: a full disk, a read-only file system, a path that
+    is not a directory; one line naming the path), 3 an internal error (one line; the
+    traceback is saved to a temporary file the line names, or shown with ``--debug``),
+    130 interrupted (SIGINT), 143 terminated (SIGTERM). No error is ever reported as a
+    verdict. An interrupted command leaves no partial output (reports and recordings are
+    written under temporary names and renamed) and says on stderr which outputs, if any,
+    were completed.
     """
     try:
         args = _parser().parse_args(argv)
@@ -465,6 +541,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         done = "; completed before it: " + ", ".join(_WRITTEN) if _WRITTEN else ""
         print(f"rapq-verify: interrupted ({name}): no partial report or recording was left{done}", file=sys.stderr)
         return code
+    except OSError as err:
+        if getattr(args, "debug", False):
+            raise
+        return _environment_error(err)
+    except Exception as err:              # noqa: BLE001 - the contract: never a traceback, never a verdict
+        if getattr(args, "debug", False):
+            raise
+        return _internal_error(err)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -235,7 +235,7 @@ class FcuRecord:
     tube: FeasibilityResult | None
     n_risk_boxes: int
     check_s: float
-    tube_footprints: Footprints | None = None
+    tube_footprints: Footprints | None = field(default=None, repr=False)
 
     @property
     def feasible(self) -> bool:

@@ -351,7 +351,7 @@ def load_report(out_dir: str | os.PathLike) -> dict:
         report = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(str(path), "missing", "a report.json written by rapq-verify run") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ConfigError(str(path), type(exc).__name__, f"a readable JSON report ({exc})") from None
     if isinstance(report, dict) and report.get("kind") == "campaign":
         raise ConfigError(f"{path}: kind", "campaign", "a run's report (a campaign's is re-drawn by "

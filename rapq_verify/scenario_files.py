@@ -308,6 +308,9 @@ def parse(text: str, source: str) -> ScenarioFile:
             n, where = len(lines), " at the end of the file"
         line = lines[n - 1].strip() if n <= len(lines) else ""
         raise ScenarioFileError(source, f"line {n}", line, f"valid TOML ({what}{where})") from None
+    except RecursionError:
+        raise ScenarioFileError(source, "(document)", "nested too deeply to parse",
+                                "a scenario file with tables nested a few levels deep") from None
     return from_mapping(data, source)
 
 

@@ -194,6 +194,9 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise CampaignError(source, "toml", " ".join(str(err).split()), "valid TOML") from None
+    except RecursionError:
+        raise CampaignError(source, "toml", "nested too deeply to parse",
+                            "a campaign file with tables nested a few levels deep") from None
     unknown = sorted(set(data) - _KEYS)
     if unknown:
         close = difflib.get_close_matches(unknown[0], sorted(_KEYS), n=1)

@@ -305,3 +305,76 @@ def test_an_interrupted_real_run_leaves_no_partial_report(tmp_path: Path, sig, c
     assert proc.returncode == code
     assert f"rapq-verify: interrupted ({name}): no partial report or recording was left" in seen.decode()
     assert not out.exists() or not any(out.iterdir())
+
+
+# ------------------------------------------------------------------------------- the exit-code contract
+
+def _failing(exc: BaseException):
+    def command(_args) -> int:
+        raise exc
+    return command
+
+
+@pytest.mark.parametrize("exc", [ValueError("a value the solver did not expect"), MemoryError(),
+                                 RecursionError("maximum recursion depth exceeded"), KeyError("x")])
+def test_an_internal_error_exits_3_with_one_line_and_a_saved_traceback(monkeypatch, capsys, exc) -> None:
+    import rapq_verify.cli as cli_module
+    monkeypatch.setitem(cli_module._COMMANDS, "scenarios", _failing(exc))
+    assert main(["scenarios"]) == 3                                   # never 0 or 1: an error is not a verdict
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("rapq-verify: internal error: " + type(exc).__name__)
+    saved = Path(re.search(r"saved to (\S+?);", err).group(1))
+    try:
+        text = saved.read_text(encoding="utf-8")
+        assert "Traceback" in text and type(exc).__name__ in text
+    finally:
+        saved.unlink()
+    with pytest.raises(type(exc)):                                    # --debug shows it, before or after the command
+        main(["--debug", "scenarios"])
+    with pytest.raises(type(exc)):
+        main(["scenarios", "--debug"])
+
+
+@pytest.mark.parametrize("errno_name, reason", [("ENOSPC", "No space left on device"),
+                                                ("EROFS", "Read-only file system")])
+def test_an_environment_fault_exits_2_naming_the_path(monkeypatch, capsys, errno_name, reason) -> None:
+    import errno
+
+    import rapq_verify.cli as cli_module
+    monkeypatch.setitem(cli_module._COMMANDS, "scenarios",
+                        _failing(OSError(getattr(errno, errno_name), reason, "/out/report.json")))
+    assert main(["scenarios"]) == 2
+    assert capsys.readouterr().err.strip() == f"rapq-verify: error: /out/report.json: {reason}"
+
+
+def test_unusable_outputs_exit_2_before_any_work(tmp_path: Path, capsys, monkeypatch) -> None:
+    import rapq_verify.cli as cli_module
+    monkeypatch.setattr(cli_module, "run_scenario", _failing(AssertionError("the run must not start")))
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a directory")
+    dangling = tmp_path / "gone"
+    dangling.symlink_to(tmp_path / "nowhere")
+    for argv, says in ((["--out", str(blocker / "sub")], "afile is a file"),
+                       (["--out", str(blocker)], "it is a file"),
+                       (["--out", str(dangling)], "dangling symbolic link"),
+                       (["--rrd", str(blocker / "run.rrd")], "existing directory")):
+        assert main(["run", "highway", "--runs", "1", *argv]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and err.startswith("rapq-verify: error: ") and says in err, err
+    assert not (blocker.parent / "sub").exists()
+
+
+def test_a_deeply_nested_scenario_file_is_bad_input(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "deep.toml"
+    path.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nested too deeply" in err and "deep.toml" in err
+
+
+def test_a_campaign_below_a_file_exits_2_before_any_work(tmp_path: Path, capsys) -> None:
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a directory")
+    assert main(["campaign", "highway-sweep", "--out", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "afile is a file" in err
