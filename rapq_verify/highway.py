@@ -22,7 +22,7 @@ import numpy as np
 from hybrid import LateralTracker, VehicleState
 from hybrid.errors import HybridConfigError
 
-from ._validate import positive, positive_int, real
+from ._validate import positive, real
 from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec, LocalMDP, Transitions, grid_transitions
 from .rau import PredictedVehicle, RiskThresholds, categorise, cv_occupancy_strips

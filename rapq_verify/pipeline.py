@@ -42,7 +42,7 @@ from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from .highway import HighwayScenario, highway_local_mdp, highway_occupancy_strips, paper_highway
 from .manoeuvres import controller_model
 from .mdp import ControllerModel, LocalMDP
-from .planner import Move, Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
+from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
 from .rau import PredictedVehicle, RiskThresholds, risk_set
 from .safety import Action
 

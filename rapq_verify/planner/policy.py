@@ -141,7 +141,11 @@ class Shield:
 
 
 def shield_of(mdp: LocalMDP) -> Shield:
-    """The :class:`Shield` of a grid-world ``mdp``: one backward sweep over its columns, vectorised per column."""
+    """The :class:`Shield` of a grid-world ``mdp``: one backward sweep over its columns, vectorised per column.
+
+    With ``forward_edge = "stay"`` a move from the last column stays in it; such a state is
+    then safe only if it is a goal (the shield asks for a path that ends).
+    """
     grid = mdp.grid
     if grid is None:
         raise ConfigError("mdp.grid", None, "a grid-world MDP (LocalMDP.on_grid) to shield")

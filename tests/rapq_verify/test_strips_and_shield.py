@@ -13,7 +13,6 @@ Oracles independent of the code under test:
 
 from __future__ import annotations
 
-import itertools
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from hypothesis import given, strategies as st
 
 import hybrid
 from rapq_verify.fcu import FeasibilityChecker, RiskSet
-from rapq_verify.highway import highway_local_mdp, highway_occupancy_strips, highway_risk_map, paper_highway
+from rapq_verify.highway import highway_occupancy_strips, paper_highway
 from rapq_verify.mdp import ControllerModel, GridSpec, LocalMDP, rows_of_extents, slices_of_extents
 from rapq_verify.pipeline import HighwaySettings, plan_mdp, start_clear
 from rapq_verify.planner import plan_path, plan_reference, shield_of, solve
