@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import control
 import numpy as np
 
 from hybrid._checks import array_of
@@ -82,6 +81,8 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray | float)
             if _rank(np.vstack([shifted, q_root])) < n:
                 expected = "a detectable pair (Q sees every mode with Re >= 0)"
                 raise LQRDesignError("(Q, A)", f"unweighted eigenvalue {complex(lam):.6g}", expected)
+    import control     # python-control pulls in scipy.signal and matplotlib: load it when a gain is designed
+
     try:
         gain, _, eigs = control.lqr(A, B, Q, R)
     except (ValueError, np.linalg.LinAlgError, control.ControlArgument) as exc:

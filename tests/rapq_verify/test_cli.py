@@ -378,3 +378,11 @@ def test_a_campaign_below_a_file_exits_2_before_any_work(tmp_path: Path, capsys)
     assert main(["campaign", "highway-sweep", "--out", str(blocker / "sub")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "afile is a file" in err
+
+
+def test_the_cli_starts_without_loading_the_heavy_packages() -> None:
+    """--help and 'scenarios' need none of python-control (scipy.signal), matplotlib or rerun."""
+    code = ("import sys, rapq_verify.cli; "
+            "print(sorted(m for m in ('control', 'matplotlib', 'rerun', 'scipy.signal') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
