@@ -198,11 +198,13 @@ class PlanRecord:
 
     ``waypoints_m`` is the planned centre line at every column (the reference the
     vehicle tracks, sampled); ``controller`` the local MDP's controller model (lane-change
-    columns, success probabilities and where they come from); ``mdp`` the local MDP that
-    was solved; ``shielded`` whether the plan follows a path the planner's shield found
-    free of high risk to the end of the preview (:attr:`rapq_verify.planner.Plan.shielded`).
-    ``cells[0]`` is where the plan starts: the ego's cell, or where a lane change under
-    way ends.
+    columns, success probabilities and where they come from); ``safety_map`` the safety
+    codes (rows, cols) of the cells of the MDP that was solved (its swept entries that cover
+    a cell in part pay their strips' state, :attr:`rapq_verify.mdp.LocalMDP.sweep_safety`;
+    not kept, to keep a record small); ``shielded`` whether the plan follows a path the
+    planner's shield found free of high risk to the end of the preview
+    (:attr:`rapq_verify.planner.Plan.shielded`). ``cells[0]`` is where the plan starts: the
+    ego's cell, or where a lane change under way ends.
     """
 
     time_s: float
@@ -212,13 +214,8 @@ class PlanRecord:
     solve_s: float
     waypoints_m: np.ndarray
     controller: ControllerModel
-    mdp: LocalMDP
+    safety_map: np.ndarray
     shielded: bool = False
-
-    @property
-    def safety_map(self) -> np.ndarray:
-        """The safety codes (rows, cols) of the MDP that was solved."""
-        return self.mdp.safety_map()
 
 
 @dataclass(frozen=True, slots=True)
@@ -625,8 +622,8 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
             ego_width_m, active=tracked["reference"], risk=env.risk, checker=checker, time_s=env.time_s)
         solve_s = time.perf_counter() - t0
         clock["plan"] += solve_s
-        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller, mdp,
-                                path.shielded))
+        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller,
+                                mdp.safety_map(), path.shielded))
         return points, reference
 
     # the reference the vehicle tracks: the plan the FCU last checked, or the safety manoeuvre

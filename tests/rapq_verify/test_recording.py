@@ -18,7 +18,6 @@ import hybrid
 from rapq_verify import recording
 from rapq_verify.errors import ConfigError
 from rapq_verify.highway import highway_occupancy, paper_highway
-from rapq_verify.mdp import LocalMDP
 from rapq_verify.overtaking import (
     OvertakingConfig,
     OvertakingResult,
@@ -29,6 +28,7 @@ from rapq_verify.pipeline import (
     HighwayRuns,
     HighwaySettings,
     assess_risk,
+    plan_mdp,
     run_highway,
     run_many,
 )
@@ -177,7 +177,7 @@ def test_tracked_path_grows_to_the_whole_trajectory(highway_chunks: dict, highwa
 
 
 def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
-    """The recorded map, solved again, gives the values of the planner's own QResult."""
+    """The recorded map is each plan's; the first plan's MDP, rebuilt from t = 0, has it and gives its values."""
     scenario = paper_highway()
     for mode, runs in highway.items():
         run = runs.runs[0]
@@ -193,13 +193,12 @@ def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway:
                                                                         scenario.grid.cell_width_m, 1.0]
             ego_row = int(np.floor((run.y_m[i] - scenario.grid.y_min_m) / scenario.grid.cell_width_m))
             assert z[ego_row, 0] == SafetyState.CP.code
-            np.testing.assert_array_equal(z, plan.mdp.safety_map())
-            mdp = LocalMDP.on_grid(scenario.grid, z.astype(np.int8), scenario.rewards, scenario.gamma,
-                                   controller=plan.controller, footprint_width_m=2.0 + 2 * run.settings.tube_initial_m)
-            # the map's cells and the whole cells the plan's footprint sweeps are those of the MDP solved
-            whole = np.all(mdp.transitions.sweep_extent == [0.0, 1.0], axis=-1)
-            np.testing.assert_array_equal(mdp.swept_safety[whole], plan.mdp.swept_safety[whole])
-            np.testing.assert_allclose(solve(plan.mdp, run.settings.alpha).values, plan.result.values, rtol=1e-12)
+            np.testing.assert_array_equal(z, plan.safety_map)
+    # the first plan's MDP, rebuilt from the scenario at t = 0, is the one solved, and its cells are the map
+    run = highway["averse"].runs[0]
+    mdp, _cell, _controller = plan_mdp(scenario, run.settings, scenario.initial_state(), scenario.predicted())
+    np.testing.assert_array_equal(mdp.safety_map(), run.plans[0].safety_map)
+    np.testing.assert_allclose(solve(mdp, run.settings.alpha).values, run.plans[0].result.values, rtol=1e-12)
 
 
 def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
