@@ -70,7 +70,7 @@ from .pipeline import HighwaySettings
 from .rau import RiskThresholds
 from .rewards import RewardModel
 
-__all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse",
+__all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse", "not_a_file",
            "from_mapping", "shipped"]
 
 Kind = Literal["highway", "overtaking"]
@@ -265,8 +265,20 @@ def resolve(scenario: str | os.PathLike[str]) -> Traversable | Path:
     path = Path(text)
     if not path.is_file():
         raise ScenarioFileError(text, "scenario", text,
-                                f"a shipped scenario ({', '.join(SHIPPED)}) or the path of a TOML file")
+                                f"a shipped scenario ({', '.join(SHIPPED)}) or the path of a TOML file "
+                                f"({not_a_file(path)})")
     return path
+
+
+def not_a_file(path: Path) -> str:
+    """Why ``path`` is not a readable file, for an error message: not found, a directory, ..."""
+    if path.is_dir():
+        return f"{path} is a directory"
+    if path.is_symlink() and not path.exists():
+        return f"{path} is a dangling symbolic link"
+    if not path.exists():
+        return f"no file {path.absolute()} was found"
+    return f"{path} is not a regular file"
 
 
 def load(scenario: str | os.PathLike[str]) -> ScenarioFile:

@@ -49,7 +49,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, parse
+from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, not_a_file, parse
 
 __all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign"]
 
@@ -178,7 +178,8 @@ def load_campaign(path: str | os.PathLike[str]) -> CampaignSpec:
     source = str(file)
     if not file.is_file():
         raise CampaignError(source, "file", source,
-                            f"a shipped campaign ({', '.join(SHIPPED_CAMPAIGNS)}) or the path of a campaign TOML file")
+                            f"a shipped campaign ({', '.join(SHIPPED_CAMPAIGNS)}) or the path of a campaign TOML file "
+                            f"({not_a_file(file)})")
     try:
         text = file.read_bytes().decode("utf-8")
     except OSError as err:

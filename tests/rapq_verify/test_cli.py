@@ -386,3 +386,13 @@ def test_the_cli_starts_without_loading_the_heavy_packages() -> None:
             "print(sorted(m for m in ('control', 'matplotlib', 'rerun', 'scipy.signal') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_a_missing_scenario_or_campaign_says_it_was_not_found(tmp_path: Path, capsys) -> None:
+    for argv in (["run", str(tmp_path / "my_scenario.toml")],
+                 ["campaign", str(tmp_path / "nosuch.toml"), "--out", str(tmp_path / "out")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "was found" in err and str(tmp_path) in err
+    assert main(["run", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
