@@ -68,6 +68,7 @@ from hybrid.automaton import (
 from hybrid.lqr import LateralTracker, LQRWeights, lqr_gain
 from hybrid.manoeuvre import (
     ActionOutcome,
+    body_offset_m,
     ManoeuvreOutcomes,
     ManoeuvreSpec,
     lane_change_columns,
@@ -99,7 +100,7 @@ __all__ = [
     "LateralReference", "reference_from_waypoints",
     "HoldLaneAndBrake", "SafetyManoeuvre",
     "TrackingTrajectory", "TrackingBatch", "simulate_tracking", "simulate_tracking_batch",
-    "lane_change_reference", "lane_change_columns", "lane_change_sweep", "ManoeuvreSpec", "ActionOutcome", "ManoeuvreOutcomes",
+    "body_offset_m", "lane_change_reference", "lane_change_columns", "lane_change_sweep", "ManoeuvreSpec", "ActionOutcome", "ManoeuvreOutcomes",
     "measure_outcomes",
     "ReachTube", "reach_tube",
     "EGO_LENGTH_M", "EGO_WIDTH_M", "TABLE_II_INITIAL_STATE", "ConstantSpeedLongitudinal", "Example2Longitudinal", "SingleTrackParams",

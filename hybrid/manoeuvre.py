@@ -34,6 +34,7 @@ from hybrid.simulate import simulate_tracking, simulate_tracking_batch
 from hybrid.vehicle import EGO_LENGTH_M, VehicleState
 
 __all__ = [
+    "body_offset_m",
     "lane_change_reference",
     "lane_change_columns",
     "lane_change_sweep",
@@ -78,6 +79,28 @@ def lane_change_reference(x_start_m: float, y_start_m: float, delta_y_m: float, 
     length = positive("length_m", length_m)
     return LateralReference(finite("y_start_m", y_start_m), np.array([x0]), np.array([length]),
                             np.array([finite("delta_y_m", delta_y_m)]), np.zeros(1))
+
+
+def body_offset_m(lateral: np.ndarray, centre_m: np.ndarray | float, body_length_m: float) -> np.ndarray:
+    """How far the body's side reaches past where it would be on ``centre_m``: :math:`|Y - c| + \\frac{l}{2}|\\sin\\Psi|`.
+
+    The settling criterion of a manoeuvre: within a margin of its row's centre line.
+
+    Parameters
+    ----------
+    lateral : ndarray, shape (..., 4)
+        Lateral states :math:`[Y, \\Psi, \\alpha_T, \\dot\\Psi]`.
+    centre_m : float or ndarray
+        The centre line :math:`c` [m] (broadcast against ``lateral[..., 0]``).
+    body_length_m : float
+        The body's length :math:`l` [m].
+
+    Returns
+    -------
+    ndarray
+        The offset [m], shape ``lateral.shape[:-1]``.
+    """
+    return np.abs(lateral[..., 0] - centre_m) + body_length_m / 2 * np.abs(np.sin(lateral[..., 1]))
 
 
 def lane_change_columns(
@@ -159,7 +182,7 @@ def _lane_change_columns(tracker: LateralTracker, speed: float, cell_length: flo
             continue
         if settle_m is not None:
             after = run.x_m >= (k + 0.5) * cell_length
-            spread = np.abs(run.lateral[after, 0] - cell_width) + body_length_m / 2 * np.abs(np.sin(run.lateral[after, 1]))
+            spread = body_offset_m(run.lateral[after], cell_width, body_length_m)
             if spread.max(initial=0.0) > settle_m:
                 continue
         return k

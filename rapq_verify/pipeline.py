@@ -368,10 +368,9 @@ def start_clear(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, set
     dt = settings.fcu_dt_s
     steps = max(1, int(np.ceil(max_stretch_m / ego.speed_mps / dt)))
     run = hybrid.simulate_tracking(tracker, reference, ego, steps * dt, dt)
-    y, yaw = run.lateral[:, 0], run.lateral[:, 1]
     ends = reference.start_x_m + reference.length_m
     end_x = float(np.max(ends[reference.start_x_m < until_x_m], initial=until_x_m))
-    unsettled = np.abs(y - run.reference_y_m) + ego_length_m / 2 * np.abs(np.sin(yaw)) > settings.tube_initial_m
+    unsettled = hybrid.body_offset_m(run.lateral, run.reference_y_m, ego_length_m) > settings.tube_initial_m
     if not unsettled.any():
         return True
     last = int(np.max(np.nonzero((run.x_m < end_x) | unsettled)[0], initial=0))
@@ -386,12 +385,11 @@ def _settled(tracker: hybrid.LateralTracker, settings: HighwaySettings, ego: Veh
 
     The linear loop (eq. 46) is used: a car that close to its row's centre is far from any limit.
     """
-    hold = hybrid.LateralReference(centre_m, np.array([]), np.array([]), np.array([]), np.array([]))
     dt = settings.fcu_dt_s
-    run = hybrid.simulate_tracking(tracker, hold, ego, max(1, int(np.ceil(stretch_m / ego.speed_mps / dt))) * dt, dt,
-                                   saturate=False)
-    spread = np.abs(run.lateral[:, 0] - centre_m) + ego_length_m / 2 * np.abs(np.sin(run.lateral[:, 1]))
-    return bool(np.all(spread <= settings.tube_initial_m)) and not run.saturated.any()
+    run = hybrid.simulate_tracking(tracker, hybrid.LateralReference.constant(centre_m), ego,
+                                   max(1, int(np.ceil(stretch_m / ego.speed_mps / dt))) * dt, dt, saturate=False)
+    return bool(np.all(hybrid.body_offset_m(run.lateral, centre_m, ego_length_m) <= settings.tube_initial_m)) \
+        and not run.saturated.any()
 
 
 def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
@@ -435,6 +433,9 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     shield = shield_of(mdp) if settings.shield else None
     start = grid.state(*cell)
     stretch = (cell[1] + 2 * controller.turn_columns) * grid.cell_length_m
+    # a car settled on its row starts where the MDP's moves start: its swept cells hold
+    settled = committed is None and shield is not None and _settled(tracker, settings, ego,
+                                                                    grid.centre_m(cell[0], 0)[1], stretch, ego_length_m)
     first = None
     while True:
         path = plan_path(mdp, result, cell, rng=rng if settings.slip_execution else None, shield=shield)
@@ -446,8 +447,8 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
             if first[0].shielded:       # every first move was shielded off: the first shielded plan it is
                 path, reference = first
             break
-        if committed is None and _settled(tracker, settings, ego, grid.centre_m(cell[0], 0)[1], stretch, ego_length_m):
-            break                       # the car is where the MDP's moves start from: its swept cells hold
+        if settled:
+            break
         if risk is None:
             risk = assess_risk(scenario, settings, time_s, ego, vehicles)
         checker = FeasibilityChecker(settings.p_threshold) if checker is None else checker

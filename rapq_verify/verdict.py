@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .overtaking import OvertakingResult
-from .pipeline import HighwayRuns
+from .pipeline import HighwayRun, HighwayRuns
 
 __all__ = ["Judgement", "judge", "judge_highway", "judge_overtaking"]
 
@@ -67,6 +67,11 @@ def _n(count: int, noun: str) -> str:
     return f"{count} {noun}" + ("" if count == 1 else "s")
 
 
+def _ego_at(run: HighwayRun, k: int) -> dict[str, float]:
+    """The ego's pose and speed at sample ``k`` of a highway run, for a witness."""
+    return {"x_m": run.x_m[k], "y_m": run.y_m[k], "yaw_rad": run.yaw_rad[k], "speed_mps": run.speed_mps[k]}
+
+
 def judge_highway(results: Mapping[str, HighwayRuns]) -> Judgement:
     """Example 1: collisions, then certificates; the first FCU infeasibility as an extra."""
     variants: dict[str, HighwayRuns] = {}
@@ -86,8 +91,7 @@ def judge_highway(results: Mapping[str, HighwayRuns]) -> Judgement:
         vx, vy = run.traffic_x_m[k], run.traffic_y_m[k]
         nearest = int(np.argmin(np.hypot(vx - run.x_m[k], vy - run.y_m[k]))) if vx.size else None
         witness = {"type": "collision", "variant": name, "seed": run.seed, "time_s": t,
-                   "ego": {"x_m": run.x_m[k], "y_m": run.y_m[k], "yaw_rad": run.yaw_rad[k],
-                           "speed_mps": run.speed_mps[k]},
+                   "ego": _ego_at(run, k),
                    "vehicles": [{"index": j, "x_m": vx[j], "y_m": vy[j]} for j in range(vx.size)],
                    "nearest_vehicle": nearest, "min_clearance_m": run.min_clearance_m}
         summary = (f"violated: collision at t = {t:.2f} s in the risk {name} run with seed {run.seed} "
@@ -99,8 +103,7 @@ def judge_highway(results: Mapping[str, HighwayRuns]) -> Judgement:
         t, _, name, run = min(departed, key=lambda c: (c[0], c[1], c[3].seed))
         k = int(np.argmin(np.abs(run.time_s - t)))
         witness = {"type": "road departure", "variant": name, "seed": run.seed, "time_s": t,
-                   "ego": {"x_m": run.x_m[k], "y_m": run.y_m[k], "yaw_rad": run.yaw_rad[k],
-                           "speed_mps": run.speed_mps[k]}}
+                   "ego": _ego_at(run, k)}
         summary = (f"violated: the ego leaves the road at t = {t:.2f} s in the risk {name} run with seed {run.seed} "
                    f"({_n(len(departed), 'run')} off the road)")
         return Judgement("violated", summary, prop, witness, {"first_infeasible": first})

@@ -134,7 +134,8 @@ class Shield:
         allowed = self.allowed.copy()
         allowed[state] &= np.asarray(keep, dtype=bool)
         safe = self.safe.copy()
-        safe[state] = bool(allowed[state].any()) or (self.safe[state] and not self.allowed[state].any())
+        if self.allowed[state].any():       # a state without actions (a goal) keeps its own safety
+            safe[state] = bool(allowed[state].any())
         for arr in (safe, allowed):
             arr.setflags(write=False)
         return Shield(safe=safe, allowed=allowed)
