@@ -46,6 +46,7 @@ __all__ = [
 ]
 
 ForwardEdge = Literal["exit", "stay"]
+_HAZARD_OF_CODE = np.array([z.is_hazard for z in SafetyState])       # indexed by SafetyState.code
 
 
 @dataclass(frozen=True, slots=True)
@@ -234,6 +235,12 @@ class Transitions:
         fractions of the row width from its lower edge, ``0 <= lo < hi <= 1``. Default:
         the whole row ``(0, 1)``. The risk assessment may charge a swept cell with the
         risk of that part only (:attr:`LocalMDP.sweep_safety`).
+    sweep_centre : ndarray of bool, shape (S, A, K, J), optional
+        The swept entries where the ego's centre is: per column of a manoeuvre, the cell
+        its reference centre line is in at the column's middle, one cell per column as in
+        the paper's one cell per step. Such a cell pays its cost whatever its state; the
+        others only when they are a hazard (:attr:`LocalMDP.swept_charged`). Default:
+        every swept entry (with the default sweep, the landing cell).
 
     Attributes
     ----------
@@ -248,6 +255,7 @@ class Transitions:
     sweep_state: np.ndarray | None = None
     sweep_delay: np.ndarray | None = None
     sweep_extent: np.ndarray | None = None
+    sweep_centre: np.ndarray | None = None
     partial_entries: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -308,9 +316,16 @@ class Transitions:
                     or np.any(extent[..., 0] >= extent[..., 1]):
                 raise ConfigError("transitions.sweep_extent", "a fraction out of range",
                                   "row fractions 0 <= lo < hi <= 1")
+        if self.sweep_centre is None:
+            centre = np.ones(sweep.shape, dtype=bool)
+        else:
+            centre = np.asarray(self.sweep_centre)
+            if centre.shape != sweep.shape or centre.dtype != bool:
+                raise ConfigError("transitions.sweep_centre", f"{centre.dtype}{centre.shape}",
+                                  f"a boolean array of shape {sweep.shape}")
         for name, arr in (("next_state", nxt), ("prob", prob), ("exits", exits), ("steps", steps.astype(np.intp)),
                           ("sweep_state", sweep.astype(np.intp)), ("sweep_delay", delay.astype(np.intp)),
-                          ("sweep_extent", extent)):
+                          ("sweep_extent", extent), ("sweep_centre", centre & (delay >= 0))):
             arr = np.array(arr, copy=True)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -359,6 +374,9 @@ def grid_transitions(grid: GridSpec, controller: ControllerModel = ControllerMod
     its centre follows the quintic smoothstep from the start row's centre to the end
     row's centre over ``k`` columns (:func:`sweep_pattern`), the cell of column ``c + j``
     discounted by :math:`\\gamma^{j - 1}`, and the successor's value by :math:`\\gamma^k`.
+    In each column the cell of the centre line at the column's middle is marked
+    (:attr:`Transitions.sweep_centre`, :func:`centre_offsets`): it pays its cost whatever its
+    state, the other swept cells only when they are a hazard.
 
     ``forward_edge`` says what a move past the last column does: ``"exit"`` leaves the
     preview (terminal, no cost beyond the cells swept inside the grid), ``"stay"`` ends
@@ -395,6 +413,18 @@ def sweep_extents(delta_rows: int, columns: int, width_ratio: float = 1.0) -> tu
         y = delta_rows * smoothstep(np.array([(j - 0.5) / columns, (j + 0.5) / columns]))
         extents.append((float(y.min()) - half, float(y.max()) + half))
     return tuple(extents)
+
+
+def centre_offsets(delta_rows: int, columns: int) -> tuple[int, ...]:
+    """Per column ``j = 1..columns`` of a manoeuvre of ``delta_rows`` rows, the row offset
+    (from the start row) of the reference centre line at the column's middle, :math:`x = jL`.
+
+    The centre is at :math:`y = \\Delta\\,\\sigma(j/k)` rows; a centre exactly on a row
+    boundary counts in the row towards the manoeuvre's end. The last column is the end row.
+    """
+    sign = 1 if delta_rows >= 0 else -1
+    return tuple(sign * math.floor(abs(delta_rows) * float(smoothstep(np.array(j / columns))) + 0.5)
+                 for j in range(1, columns + 1))
 
 
 def rows_of_extents(extents: Iterable[tuple[float, float]]) -> tuple[tuple[int, ...], ...]:
@@ -455,10 +485,13 @@ def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge:
     delay = np.full(prob.shape + (n_j,), -1, dtype=np.intp)
     extent = np.zeros(prob.shape + (n_j, 2))
     extent[..., 1] = 1.0
+    centre = np.zeros(prob.shape + (n_j,), dtype=bool)
     for (d, s), pattern in patterns.items():
         slot = 0
-        for j, slices in enumerate(pattern, start=1):
+        for j, (slices, mid) in enumerate(zip(pattern, centre_offsets(d, s)), start=1):
             col = cols + j
+            # the slice nearest the centre line (the tracked body always contains it in practice)
+            nearest = min((o for o, _, _ in slices), key=lambda o: abs(o - mid))
             for o, lo, hi in slices:
                 on_road = (rows + o >= 0) & (rows + o < m)        # off the road: the edge row, all of it
                 row = np.clip(rows + o, 0, m - 1)
@@ -469,9 +502,10 @@ def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge:
                 part = mask & on_road[:, None, None]
                 extent[..., slot, 0] = np.where(part, lo, extent[..., slot, 0])
                 extent[..., slot, 1] = np.where(part, hi, extent[..., slot, 1])
+                centre[..., slot] |= mask & (o == nearest)
                 slot += 1
     return Transitions(next_state=nxt, prob=prob, exits=exits, steps=steps, sweep_state=sweep, sweep_delay=delay,
-                       sweep_extent=extent)
+                       sweep_extent=extent, sweep_centre=centre)
 
 
 @dataclass(frozen=True, slots=True)
@@ -569,6 +603,20 @@ class LocalMDP:
         if self.sweep_safety is not None:
             return self.sweep_safety
         return self.safety[self.transitions.sweep_state]
+
+    @property
+    def swept_charged(self) -> np.ndarray:
+        """Which swept entries pay their cost, shape (S, A, K, J).
+
+        An entry pays where the ego's centre is (:attr:`Transitions.sweep_centre`, one cell
+        per column) and wherever the footprint touches a hazard (``un``, ``hr``, ``lr``,
+        :attr:`SafetyState.is_hazard`, in :attr:`swept_safety`). A safe sliver that the
+        body's margin reaches into pays nothing: counting it would charge a straight move,
+        whose body overlaps three rows, more safe-cell draws per column than the paper's
+        one. Padding entries are ``False``.
+        """
+        tr = self.transitions
+        return (tr.sweep_delay >= 0) & (tr.sweep_centre | _HAZARD_OF_CODE[self.swept_safety])
 
     @classmethod
     def on_grid(cls, grid: GridSpec, safety_map: np.ndarray, rewards: RewardModel, gamma: float, *,

@@ -25,6 +25,13 @@ class SafetyState(str, Enum):
         """Integer index of the state (its position in the enumeration)."""
         return _CODES[self]
 
+    @property
+    def is_hazard(self) -> bool:
+        """``un``, ``hr`` and ``lr``: a swept cell in one of these states is paid wherever the
+        ego's footprint touches it; the others only where the ego's centre is
+        (:attr:`rapq_verify.mdp.LocalMDP.swept_charged`)."""
+        return self in _HAZARDS
+
     @classmethod
     def from_code(cls, code: int) -> "SafetyState":
         """The state whose :attr:`code` is ``code``."""
@@ -33,6 +40,7 @@ class SafetyState(str, Enum):
 
 _STATES = tuple(SafetyState)
 _CODES = {state: index for index, state in enumerate(_STATES)}
+_HAZARDS = frozenset({SafetyState.UN, SafetyState.HR, SafetyState.LR})
 
 
 class Action(str, Enum):

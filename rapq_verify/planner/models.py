@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.special import logsumexp
 
 from ..errors import ConfigError
 from ..mdp import LocalMDP
@@ -33,9 +34,12 @@ class PreviewSamples:
         The model the samples were drawn from (its terminal states, discount, grid).
     next_state : ndarray of int, shape (S, A, N)
     exits : ndarray of bool, shape (S, A, N)
-        Sample left the grid (no cost, run ends).
-    cost : ndarray of float, shape (S, A, N)
-        Sampled immediate costs :math:`\\bar R(s, s', a)`.
+        Sample left the grid (the run ends; it pays what it swept inside).
+    outcome : ndarray of int, shape (S, A, N)
+        Which successor entry ``k`` of :attr:`Transitions.next_state` each sample is.
+    column_cost : ndarray of float, shape (S, A, N, D)
+        Sampled undiscounted cost of each column ``d`` of the sample's move (``D`` the
+        longest manoeuvre; one column for the paper's one-cell moves).
     seed : int or None
         Seed of the generator, when it was created from one.
     """
@@ -43,20 +47,31 @@ class PreviewSamples:
     mdp: LocalMDP
     next_state: np.ndarray
     exits: np.ndarray
-    cost: np.ndarray
+    outcome: np.ndarray
+    column_cost: np.ndarray
     seed: int | None
 
     @property
     def n_samples(self) -> int:
         return self.next_state.shape[2]
 
+    @property
+    def cost(self) -> np.ndarray:
+        """Sampled discounted cost of each sample, :math:`\\sum_d \\gamma^d c_d`, shape (S, A, N)."""
+        return self.column_cost @ _column_discounts(self.mdp, self.column_cost.shape[3])
+
+
+def _column_discounts(mdp: LocalMDP, n_columns: int) -> np.ndarray:
+    return float(mdp.gamma) ** np.arange(n_columns, dtype=float)
+
 
 def draw_preview_samples(mdp: LocalMDP, n_samples: int, rng: np.random.Generator | int) -> PreviewSamples:
     """Draw ``n_samples`` next states and costs per ``(s, a)`` (Algorithm 1, data collection).
 
     Vectorised over all state-action pairs: next states by inverse-CDF of
-    :math:`\\bar P(\\cdot\\mid s, a)`, then costs from the distribution of each sample's
-    next safety state.
+    :math:`\\bar P(\\cdot\\mid s, a)`, then one cost per charged swept cell of the sample's
+    move (:attr:`LocalMDP.swept_charged`) from the distribution of its safety state,
+    summed per column.
 
     Parameters
     ----------
@@ -79,41 +94,73 @@ def draw_preview_samples(mdp: LocalMDP, n_samples: int, rng: np.random.Generator
     pick = np.minimum(pick, tr.prob.shape[2] - 1)
     nxt = np.take_along_axis(tr.next_state, pick, axis=2)
     exits = np.take_along_axis(tr.exits, pick, axis=2)
-    # every swept cell of the sampled outcome draws its own cost, discounted by its delay
+    # every charged swept cell of the sampled outcome draws its own cost
     delay = np.take_along_axis(tr.sweep_delay, pick[..., None], axis=2)
-    zone = np.where(delay >= 0, np.take_along_axis(mdp.swept_safety, pick[..., None], axis=2), -1)
+    charged = np.take_along_axis(mdp.swept_charged, pick[..., None], axis=2)
+    zone = np.where(charged, np.take_along_axis(mdp.swept_safety, pick[..., None], axis=2), -1)
     cell_cost = np.zeros(zone.shape)
     for state in SafetyState:
         mask = zone == state.code
         count = int(mask.sum())
         if count:
             cell_cost[mask] = mdp.rewards.distribution(state).sample(rng, count)
-    cost = (cell_cost * mdp.gamma ** np.maximum(delay, 0)).sum(axis=3)
-    return PreviewSamples(mdp=mdp, next_state=nxt, exits=exits, cost=cost, seed=seed)
+    n_columns = int(tr.steps.max())
+    column_cost = np.stack([np.where(delay == d, cell_cost, 0.0).sum(axis=3) for d in range(n_columns)], axis=3)
+    return PreviewSamples(mdp=mdp, next_state=nxt, exits=exits, outcome=pick, column_cost=column_cost, seed=seed)
 
 
 def swept_cost_moments(mdp: LocalMDP, scales: tuple[float, ...]) -> tuple[list[np.ndarray], np.ndarray]:
-    """Cost moments of every successor entry ``(s, a, k)`` from the cells it sweeps.
+    """Cost terms of every successor entry ``(s, a, k)`` from the cells it pays (:attr:`LocalMDP.swept_charged`).
 
-    The cost of an entry is :math:`C = \\sum_j \\gamma^{d_j} R_j` over its swept cells
-    (:attr:`Transitions.sweep_state`, delays :math:`d_j`), the :math:`R_j` independent
-    with the law of their cell's safety state. Returns
-    :math:`\\log\\mathbb{E}e^{tC} = \\sum_j \\log\\mathbb{E}e^{t\\gamma^{d_j}R_j}` for each
-    ``t`` in ``scales``, and :math:`\\mathbb{E}C`, each of shape (S, A, K). For the
-    paper's one-cell moves this is the landing cell's moment (0 for an exit).
+    A manoeuvre's columns are flown one after the other, so their costs nest like the
+    paper's one-column steps: with :math:`R_j` the independent cost of charged cell ``j``
+    and :math:`d_j` its column (delay), the entry's risk is the discounted sum of its
+    columns' certainty equivalents, :math:`\\sum_j \\gamma^{d_j}\\,\\frac1t\\log\\mathbb{E}e^{tR_j}`.
+    Returns :math:`\\sum_j \\gamma^{d_j}\\log\\mathbb{E}e^{tR_j}` for each ``t`` in ``scales``
+    and the mean :math:`\\sum_j \\gamma^{d_j}\\mathbb{E}R_j`, each of shape (S, A, K). For the
+    paper's one-cell moves this is the landing cell's moment (0 for an exit): a single
+    entropic risk over the manoeuvre, :math:`\\log\\mathbb{E}e^{t\\sum_j\\gamma^{d_j}R_j}`,
+    would discount a column's variance by :math:`\\gamma^{2d}` and make a long manoeuvre
+    cheaper in risk than the steps it replaces (docs/manoeuvre-mdp.md).
     Raises OverflowError when a moment overflows.
     """
     tr = mdp.transitions
-    used = tr.sweep_delay >= 0
-    delay = np.maximum(tr.sweep_delay, 0)
+    charged = mdp.swept_charged
     zone = mdp.swept_safety
-    factors = [float(mdp.gamma) ** d for d in range(int(tr.steps.max()))]     # Python floats: overflow raises
-    logmgf = []
-    for t in scales:
-        table = np.stack([mdp.rewards.log_mgf_table(float(t) * f) for f in factors])        # (D, Z)
-        logmgf.append(np.where(used, table[delay, zone], 0.0).sum(axis=3))
-    mean = np.where(used, np.array(factors)[delay] * mdp.rewards.mean_table()[zone], 0.0).sum(axis=3)
+    factor = _column_discounts(mdp, int(tr.steps.max()))[np.maximum(tr.sweep_delay, 0)]
+    logmgf = [np.where(charged, factor * mdp.rewards.log_mgf_table(float(t))[zone], 0.0).sum(axis=3)
+              for t in scales]
+    mean = np.where(charged, factor * mdp.rewards.mean_table()[zone], 0.0).sum(axis=3)
     return logmgf, mean
+
+
+def sampled_cost_moment(samples: PreviewSamples, t: float) -> np.ndarray:
+    """The empirical counterpart of :func:`swept_cost_moments` per sample, shape (S, A, N).
+
+    Sample ``n`` of outcome ``k`` weighs :math:`t c_{n,0} + \\sum_{d \\ge 1}\\gamma^d
+    \\log\\frac{1}{N_k}\\sum_{m:\\,k_m = k} e^{t c_{m,d}}`: its own first column, and for
+    later columns the log-mean-exp over the samples of the same outcome. The operator's
+    :math:`\\frac1N\\sum_n e^{w_n}` is then the plug-in estimate of the exact model's term,
+    and for one-column moves it is the paper's Algorithm 1 unchanged,
+    :math:`\\frac1N\\sum_n e^{t c_n}`.
+    """
+    col = samples.column_cost
+    with np.errstate(over="ignore"):
+        out = float(t) * col[..., 0]
+        if col.shape[3] == 1:
+            return out
+        later = float(t) * col[..., 1:]
+    discount = _column_discounts(samples.mdp, col.shape[3])[1:]
+    for k in range(samples.mdp.transitions.prob.shape[2]):
+        member = samples.outcome == k
+        count = member.sum(axis=2)
+        if not count.any():
+            continue
+        with np.errstate(divide="ignore", invalid="ignore"):      # outcomes without samples are not used
+            lme = logsumexp(np.where(member[..., None], later, -np.inf), axis=2) - np.log(np.maximum(count, 1))[..., None]
+        term = np.where(count > 0, lme @ discount, 0.0)
+        out = np.where(member, out + term[:, :, None], out)
+    return out
 
 
 def kernel_of(model: LocalMDP | PreviewSamples, alpha: float, variant: Variant) -> Kernel:
@@ -122,9 +169,11 @@ def kernel_of(model: LocalMDP | PreviewSamples, alpha: float, variant: Variant) 
         mdp = model.mdp
         nxt, exits = model.next_state, model.exits
         prob = np.full(nxt.shape, 1.0 / model.n_samples)
-        cost = np.where(exits, 0.0, model.cost)
-        with np.errstate(over="ignore"):
-            lm_a, lm_ag, mean = alpha * cost, alpha * mdp.gamma * cost, cost
+        if alpha > 0:
+            lm_a, lm_ag = sampled_cost_moment(model, alpha), sampled_cost_moment(model, alpha * mdp.gamma)
+        else:
+            lm_a = lm_ag = np.zeros(nxt.shape)
+        mean = model.cost
     elif isinstance(model, LocalMDP):
         mdp = model
         tr = mdp.transitions

@@ -257,10 +257,16 @@ def test_forty_runs_serially(serial, forty_file: Path) -> None:
     assert len(csv_rows) == 41 and csv_rows[0].startswith("index,key,variant,label,seed,sweep:alpha,")
     html = (serial.out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 4 and "Wilson" in html
-    # the variants differ: alpha changes the path; with alpha = 0.2 so does the traffic's speed walk (the
-    # risk-neutral 3 s runs meet no replan, so their path does not depend on the walk)
-    spreads = [v["lateral_band"]["lateral_spread_m"] for v in report["variants"]]
-    assert spreads[2] != spreads[3] and set(spreads[:2]).isdisjoint(spreads[2:])
+    # the swept values reach the runs: the traffic's speed walk changes what the FCU finds, alpha the
+    # planner's Q (its certificate); in 3 s both alphas drive the same path
+    runs: dict[int, list[dict]] = {}
+    for path in (serial.out / "runs").glob("*.json"):
+        run = json.loads(path.read_text())
+        runs.setdefault(run["variant"], []).append(run)
+    checks = {v: sorted((r["seed"], r["n_fcu_checks"], r["n_infeasible"]) for r in rs) for v, rs in runs.items()}
+    certificates = {v: sorted((r["seed"], r["max_certificate_relative"]) for r in rs) for v, rs in runs.items()}
+    assert checks[0] != checks[1] and checks[2] != checks[3]
+    assert certificates[0] != certificates[2] and certificates[1] != certificates[3]
 
 
 def test_forty_runs_on_the_process_pool_give_the_same_aggregate_json(serial, forty_file: Path, tmp_path: Path) -> None:

@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from rapq_verify.mdp import ControllerModel, GridSpec, LocalMDP, grid_transitions, sweep_pattern
-from rapq_verify.planner import plan_path, plan_reference, solve
+from rapq_verify.mdp import ControllerModel, GridSpec, LocalMDP, centre_offsets, grid_transitions, sweep_pattern
+from rapq_verify.planner import draw_preview_samples, plan_path, plan_reference, solve
+from rapq_verify.planner.models import sampled_cost_moment
 from rapq_verify.safety import Action, SafetyState
 
 from .models import PROPERTY, SLOW_PROPERTY, small_rewards
@@ -82,14 +83,16 @@ def _oracle_q(mdp: LocalMDP, alpha: float) -> np.ndarray:
                     p = tr.prob[s, a, k]
                     if p == 0:
                         continue
-                    log_cost = 0.0        # log E exp(alpha * C): independent swept cells
+                    log_cost = 0.0        # alpha * the discounted sum of the columns' certainty equivalents
                     mean_cost = 0.0
-                    for code, delay in zip(mdp.swept_safety[s, a, k], tr.sweep_delay[s, a, k]):
-                        if delay < 0:
+                    for code, delay, centre in zip(mdp.swept_safety[s, a, k], tr.sweep_delay[s, a, k],
+                                                   tr.sweep_centre[s, a, k]):
+                        state = SafetyState.from_code(code)
+                        if delay < 0 or not (centre or state in (SafetyState.UN, SafetyState.HR, SafetyState.LR)):
                             continue
-                        law = rewards.distribution(SafetyState.from_code(code))
+                        law = rewards.distribution(state)
                         if alpha > 0:
-                            log_cost += law.log_mgf(alpha * g**delay)
+                            log_cost += g**delay * law.log_mgf(alpha)
                         mean_cost += g**delay * law.expected
                     nxt = tr.next_state[s, a, k]
                     cont = not tr.exits[s, a, k] and not mdp.terminal[nxt]
@@ -104,7 +107,8 @@ def _oracle_q(mdp: LocalMDP, alpha: float) -> np.ndarray:
     return q
 
 
-def _random_manoeuvre_mdp(seed: int, rows: int, cols: int, k: int, gamma: float, scale: float = 1.0) -> LocalMDP:
+def _random_manoeuvre_mdp(seed: int, rows: int, cols: int, k: int, gamma: float, scale: float = 1.0,
+                          footprint_width_m: float | None = None) -> LocalMDP:
     rng = np.random.default_rng(seed)
     codes = rng.choice([SafetyState.SA.code, SafetyState.LR.code, SafetyState.HR.code, SafetyState.UN.code],
                        size=(rows, cols), p=[0.6, 0.2, 0.15, 0.05])
@@ -112,15 +116,15 @@ def _random_manoeuvre_mdp(seed: int, rows: int, cols: int, k: int, gamma: float,
     codes[rows // 2, 0] = SafetyState.CP.code
     ctrl = ControllerModel(0.9, 0.75, turn_columns=k, p_turn_short=0.7)
     return LocalMDP.on_grid(GridSpec(rows=rows, cols=cols), codes.astype(np.int8), small_rewards(scale), gamma,
-                            controller=ctrl)
+                            controller=ctrl, footprint_width_m=footprint_width_m)
 
 
 @SLOW_PROPERTY
 @given(seed=st.integers(0, 2**31), k=st.integers(2, 5), gamma=st.sampled_from([0.3, 0.8, 1.0]),
-       alpha=st.sampled_from([0.0, 0.2, 1.0]))
+       alpha=st.sampled_from([0.0, 0.2, 1.0]), width=st.sampled_from([None, 2.1, 3.0]))
 def test_value_iteration_equals_backward_induction_on_manoeuvre_mdps(seed: int, k: int, gamma: float,
-                                                                      alpha: float) -> None:
-    mdp = _random_manoeuvre_mdp(seed, rows=4, cols=9, k=k, gamma=gamma)
+                                                                      alpha: float, width: float | None) -> None:
+    mdp = _random_manoeuvre_mdp(seed, rows=4, cols=9, k=k, gamma=gamma, footprint_width_m=width)
     result = solve(mdp, alpha, rtol=1e-13)
     oracle = _oracle_q(mdp, alpha)
     live = ~mdp.terminal
@@ -184,3 +188,94 @@ def test_one_column_turns_keep_the_papers_grid() -> None:
     live = ~tr.exits & (tr.prob > 0)
     assert np.array_equal(tr.sweep_state[..., 0][live], tr.next_state[live])
     assert (tr.sweep_delay[..., 0][live] == 0).all() and (tr.sweep_delay[..., 0][tr.exits] == -1).all()
+
+
+@PROPERTY
+@given(delta=st.integers(-2, 2), columns=st.integers(1, 12))
+def test_the_centre_line_is_in_one_row_per_column_and_ends_in_the_end_row(delta: int, columns: int) -> None:
+    mids = centre_offsets(delta, columns)
+    assert len(mids) == columns and mids[-1] == delta
+    assert centre_offsets(-delta, columns) == tuple(-o for o in mids)
+    assert all(abs(b) >= abs(a) for a, b in zip((0,) + mids, mids))     # never back towards the start
+    for j, o in enumerate(mids, start=1):        # the row holding y = delta * sigma(j / k), ties to the end row
+        xi = j / columns
+        y = delta * xi**3 * (10 - 15 * xi + 6 * xi * xi)
+        assert abs(y - o) <= 0.5 and (abs(y - o) < 0.5 or abs(o) > abs(y))
+
+
+@PROPERTY
+@given(k=st.integers(1, 6), width=st.sampled_from([None, 1.0, 2.1, 4.0]))
+def test_every_column_of_a_move_has_one_centre_cell_among_its_swept_cells(k: int, width: float | None) -> None:
+    grid = GridSpec(rows=5, cols=14)
+    tr = grid_transitions(grid, ControllerModel(0.9, 0.8, turn_columns=k), footprint_width_m=width)
+    used = tr.sweep_delay >= 0
+    assert not (tr.sweep_centre & ~used).any()
+    for d in range(k):
+        per_column = (tr.sweep_centre & (tr.sweep_delay == d)).sum(axis=3)
+        swept = (used & (tr.sweep_delay == d)).any(axis=3)
+        np.testing.assert_array_equal(per_column, swept.astype(int))
+    # a live move's last column is centred on the cell it lands in
+    s = grid.state(2, 3)
+    for a in range(tr.n_actions):
+        for kk in range(tr.prob.shape[2]):
+            last = tr.sweep_delay[s, a, kk] == tr.steps[a] - 1
+            assert tr.next_state[s, a, kk] in tr.sweep_state[s, a, kk][last & tr.sweep_centre[s, a, kk]]
+
+
+def test_a_safe_sliver_pays_nothing_and_a_hazard_sliver_pays_in_full() -> None:
+    grid = GridSpec(rows=5, cols=12)
+    codes = np.full((5, 12), SafetyState.SA.code, dtype=np.int8)
+    mdp = LocalMDP.on_grid(grid, codes, small_rewards(), 0.8, controller=ControllerModel(0.9, 0.8, turn_columns=3),
+                           footprint_width_m=2.1)
+    tr, s, straight = mdp.transitions, grid.state(2, 2), Action.STRAIGHT.index
+    swept = {grid.cell(x) for x in tr.sweep_state[s, straight, 0][tr.sweep_delay[s, straight, 0] >= 0]}
+    assert swept == {(1, 3), (2, 3), (3, 3)}                  # the 0.05 m margins reach both neighbours
+    paid = {grid.cell(x) for x in tr.sweep_state[s, straight, 0][mdp.swept_charged[s, straight, 0]]}
+    assert paid == {(2, 3)}
+    codes[3, 3] = SafetyState.LR.code
+    lr = mdp.with_safety(codes)
+    paid = {grid.cell(x) for x in tr.sweep_state[s, straight, 0][lr.swept_charged[s, straight, 0]]}
+    assert paid == {(2, 3), (3, 3)}
+
+
+@PROPERTY
+@given(seed=st.integers(0, 2**31), k=st.integers(2, 5), gamma=st.sampled_from([0.3, 0.8, 1.0]),
+       alpha=st.sampled_from([0.0, 0.2, 1.0, 5.0]), width=st.sampled_from([None, 2.1, 3.0]))
+def test_a_lane_change_costs_what_the_straight_steps_through_the_same_columns_cost(
+        seed: int, k: int, gamma: float, alpha: float, width: float | None) -> None:
+    """No artefact of the action's length: on a safe road with certain moves, a lane change of k
+    columns and k straight steps pay the same risk, for every alpha. (One entropic risk over the
+    manoeuvre's columns would make the lane change cheaper; a full safe-cell draw for every margin
+    sliver would make the straight steps dearer.)"""
+    rows, cols = 5, 12
+    codes = np.full((rows, cols), SafetyState.SA.code, dtype=np.int8)
+    rewards = small_rewards(float(np.random.default_rng(seed).uniform(0.5, 5.0)))
+    mdp = LocalMDP.on_grid(GridSpec(rows=rows, cols=cols), codes, rewards, gamma,
+                           controller=ControllerModel(1.0, 1.0, turn_columns=k), footprint_width_m=width)
+    q = solve(mdp, alpha, rtol=1e-13).q
+    rows_, cols_ = np.divmod(np.arange(mdp.n_states), cols)
+    inner = (cols_ + k < cols) & (rows_ >= 1) & (rows_ <= rows - 2)
+    for turn in (Action.LEFT, Action.RIGHT):
+        np.testing.assert_allclose(q[inner, turn.index], q[inner, Action.STRAIGHT.index], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("variant", ["nested", "paper"])
+def test_algorithm_1_samples_converge_to_the_exact_manoeuvre_mdp(variant: str) -> None:
+    """The sampled operator (each sample's first column, later columns' log-mean-exp within the
+    sample's outcome) is a consistent estimate of the exact one, exits paying what they swept inside."""
+    mdp = _random_manoeuvre_mdp(5, rows=4, cols=7, k=3, gamma=0.7, scale=0.3, footprint_width_m=2.1)
+    assert mdp.transitions.exits[mdp.swept_charged.any(axis=3)].any()      # some exits pay inside cells
+    exact = solve(mdp, 0.5, variant=variant, rtol=1e-13).q
+    live = ~mdp.terminal
+    errors = [np.abs(solve(draw_preview_samples(mdp, n, 2), 0.5, variant=variant).q - exact)[live].max()
+              for n in (30, 300, 3000)]
+    # Monte Carlo rate, about sqrt(10) per decade: demand a 5-fold drop over two decades
+    assert errors[2] < errors[1] < errors[0] and errors[2] < errors[0] / 5 and errors[2] < 0.05
+
+
+def test_algorithm_1_is_the_papers_for_one_column_moves() -> None:
+    """With k = 1 the sampled log weight of a sample is t times its cost, as in the paper."""
+    mdp = _random_manoeuvre_mdp(4, rows=4, cols=7, k=1, gamma=0.7)
+    samples = draw_preview_samples(mdp, 50, 9)
+    assert samples.column_cost.shape[3] == 1
+    np.testing.assert_array_equal(sampled_cost_moment(samples, 0.3), 0.3 * samples.cost)
