@@ -53,6 +53,7 @@ def main() -> None:
     hr_scaled = dataclasses.replace(paper_reward_model(), hr=TruncatedNormal(1.0e2, 1.0, 0.0, 1.0e4))
     variants = [
         ("rapq-verify (baseline)", base, paper),
+        ("risk neutral (alpha = 0)", dataclasses.replace(base, alpha=0.0), paper),
         ("FCU look-ahead 4 s (the old default)", dataclasses.replace(base, fcu_horizon_s=4.0), paper),
         ("traffic at constant speed (paper)", dataclasses.replace(base, speed_walk_mps=0.0), paper),
         ("vehicle 1 at 2.6 m/s (not static)", base, moving_v1),
