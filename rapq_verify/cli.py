@@ -48,13 +48,12 @@ from reach.errors import ReachConfigError
 from . import __version__
 from .errors import ConfigError, VerifyError
 from .highway import paper_highway
-from .overtaking import POLICIES, OvertakingResult, build_overtaking, run_overtaking
-from .pipeline import HighwayRuns, run_many
 from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 from .safety import SafetyState
 from .campaign.backends import default_workers
 from .campaign.spec import SHIPPED_CAMPAIGNS
 from .scenario_files import SHIPPED, ScenarioFile, load, shipped
+from .kinds import kind_named, run_scenario
 from .verdict import judge
 
 __all__ = ["main", "Verdict", "verdict", "run_scenario"]
@@ -228,23 +227,19 @@ class Verdict:
     summary: str
 
 
-def verdict(scenario: ScenarioFile, results: Mapping[str, Any]) -> Verdict:
+def verdict(scenario: ScenarioFile, results: object) -> Verdict:
     """Judge a run's results against its scenario (the property :mod:`rapq_verify.report` states).
 
-    Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``): violated (1) when the
+    Example 1 (:class:`~rapq_verify.kinds.HighwayResult`): violated (1) when the
     ego's footprint met an actual vehicle's (exact geometry) in any run of either
     variant; otherwise verified (0) when every plan carries a finite certificate, a
-    solver failure (2) when one does not. Example 2 (``{"overtaking": OvertakingResult}``):
+    solver failure (2) when one does not. Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`):
     violated when the planner's summed collision probability (Althoff et al. 2009)
     exceeds the RAU's high-risk threshold ``tau_p`` in some evaluation interval; its plans
     are certified by the solver, which raises otherwise.
     """
     judged = judge(results)
     return Verdict(judged.code, judged.summary)
-
-
-def _n(count: int, noun: str) -> str:
-    return f"{count} {noun}" + ("" if count == 1 else "s")
 
 
 class _Progress:
@@ -280,40 +275,6 @@ class _Progress:
             self.stream.flush()
 
 
-def run_scenario(scenario: ScenarioFile, on_step: Callable[[str], None] = lambda label: None,
-                 on_done: Callable[[], None] = lambda: None) -> dict[str, Any]:
-    """Run ``scenario``; the results as the report and the recording take them.
-
-    Example 1: ``{"averse": run_many(...) at alpha, "neutral": run_many(...) at alpha = 0}``
-    (the same object when ``alpha = 0``); Example 2: ``{"overtaking": run_overtaking(...)}``.
-    ``on_step(label)`` is called before each step and ``on_done()`` after it (for Example 1
-    a step is one run).
-    """
-    if scenario.kind == "highway":
-        n = scenario.runs
-        on_step(f"risk averse, alpha = {scenario.alpha:g}: {_n(n, 'run')}")
-        averse = run_many(n, scenario.seed, scenario.settings, scenario.highway, progress=on_done)
-        if scenario.alpha == 0.0:
-            return {"averse": averse, "neutral": averse}
-        neutral_file = scenario.with_overrides(alpha=0.0)
-        on_step(f"risk neutral, alpha = 0: {_n(n, 'run')}")
-        neutral = run_many(n, scenario.seed, neutral_file.settings, neutral_file.highway, progress=on_done)
-        return {"averse": averse, "neutral": neutral}
-    on_step("prediction: Markov chains and conflict maps")
-    model = build_overtaking(scenario.overtaking)
-    on_done()
-    on_step("planner and baselines")
-    result = run_overtaking(model)
-    on_done()
-    return {"overtaking": result}
-
-
-def _steps(scenario: ScenarioFile) -> int:
-    if scenario.kind == "overtaking":
-        return 2
-    return scenario.runs * (2 if scenario.alpha != 0.0 else 1)
-
-
 class _BadInput(Exception):
     """Bad input found by the CLI itself (paths); one line."""
 
@@ -341,7 +302,8 @@ def _run(args: argparse.Namespace) -> int:
             raise _BadInput(f"--rrd {rrd}: expected a file path in an existing directory")
         if not os.access(rrd.parent, os.W_OK | os.X_OK):
             raise _BadInput(f"--rrd {rrd}: its directory {rrd.parent} is not writable")
-    progress = _Progress(_steps(scenario), sys.stderr)
+    kind = kind_named(scenario.kind)
+    progress = _Progress(kind.steps(scenario), sys.stderr)
     try:
         results = run_scenario(scenario, progress.start, progress.advance)
     except ConfigError as err:
@@ -349,7 +311,7 @@ def _run(args: argparse.Namespace) -> int:
     judged = verdict(scenario, results)
     print(f"rapq-verify {__version__}: scenario {scenario.name} ({scenario.kind}) from {scenario.source}")
     print(f"  seed {scenario.seed}, runs {scenario.runs}, alpha {scenario.alpha:g}")
-    for line in _summary(scenario, results):
+    for line in kind.summary(scenario, results):
         print("  " + line)
     if out is not None:
         from .report import build_report, write_report   # matplotlib loads only when a report is written
@@ -386,24 +348,6 @@ def _check_output_dir(option: str, out: Path) -> None:
         raise _BadInput(f"{option} {out}: cannot be made, {parent} is a file")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise _BadInput(f"{option} {out}: cannot be made, {parent} is not writable")
-
-
-def _summary(scenario: ScenarioFile, results: Mapping[str, Any]) -> list[str]:
-    if scenario.kind == "highway":
-        lines = []
-        for key, alpha in (("averse", scenario.alpha), ("neutral", 0.0)):
-            runs: HighwayRuns = results[key]
-            plans = [p for r in runs.runs for p in r.plans]
-            worst = max(p.result.certificate.relative for p in plans)
-            clearance = min(r.min_clearance_m for r in runs.runs)
-            replans = sum(len(r.replan_times_s()) for r in runs.runs)
-            lines.append(f"risk {key} (alpha {alpha:g}): {runs.collisions}/{len(runs.runs)} runs collide, "
-                         f"smallest clearance {clearance:.2f} m, lateral spread {runs.lateral_spread_m:.3f} m, "
-                         f"{len(plans)} plans ({replans} replans), largest relative certificate {worst:.1e}")
-        return lines
-    result: OvertakingResult = results["overtaking"]
-    return [f"{policy}: largest collision probability per interval {result.runs[policy].max_p_collision:.4f}, "
-            f"progress {result.progress_m(policy):.1f} m" for policy in POLICIES]
 
 
 def _campaign(args: argparse.Namespace) -> int:

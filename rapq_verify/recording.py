@@ -11,8 +11,8 @@ Timelines
     Integration step index: ``round(t / dt_s)`` of Example 1's ``HighwaySettings.dt_s``,
     ``round(t / control_dt_s)`` of Example 2's ``OvertakingConfig.control_dt_s``.
 
-Entities, Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``)
-------------------------------------------------------------------------
+Entities, Example 1 (:class:`~rapq_verify.kinds.HighwayResult`)
+----------------------------------------------------------------
 ``/road/lane_lines``, ``/road/edges``
     Static line strips: the boundaries between the lanes and the road edges.
 ``/runs/{mode}/seed_{N}/...`` for every run of each mode:
@@ -71,8 +71,8 @@ runs were made with another scenario than ``highway``) raises
 :class:`~rapq_verify.errors.ConfigError`. The reach tube is not recorded (the FCU keeps
 its verdicts, not the tube; rebuilding it needs each plan's tracking reference).
 
-Entities, Example 2 (``{"overtaking": OvertakingResult}``)
-----------------------------------------------------------
+Entities, Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`)
+-----------------------------------------------------------------------
 Coordinates are the ego lane's ``(s, d)``: progress and lateral offset (left positive).
 
 ``/road/lane_lines``, ``/road/edges``
@@ -101,8 +101,8 @@ from __future__ import annotations
 import os
 import uuid
 import warnings
-from collections.abc import Mapping
-from dataclasses import replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
 from itertools import pairwise
 from pathlib import Path
 from types import MappingProxyType
@@ -123,13 +123,14 @@ from .highway import (
 )
 from .mdp import GridSpec
 from .overtaking import LANE_WIDTH_M, POLICIES, OvertakingResult
-from .pipeline import HighwayRun, HighwayRuns
+from .kinds import HighwayResult, kind_of
+from .pipeline import HighwayRun
 from .rau import PredictedVehicle, cv_occupancy_strips, risk_set
 from .safety import SafetyState
 from .scenario_files import ScenarioFile
 
-__all__ = ["EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "highway_blueprint", "overtaking_blueprint", "run_path",
-           "write_recording"]
+__all__ = ["EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "RecordingParts", "highway_blueprint",
+           "highway_recording", "overtaking_blueprint", "overtaking_recording", "run_path", "write_recording"]
 
 EGO_LENGTH_M = hybrid.EGO_LENGTH_M
 """Ego body length [m] (the pipeline's default, :func:`~rapq_verify.pipeline.run_highway`)."""
@@ -146,7 +147,6 @@ SAFETY_COLOURS: Mapping[SafetyState, tuple[int, int, int, int]] = MappingProxyTy
 })
 """RGBA colour of each safety state in ``grid/safety``."""
 
-_MODES = ("averse", "neutral")
 _EGO_COLOUR = (30, 90, 220, 255)
 _TRAFFIC_COLOUR = (60, 60, 60, 255)
 _PLAN_COLOUR = (0, 170, 90, 255)
@@ -166,7 +166,7 @@ def run_path(mode: str, seed: int) -> str:
 
 
 def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | None,
-                    results: Mapping[str, object], *, highway: HighwayScenario | None = None) -> None:
+                    results: object, *, highway: HighwayScenario | None = None) -> None:
     """Write a Rerun recording of Example 1 or Example 2 results to ``path``, atomically.
 
     The recording goes to a temporary file in ``path``'s directory, which replaces
@@ -183,9 +183,9 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
         ``highway`` the default of ``highway``) or a file path (recorded by its stem); the
         file's text is embedded in ``/scenario`` when it is a readable file. ``None``: the
         scenario is named ``"highway"`` or ``"overtaking"`` after the results.
-    results : Mapping
-        Example 1: ``{"averse": HighwayRuns, "neutral": HighwayRuns}``;
-        Example 2: ``{"overtaking": OvertakingResult}``.
+    results : HighwayResult or OvertakingResult
+        A scenario's result; its kind (:func:`rapq_verify.kinds.kind_of`) gives the
+        layout, the scenario document's lines and the entities (:class:`RecordingParts`).
     highway : HighwayScenario or None
         Example 1's scenario (grid, vehicle bodies, goal and edge rows) the runs were made
         with; ``None``: the ``ScenarioFile``'s, else :func:`~rapq_verify.highway.paper_highway`.
@@ -193,29 +193,21 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
     Raises
     ------
     ConfigError
-        ``results`` is neither form, ``path`` is a directory or its directory is missing,
+        ``results`` is not a scenario's result, ``path`` is a directory or its directory is missing,
         the runs do not match ``highway``, or the environment variable ``RERUN=off``
         disables Rerun.
     """
-    kind = _kind(results)
+    kind = kind_of(results)
     target = Path(os.fspath(path))
     if target.is_dir():
         raise ConfigError("path", str(target), "a file path, not a directory")
     if not target.parent.is_dir():
         raise ConfigError("path", str(target), "a path in an existing directory")
-    if highway is None and isinstance(scenario_file, ScenarioFile) and scenario_file.highway is not None:
-        highway = scenario_file.highway
-    scenario = paper_highway() if highway is None else highway
-    if kind == "highway" and not isinstance(scenario, HighwayScenario):
-        raise ConfigError("highway", scenario, "a HighwayScenario")
+    parts = kind.recording(results, scenario_file, highway)
     if isinstance(scenario_file, ScenarioFile):
         name = scenario_file.name
     else:
-        name = Path(os.fspath(scenario_file)).stem if scenario_file is not None else kind
-    if kind == "highway":
-        blueprint = highway_blueprint(results, scenario)
-    else:
-        blueprint = overtaking_blueprint(results["overtaking"])
+        name = Path(os.fspath(scenario_file)).stem if scenario_file is not None else kind.name
     tmp = target.parent / f".{target.name}.{uuid.uuid4().hex}.tmp"
     rec = rr.RecordingStream("rapq-verify", recording_id=f"{name}-{uuid.uuid4().hex[:12]}")
     if not rec.is_enabled():
@@ -224,16 +216,13 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
         with warnings.catch_warnings():
             # rerun reports bad data as a warning and drops it: an error here instead
             warnings.simplefilter("error", RerunWarning)
-            rec.save(tmp, default_blueprint=blueprint)
+            rec.save(tmp, default_blueprint=parts.blueprint)
             rec.send_recording_name(name)
-            rec.log("/scenario", rr.TextDocument(_scenario_text(name, scenario_file, kind, results),
+            rec.log("/scenario", rr.TextDocument(_scenario_text(name, scenario_file, kind.title, parts.description),
                                                  media_type="text/markdown"), static=True)
             rec.log("/road", _MIRROR_Y, static=True)
             rec.log("/runs", _MIRROR_Y, static=True)
-            if kind == "highway":
-                _log_highway(rec, results, scenario)
-            else:
-                _log_overtaking(rec, results["overtaking"])
+            parts.log(rec)
             rec.flush()
             rec.disconnect()
         os.replace(tmp, target)
@@ -243,44 +232,54 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
         raise
 
 
-def _kind(results: object) -> str:
-    if not isinstance(results, Mapping):
-        raise ConfigError("results", type(results).__name__, 'a dict {"averse": ..., "neutral": ...} or {"overtaking": ...}')
-    keys = set(results)
-    if keys == set(_MODES):
-        for mode in _MODES:
-            if not isinstance(results[mode], HighwayRuns):
-                raise ConfigError(f"results[{mode!r}]", type(results[mode]).__name__, "a HighwayRuns (run_many)")
-        return "highway"
-    if keys == {"overtaking"}:
-        if not isinstance(results["overtaking"], OvertakingResult):
-            raise ConfigError("results['overtaking']", type(results["overtaking"]).__name__,
-                              "an OvertakingResult (run_overtaking)")
-        return "overtaking"
-    raise ConfigError("results", sorted(map(str, keys)), "the keys ['averse', 'neutral'] or ['overtaking']")
+@dataclass(frozen=True, slots=True)
+class RecordingParts:
+    """A kind's part of a recording (:attr:`rapq_verify.kinds.ScenarioKind.recording`).
+
+    ``blueprint`` is the default layout, ``description`` the Markdown lines of the scenario
+    document after the file's text, ``log(rec)`` logs every entity.
+    """
+
+    blueprint: rrb.Blueprint
+    description: tuple[str, ...]
+    log: Callable[[rr.RecordingStream], None]
 
 
-def _scenario_text(name: str, scenario_file: str | os.PathLike | None, kind: str,
-                   results: Mapping[str, object]) -> str:
-    lines = [f"# Scenario `{name}` (Example {1 if kind == 'highway' else 2}: {kind})", ""]
+def highway_recording(result: HighwayResult, scenario_file: object,
+                      highway: HighwayScenario | None) -> RecordingParts:
+    """Example 1's part of :func:`write_recording` (``highway``: the runs' scenario, else the file's or the paper's)."""
+    if highway is None and isinstance(scenario_file, ScenarioFile) and scenario_file.highway is not None:
+        highway = scenario_file.highway
+    scenario = paper_highway() if highway is None else highway
+    if not isinstance(scenario, HighwayScenario):
+        raise ConfigError("highway", scenario, "a HighwayScenario")
+    lines: list[str] = []
+    for mode, runs in result.variants.items():
+        lines += [f"## {mode}", "", f"- seeds: {', '.join(str(r.seed) for r in runs.runs)}",
+                  f"- collisions: {sum(r.collided for r in runs.runs)} of {len(runs.runs)}",
+                  f"- settings: `{runs.runs[0].settings}`", ""]
+    return RecordingParts(highway_blueprint(result, scenario), tuple(lines),
+                          lambda rec: _log_highway(rec, result, scenario))
+
+
+def overtaking_recording(result: OvertakingResult, _scenario_file: object, _highway: object) -> RecordingParts:
+    """Example 2's part of :func:`write_recording`."""
+    lines = (f"- participants: {', '.join(result.participants)}",
+             *(f"- {p}: largest collision probability per interval {result.runs[p].max_p_collision:.3g}, "
+               f"progress {result.runs[p].progress_m:.1f} m" for p in result.runs),
+             f"- config: `{result.config}`", "")
+    return RecordingParts(overtaking_blueprint(result), lines, lambda rec: _log_overtaking(rec, result))
+
+
+def _scenario_text(name: str, scenario_file: str | os.PathLike | None, title: str,
+                   description: tuple[str, ...]) -> str:
+    lines = [f"# Scenario `{name}` ({title})", ""]
     if scenario_file is not None:
         file = Path(os.fspath(scenario_file))
         lines += [f"Scenario file: `{file}`", ""]
         if file.is_file():
             lines += ["```toml", file.read_text(encoding="utf-8").rstrip(), "```", ""]
-    if kind == "highway":
-        for mode in _MODES:
-            runs = results[mode].runs
-            lines += [f"## {mode}", "", f"- seeds: {', '.join(str(r.seed) for r in runs)}",
-                      f"- collisions: {sum(r.collided for r in runs)} of {len(runs)}",
-                      f"- settings: `{runs[0].settings}`", ""]
-    else:
-        result = results["overtaking"]
-        lines += [f"- participants: {', '.join(result.participants)}",
-                  *(f"- {p}: largest collision probability per interval {result.runs[p].max_p_collision:.3g}, "
-                    f"progress {result.runs[p].progress_m:.1f} m" for p in result.runs),
-                  f"- config: `{result.config}`", ""]
-    return "\n".join(lines)
+    return "\n".join(lines + list(description))
 
 
 def _indexes(time_s: np.ndarray, dt_s: float) -> list[rr.TimeColumn]:
@@ -351,10 +350,10 @@ def _images(rec: rr.RecordingStream, entity: str, indexes: list[rr.TimeColumn],
 # ---------------------------------------------------------------------------------------------------- Example 1
 
 
-def _log_highway(rec: rr.RecordingStream, results: Mapping[str, HighwayRuns], scenario: HighwayScenario) -> None:
+def _log_highway(rec: rr.RecordingStream, result: HighwayResult, scenario: HighwayScenario) -> None:
     rec.log("/", _annotation_context(), static=True)
     grid = scenario.grid
-    xs = [r.x_m for mode in _MODES for r in results[mode].runs]
+    xs = [r.x_m for runs in result.variants.values() for r in runs.runs]
     x_lo = min(float(x.min()) for x in xs) - 10.0
     x_hi = max(float(x.max()) for x in xs) + grid.cols * grid.cell_length_m
     centres = sorted(grid.centre_m(r, 0)[1] for r in scenario.goal_rows)
@@ -364,8 +363,7 @@ def _log_highway(rec: rr.RecordingStream, results: Mapping[str, HighwayRuns], sc
                                                 radii=0.1, draw_order=5.0), static=True)
     rec.log("/road/edges", rr.LineStrips2D([[[x_lo, y], [x_hi, y]] for y in edges], colors=[(20, 20, 20)],
                                            radii=0.2, draw_order=5.0), static=True)
-    for mode in _MODES:
-        runs = results[mode]
+    for mode, runs in result.variants.items():
         idx = [rr.TimeColumn("sim_time", duration=runs.time_s),
                rr.TimeColumn("step", sequence=np.rint(runs.time_s / runs.runs[0].settings.dt_s).astype(np.int64))]
         for name, values in (("y_mean_m", runs.y_mean_m), ("y_q10_m", runs.y_q10_m), ("y_q90_m", runs.y_q90_m)):
@@ -574,7 +572,7 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
         ).partition([0 if t is None else len(t) for t in tubes]))
 
 
-def highway_blueprint(results: Mapping[str, HighwayRuns], scenario: HighwayScenario | None = None) -> rrb.Blueprint:
+def highway_blueprint(result: HighwayResult, scenario: HighwayScenario | None = None) -> rrb.Blueprint:
     """Default layout of an Example 1 recording.
 
     Left: tabs of 2D road views, one per run (road, safety map, current occupancy, R_h,
@@ -584,7 +582,7 @@ def highway_blueprint(results: Mapping[str, HighwayRuns], scenario: HighwayScena
     Right: the events of every run and the scenario document. The 2D views open on the
     first grid length of the road (``scenario``'s grid; ``None``: the paper's).
     """
-    runs = [(mode, r) for mode in _MODES for r in results[mode].runs]
+    runs = [(mode, r) for mode, variant in result.variants.items() for r in variant.runs]
     grid = (paper_highway() if scenario is None else scenario).grid
     bounds = rrb.VisualBounds2D(x_range=[-10.0, grid.cols * grid.cell_length_m + 10.0],
                                 y_range=[grid.y_min_m - 30.0, grid.y_min_m + grid.rows * grid.cell_width_m + 30.0])

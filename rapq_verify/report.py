@@ -15,13 +15,13 @@ scenario and seeds give a byte-identical ``report.json`` outside ``"timings"``.
 
 Verdicts
 --------
-Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``): *violated* when the ego's
+Example 1 (:class:`~rapq_verify.kinds.HighwayResult`): *violated* when the ego's
 footprint met an actual vehicle's (exact geometry) in any run; the witness is the earliest
 collision (variant, seed, time, ego and vehicle positions). The first infeasible FCU check
 (:math:`\\Delta = +`, which triggers a replan) is reported with its witness whatever the
 verdict.
 
-Example 2 (``{"overtaking": OvertakingResult}``): *violated* when the planner's summed
+Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`): *violated* when the planner's summed
 collision probability (Althoff et al. 2009) exceeds the RAU's high-risk threshold
 ``tau_p`` in some evaluation interval; the witness is the first such interval with the
 ego's state at its start. Example 2 is deterministic (no sampling): its seed is recorded as
@@ -66,7 +66,7 @@ from ._json import SIGNIFICANT_DIGITS, plain as _plain, canonical_json as report
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
 from .overtaking import LANE_WIDTH_M, OvertakingResult, build_overtaking
-from .pipeline import HighwayRuns
+from .kinds import HighwayResult, kind_of
 from .rau import combine
 from .safety import SafetyState
 from .verdict import judge_highway, judge_overtaking
@@ -81,8 +81,7 @@ JSON_NAME = "report.json"
 HTML_NAME = "report.html"
 
 _EGO_LENGTH_M, _EGO_WIDTH_M = hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M   # run_highway's defaults
-_POLICY_LABEL = {"planner": "risk-averse planner", "always_overtake": "always overtake",
-                 "never_overtake": "never overtake"}
+_POLICY_LABEL = {"always_overtake": "always overtake", "never_overtake": "never overtake"}
 # the planner often drives exactly as never-overtake: drawn dashed over a wide, light line
 _POLICY_STYLE = {"planner": dict(color="tab:blue", lw=1.8, ls="--", zorder=4),
                  "always_overtake": dict(color="tab:red", lw=2.0, ls="-", zorder=3),
@@ -126,7 +125,7 @@ def _name(scenario_file: Any, default: str) -> str:
     return name if isinstance(name, str) and name else default
 
 
-def build_report(scenario_file: Any, results: Mapping[str, Any]) -> dict:
+def build_report(scenario_file: Any, results: object) -> dict:
     """The verification report of one scenario run, as JSON-ready, deterministic data.
 
     Parameters
@@ -135,10 +134,9 @@ def build_report(scenario_file: Any, results: Mapping[str, Any]) -> dict:
         The loaded scenario configuration, recorded as data (dataclasses by field). With
         ``None`` the configurations carried by the results are the record (they are
         recorded in every case under ``config.resolved``).
-    results : dict
-        Example 1: ``{"averse": HighwayRuns, "neutral": HighwayRuns}`` (any non-empty
-        mapping of variant names to :class:`~rapq_verify.pipeline.HighwayRuns`);
-        Example 2: ``{"overtaking": OvertakingResult}``.
+    results : HighwayResult or OvertakingResult
+        A scenario's result (:func:`rapq_verify.kinds.run_scenario`); its kind
+        (:func:`rapq_verify.kinds.kind_of`) builds the kind's part of the report.
 
     Returns
     -------
@@ -153,20 +151,9 @@ def build_report(scenario_file: Any, results: Mapping[str, Any]) -> dict:
     Raises
     ------
     ConfigError
-        ``results`` is not one of the two forms above.
+        ``results`` is not the result of a scenario run.
     """
-    if not isinstance(results, Mapping) or not results:
-        raise ConfigError("results", results, 'a dict {"averse": HighwayRuns, "neutral": HighwayRuns} '
-                                              'or {"overtaking": OvertakingResult}')
-    values = list(results.values())
-    if all(isinstance(v, HighwayRuns) for v in values):
-        report = _highway_report(scenario_file, dict(results))
-    elif set(results) == {"overtaking"} and isinstance(results["overtaking"], OvertakingResult):
-        report = _overtaking_report(scenario_file, results["overtaking"])
-    else:
-        kinds = {str(k): type(v).__name__ for k, v in results.items()}
-        raise ConfigError("results", kinds, 'HighwayRuns per variant (Example 1) or '
-                                            '{"overtaking": OvertakingResult} (Example 2)')
+    report = kind_of(results).report(scenario_file, results)
     report.update(schema_version=SCHEMA_VERSION, packages=versions(PACKAGES), python=platform.python_version())
     report["config"] = {"scenario_file": _plain(scenario_file), "resolved": report["config"]}
     return json.loads(report_json(report))
@@ -174,7 +161,9 @@ def build_report(scenario_file: Any, results: Mapping[str, Any]) -> dict:
 
 # ------------------------------------------------------------------------------------- Example 1
 
-def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dict:
+def highway_report(scenario_file: Any, result: HighwayResult) -> dict:
+    """Example 1's part of :func:`build_report`."""
+    variants = dict(result.variants)
     scenario = _find(scenario_file, HighwayScenario)
     source = "scenario_file" if scenario is not None else "paper_highway()"
     scenario = paper_highway() if scenario is None else scenario
@@ -256,7 +245,7 @@ def _highway_report(scenario_file: Any, variants: dict[str, HighwayRuns]) -> dic
     return {
         "kind": "highway",
         "name": _name(scenario_file, "highway"),
-        "verdict": judge_highway(variants).report_entry(),
+        "verdict": judge_highway(result).report_entry(),
         "summary": summary,
         "figures": {"road": road, "paths": paths, "collision_probability": probability, "events": events},
         "certificates": certificates,
@@ -291,7 +280,8 @@ def _waypoints(plan: Any) -> list[list[float]]:
 
 # ------------------------------------------------------------------------------------- Example 2
 
-def _overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
+def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
+    """Example 2's part of :func:`build_report`."""
     cfg = result.config
     model = build_overtaking(cfg)   # deterministic in cfg; the Markov-chain prediction as the planner's RAU makes it
     preds = [reach.predict(p, model.settings, c) for p, c in zip(model.scenario.participants, model.chains)]
@@ -552,8 +542,14 @@ def _arr(values: Any) -> np.ndarray:
     return np.array([np.nan if v is None or isinstance(v, str) else v for v in values], dtype=float)
 
 
-def _policy(name: str) -> dict:
-    return dict(_POLICY_STYLE.get(name, dict(color="0.3", lw=1.5)), label=_POLICY_LABEL.get(name, name))
+def _policy(name: str, report: Mapping[str, Any]) -> dict:
+    """Line style and legend label of an Example 2 policy; the planner's label names its real alpha."""
+    if name == "planner":
+        alpha = report["config"]["resolved"]["overtaking"]["alpha"]
+        label = f"planner, risk {'neutral' if alpha == 0 else 'averse'} (α = {alpha:g})"
+    else:
+        label = _POLICY_LABEL.get(name, name)
+    return dict(_POLICY_STYLE.get(name, dict(color="0.3", lw=1.5)), label=label)
 
 
 def _variant_label(name: str, alpha: float) -> str:
@@ -773,7 +769,7 @@ def _fig_overtaking_road(fig: Figure, report: Mapping[str, Any]) -> str:
         for d, style in ((-w / 2, "-"), (w / 2, "--"), (1.5 * w, "-")):
             ax.axhline(d, color="0.3", lw=1, ls=style)
         for name, data in paths.items():
-            ax.plot(_arr(data["s_m"]), _arr(data["d_m"]), **_policy(name))
+            ax.plot(_arr(data["s_m"]), _arr(data["d_m"]), **_policy(name, report))
         ax.text(s1 - 2, -w / 2 + 0.15, "ego lane", ha="right", va="bottom", fontsize=9, color="0.2")
         ax.text(s1 - 2, w / 2 + 0.15, "overtaking (oncoming) lane", ha="right", va="bottom", fontsize=9,
                 color="0.2")
@@ -792,7 +788,7 @@ def _fig_overtaking_paths(fig: Figure, report: Mapping[str, Any]) -> str:
     ax_s, ax_d = fig.subplots(1, 2)
     for name, data in paths.items():
         t = _arr(data["time_s"])
-        kw = _policy(name)
+        kw = _policy(name, report)
         ax_s.plot(t, _arr(data["s_m"]), **kw)
         ax_d.plot(t, _arr(data["d_m"]), **kw)
     ax_s.set_ylabel("progress s [m]")
@@ -812,8 +808,8 @@ def _fig_overtaking_probability(fig: Figure, report: Mapping[str, Any]) -> str:
     floor = 1e-6
     for name, run in data["policies"].items():
         p = _arr(run["p_collision_sum"])
-        ax_lin.stairs(p, edges, baseline=None, **_policy(name))
-        ax_log.stairs(np.maximum(p, floor), edges, baseline=None, **_policy(name))
+        ax_lin.stairs(p, edges, baseline=None, **_policy(name, report))
+        ax_log.stairs(np.maximum(p, floor), edges, baseline=None, **_policy(name, report))
     for ax in (ax_lin, ax_log):
         ax.axhline(data["tau_p"], color="0.2", ls="--", lw=1, label=f"τ_p = {data['tau_p']:g}")
         ax.set_xlabel("time t [s]")

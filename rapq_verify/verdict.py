@@ -1,11 +1,11 @@
 """The verdict of a scenario's results: one judgement for the exit code and the report.
 
-Example 1 (``{"averse": HighwayRuns, "neutral": HighwayRuns}``): *violated* when the ego's
+Example 1 (:class:`~rapq_verify.kinds.HighwayResult`): *violated* when the ego's
 footprint met an actual vehicle's (exact geometry) in any run of any variant, the witness
 being the earliest collision; otherwise *failed* when a plan carries no finite
 certificate (never a verdict without one), else *verified*. The first infeasible FCU
 check (:math:`\\Delta = +`, which triggers a replan) is reported with its witness whatever
-the verdict. Example 2 (``{"overtaking": OvertakingResult}``): *violated* when the
+the verdict. Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`): *violated* when the
 planner's summed collision probability (Althoff et al. 2009) exceeds the RAU's
 high-risk threshold ``tau_p`` in some evaluation interval, the witness being the first.
 
@@ -20,7 +20,7 @@ from typing import Any, Literal, Mapping
 
 import numpy as np
 
-from .errors import ConfigError
+from .kinds import HighwayResult, kind_of
 from .overtaking import OvertakingResult
 from .pipeline import HighwayRun, HighwayRuns
 
@@ -52,15 +52,9 @@ class Judgement:
         return {"status": self.status, "property": self.property, "witness": self.witness, **self.extra}
 
 
-def judge(results: Mapping[str, Any]) -> Judgement:
-    """Judge Example 1 or Example 2 results (see the module docstring)."""
-    if isinstance(results, Mapping) and results and all(isinstance(v, HighwayRuns) for v in results.values()):
-        return judge_highway(results)
-    if isinstance(results, Mapping) and set(results) == {"overtaking"} \
-            and isinstance(results["overtaking"], OvertakingResult):
-        return judge_overtaking(results["overtaking"])
-    raise ConfigError("results", results, 'a dict {"averse": HighwayRuns, "neutral": HighwayRuns} '
-                                          'or {"overtaking": OvertakingResult}')
+def judge(result: object) -> Judgement:
+    """Judge a scenario's result by its kind (:func:`rapq_verify.kinds.kind_of`; see the module docstring)."""
+    return kind_of(result).judge(result)
 
 
 def _n(count: int, noun: str) -> str:
@@ -72,12 +66,9 @@ def _ego_at(run: HighwayRun, k: int) -> dict[str, float]:
     return {"x_m": run.x_m[k], "y_m": run.y_m[k], "yaw_rad": run.yaw_rad[k], "speed_mps": run.speed_mps[k]}
 
 
-def judge_highway(results: Mapping[str, HighwayRuns]) -> Judgement:
+def judge_highway(result: HighwayResult) -> Judgement:
     """Example 1: collisions, then certificates; the first FCU infeasibility as an extra."""
-    variants: dict[str, HighwayRuns] = {}
-    for name, runs in results.items():        # alpha = 0: "averse" and "neutral" may be the same runs
-        if not any(runs is seen for seen in variants.values()):
-            variants[name] = runs
+    variants = result.distinct()              # alpha = 0: "averse" and "neutral" may be the same runs
     order = {name: i for i, name in enumerate(variants)}
     prop = ("no run's ego footprint meets an actual vehicle's footprint (exact geometry) or leaves the road, "
             "every plan certified")

@@ -38,6 +38,7 @@ from .._provenance import versions
 from ..errors import SolverError, VerifyError
 from ..overtaking import POLICIES, OvertakingConfig, OvertakingResult, build_overtaking, run_overtaking, \
     transition_matrices
+from ..kinds import HighwayResult
 from ..pipeline import HighwayRun, plan_mdp, run_many
 from ..planner import ConvexProgram, draw_preview_samples, install_programs, kernel_of, program_for
 from ..planner import convex as _convex
@@ -152,11 +153,11 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
             base["reach_matrices_built"] = sum(c[0].matrices is not _REACH.get(cache_key(c[0].matrices.spec))
                                                for c in model.chains)
             result = run_overtaking(model)
-            judged = judge({"overtaking": result})
+            judged = judge(result)
             fields, timings = _overtaking_record(result), dict(result.timings_s)
         else:
             runs = run_many(1, task.seed, sf.settings, sf.highway)
-            judged = judge({"averse" if sf.alpha > 0 else "neutral": runs})
+            judged = judge(HighwayResult({"averse" if sf.alpha > 0 else "neutral": runs}))
             fields, timings = _highway_record(runs.runs[0]), dict(runs.runs[0].timings_s)
         record = {**base, **fields, "status": judged.status, "summary": judged.summary, "witness": judged.witness}
     except Exception as err:  # noqa: BLE001 - recorded, never lost: the campaign reports it

@@ -544,7 +544,7 @@ def test_an_overtaking_campaign_matches_single_runs_on_every_backend(tmp_path: P
     assert [r["reach_matrices_built"] for r in records] == [0, 0, 0, 0]          # the coordinator's matrices
     for variant, record in zip(spec.variants, records):
         alone = run_overtaking(build_overtaking(variant.scenario.overtaking))
-        judged = judge({"overtaking": alone})
+        judged = judge(alone)
         assert record["status"] == judged.status and record["summary"] == judged.summary
         assert record["max_p_collision"] == pytest.approx(alone.runs["planner"].max_p_collision, rel=1e-7)
     k = sum(r["status"] == "violated" for r in records)

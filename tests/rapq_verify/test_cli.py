@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from rapq_verify.cli import Verdict, _Progress, main, run_scenario, verdict
+from rapq_verify.kinds import HighwayResult
 from rapq_verify.overtaking import OvertakingResult
 from rapq_verify.rau import RiskThresholds
 from rapq_verify.report import build_report
@@ -194,7 +195,7 @@ def test_run_scenario_reports_each_step() -> None:
     done: list[int] = []
     results = run_scenario(load("overtaking"), steps.append, lambda: done.append(len(steps)))
     assert steps == ["prediction: Markov chains and conflict maps", "planner and baselines"] and done == [1, 2]
-    assert set(results) == {"overtaking"} and verdict(load("overtaking"), results).code == 0
+    assert isinstance(results, OvertakingResult) and verdict(load("overtaking"), results).code == 0
 
 
 @pytest.fixture(scope="module")
@@ -205,41 +206,42 @@ def neutral_run():
 
 def test_verdict_of_example_1(neutral_run) -> None:
     sf, results = neutral_run
-    assert results["averse"] is results["neutral"]          # alpha = 0: one set of runs, judged once
+    assert results.variants["averse"] is results.variants["neutral"]    # alpha = 0: one set of runs, judged once
     assert verdict(sf, results) == Verdict(0, "verified: no collision in 1 run, "
-                                              f"{len(results['averse'].runs[0].plans)} plans certified")
-    run = results["averse"].runs[0]
-    crashed = dataclasses.replace(results["averse"], runs=(dataclasses.replace(run, collided=True,
-                                                                               first_collision_s=4.2),))
-    judged = verdict(sf, {"averse": results["averse"], "neutral": crashed})
+                                              f"{len(results.variants['averse'].runs[0].plans)} plans certified")
+    run = results.variants["averse"].runs[0]
+    crashed = dataclasses.replace(results.variants["averse"],
+                                  runs=(dataclasses.replace(run, collided=True, first_collision_s=4.2),))
+    judged = verdict(sf, HighwayResult.of(results.variants["averse"], crashed))
     assert judged.code == 1 and judged.summary.startswith("violated: collision at t = 4.20 s in the risk neutral run")
-    report = build_report(sf, {"averse": results["averse"], "neutral": crashed})      # the report agrees
+    report = build_report(sf, HighwayResult.of(results.variants["averse"], crashed))      # the report agrees
     assert report["verdict"]["status"] == "violated" and report["verdict"]["witness"]["time_s"] == 4.2
-    departed = dataclasses.replace(results["averse"], runs=(dataclasses.replace(run, first_off_road_s=3.1),))
-    judged = verdict(sf, {"averse": departed, "neutral": departed})
+    departed = dataclasses.replace(results.variants["averse"],
+                                   runs=(dataclasses.replace(run, first_off_road_s=3.1),))
+    judged = verdict(sf, HighwayResult.of(departed, departed))
     assert judged.code == 1 and judged.summary.startswith("violated: the ego leaves the road at t = 3.10 s")
-    report = build_report(sf, {"averse": departed, "neutral": departed})
+    report = build_report(sf, HighwayResult.of(departed, departed))
     assert report["verdict"]["witness"]["type"] == "road departure"
     plan = run.plans[0]
     broken = dataclasses.replace(plan.result, certificate=dataclasses.replace(plan.result.certificate, bound=np.inf))
     uncertified = dataclasses.replace(run, plans=(dataclasses.replace(plan, result=broken),) + run.plans[1:])
-    runs = dataclasses.replace(results["averse"], runs=(uncertified,))
-    assert verdict(sf, {"averse": runs, "neutral": runs}).code == 2
-    failed = build_report(sf, {"averse": runs, "neutral": runs})["verdict"]      # the report agrees
+    runs = dataclasses.replace(results.variants["averse"], runs=(uncertified,))
+    assert verdict(sf, HighwayResult.of(runs, runs)).code == 2
+    failed = build_report(sf, HighwayResult.of(runs, runs))["verdict"]      # the report agrees
     assert failed["status"] == "failed" and failed["witness"]["type"] == "uncertified plan"
 
 
 def test_verdict_of_example_2_names_the_interval() -> None:
     sf = load("overtaking")
-    result = run_scenario(sf)["overtaking"]
+    result = run_scenario(sf)
     strict = dataclasses.replace(result.config, thresholds=RiskThresholds(tau_p=1e-3, p_negligible=1e-4))
     stricter = OvertakingResult(config=strict, interval_start_s=result.interval_start_s,
                                 interval_end_s=result.interval_end_s, participants=result.participants,
                                 runs=result.runs, events=result.events, timings_s=result.timings_s)
-    judged = verdict(sf, {"overtaking": stricter})
+    judged = verdict(sf, stricter)
     k = int(np.argmax(result.p_collision_sum("planner") > 1e-3))
     assert judged.code == 1
-    witness = build_report(sf, {"overtaking": stricter})["verdict"]["witness"]          # the report agrees
+    witness = build_report(sf, stricter)["verdict"]["witness"]          # the report agrees
     assert witness["interval"] == k
     assert judged.summary.endswith(f"> tau_p = 0.001 in [{result.interval_start_s[k]:g}, "
                                    f"{result.interval_end_s[k]:g}] s")

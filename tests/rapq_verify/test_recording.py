@@ -24,8 +24,8 @@ from rapq_verify.overtaking import (
     build_overtaking,
     run_overtaking,
 )
+from rapq_verify.kinds import HighwayResult
 from rapq_verify.pipeline import (
-    HighwayRuns,
     HighwaySettings,
     assess_risk,
     plan_mdp,
@@ -42,16 +42,16 @@ SMALL_OVERTAKING = {"horizon_s": 4.0, "preview_s": 2.0, "tau_env_s": 0.5, "plan_
 
 
 @pytest.fixture(scope="module")
-def highway() -> dict[str, HighwayRuns]:
-    return {"averse": run_many(2, settings=HighwaySettings(horizon_s=3.0)),
-            "neutral": run_many(2, settings=HighwaySettings(horizon_s=3.0, alpha=0.0))}
+def highway() -> HighwayResult:
+    return HighwayResult.of(run_many(2, settings=HighwaySettings(horizon_s=3.0)),
+                            run_many(2, settings=HighwaySettings(horizon_s=3.0, alpha=0.0)))
 
 
 @pytest.fixture(scope="module")
-def highway_with_replan() -> dict[str, HighwayRuns]:
+def highway_with_replan() -> HighwayResult:
     """Seed 0 up to just past its first replan (t = 3.8 s: the FCU finds the plan infeasible)."""
-    return {"averse": run_many(1, settings=HighwaySettings(horizon_s=4.2)),
-            "neutral": run_many(1, settings=HighwaySettings(horizon_s=4.2, alpha=0.0))}
+    return HighwayResult.of(run_many(1, settings=HighwaySettings(horizon_s=4.2)),
+                            run_many(1, settings=HighwaySettings(horizon_s=4.2, alpha=0.0)))
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def overtaking_with_replans() -> OvertakingResult:
 
 
 @pytest.fixture(scope="module")
-def highway_file(tmp_path_factory: pytest.TempPathFactory, highway: dict[str, HighwayRuns]) -> Path:
+def highway_file(tmp_path_factory: pytest.TempPathFactory, highway: HighwayResult) -> Path:
     path = tmp_path_factory.mktemp("highway") / "run.rrd"
     write_recording(path, None, highway)
     return path
@@ -135,9 +135,9 @@ def test_highway_file_passes_rerun_verify(highway_file: Path) -> None:
     _verify(highway_file)
 
 
-def test_highway_entities_exist(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+def test_highway_entities_exist(highway_chunks: dict, highway: HighwayResult) -> None:
     expected = {"/road/lane_lines", "/road/edges", "/scenario", "/bands/averse/y_mean_m", "/bands/neutral/y_q90_m"}
-    for mode, runs in highway.items():
+    for mode, runs in highway.variants.items():
         for run in runs.runs:
             base = run_path(mode, run.seed)
             expected |= {f"{base}/{e}" for e in (
@@ -147,8 +147,8 @@ def test_highway_entities_exist(highway_chunks: dict, highway: dict[str, Highway
     assert expected <= set(highway_chunks), sorted(expected - set(highway_chunks))
 
 
-def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
-    for mode, runs in highway.items():
+def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway: HighwayResult) -> None:
+    for mode, runs in highway.variants.items():
         for run in runs.runs:
             base = run_path(mode, run.seed)
             t, step, centres = _temporal(highway_chunks[f"{base}/ego"], "Boxes2D:centers")
@@ -167,8 +167,8 @@ def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway:
             np.testing.assert_array_equal(np.array(y)[:, 0], run.y_m)
 
 
-def test_tracked_path_grows_to_the_whole_trajectory(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
-    run = highway["averse"].runs[0]
+def test_tracked_path_grows_to_the_whole_trajectory(highway_chunks: dict, highway: HighwayResult) -> None:
+    run = highway.variants["averse"].runs[0]
     t, _s, strips = _temporal(highway_chunks[f"{run_path('averse', run.seed)}/tracked"], "LineStrips2D:strips")
     assert t[-1] == pytest.approx(run.time_s[-1])
     assert [len(s[0]) for s in strips] == sorted(len(s[0]) for s in strips)
@@ -176,10 +176,10 @@ def test_tracked_path_grows_to_the_whole_trajectory(highway_chunks: dict, highwa
                                   np.column_stack([run.x_m, run.y_m]).astype(np.float32))
 
 
-def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway: HighwayResult) -> None:
     """The recorded map is each plan's; the first plan's MDP, rebuilt from t = 0, has it and gives its values."""
     scenario = paper_highway()
-    for mode, runs in highway.items():
+    for mode, runs in highway.variants.items():
         run = runs.runs[0]
         chunks = highway_chunks[f"{run_path(mode, run.seed)}/grid/safety"]
         for plan in run.plans:
@@ -195,15 +195,15 @@ def test_safety_map_is_the_mdp_the_planner_solved(highway_chunks: dict, highway:
             assert z[ego_row, 0] == SafetyState.CP.code
             np.testing.assert_array_equal(z, plan.safety_map)
     # the first plan's MDP, rebuilt from the scenario at t = 0, is the one solved, and its cells are the map
-    run = highway["averse"].runs[0]
+    run = highway.variants["averse"].runs[0]
     mdp, _cell, _controller = plan_mdp(scenario, run.settings, scenario.initial_state(), scenario.predicted())
     np.testing.assert_array_equal(mdp.safety_map(), run.plans[0].safety_map)
     np.testing.assert_allclose(solve(mdp, run.settings.alpha).values, run.plans[0].result.values, rtol=1e-12)
 
 
-def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: HighwayResult) -> None:
     grid = paper_highway().grid
-    run = highway["averse"].runs[1]
+    run = highway.variants["averse"].runs[1]
     plan = run.plans[0]
     points = np.array(_at(highway_chunks[f"{run_path('averse', run.seed)}/plan/waypoints"], "Points2D:positions",
                           plan.time_s))
@@ -214,10 +214,10 @@ def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: dict
     np.testing.assert_allclose(np.diff(points[:, 0]), grid.cell_length_m, atol=1e-4)
 
 
-def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
+def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway: HighwayResult) -> None:
     """At t = 0 the traffic is the scenario's: an oracle independent of the recording's read-back of it."""
     scenario = paper_highway()
-    settings = highway["averse"].runs[0].settings
+    settings = highway.variants["averse"].runs[0].settings
     ego = hybrid.TABLE_II_INITIAL_STATE
     grid, p, _times, _dt = highway_occupancy(scenario, ego.x_m, ego.speed_mps, scenario.predicted())
     base = run_path("averse", 0)
@@ -238,10 +238,10 @@ def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway
     np.testing.assert_allclose(centres, want, atol=1e-4)
 
 
-def test_current_occupancy_is_the_previews_first_intervals(highway: dict[str, HighwayRuns]) -> None:
+def test_current_occupancy_is_the_previews_first_intervals(highway: HighwayResult) -> None:
     """The per-update shortcut computes exactly the first two intervals of the RAU's full preview."""
     scenario = paper_highway()
-    run = highway["averse"].runs[1]
+    run = highway.variants["averse"].runs[1]
     for i in (0, 37, 90, run.time_s.size - 2):
         grid, p, _risk = recording._near_risk(run, i, scenario)
         full_grid, full, _times, _dt = highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
@@ -250,16 +250,16 @@ def test_current_occupancy_is_the_previews_first_intervals(highway: dict[str, Hi
         np.testing.assert_array_equal(p, full[:2])
 
 
-def test_events_hold_the_automatons_transitions(highway_chunks: dict, highway: dict[str, HighwayRuns]) -> None:
-    run = highway["neutral"].runs[0]
+def test_events_hold_the_automatons_transitions(highway_chunks: dict, highway: HighwayResult) -> None:
+    run = highway.variants["neutral"].runs[0]
     t, _s, text = _temporal(highway_chunks[f"{run_path('neutral', run.seed)}/events"], "TextLog:text")
     for time_s, label, cause in run.events:
         assert f"{label}: {cause}" in [x[0] for x, tt in zip(text, t) if abs(tt - time_s) < 1e-9]
     assert sum(x[0].startswith("plan: ") for x in text) == len(run.plans)
 
 
-def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: dict[str, HighwayRuns]) -> None:
-    run = highway_with_replan["averse"].runs[0]
+def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: HighwayResult) -> None:
+    run = highway_with_replan.variants["averse"].runs[0]
     bad = run.first_infeasible()
     assert bad is not None and bad.time_s < run.time_s[-1]
     path = tmp_path / "replan.rrd"
@@ -303,7 +303,7 @@ def test_blueprint_is_stored_with_the_views(highway_file: Path) -> None:
             "/runs/neutral/seed_1/series/y_m"} <= queries
 
 
-def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: dict[str, HighwayRuns]) -> None:
+def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: HighwayResult) -> None:
     toml = tmp_path / "my_highway.toml"
     toml.write_text('name = "my highway"\n', encoding="utf-8")
     path = tmp_path / "named.rrd"
@@ -323,7 +323,7 @@ def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
     scenario = dataclasses.replace(loaded, highway=hw)
     runs = run_many(1, 0, dataclasses.replace(loaded.settings, horizon_s=1.0), hw)
     path = tmp_path / "file.rrd"
-    write_recording(path, scenario, {"averse": runs, "neutral": runs})
+    write_recording(path, scenario, HighwayResult.of(runs))
     _verify(path)
     chunks = _read(path)
     assert _static(chunks["/__properties"], "RecordingInfo:name") == [loaded.name]
@@ -332,7 +332,7 @@ def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
     assert _static(chunks[f"{run_path('averse', 0)}/traffic"], "Boxes2D:half_sizes") == [
         [2.5, v.width_m / 2] for v in hw.vehicles]
     with pytest.raises(ConfigError, match="R_h boxes at t = 0 s of run seed 0"):
-        write_recording(tmp_path / "paper.rrd", None, {"averse": runs, "neutral": runs})
+        write_recording(tmp_path / "paper.rrd", None, HighwayResult.of(runs))
     assert list(tmp_path.iterdir()) == [path]
 
 
@@ -350,7 +350,7 @@ def test_ego_body_is_the_pipelines() -> None:
 
 def test_overtaking_recording(tmp_path: Path, overtaking: OvertakingResult) -> None:
     path = tmp_path / "overtaking.rrd"
-    write_recording(path, None, {"overtaking": overtaking})
+    write_recording(path, None, overtaking)
     _verify(path)
     chunks = _read(path)
     assert _static(chunks["/__properties"], "RecordingInfo:name") == ["overtaking"]
@@ -386,7 +386,7 @@ def test_overtaking_replans_show_the_rejected_checks(tmp_path: Path, overtaking_
     replans = [e for e in result.events if e.kind == "rpl"]
     assert replans and all(e.rejected is not None for e in replans)
     path = tmp_path / "replans.rrd"
-    write_recording(path, None, {"overtaking": result})
+    write_recording(path, None, result)
     _verify(path)
     chunks = _read(path)
     for e in replans:
@@ -400,7 +400,7 @@ def test_overtaking_replans_show_the_rejected_checks(tmp_path: Path, overtaking_
 
 
 def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                       highway: dict[str, HighwayRuns]) -> None:
+                                       highway: HighwayResult) -> None:
     calls = []
 
     def fail_on_second_run(*args: object) -> None:
@@ -420,7 +420,7 @@ def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Monke
 def test_failure_keeps_the_previous_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                          overtaking: OvertakingResult) -> None:
     path = tmp_path / "run.rrd"
-    write_recording(path, None, {"overtaking": overtaking})
+    write_recording(path, None, overtaking)
     before = path.read_bytes()
 
     def fail(*_args: object) -> None:
@@ -428,7 +428,7 @@ def test_failure_keeps_the_previous_file(tmp_path: Path, monkeypatch: pytest.Mon
 
     monkeypatch.setattr(recording, "_log_overtaking", fail)
     with pytest.raises(KeyboardInterrupt):
-        write_recording(path, None, {"overtaking": overtaking})
+        write_recording(path, None, overtaking)
     assert path.read_bytes() == before
     assert list(tmp_path.iterdir()) == [path]
 
@@ -436,15 +436,15 @@ def test_failure_keeps_the_previous_file(tmp_path: Path, monkeypatch: pytest.Mon
 def test_rewriting_replaces_the_file(tmp_path: Path, overtaking: OvertakingResult) -> None:
     path = tmp_path / "run.rrd"
     path.write_bytes(b"old")
-    write_recording(str(path), None, {"overtaking": overtaking})
+    write_recording(str(path), None, overtaking)
     _verify(path)
     assert list(tmp_path.iterdir()) == [path]
 
 
 @pytest.mark.parametrize("results, match", [
-    ({}, r"results = \[\]: expected the keys"),
-    ({"averse": None, "neutral": None}, r"results\['averse'\] = 'NoneType': expected a HighwayRuns"),
-    ({"overtaking": 3}, r"results\['overtaking'\] = 'int': expected an OvertakingResult"),
+    ({}, r"results = 'dict': expected HighwayResult or OvertakingResult"),
+    ({"averse": None, "neutral": None}, r"results = 'dict'"),
+    (3, r"results = 'int'"),
     ([1], r"results = 'list'"),
 ])
 def test_bad_results_are_rejected(tmp_path: Path, results: object, match: str) -> None:
@@ -455,9 +455,9 @@ def test_bad_results_are_rejected(tmp_path: Path, results: object, match: str) -
 
 def test_bad_paths_are_rejected(tmp_path: Path, overtaking: OvertakingResult) -> None:
     with pytest.raises(ConfigError, match="a file path, not a directory"):
-        write_recording(tmp_path, None, {"overtaking": overtaking})
+        write_recording(tmp_path, None, overtaking)
     with pytest.raises(ConfigError, match="an existing directory"):
-        write_recording(tmp_path / "missing" / "x.rrd", None, {"overtaking": overtaking})
+        write_recording(tmp_path / "missing" / "x.rrd", None, overtaking)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -465,11 +465,11 @@ def test_rerun_switched_off_is_an_error(tmp_path: Path, monkeypatch: pytest.Monk
                                         overtaking: OvertakingResult) -> None:
     monkeypatch.setenv("RERUN", "off")
     with pytest.raises(ConfigError, match=r"RERUN = 'off': expected Rerun logging enabled"):
-        write_recording(tmp_path / "x.rrd", None, {"overtaking": overtaking})
+        write_recording(tmp_path / "x.rrd", None, overtaking)
     assert list(tmp_path.iterdir()) == []
 
 
-def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: dict[str, HighwayRuns]) -> None:
+def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: HighwayResult) -> None:
     paper = paper_highway()
     fewer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__}, "vehicles": paper.vehicles[:3]})
     with pytest.raises(ConfigError, match="highway.vehicles = 3: expected the 4 vehicles"):

@@ -17,14 +17,15 @@ from rapq_verify import report as rpt
 from rapq_verify.errors import ConfigError
 from rapq_verify.highway import Vehicle, paper_highway
 from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking
+from rapq_verify.kinds import HighwayResult
 from rapq_verify.pipeline import HighwaySettings, run_many
 
 SHORT = 3.0
 
 
-def highway_results(seed: int, scenario=None) -> dict:
-    return {"averse": run_many(2, seed, HighwaySettings(horizon_s=SHORT), scenario),
-            "neutral": run_many(2, seed, HighwaySettings(alpha=0.0, horizon_s=SHORT), scenario)}
+def highway_results(seed: int, scenario=None) -> HighwayResult:
+    return HighwayResult.of(run_many(2, seed, HighwaySettings(horizon_s=SHORT), scenario),
+                            run_many(2, seed, HighwaySettings(alpha=0.0, horizon_s=SHORT), scenario))
 
 
 def without_timings(report: dict) -> str:
@@ -43,7 +44,7 @@ def overtaking_result():
 
 @pytest.fixture(scope="module")
 def overtaking(overtaking_result) -> dict:
-    return rpt.build_report(None, {"overtaking": overtaking_result})
+    return rpt.build_report(None, overtaking_result)
 
 
 @pytest.fixture(scope="module")
@@ -139,7 +140,7 @@ def test_same_seed_in_another_process_gives_the_same_bytes(highway) -> None:
 
 
 def test_overtaking_report_is_reproducible(overtaking) -> None:
-    again = rpt.build_report(None, {"overtaking": run_overtaking(build_overtaking(OvertakingConfig()))})
+    again = rpt.build_report(None, run_overtaking(build_overtaking(OvertakingConfig())))
     assert without_timings(again) == without_timings(overtaking)
 
 
@@ -217,7 +218,7 @@ def test_a_vehicle_overlapping_the_ego_at_t0_is_a_violation_with_a_witness(tmp_p
     base = paper_highway()
     scenario = dataclasses.replace(base, vehicles=(Vehicle(0.0, 1.0, 16.75),) + base.vehicles[1:])
     results = highway_results(3, scenario)
-    assert all(r.collided for runs in results.values() for r in runs.runs)
+    assert all(r.collided for runs in results.variants.values() for r in runs.runs)
     report = rpt.build_report(scenario, results)
     verdict = report["verdict"]
     assert verdict["status"] == "violated"
@@ -247,7 +248,7 @@ def test_overtaking_verdicts(overtaking, overtaking_result) -> None:
     # the planner driving the always-overtake run exceeds tau_p: violated, witness = first such interval
     runs = dict(overtaking_result.runs)
     runs["planner"] = dataclasses.replace(runs["always_overtake"], policy="planner")
-    bad = rpt.build_report(None, {"overtaking": dataclasses.replace(overtaking_result, runs=runs)})
+    bad = rpt.build_report(None, dataclasses.replace(overtaking_result, runs=runs))
     w = bad["verdict"]["witness"]
     p = runs["planner"].p_collision_sum
     k = int(np.argmax(p > 0.01))
@@ -291,7 +292,7 @@ class _ScenarioFile:
 def test_scenario_file_recorded_as_data(overtaking_result) -> None:
     cfg = _ScenarioFile("t-intersection", Path("scenarios/overtaking.toml"), _Mode.FAST, (0.1, 1 / 3),
                         np.array([0.5, 0.25]), {_Mode.FAST: object()})
-    report = rpt.build_report(cfg, {"overtaking": overtaking_result})
+    report = rpt.build_report(cfg, overtaking_result)
     assert report["name"] == "t-intersection"
     assert report["config"]["scenario_file"] == {
         "name": "t-intersection", "path": "scenarios/overtaking.toml", "mode": "fast",
@@ -301,14 +302,20 @@ def test_scenario_file_recorded_as_data(overtaking_result) -> None:
 # ------------------------------------------------------------------------------------ error paths
 
 @pytest.mark.parametrize("results, match", [
-    ({}, r"results = \{\}"),
-    ([1, 2], r"results = \[1, 2\]"),
-    ({"averse": 1.0}, r"results = \{'averse': 'float'\}"),
-    ({"planner": None}, r"results = \{'planner': 'NoneType'\}"),
+    ({}, r"results = 'dict': expected HighwayResult or OvertakingResult"),
+    ([1, 2], r"results = 'list'"),
+    ({"averse": 1.0}, r"results = 'dict'"),
+    (None, r"results = 'NoneType'"),
 ])
 def test_bad_results(results, match) -> None:
     with pytest.raises(ConfigError, match=match):
         rpt.build_report(None, results)
+
+
+@pytest.mark.parametrize("variants", [{}, {"averse": 1.0}, {1: None}, [("averse", None)]])
+def test_a_highway_result_holds_highway_runs(variants) -> None:
+    with pytest.raises(ConfigError, match="expected a non-empty mapping of variant names to HighwayRuns"):
+        HighwayResult(variants)
 
 
 def test_load_report_errors(tmp_path) -> None:
@@ -380,3 +387,16 @@ def test_report_states_the_controller_model_and_how_closely_the_car_followed_its
         assert 0 < summary["plans_clear_of_high_risk"] <= summary["plans"]
     page = (written["highway"] / "report.html").read_text()
     assert "Low-level controller in the local MDP" in page and "p_turn_interval" in page
+
+
+def _legend_texts(report: dict) -> set[str]:
+    return {t.get_text() for _key, _title, fig, _axes in rpt.draw_figures(report) for ax in fig.axes
+            if ax.get_legend() is not None for t in ax.get_legend().get_texts()}
+
+
+def test_example_2_legends_name_the_planners_real_alpha(overtaking) -> None:
+    assert "planner, risk averse (α = 0.25)" in _legend_texts(overtaking)
+    neutral = json.loads(json.dumps(overtaking))
+    neutral["config"]["resolved"]["overtaking"]["alpha"] = 0.0
+    texts = _legend_texts(neutral)
+    assert "planner, risk neutral (α = 0)" in texts and not any("averse" in t for t in texts)
