@@ -658,6 +658,11 @@ class OvertakingResult:
         By policy name (:data:`POLICIES`).
     events : tuple of Event
         The planner's re-plans, one per environment update.
+    grid : reach.PathGrid
+        The RAU's grid along the ego lane (the cells of ``conflict``).
+    conflict : ndarray, shape (n_steps, n_d, n_s)
+        The RAU's combined conflict probability per ego-centre cell and prediction
+        interval, from the run's one Markov-chain prediction (what the planner saw).
     timings_s : Mapping[str, float]
         ``"rau"`` (prediction, conflict maps, categorisation), ``"plan"`` (MDPs, solves,
         plans, feasibility checks), ``"planner_total"`` (the planner's whole closed loop incl. the ego's
@@ -670,10 +675,12 @@ class OvertakingResult:
     participants: tuple[str, ...]
     runs: Mapping[str, PolicyRun]
     events: tuple[Event, ...]
+    grid: reach.PathGrid
+    conflict: np.ndarray
     timings_s: Mapping[str, float]
 
     def __post_init__(self) -> None:
-        for name in ("interval_start_s", "interval_end_s"):
+        for name in ("interval_start_s", "interval_end_s", "conflict"):
             arr = np.array(getattr(self, name), dtype=float, copy=True)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
@@ -1018,4 +1025,4 @@ def run_overtaking(model: OvertakingModel) -> OvertakingResult:
                "baselines": t_baselines, "evaluate": t_eval_all, "total": total}
     return OvertakingResult(config=cfg, interval_start_s=starts, interval_end_s=starts + cfg.prediction_dt_s,
                             participants=tuple(p.name for p in model.scenario.participants), runs=runs,
-                            events=events, timings_s=timings)
+                            events=events, grid=model.grid, conflict=rau.conflict, timings_s=timings)

@@ -58,16 +58,14 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 
 import hybrid
-import reach
 
 from ._atomic import write_texts
 from ._provenance import versions
 from ._json import SIGNIFICANT_DIGITS, plain as _plain, canonical_json as report_json
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
-from .overtaking import LANE_WIDTH_M, OvertakingResult, build_overtaking
+from .overtaking import LANE_WIDTH_M, OvertakingResult
 from .kinds import HighwayResult, kind_of
-from .rau import combine
 from .safety import SafetyState
 from .verdict import judge_highway, judge_overtaking
 
@@ -283,10 +281,7 @@ def _waypoints(plan: Any) -> list[list[float]]:
 def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
     """Example 2's part of :func:`build_report`."""
     cfg = result.config
-    model = build_overtaking(cfg)   # deterministic in cfg; the Markov-chain prediction as the planner's RAU makes it
-    preds = [reach.predict(p, model.settings, c) for p, c in zip(model.scenario.participants, model.chains)]
-    grid = model.grid
-    conflict = combine(*(m.apply(p) for m, p in zip(model.conflict_maps, preds))).reshape((-1,) + grid.shape)
+    grid, conflict = result.grid, result.conflict     # what the run's RAU saw: never recomputed here
     n_preview = max(1, round(cfg.preview_s / cfg.prediction_dt_s))
     road = {"s_range_m": list(grid.s_range_m), "d_range_m": list(grid.d_range_m), "ds_m": grid.ds_m,
             "dd_m": grid.dd_m, "lane_width_m": LANE_WIDTH_M,

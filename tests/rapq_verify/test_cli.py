@@ -235,9 +235,7 @@ def test_verdict_of_example_2_names_the_interval() -> None:
     sf = load("overtaking")
     result = run_scenario(sf)
     strict = dataclasses.replace(result.config, thresholds=RiskThresholds(tau_p=1e-3, p_negligible=1e-4))
-    stricter = OvertakingResult(config=strict, interval_start_s=result.interval_start_s,
-                                interval_end_s=result.interval_end_s, participants=result.participants,
-                                runs=result.runs, events=result.events, timings_s=result.timings_s)
+    stricter = dataclasses.replace(result, config=strict)
     judged = verdict(sf, stricter)
     k = int(np.argmax(result.p_collision_sum("planner") > 1e-3))
     assert judged.code == 1
