@@ -52,7 +52,7 @@ from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 from .safety import SafetyState
 from .campaign.backends import default_workers
 from .campaign.spec import SHIPPED_CAMPAIGNS
-from .scenario_files import SHIPPED, ScenarioFile, load, shipped
+from .scenario_files import SHIPPED, ScenarioFile, load, parse_value, shipped
 from .kinds import kind_named, run_scenario
 from .verdict import judge
 
@@ -103,6 +103,14 @@ def _alpha(text: str) -> float:
     return value
 
 
+def _setting(text: str) -> tuple[str, Any]:
+    """An argparse type: ``KEY=VALUE`` of ``--set`` (the value a TOML value, else the text)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is not KEY=VALUE (e.g. settings.n_samples=100)")
+    return key.strip(), parse_value(value.strip())
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rapq-verify", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"rapq-verify {__version__}")
@@ -146,6 +154,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--alpha", type=_alpha, default=None, help="risk factor alpha >= 0 (default: the file's alpha)")
     run.add_argument("--seed", type=_integer(0, "a seed"), default=None,
                      help="first seed; run i uses seed + i (default: the file's seed)")
+    run.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], type=_setting, dest="settings",
+                     help="set a value of the scenario file by its dotted key, e.g. settings.n_samples=100, "
+                          "vehicles[1].x_m=30 or settings.controller=constant (a TOML value, else text); repeatable")
     run.add_argument("--out", metavar="DIR", default=None,
                      help="write DIR/report.html and DIR/report.json (default: no report)")
     run.add_argument("--rrd", metavar="PATH", default=None, help="write a Rerun recording to PATH (.rrd)")
@@ -289,6 +300,8 @@ def _scenarios(_args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     scenario = load(args.scenario)
+    if args.settings:
+        scenario = scenario.with_settings(args.settings)
     try:
         scenario = scenario.with_overrides(runs=args.runs, alpha=args.alpha, seed=args.seed)
     except ConfigError as err:

@@ -131,15 +131,16 @@ def _run_highway(scenario: Any, on_step: Callable[[str], None], on_done: Callabl
 
 def _highway_summary(scenario: Any, result: HighwayResult) -> list[str]:
     lines = []
-    for key, runs in result.variants.items():
+    for runs in result.distinct().values():          # alpha = 0: the one set of runs once
         alpha = runs.runs[0].settings.alpha if runs.runs else scenario.alpha
+        key = "neutral" if alpha == 0 else "averse"
         plans = [p for r in runs.runs for p in r.plans]
         worst = max((p.result.certificate.relative for p in plans), default=0.0)
         clearance = min(r.min_clearance_m for r in runs.runs)
         replans = sum(len(r.replan_times_s()) for r in runs.runs)
         lines.append(f"risk {key} (alpha {alpha:g}): {runs.collisions}/{len(runs.runs)} runs collide, "
                      f"smallest clearance {clearance:.2f} m, lateral spread {runs.lateral_spread_m:.3f} m, "
-                     f"{len(plans)} plans ({replans} replans), largest relative certificate {worst:.1e}")
+                     f"{_n(len(plans), 'plan')} ({_n(replans, 'replan')}), largest relative certificate {worst:.1e}")
     return lines
 
 

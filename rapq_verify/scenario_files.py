@@ -47,6 +47,7 @@ paper's two scenarios with exactly the defaults of :func:`~rapq_verify.highway.p
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import difflib
 import math
@@ -59,7 +60,7 @@ from dataclasses import dataclass
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any, Callable, Literal, Mapping, NoReturn
+from typing import Any, Callable, Literal, Mapping, NoReturn, Sequence
 
 
 from .errors import ConfigError
@@ -71,7 +72,7 @@ from .rau import RiskThresholds
 from .rewards import RewardModel
 
 __all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse", "not_a_file",
-           "from_mapping", "shipped"]
+           "from_mapping", "shipped", "locate", "parse_value", "OPTIONAL_KEYS"]
 
 Kind = Literal["highway", "overtaking"]
 KINDS: tuple[Kind, ...] = ("highway", "overtaking")
@@ -184,6 +185,21 @@ class ScenarioFile:
         return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
                                    overtaking=dataclasses.replace(self.overtaking, alpha=alpha))
 
+    def with_settings(self, settings: Sequence[tuple[str, Any]], source: str | None = None) -> "ScenarioFile":
+        """A new scenario with every ``(dotted key, value)`` of ``settings`` set, as in the file.
+
+        A key names a value of the file's layout (:meth:`to_mapping`): ``alpha``,
+        ``settings.n_samples``, ``vehicles[1].x_m``; ``alpha`` reaches every config. The
+        result is checked as a file would be, and errors name ``source`` (default: this
+        scenario's source with ``(--set)``) and the key.
+        """
+        source = f"{self.source} (--set)" if source is None else source
+        mapping = copy.deepcopy(self.to_mapping())
+        for key, value in settings:
+            container, last = locate(mapping, key, source=source, field=str(key))
+            container[last] = copy.deepcopy(value)
+        return from_mapping(mapping, source)
+
     def __fspath__(self) -> str:
         """The file the scenario was read from (:attr:`source`): a ScenarioFile is an ``os.PathLike``."""
         return self.source
@@ -223,6 +239,56 @@ class ScenarioFile:
         out["thresholds"] = _plain(self.settings.thresholds)
         out["settings"] = _plain(self.settings, exclude=("alpha", "thresholds"))
         return out
+
+
+#: Keys a scenario file may omit (their value is None) and :func:`locate` still finds.
+OPTIONAL_KEYS: frozenset[tuple[str, ...]] = frozenset({("settings", "n_samples")})
+_SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
+
+
+def locate(mapping: dict[str, Any], key: object, *, source: str, field: str,
+           error: type[ScenarioFileError] | None = None) -> tuple[Any, Any]:
+    """The container and last segment of the dotted ``key`` (``settings.speed_walk_mps``,
+    ``vehicles[1].x_m``) in a scenario's ``mapping`` (:meth:`ScenarioFile.to_mapping`).
+
+    Raises ``error`` (default :class:`ScenarioFileError`) for ``source`` and ``field`` when the
+    key is malformed or names no value of the mapping, with the keys that exist there and
+    the closest of them.
+    """
+    error = ScenarioFileError if error is None else error
+    steps: list[Any] = []
+    for part in key.split(".") if isinstance(key, str) else [None]:
+        match = _SEGMENT.fullmatch(part) if part is not None else None
+        if match is None:
+            raise error(source, field, key, "a dotted key such as settings.speed_walk_mps or vehicles[1].x_m")
+        steps.append(match.group(1))
+        steps.extend(int(i) for i in re.findall(r"\[(\d+)\]", match.group(2)))
+    node: Any = mapping
+    for depth, step in enumerate(steps):
+        if depth == len(steps) - 1 and isinstance(node, dict) and tuple(steps) in OPTIONAL_KEYS:
+            return node, step               # an optional key the scenario leaves out (None)
+        ok = (isinstance(node, dict) and isinstance(step, str) and step in node) or \
+             (isinstance(node, list) and isinstance(step, int) and step < len(node))
+        if not ok:
+            options = sorted(node) if isinstance(node, dict) else [f"[0..{len(node) - 1}]"] if isinstance(node, list) \
+                else []
+            close = difflib.get_close_matches(str(step), [str(o) for o in options], n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            where = ".".join(str(s) for s in steps[:depth]) or "the scenario"
+            raise error(source, field, key, f"a key of the scenario file; {where} has {options}{hint}")
+        if depth == len(steps) - 1:
+            return node, step
+        node = node[step]
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def parse_value(text: str) -> Any:
+    """A value given on the command line (``--set key=VALUE``): a TOML value (``0.2``, ``true``,
+    ``[1, 2]``, ``"text"``), else the text itself (``constant`` for ``"constant"``)."""
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except (tomllib.TOMLDecodeError, RecursionError):
+        return text
 
 
 @dataclass(frozen=True, slots=True)

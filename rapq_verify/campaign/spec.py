@@ -49,7 +49,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, not_a_file, parse
+from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, locate, not_a_file, parse
 
 __all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign"]
 
@@ -58,9 +58,6 @@ SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep", "fidelity")
 
 _KEYS = {"name", "description", "scenario", "first_seed", "seeds", "confidence", "sweep"}
 _UNSWEPT = {"kind", "name", "description", "seed", "runs"}
-#: Keys a scenario file may omit (their value is None) and a sweep may still set.
-_OPTIONAL = {("settings", "n_samples")}
-_SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
 
 
 class CampaignError(ScenarioFileError):
@@ -275,30 +272,7 @@ def _path(source: str, field: str, key: str, mapping: dict) -> tuple[Any, Any]:
     if not isinstance(key, str) or key.split(".")[0].split("[")[0] in _UNSWEPT:
         raise CampaignError(source, field, key, f"a scenario key other than {sorted(_UNSWEPT)} "
                                                 "(the campaign owns seeds and runs)")
-    steps: list[Any] = []
-    for part in key.split("."):
-        match = _SEGMENT.fullmatch(part)
-        if match is None:
-            raise CampaignError(source, field, key, "a dotted key such as settings.speed_walk_mps or vehicles[1].x_m")
-        steps.append(match.group(1))
-        steps.extend(int(i) for i in re.findall(r"\[(\d+)\]", match.group(2)))
-    node: Any = mapping
-    for depth, step in enumerate(steps):
-        if depth == len(steps) - 1 and isinstance(node, dict) and tuple(steps) in _OPTIONAL:
-            return node, step               # an optional key the scenario leaves out (None)
-        ok = (isinstance(node, dict) and isinstance(step, str) and step in node) or \
-             (isinstance(node, list) and isinstance(step, int) and step < len(node))
-        if not ok:
-            options = sorted(node) if isinstance(node, dict) else [f"[0..{len(node) - 1}]"] if isinstance(node, list) \
-                else []
-            close = difflib.get_close_matches(str(step), [str(o) for o in options], n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            where = ".".join(str(s) for s in steps[:depth]) or "the scenario"
-            raise CampaignError(source, field, key, f"a key of the scenario file; {where} has {options}{hint}")
-        if depth == len(steps) - 1:
-            return node, step
-        node = node[step]
-    raise AssertionError("unreachable")  # pragma: no cover
+    return locate(mapping, key, source=source, field=field, error=CampaignError)
 
 
 def _string(source: str, key: str, value: Any, empty: bool = False) -> str:

@@ -268,6 +268,29 @@ def test_run_writes_the_report_whose_verdict_is_the_exit_code(tmp_path: Path, ca
         assert capsys.readouterr().out == f"report: {out / 'report.html'}\n"
 
 
+def test_set_overrides_a_dotted_key_of_the_scenario(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    assert main(["run", "highway", "--runs", "1", "--set", "settings.horizon_s=1.0", "--set", "vehicles[1].x_m=60",
+                 "--set", "settings.controller=constant", "--out", str(out)]) == 0
+    resolved = json.loads((out / "report.json").read_text())["config"]["scenario_file"]
+    assert resolved["settings"]["horizon_s"] == 1.0 and resolved["settings"]["controller"] == "constant"
+    assert resolved["highway"]["vehicles"][1]["x_m"] == 60.0
+    assert "risk averse (alpha 0.2): 0/1 runs collide" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("settings.horizn_s=1", "settings.horizn_s = 'settings.horizn_s': expected a key of the scenario file; "
+                            "settings has"),
+    ("alpha=-1", "(--set): alpha = -1.0: expected a risk factor >= 0"),
+    ("alpha", "argument --set: 'alpha' is not KEY=VALUE"),
+])
+def test_a_bad_set_is_one_line_before_any_work(tmp_path: Path, capsys, setting: str, message: str) -> None:
+    out = tmp_path / "out"
+    assert main(["run", "highway", "--set", setting, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
 def test_run_writes_the_recording(tmp_path: Path, capsys) -> None:
     rrd = tmp_path / "run.rrd"
     assert main(["run", "overtaking", "--rrd", str(rrd)]) == 0

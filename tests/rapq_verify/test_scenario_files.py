@@ -26,6 +26,7 @@ from rapq_verify.scenario_files import (
     from_mapping,
     load,
     parse,
+    parse_value,
     resolve,
     shipped,
 )
@@ -375,3 +376,35 @@ def test_mangled_toml_text_loads_or_raises_one_named_error(name: str, edits: lis
     else:
         assert from_mapping(sf.to_mapping(), SOURCE) == sf
         event("loaded")
+
+
+# ------------------------------------------------------------------------------------ --set KEY=VALUE
+
+def test_settings_set_any_dotted_key_as_a_file_would() -> None:
+    base = load("highway")
+    changed = base.with_settings([("settings.horizon_s", 2.0), ("vehicles[1].x_m", 60.0), ("alpha", 0.1),
+                                  ("settings.n_samples", 50), ("settings.controller", "constant")])
+    assert changed.settings.horizon_s == 2.0 and changed.highway.vehicles[1].x_m == 60.0
+    assert changed.alpha == changed.settings.alpha == changed.highway.alpha == 0.1     # alpha reaches every config
+    assert changed.settings.n_samples == 50 and changed.settings.controller == "constant"
+    assert changed.highway.vehicles[0] == base.highway.vehicles[0] and base.settings.horizon_s != 2.0
+    assert load("overtaking").with_settings([("overtaking.horizon_s", 4.0)]).overtaking.horizon_s == 4.0
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("settings.horizn_s", 1.0, r"\(--set\): settings.horizn_s = 'settings.horizn_s': expected a key of the scenario "
+                               r"file; settings has \[.*\] \(did you mean 'horizon_s'\?\)"),
+    ("vehicles[9].x_m", 1.0, r"vehicles\[9\]\.x_m = 'vehicles\[9\]\.x_m': expected a key .*vehicles has \['\[0\.\.3\]'\]"),
+    ("settings..x", 1.0, r"expected a dotted key such as settings.speed_walk_mps"),
+    ("settings.horizon_s", "long", r"\(--set\): settings.horizon_s = 'long': expected"),
+    ("settings.controller", "constnt", r"settings.controller = 'constnt': expected 'measured' or 'constant'"),
+])
+def test_a_bad_setting_names_the_key(key: str, value: Any, match: str) -> None:
+    with pytest.raises(ScenarioFileError, match=match):
+        load("highway").with_settings([(key, value)])
+
+
+@pytest.mark.parametrize("text, value", [("0.2", 0.2), ("100", 100), ("true", True), ("[1, 2]", [1, 2]),
+                                         ('"constant"', "constant"), ("constant", "constant"), ("", "")])
+def test_command_line_values_are_toml_else_text(text: str, value: Any) -> None:
+    assert parse_value(text) == value and type(parse_value(text)) is type(value)
