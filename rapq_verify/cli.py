@@ -52,7 +52,8 @@ from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 from .safety import SafetyState
 from .campaign.backends import default_workers
 from .campaign.spec import SHIPPED_CAMPAIGNS
-from .scenario_files import SHIPPED, ScenarioFile, load, parse_value, shipped
+from ._atomic import write_texts
+from .scenario_files import SHIPPED, ScenarioFile, load, parse_value, shipped, template
 from .kinds import kind_named, run_scenario
 from .verdict import judge
 
@@ -136,6 +137,13 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--samples", type=int, default=None,
                       help="solve Algorithm 1's sampled model with this many samples per (s, a)")
     plan.add_argument("--seed", type=int, default=0, help="seed of the preview samples (with --samples)")
+    init = sub.add_parser("init", help="write a commented scenario file to start from",
+                          description="Write NAME.toml: a shipped scenario with every key documented, under the "
+                                      "file's name, to edit and run with 'rapq-verify run NAME.toml'. An "
+                                      "existing file is never overwritten.")
+    init.add_argument("path", metavar="NAME.toml", help="the file to write (its directory must exist)")
+    init.add_argument("--from", dest="start", choices=SHIPPED, default=SHIPPED[0],
+                      help=f"the shipped scenario to start from (default: {SHIPPED[0]})")
     sub.add_parser("scenarios", help="list the shipped scenario files",
                    description="List the scenario files shipped with rapq-verify (names for 'rapq-verify run') "
                                "with their descriptions.")
@@ -290,6 +298,19 @@ class _BadInput(Exception):
     """Bad input found by the CLI itself (paths); one line."""
 
 
+def _init(args: argparse.Namespace) -> int:
+    path = Path(args.path)
+    if path.suffix != ".toml":
+        raise _BadInput(f"{path}: expected a file name ending in .toml")
+    if path.exists() or path.is_symlink():
+        raise _BadInput(f"{path}: already exists (init never overwrites a file; choose another name)")
+    if not path.parent.is_dir():
+        raise _BadInput(f"{path}: its directory {path.parent} does not exist")
+    write_texts(path.parent, {path.name: template(args.start, path.stem)})
+    print(f"wrote {path} from the shipped {args.start!r} scenario; edit it, then: rapq-verify run {path}")
+    return 0
+
+
 def _scenarios(_args: argparse.Namespace) -> int:
     files = shipped()
     width = max(len(f.name) for f in files)
@@ -429,7 +450,8 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"plan": _plan, "scenarios": _scenarios, "run": _run, "campaign": _campaign, "report": _report}
+_COMMANDS = {"plan": _plan, "init": _init, "scenarios": _scenarios, "run": _run, "campaign": _campaign,
+             "report": _report}
 
 
 #: Outputs completed by the current command (to say what an interruption left behind).

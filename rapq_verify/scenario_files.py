@@ -50,6 +50,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import difflib
+import json
 import math
 import os
 import re
@@ -72,7 +73,7 @@ from .rau import RiskThresholds
 from .rewards import RewardModel
 
 __all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse", "not_a_file",
-           "from_mapping", "shipped", "locate", "parse_value", "OPTIONAL_KEYS"]
+           "from_mapping", "shipped", "locate", "parse_value", "template", "OPTIONAL_KEYS"]
 
 Kind = Literal["highway", "overtaking"]
 KINDS: tuple[Kind, ...] = ("highway", "overtaking")
@@ -334,6 +335,27 @@ def resolve(scenario: str | os.PathLike[str]) -> Traversable | Path:
                                 f"a shipped scenario ({', '.join(SHIPPED)}) or the path of a TOML file "
                                 f"({not_a_file(path)})")
     return path
+
+
+def template(start: str, name: str) -> str:
+    """The text of a new scenario file named ``name``: the shipped scenario ``start``
+    (:data:`SHIPPED`) with its comments, under the new name.
+
+    The result loads as the shipped scenario does, with only ``name`` changed.
+    """
+    if start not in SHIPPED:
+        raise ConfigError("from", start, f"a shipped scenario ({', '.join(SHIPPED)})")
+    if not isinstance(name, str) or not name.strip() or "\n" in name:
+        raise ConfigError("name", name, "a non-empty one-line scenario name")
+    text = resources.files("rapq_verify.scenarios").joinpath(f"{start}.toml").read_text(encoding="utf-8")
+    line = f'name = "{start}"\n'
+    if text.count(line) != 1:      # pragma: no cover - the shipped files have one such line
+        raise AssertionError(f"the shipped {start}.toml has no single {line!r}")
+    header = (f"# A scenario written by 'rapq-verify init' from the shipped {start!r} scenario, with its\n"
+              f"# comments. Edit any value, then: rapq-verify run THIS_FILE.toml. An unknown key, a wrong\n"
+              f"# type or an out-of-range value is refused with the key named; every table is the config\n"
+              f"# class named in the comments (see its documentation for each field).\n#\n")
+    return header + text.replace(line, f"name = {json.dumps(name.strip())}\n")
 
 
 def not_a_file(path: Path) -> str:

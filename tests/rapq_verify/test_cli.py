@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import rapq_verify
 from rapq_verify.cli import Verdict, _Progress, main, run_scenario, verdict
 from rapq_verify.kinds import HighwayResult
 from rapq_verify.overtaking import OvertakingResult
@@ -155,7 +156,7 @@ def test_scenarios_lists_the_shipped_files_with_descriptions(capsys) -> None:
         assert line.endswith(sf.description) and sf.description.startswith(("Example 1", "Example 2"))
 
 
-@pytest.mark.parametrize("command", [[], ["plan"], ["scenarios"], ["run"], ["report"]])
+@pytest.mark.parametrize("command", [[], ["plan"], ["init"], ["scenarios"], ["run"], ["campaign"], ["report"]])
 def test_every_command_has_help(capsys, command: list[str]) -> None:
     assert main(command + ["--help"]) == 0
     out = capsys.readouterr().out
@@ -266,6 +267,34 @@ def test_run_writes_the_report_whose_verdict_is_the_exit_code(tmp_path: Path, ca
         assert main(["report", str(out)]) == 0
         assert (out / "report.html").read_text().lstrip().lower().startswith("<!doctype html")
         assert capsys.readouterr().out == f"report: {out / 'report.html'}\n"
+
+
+@pytest.mark.parametrize("start", SHIPPED)
+@pytest.mark.parametrize("stem", ["my_case", 'a "quoted" name', "ünïcode"])
+def test_init_writes_the_shipped_scenario_under_a_new_name(tmp_path: Path, capsys, start: str, stem: str) -> None:
+    path = tmp_path / f"{stem}.toml"
+    assert main(["init", str(path), "--from", start]) == 0
+    assert f"rapq-verify run {path}" in capsys.readouterr().out
+    text = path.read_text(encoding="utf-8")
+    shipped_text = (Path(rapq_verify.__file__).parent / "scenarios" / f"{start}.toml").read_text(encoding="utf-8")
+    assert text.startswith("# A scenario written by 'rapq-verify init'")
+    assert text.endswith(shipped_text.split(f'name = "{start}"\n', 1)[1])          # its comments, as shipped
+    written, shipped_file = load(str(path)), load(start)
+    assert written.name == stem and written.source == str(path)
+    assert {**written.to_mapping(), "name": start} == shipped_file.to_mapping()
+
+
+def test_init_never_overwrites_and_names_what_is_wrong(tmp_path: Path, capsys) -> None:
+    existing = tmp_path / "taken.toml"
+    existing.write_text("keep me")
+    for argv, message in ((["init", str(existing)], "already exists"),
+                          (["init", str(tmp_path / "none" / "x.toml")], "does not exist"),
+                          (["init", str(tmp_path / "x.txt")], "expected a file name ending in .toml"),
+                          (["init", str(tmp_path / "y.toml"), "--from", "nope"], "invalid choice: 'nope'")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1
+    assert existing.read_text() == "keep me" and sorted(p.name for p in tmp_path.iterdir()) == ["taken.toml"]
 
 
 def test_set_overrides_a_dotted_key_of_the_scenario(tmp_path: Path, capsys) -> None:
