@@ -54,7 +54,7 @@ from .campaign.backends import default_workers
 from .campaign.spec import SHIPPED_CAMPAIGNS
 from ._atomic import write_texts
 from .scenario_files import SHIPPED, ScenarioFile, load, parse_value, shipped, template
-from .kinds import kind_named, run_scenario
+from .kinds import kind_named, kind_of, run_scenario
 from .verdict import judge
 
 __all__ = ["main", "Verdict", "verdict", "run_scenario"]
@@ -185,6 +185,16 @@ def _parser() -> argparse.ArgumentParser:
                        help="processes of the local pool (default: all cores; 1 runs serially in this process)")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                        help="run on the workers of this Dask distributed scheduler instead")
+    again = sub.add_parser(
+        "replay", help="run one run of a campaign again, with its report and recording",
+        description="Run again one run of the campaign in CAMPAIGN_DIR (the --out of 'rapq-verify campaign'), "
+                    "named by its key or index (runs.csv lists them): the same scenario variant and seed, rebuilt "
+                    "from CAMPAIGN_DIR/campaign.json. Writes its report to DIR and, with --rrd, its recording; "
+                    "says whether the verdict equals the stored record's. Exit codes as for 'run'.")
+    again.add_argument("campaign_dir", metavar="CAMPAIGN_DIR", help="a campaign's --out directory")
+    again.add_argument("run", metavar="RUN_KEY", help="the run's key (00042-1a2b3c4d5e6f) or index (42)")
+    again.add_argument("--out", metavar="DIR", required=True, help="write DIR/report.html and DIR/report.json")
+    again.add_argument("--rrd", metavar="PATH", default=None, help="write a Rerun recording to PATH (.rrd)")
     report = sub.add_parser("report", help="re-render a run's or a campaign's HTML report from its JSON",
                             description="Re-render DIR/report.html from DIR/report.json, written by "
                                         "'rapq-verify run ... --out DIR' or 'rapq-verify campaign ... --out DIR' "
@@ -327,15 +337,7 @@ def _run(args: argparse.Namespace) -> int:
         scenario = scenario.with_overrides(runs=args.runs, alpha=args.alpha, seed=args.seed)
     except ConfigError as err:
         raise _BadInput(f"--{err.field} = {err.value!r}: expected {err.expected} ({scenario.source})") from None
-    out = None if args.out is None else Path(args.out)
-    rrd = None if args.rrd is None else Path(args.rrd)
-    if out is not None:
-        _check_output_dir("--out", out)
-    if rrd is not None:
-        if rrd.is_dir() or not rrd.parent.is_dir():
-            raise _BadInput(f"--rrd {rrd}: expected a file path in an existing directory")
-        if not os.access(rrd.parent, os.W_OK | os.X_OK):
-            raise _BadInput(f"--rrd {rrd}: its directory {rrd.parent} is not writable")
+    out, rrd = _outputs(args.out, args.rrd)
     kind = kind_named(scenario.kind)
     progress = _Progress(kind.steps(scenario), sys.stderr)
     try:
@@ -347,6 +349,50 @@ def _run(args: argparse.Namespace) -> int:
     print(f"  seed {scenario.seed}, runs {scenario.runs}, alpha {scenario.alpha:g}")
     for line in kind.summary(scenario, results):
         print("  " + line)
+    _write_outputs(out, rrd, scenario, results)
+    print(judged.summary)
+    return judged.code
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from .campaign import replay
+
+    out, rrd = _outputs(args.out, args.rrd)
+    again = replay(args.campaign_dir, args.run)
+    judged = verdict(again.scenario, again.result)
+    print(f"rapq-verify {__version__}: run {again.task.key} of the campaign in {args.campaign_dir}")
+    print(f"  variant {again.task.variant} ({again.label}), seed {again.task.seed}")
+    for line in kind_of(again.result).summary(again.scenario, again.result):
+        print("  " + line)
+    _write_outputs(out, rrd, again.scenario, again.result)
+    if again.stored is None:
+        print("the campaign has no record of this run yet")
+    elif again.stored.get("summary") == judged.summary:
+        print("the same verdict as the campaign's record")
+    else:
+        print(f"differs from the campaign's record: {again.stored.get('summary')}")
+    print(judged.summary)
+    return judged.code
+
+
+def _outputs(out_arg: str | None, rrd_arg: str | None) -> tuple[Path | None, Path | None]:
+    """The ``--out`` directory of a run's report (not a campaign's) and the ``--rrd`` file, checked before any work."""
+    out = None if out_arg is None else Path(out_arg)
+    rrd = None if rrd_arg is None else Path(rrd_arg)
+    if out is not None:
+        _check_output_dir("--out", out)
+        if (out / "campaign.json").exists():
+            raise _BadInput(f"--out {out}: a campaign's directory (it holds campaign.json); write a run's report "
+                            "elsewhere")
+    if rrd is not None:
+        if rrd.is_dir() or not rrd.parent.is_dir():
+            raise _BadInput(f"--rrd {rrd}: expected a file path in an existing directory")
+        if not os.access(rrd.parent, os.W_OK | os.X_OK):
+            raise _BadInput(f"--rrd {rrd}: its directory {rrd.parent} is not writable")
+    return out, rrd
+
+
+def _write_outputs(out: Path | None, rrd: Path | None, scenario: ScenarioFile, results: object) -> None:
     if out is not None:
         from .report import build_report, write_report   # matplotlib loads only when a report is written
 
@@ -359,8 +405,6 @@ def _run(args: argparse.Namespace) -> int:
         write_recording(rrd, scenario, results)
         _WRITTEN.append(str(rrd))
         print(f"recording: {rrd}")
-    print(judged.summary)
-    return judged.code
 
 
 def _check_output_dir(option: str, out: Path) -> None:
@@ -451,7 +495,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 _COMMANDS = {"plan": _plan, "init": _init, "scenarios": _scenarios, "run": _run, "campaign": _campaign,
-             "report": _report}
+             "replay": _replay, "report": _report}
 
 
 #: Outputs completed by the current command (to say what an interruption left behind).

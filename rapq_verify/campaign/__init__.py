@@ -33,13 +33,13 @@ from .._json import canonical_json
 from ..errors import ConfigError, VerifyError
 from .aggregate import SCHEMA_VERSION, aggregate, timing_summary, wilson_interval
 from .backends import BACKENDS, Backend, connect, default_workers, run_dask, run_pool, run_serial
-from .runs import SharedArtefacts, execute, prepare_artefacts
-from .spec import CampaignError, CampaignSpec, RunTask, Variant, load_campaign, parse_campaign
-from .store import RunStore
+from .runs import SharedArtefacts, execute, prepare_artefacts, task_result
+from .spec import CampaignError, CampaignSpec, RunTask, Variant, load_campaign, parse_campaign, spec_from_mapping
+from .store import MANIFEST, RUNS_DIR, RunStore
 
 __all__ = ["CampaignSpec", "CampaignError", "Variant", "RunTask", "load_campaign", "parse_campaign", "run_campaign",
            "CampaignOutcome", "aggregate", "wilson_interval", "execute", "SharedArtefacts", "BACKENDS",
-           "default_workers", "runs_table", "rerender", "OUTPUTS", "WorkerError"]
+           "default_workers", "runs_table", "rerender", "OUTPUTS", "WorkerError", "Replay", "replay"]
 
 OUTPUTS = ("report.json", "report.html", "runs.csv", "timings.json")
 #: How long to wait for a Dask scheduler to answer.
@@ -197,6 +197,64 @@ def rerender(out: str | Path) -> Path:
 
     write_texts(out, {"report.html": render_campaign_html(report, data["timings.json"])})
     return out / "report.html"
+
+
+@dataclass(frozen=True, slots=True)
+class Replay:
+    """One run of a finished (or interrupted) campaign, run again (``rapq-verify replay``).
+
+    ``scenario`` is the run's scenario (its variant's, with the run's seed and one run),
+    ``result`` the fresh result, ``stored`` the campaign's record of the run (``None`` when
+    the campaign has not run it yet).
+    """
+
+    task: RunTask
+    label: str
+    scenario: Any
+    result: Any
+    stored: Mapping[str, Any] | None
+
+
+def replay(out: str | Path, run: str) -> Replay:
+    """Run again the run ``run`` (its key ``00042-1a2b3c4d5e6f``, or its index ``42``) of the campaign in ``out``.
+
+    The campaign is rebuilt from ``out/campaign.json`` (the resolved campaign: base
+    scenario, sweep, seeds) and the run's key is recomputed from it, so the replayed run
+    is the stored one's scenario and seed exactly.
+
+    Raises
+    ------
+    ConfigError
+        ``out`` holds no readable campaign, or ``run`` names none of its runs.
+    """
+    out = Path(out)
+    path = out / MANIFEST
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(str(out), "campaign", f"a campaign directory (the --out of 'rapq-verify campaign'; "
+                                                f"{path} is missing)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ConfigError(str(path), type(err).__name__, f"a readable campaign manifest ({err})") from None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("campaign"), dict):
+        raise ConfigError(str(path), "campaign", "a campaign manifest written by 'rapq-verify campaign'")
+    spec = spec_from_mapping(manifest["campaign"], str(path))
+    tasks = spec.tasks()
+    text = str(run).strip()
+    found = [t for t in tasks if t.key == text or (text.isdigit() and t.index == int(text))]
+    if not found:
+        raise ConfigError("run", text, f"the key or index of a run of {path} (0..{len(tasks) - 1}, "
+                                       f"e.g. {tasks[0].key}; runs.csv lists them)")
+    task = found[0]
+    stored_path = out / RUNS_DIR / f"{task.key}.json"
+    try:
+        stored = json.loads(stored_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        stored = None
+    result, _built = task_result(task)
+    label = spec.variants[task.variant].label
+    scenario = task.scenario_file().with_overrides(seed=task.seed, runs=1)
+    return Replay(task, label, scenario, result, stored)
 
 
 _HEAD = ("index", "key", "variant", "label", "seed")

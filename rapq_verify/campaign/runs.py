@@ -147,18 +147,14 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
     base: dict[str, Any] = {"record_version": RECORD_VERSION, "index": task.index, "key": task.key,
                             "variant": task.variant, "seed": task.seed, "versions": package_versions()}
     try:
-        sf = task.scenario_file()
-        if sf.kind == "overtaking":
-            model = build_overtaking(sf.overtaking, matrices=_REACH)
-            base["reach_matrices_built"] = sum(c[0].matrices is not _REACH.get(cache_key(c[0].matrices.spec))
-                                               for c in model.chains)
-            result = run_overtaking(model)
-            judged = judge(result)
+        result, built = task_result(task)
+        judged = judge(result)
+        if isinstance(result, OvertakingResult):
+            base["reach_matrices_built"] = built
             fields, timings = _overtaking_record(result), dict(result.timings_s)
         else:
-            runs = run_many(1, task.seed, sf.settings, sf.highway)
-            judged = judge(HighwayResult({"averse" if sf.alpha > 0 else "neutral": runs}))
-            fields, timings = _highway_record(runs.runs[0]), dict(runs.runs[0].timings_s)
+            run = next(iter(result.variants.values())).runs[0]
+            fields, timings = _highway_record(run), dict(run.timings_s)
         record = {**base, **fields, "status": judged.status, "summary": judged.summary, "witness": judged.witness}
     except Exception as err:  # noqa: BLE001 - recorded, never lost: the campaign reports it
         kind = "package error" if isinstance(err, VerifyError) else "unexpected error"
@@ -169,6 +165,23 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
     record["programs_built"] = _convex.programs_built() - built0
     record["timings_s"] = {**timings, "wall": time.perf_counter() - t0}
     return plain(record)
+
+
+def task_result(task: RunTask) -> tuple[HighwayResult | OvertakingResult, int]:
+    """The result of the one run ``task`` names, and (Example 2) how many transition matrices it built.
+
+    Example 1: one seeded run at the variant's alpha, named ``"averse"`` (``"neutral"`` at
+    alpha = 0); Example 2: the planner and both baselines, with the coordinator's shared
+    transition matrices when installed. The campaign's record and ``rapq-verify replay``
+    come from this one function.
+    """
+    sf = task.scenario_file()
+    if sf.kind == "overtaking":
+        model = build_overtaking(sf.overtaking, matrices=_REACH)
+        built = sum(c[0].matrices is not _REACH.get(cache_key(c[0].matrices.spec)) for c in model.chains)
+        return run_overtaking(model), built
+    runs = run_many(1, task.seed, sf.settings, sf.highway)
+    return HighwayResult({"averse" if sf.alpha > 0 else "neutral": runs}), 0
 
 
 def _prediction_key(config: OvertakingConfig) -> str:

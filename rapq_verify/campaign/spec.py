@@ -51,7 +51,8 @@ from typing import Any, Mapping
 
 from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, locate, not_a_file, parse
 
-__all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign"]
+__all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign",
+           "spec_from_mapping"]
 
 SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep", "fidelity")
 """Names of the campaign files shipped in :mod:`rapq_verify.campaigns`."""
@@ -250,6 +251,29 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         raise CampaignError(source, "sweep", spec.variants[first].label,
                             f"distinct variants (this one equals variant {mappings.index(mappings[first])}'s scenario)")
     return spec
+
+
+def spec_from_mapping(data: Mapping[str, Any], source: str) -> CampaignSpec:
+    """The campaign of :meth:`CampaignSpec.to_mapping` (a campaign directory's manifest), rebuilt.
+
+    Each variant's scenario is the base scenario with the variant's overrides set, as the
+    sweep made it, so every run's key comes out as it was.
+    """
+    try:
+        base = from_mapping(data["scenario"], f"{source}: campaign.scenario")
+        sweep = tuple((str(key), tuple(values)) for key, values in data["sweep"].items())
+        variants = tuple(Variant(int(v["index"]), tuple(v["overrides"].items()),
+                                 base.with_settings(list(v["overrides"].items()),
+                                                    f"{data['source']} (variant {_label(tuple(v['overrides'].items()))})"))
+                         for v in data["variants"])
+        return CampaignSpec(name=str(data["name"]), description=str(data["description"]), source=str(data["source"]),
+                            scenario=base, first_seed=int(data["first_seed"]), seeds=int(data["seeds"]),
+                            confidence=float(data["confidence"]), sweep=sweep, variants=variants)
+    except ScenarioFileError:
+        raise
+    except (KeyError, TypeError, AttributeError, ValueError) as err:
+        raise CampaignError(source, "campaign", type(err).__name__,
+                            f"the resolved campaign that 'rapq-verify campaign' writes ({err})") from None
 
 
 def _base_scenario(source: str, name: str, base_dir: Path) -> ScenarioFile:

@@ -21,6 +21,7 @@ from rapq_verify.campaign import (
     OUTPUTS,
     load_campaign,
     parse_campaign,
+    replay,
     run_campaign,
     wilson_interval,
 )
@@ -28,6 +29,7 @@ from rapq_verify.campaign import runs as campaign_runs
 from rapq_verify.campaign.aggregate import aggregate
 from rapq_verify.errors import ConfigError, SolverError
 from rapq_verify.scenario_files import ScenarioFileError
+from rapq_verify.verdict import judge
 
 PROPERTY = settings(derandomize=True, deadline=None, max_examples=100)
 
@@ -551,3 +553,52 @@ def test_an_overtaking_campaign_matches_single_runs_on_every_backend(tmp_path: P
     assert serial.report["overall"]["violations"]["k"] == k
     assert serial.code == (1 if k else 0)
     assert (serial.out / "report.html").read_text().count("data:image/png;base64,") == 3     # no lateral band
+
+
+# ------------------------------------------------------------------------------------------ replay
+
+def test_replay_runs_a_stored_run_again_exactly(serial) -> None:
+    for key in ("00013", "27"):
+        again = replay(serial.out, key)
+        stored = json.loads(next((serial.out / "runs").glob(f"{int(key):05d}-*.json")).read_text())
+        assert again.task.key == stored["key"] and again.stored == stored
+        assert again.scenario.seed == stored["seed"] and again.scenario.runs == 1
+        judged = judge(again.result)
+        assert (judged.status, judged.summary) == (stored["status"], stored["summary"])
+        run = next(iter(again.result.variants.values())).runs[0]
+        assert run.y_m.tolist() == pytest.approx(stored["y_m"], rel=1e-6, abs=1e-9)
+
+
+def test_replay_on_the_command_line_writes_the_runs_report(serial, tmp_path: Path, capsys) -> None:
+    stored = json.loads(next((serial.out / "runs").glob("00031-*.json")).read_text())
+    out = tmp_path / "replay"
+    code = cli.main(["replay", str(serial.out), stored["key"], "--out", str(out)])
+    assert code == {"verified": 0, "violated": 1, "failed": 2}[stored["status"]]
+    text = capsys.readouterr().out
+    assert "the same verdict as the campaign's record" in text and text.splitlines()[-1] == stored["summary"]
+    report = json.loads((out / "report.json").read_text())
+    assert report["verdict"]["status"] == stored["status"]
+    assert report["config"]["scenario_file"]["seed"] == stored["seed"]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["replay", "{camp}", "99999", "--out", "{tmp}/r"], "expected the key or index of a run of"),
+    (["replay", "{tmp}", "1", "--out", "{tmp}/r"], "expected a campaign directory"),
+    (["replay", "{camp}", "1", "--out", "{camp}"], "a campaign's directory (it holds campaign.json)"),
+    (["run", "highway", "--out", "{camp}"], "a campaign's directory (it holds campaign.json)"),
+])
+def test_replay_and_run_refuse_what_is_not_theirs(serial, tmp_path: Path, capsys, argv: list[str],
+                                                  message: str) -> None:
+    argv = [a.format(camp=serial.out, tmp=tmp_path) for a in argv]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def test_a_campaign_refuses_a_runs_report_directory(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    assert cli.main(["run", "highway", "--runs", "1", "--set", "settings.horizon_s=0.6", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert cli.main(["campaign", "highway-sweep", "--out", str(out), "--workers", "1"]) == 2
+    assert "has files but no campaign.json" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["report.html", "report.json"]

@@ -156,7 +156,8 @@ def test_scenarios_lists_the_shipped_files_with_descriptions(capsys) -> None:
         assert line.endswith(sf.description) and sf.description.startswith(("Example 1", "Example 2"))
 
 
-@pytest.mark.parametrize("command", [[], ["plan"], ["init"], ["scenarios"], ["run"], ["campaign"], ["report"]])
+@pytest.mark.parametrize("command", [[], ["plan"], ["init"], ["scenarios"], ["run"], ["campaign"], ["replay"],
+                                     ["report"]])
 def test_every_command_has_help(capsys, command: list[str]) -> None:
     assert main(command + ["--help"]) == 0
     out = capsys.readouterr().out
