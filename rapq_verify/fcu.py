@@ -9,7 +9,10 @@ Here both sides live in **space-time** ``(x_m, y_m, t_s)``: a high-risk cell val
 at sample time ``t`` is an oriented box (yaw about the vertical) of vanishing thickness at
 height ``t``. One FCL broad-phase manager over all risk boxes then answers every
 "footprint at time t overlaps a cell that is high-risk at time t" query in one
-``collide`` call. Collision objects and geometries are pooled and reused between checks.
+``collide`` call. Only the footprints and boxes whose space-time bounds meet (a numpy
+pre-filter that matches each box's validity interval to the time-ordered samples by binary
+search) are handed to FCL, and their collision objects and geometries are pooled and reused
+between checks (their transforms updated).
 
 :func:`overlaps_exact` is the independent reference (separating-axis theorem for two
 rectangles, plus interval overlap in time); the tests compare the two on random boxes.
@@ -234,40 +237,40 @@ class FeasibilityChecker:
             raise ConfigError("footprints", type(footprints).__name__, "a Footprints instance")
         if not isinstance(risk, RiskSet):
             raise ConfigError("risk", type(risk).__name__, "a RiskSet instance")
-        n_f, n_b = len(footprints), len(risk)
-        if n_f == 0 or n_b == 0:
-            return FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
-        # numpy pre-filter: only boxes whose space-time AABB meets some footprint's AABB
-        # (circumscribed square) are handed to FCL; the others cannot collide.
-        keep = np.nonzero(_candidates(footprints, risk).any(axis=0))[0]
-        if keep.size == 0:
-            return FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
-        sub = _subset(risk, keep)
-        result = self._check(footprints, sub)
-        pairs = result.pairs.copy()
-        pairs[:, 1] = keep[pairs[:, 1]]
-        return _result(footprints, risk, pairs, self.p_threshold)
+        none = FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
+        if len(footprints) == 0 or len(risk) == 0:
+            return none
+        # numpy pre-filter: only footprints and boxes whose space-time AABBs (a footprint's:
+        # its circumscribed square) meet some box's or footprint's are handed to FCL; no
+        # other pair can collide.
+        f_idx, b_idx = _candidate_pairs(footprints, risk)
+        if f_idx.size == 0:
+            return none
+        return _result(footprints, risk, self._collide(footprints, risk, np.unique(f_idx), np.unique(b_idx)),
+                       self.p_threshold)
 
-    def _check(self, footprints: Footprints, risk: RiskSet) -> FeasibilityResult:
-        n_f, n_b = len(footprints), len(risk)
-        b_sizes = np.column_stack([risk.x_max_m - risk.x_min_m, risk.y_max_m - risk.y_min_m,
-                                   np.maximum(risk.t_end_s - risk.t_start_s, 2 * _SLAB_S)])
-        b_centres = np.column_stack([(risk.x_max_m + risk.x_min_m) / 2, (risk.y_max_m + risk.y_min_m) / 2,
-                                     (risk.t_end_s + risk.t_start_s) / 2])
-        f_sizes = np.column_stack([footprints.length_m, footprints.width_m, np.full(n_f, 2 * _SLAB_S)])
-        f_centres = np.column_stack([footprints.x_m, footprints.y_m, footprints.t_s])
-        boxes = self._objects(self._box_pool, b_sizes, b_centres, None)
-        feet = self._objects(self._foot_pool, f_sizes, f_centres, footprints.yaw_rad)
-        index = {id(g): ("b", i) for i, (g, _o) in enumerate(boxes)}
-        index.update({id(g): ("f", i) for i, (g, _o) in enumerate(feet)})
+    def _collide(self, footprints: Footprints, risk: RiskSet, feet: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """``(footprint, box)`` index pairs of the footprints ``feet`` and boxes ``boxes`` that FCL finds in
+        contact, sorted by the footprint's time, then by index."""
+        b_sizes = np.column_stack([risk.x_max_m[boxes] - risk.x_min_m[boxes], risk.y_max_m[boxes] - risk.y_min_m[boxes],
+                                   np.maximum(risk.t_end_s[boxes] - risk.t_start_s[boxes], 2 * _SLAB_S)])
+        b_centres = np.column_stack([(risk.x_max_m[boxes] + risk.x_min_m[boxes]) / 2,
+                                     (risk.y_max_m[boxes] + risk.y_min_m[boxes]) / 2,
+                                     (risk.t_end_s[boxes] + risk.t_start_s[boxes]) / 2])
+        f_sizes = np.column_stack([footprints.length_m[feet], footprints.width_m[feet], np.full(feet.size, 2 * _SLAB_S)])
+        f_centres = np.column_stack([footprints.x_m[feet], footprints.y_m[feet], footprints.t_s[feet]])
+        box_objects = self._objects(self._box_pool, b_sizes, b_centres, None)
+        foot_objects = self._objects(self._foot_pool, f_sizes, f_centres, footprints.yaw_rad[feet])
+        index = {id(g): ("b", int(i)) for i, (g, _o) in zip(boxes, box_objects)}
+        index.update({id(g): ("f", int(i)) for i, (g, _o) in zip(feet, foot_objects)})
         m_boxes = fcl.DynamicAABBTreeCollisionManager()
-        m_boxes.registerObjects([o for _g, o in boxes])
+        m_boxes.registerObjects([o for _g, o in box_objects])
         m_boxes.setup()
         m_feet = fcl.DynamicAABBTreeCollisionManager()
-        m_feet.registerObjects([o for _g, o in feet])
+        m_feet.registerObjects([o for _g, o in foot_objects])
         m_feet.setup()
         # every box-box contact names its two geometries; the cap is far above any count here
-        request = fcl.CollisionRequest(num_max_contacts=8 * n_f * n_b + 8, enable_contact=True)
+        request = fcl.CollisionRequest(num_max_contacts=8 * feet.size * boxes.size + 8, enable_contact=True)
         data = fcl.CollisionData(request=request)
         m_feet.collide(m_boxes, data, fcl.defaultCollisionCallback)
         found = set()
@@ -275,9 +278,8 @@ class FeasibilityChecker:
             k1, i1 = index[id(contact.o1)]
             _k2, i2 = index[id(contact.o2)]
             found.add((i1, i2) if k1 == "f" else (i2, i1))
-        pairs = np.array(sorted(found, key=lambda fb: (footprints.t_s[fb[0]], fb[0], fb[1])),
-                         dtype=np.int64).reshape(-1, 2)
-        return _result(footprints, risk, pairs, self.p_threshold)
+        return np.array(sorted(found, key=lambda fb: (footprints.t_s[fb[0]], fb[0], fb[1])),
+                        dtype=np.int64).reshape(-1, 2)
 
 
 def _candidates(footprints: Footprints, risk: RiskSet) -> np.ndarray:
@@ -291,9 +293,28 @@ def _candidates(footprints: Footprints, risk: RiskSet) -> np.ndarray:
             & (risk.y_min_m[None, :] <= y + r) & (y - r <= risk.y_max_m[None, :]))
 
 
-def _subset(risk: RiskSet, keep: np.ndarray) -> RiskSet:
-    return RiskSet(risk.t_start_s[keep], risk.t_end_s[keep], risk.x_min_m[keep], risk.x_max_m[keep],
-                   risk.y_min_m[keep], risk.y_max_m[keep], risk.p_collision[keep], risk.cells[keep])
+def _candidate_pairs(footprints: Footprints, risk: RiskSet) -> tuple[np.ndarray, np.ndarray]:
+    """Footprint and box indices of the ``True`` entries of :func:`_candidates`, in any order.
+
+    Footprints sampled in time order (as every tracked run is) are matched to each box's
+    validity interval by binary search, and only those pairs are tested in space: the same
+    comparisons as :func:`_candidates` on a few pairs per box instead of all of them.
+    """
+    t = footprints.t_s
+    if t.size > 1 and np.any(t[1:] < t[:-1]):
+        return np.nonzero(_candidates(footprints, risk))
+    # t_start <= t + slab and t - slab <= t_end: both sides are monotone in t, so each box
+    # meets a contiguous run [lo, hi) of the sorted footprints
+    lo = np.searchsorted(t + _SLAB_S, risk.t_start_s, side="left")
+    hi = np.searchsorted(t - _SLAB_S, risk.t_end_s, side="right")
+    counts = np.maximum(hi - lo, 0)
+    b = np.repeat(np.arange(len(risk)), counts)
+    f = np.repeat(lo - np.cumsum(counts) + counts, counts) + np.arange(b.size)
+    r = 0.5 * np.hypot(footprints.length_m[f], footprints.width_m[f])
+    x, y = footprints.x_m[f], footprints.y_m[f]
+    near = ((risk.x_min_m[b] <= x + r) & (x - r <= risk.x_max_m[b])
+            & (risk.y_min_m[b] <= y + r) & (y - r <= risk.y_max_m[b]))
+    return f[near], b[near]
 
 
 def _result(footprints: Footprints, risk: RiskSet, pairs: np.ndarray, p_threshold: float) -> FeasibilityResult:

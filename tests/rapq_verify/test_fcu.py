@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import fcl
 import numpy as np
 import pytest
 from hypothesis import assume, given, strategies as st
 
 from rapq_verify.errors import ConfigError
-from rapq_verify.fcu import FeasibilityChecker, Footprints, RiskSet, overlaps_exact
+from rapq_verify.fcu import (_SLAB_S, FeasibilityChecker, Footprints, RiskSet, _candidate_pairs, _candidates,
+                             overlaps_exact)
 
 from .models import PROPERTY
 
@@ -85,6 +87,87 @@ def test_checker_reuses_objects_between_checks() -> None:
     assert not a.feasible and b.feasible and not c.feasible
     assert all(checker._box_pool[k][0][1] is v[0][1] for k, v in pooled.items())
     assert checker.check(Footprints([], [], [], [], 1.0, 1.0), RiskSet.empty()).feasible
+
+
+def _fresh_fcl_pairs(fp: Footprints, risk: RiskSet) -> set[tuple[int, int]]:
+    """Oracle: fresh FCL objects for every footprint and box, one broad phase over all of them, no pre-filter."""
+    def objects(sizes, centres, yaws):
+        out = []
+        for size, centre, yaw in zip(sizes, centres, yaws):
+            c, s = np.cos(yaw), np.sin(yaw)
+            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            geom = fcl.Box(*size)
+            out.append((geom, fcl.CollisionObject(geom, fcl.Transform(rot, centre))))
+        return out
+    boxes = objects(np.column_stack([risk.x_max_m - risk.x_min_m, risk.y_max_m - risk.y_min_m,
+                                     np.maximum(risk.t_end_s - risk.t_start_s, 2 * _SLAB_S)]),
+                    np.column_stack([(risk.x_max_m + risk.x_min_m) / 2, (risk.y_max_m + risk.y_min_m) / 2,
+                                     (risk.t_end_s + risk.t_start_s) / 2]), np.zeros(len(risk)))
+    feet = objects(np.column_stack([fp.length_m, fp.width_m, np.full(len(fp), 2 * _SLAB_S)]),
+                   np.column_stack([fp.x_m, fp.y_m, fp.t_s]), fp.yaw_rad)
+    index = {id(g): ("b", i) for i, (g, _o) in enumerate(boxes)} | {id(g): ("f", i) for i, (g, _o) in enumerate(feet)}
+    managers = []
+    for objs in (feet, boxes):
+        m = fcl.DynamicAABBTreeCollisionManager()
+        m.registerObjects([o for _g, o in objs])
+        m.setup()
+        managers.append(m)
+    data = fcl.CollisionData(request=fcl.CollisionRequest(num_max_contacts=8 * len(fp) * len(risk) + 8,
+                                                          enable_contact=True))
+    managers[0].collide(managers[1], data, fcl.defaultCollisionCallback)
+    found = set()
+    for contact in data.result.contacts:
+        (k1, i1), (_k2, i2) = index[id(contact.o1)], index[id(contact.o2)]
+        found.add((i1, i2) if k1 == "f" else (i2, i1))
+    return found
+
+
+def _drive(rng: np.random.Generator, n_f: int, n_b: int) -> tuple[Footprints, RiskSet]:
+    """A weaving drive sampled in time order past random cell boxes valid over random intervals."""
+    t = np.sort(rng.uniform(0.0, 8.0, n_f)) if rng.random() < 0.5 else np.linspace(0.0, 7.8, n_f)
+    fp = Footprints(t_s=t, x_m=16.75 * t, y_m=rng.normal(0.0, 1.5, n_f), yaw_rad=rng.normal(0.0, 0.3, n_f),
+                    length_m=rng.uniform(2.0, 6.0, n_f), width_m=rng.uniform(1.0, 4.0, n_f))
+    col, row = rng.integers(0, 39, n_b), rng.integers(-5, 6, n_b)
+    t0 = rng.choice([rng.uniform(0, 8, n_b), 0.209 * rng.integers(0, 39, n_b) - 0.1045])
+    risk = RiskSet(t_start_s=t0, t_end_s=t0 + rng.choice([0.209, 0.0, 1.0]), x_min_m=3.5 * col,
+                   x_max_m=3.5 * col + 3.5, y_min_m=row - 0.5 + rng.choice([0.0, 0.25], n_b), y_max_m=row + 0.5,
+                   p_collision=rng.uniform(0.0, 1.0, n_b), cells=np.column_stack([row, col]))
+    return fp, risk
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_pre_filtered_pooled_check_equals_fresh_objects_without_pre_filter(seed: int) -> None:
+    # the checker hands FCL only the pre-filtered footprints and boxes, as pooled objects whose
+    # transforms it updates; the pairs must be those of fresh objects for all of them
+    rng = np.random.default_rng(seed)
+    checker = FeasibilityChecker(p_threshold=0.3)
+    for _ in range(3):                      # the pools are reused from the second check on
+        fp, risk = _drive(rng, int(rng.integers(1, 160)), int(rng.integers(1, 400)))
+        result = checker.check(fp, risk)
+        oracle = _fresh_fcl_pairs(fp, risk)
+        assert {(int(f), int(b)) for f, b in result.pairs} == oracle
+        assert result.n_overlaps == len(oracle)
+        order = [(fp.t_s[f], f, b) for f, b in result.pairs]
+        assert order == sorted(order)
+        above = [(f, b) for f, b in result.pairs if risk.p_collision[b] > 0.3]
+        assert result.feasible == (not above)
+        if above:
+            assert (result.witness.footprint_index, result.witness.box_index) == tuple(int(v) for v in above[0])
+
+
+@PROPERTY
+@given(seed=st.integers(0, 2**32 - 1), n_f=st.integers(1, 200), n_b=st.integers(1, 300), shuffled=st.booleans())
+def test_candidate_pairs_are_the_true_entries_of_the_dense_mask(seed, n_f, n_b, shuffled) -> None:
+    rng = np.random.default_rng(seed)
+    fp, risk = _drive(rng, n_f, n_b)
+    if shuffled:    # not in time order: the dense fallback
+        order = rng.permutation(n_f)
+        fp = Footprints(fp.t_s[order], fp.x_m[order], fp.y_m[order], fp.yaw_rad[order], fp.length_m[order],
+                        fp.width_m[order])
+    f, b = _candidate_pairs(fp, risk)
+    mask = np.zeros((n_f, n_b), dtype=bool)
+    mask[f, b] = True
+    assert f.size == mask.sum() and np.array_equal(mask, _candidates(fp, risk))
 
 
 @pytest.mark.parametrize("make, match", [
