@@ -24,9 +24,19 @@ sample and at every step's midpoint (the exact half-step state). Up to the first
 limit is exceeded the linear run *is* the plant's run. From there the plant is integrated
 step by step: a step whose linear trial stays within every limit (start, middle, end) is
 taken from the recursion, any other step is integrated on the saturated plant by classical
-RK4 with sub-steps (:math:`|\lambda| h \le 0.05` for the fastest open- or closed-loop mode),
+RK4 with sub-steps (:math:`|\lambda| h \le 0.1` for the fastest open- or closed-loop mode),
 with the same continuous control law, first-order-hold reference and held :math:`w`. At the
-first step that no run saturates, the vectorised linear recursion takes over again.
+first step that no run saturates, the linear recursion takes over again.
+
+At constant speed both are vectorised over the steps. The linear recursion is a parallel prefix scan
+(:math:`\lceil\log_2 N\rceil` rounds with the powers :math:`\Phi^{2^d}`). A single run's
+saturated stretch is cut into stretches of steps whose RK4 stages all stay in one saturation
+region (which of the steering command and the two axle forces are clipped, and to which
+side): there the plant is affine and RK4 over a step is an affine map, applied to a guessed
+stretch at once, after which every stage of every step is checked to lie in the region (and
+the step's linear trial to exceed a limit); a step whose stages change region is integrated
+stage by stage. Both reassociate floating-point sums only: the states agree with the
+step-by-step recursion and RK4 to rounding (``tests/hybrid/test_fast_paths.py``).
 
 The speed is constant, or falls at a constant deceleration down to a floor (the safety mode);
 while braking the lateral model is frozen per step at the step's starting speed
@@ -414,10 +424,29 @@ class _StepModel:
     sub_steps: int
     plant: tuple[float, ...]
     gain_tuple: tuple[float, float, float, float]
+    key: tuple[LateralTracker, float, float, float, float]
+    phi_doublings: tuple[np.ndarray, ...]
 
-    def over(self, x: np.ndarray, r: float) -> np.ndarray:
-        """Whether any limit is exceeded for the states ``x`` (R, 4) at reference ``r``, shape (R,)."""
-        return (np.abs(x @ self.rows.T + r * self.ref) > self.limits).any(axis=-1)
+    def over(self, x: np.ndarray, r: float | np.ndarray) -> np.ndarray:
+        """Whether any limit is exceeded for the states ``x`` (R, 4) at reference ``r`` (scalar or (R,)), shape (R,)."""
+        return (np.abs(x @ self.rows.T + np.multiply.outer(r, self.ref)) > self.limits).any(axis=-1)
+
+    def trial(self, x: np.ndarray, r0: float | np.ndarray, r1: float | np.ndarray,
+              w: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The linear trial of a step from ``x`` (R, 4): its end (R, 4), and whether it exceeds a limit at its
+        start, middle or end (R,).
+
+        ``r0``, ``r1``: the reference at the step's ends (scalars, or one per row of ``x``);
+        ``w``: the step's disturbance (R, 4), or ``None``.
+        """
+        d = self.disc
+        end = x @ d.phi.T + np.multiply.outer(r0, d.gamma_ref0) + np.multiply.outer(r1, d.gamma_ref1)
+        phi_h, g0_h, g1_h, gw_h = self.half
+        mid = x @ phi_h.T + np.multiply.outer(r0, g0_h) + np.multiply.outer(r1, g1_h)
+        if w is not None:
+            end += w @ d.gamma_w.T
+            mid += w @ gw_h.T
+        return end, self.over(x, r0) | self.over(mid, 0.5 * (r0 + r1)) | self.over(end, r1)
 
 
 @lru_cache(maxsize=8192)
@@ -441,7 +470,8 @@ def _step_model(tracker: LateralTracker, speed_mps: float, scheduled_mps: float,
         array.setflags(write=False)
     plant = (v, params.mass_kg * v, params.inertia_kgm2, kc, a, b, float(limits[0]), float(limits[1]), float(limits[2]))
     return _StepModel(disc, half, rows, ref, limits, v, a / v, b / v, sub_steps, plant,
-                      tuple(float(g) for g in gain))
+                      tuple(float(g) for g in gain), (tracker, speed_mps, scheduled_mps, dt_s, decel_mps2),
+                      _doublings(disc.phi))
 
 
 _RK4_STEP_SCALE = 0.1
@@ -500,14 +530,8 @@ def _linear_fill(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: n
         forcing = np.outer(r[k:-1], d.gamma_ref0) + np.outer(r[k + 1:], d.gamma_ref1)
         if w is not None:
             forcing = forcing + w[:, k:] @ d.gamma_w.T
-        if lateral.shape[0] == 1:
-            _propagate(d.phi, forcing[0] if forcing.ndim == 3 else forcing, lateral[0, k:])
-            return
-        phi_t = d.phi.T
-        x = lateral[:, k]
-        for i in range(n - k):
-            x = x @ phi_t + forcing[..., i, :]
-            lateral[:, k + 1 + i] = x
+        forcing = np.broadcast_to(forcing, (lateral.shape[0], *forcing.shape[-2:]))
+        lateral[:, k + 1:] = _affine_run(steps.models[0].phi_doublings, lateral[:, k], forcing)
         return
     for i in range(k, n):
         d = steps.models[i].disc
@@ -549,19 +573,14 @@ def _flag_steps(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np
 def _stepwise(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None, dt: float,
               step_active: np.ndarray) -> int:
     """Advance from step k, integrating the saturated runs; return the first step none of them saturates."""
+    if steps.constant and lateral.shape[0] == 1:
+        return _stepwise_single(steps.models[0], lateral[0], k, r, None if w is None else w[0], dt, step_active[0])
     n = r.size - 1
     while k < n:
         model = steps.models[0 if steps.constant else k]
         x = lateral[:, k]
         w_k = None if w is None else w[:, k]
-        d = model.disc
-        end = x @ d.phi.T + d.gamma_ref0 * r[k] + d.gamma_ref1 * r[k + 1]
-        phi_h, g0_h, g1_h, gw_h = model.half
-        mid = x @ phi_h.T + g0_h * r[k] + g1_h * r[k + 1]
-        if w_k is not None:
-            end += w_k @ d.gamma_w.T
-            mid += w_k @ gw_h.T
-        flagged = model.over(x, r[k]) | model.over(mid, 0.5 * (r[k] + r[k + 1])) | model.over(end, r[k + 1])
+        end, flagged = model.trial(x, r[k], r[k + 1], w_k)
         if not flagged.any():
             return k
         lateral[:, k + 1] = end
@@ -578,6 +597,178 @@ def _stepwise(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.n
             step_active[runs, k] = active
         k += 1
     return n
+
+
+_FIRST_STRETCH = 4
+"""Steps :func:`_stepwise_single` first tries in one saturation region (doubled while they all are)."""
+
+
+def _stepwise_single(model: _StepModel, x: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None, dt: float,
+                     active: np.ndarray) -> int:
+    """:func:`_stepwise` for one run at constant speed, whole stretches of steps at a time.
+
+    While every RK4 stage of the steps stays in one saturation region, the sub-stepped RK4
+    of :func:`_rk4_scalar` is an affine map (:class:`_RegionStep`): a stretch of steps guessed
+    to stay in the region of its first stage is computed by the affine recursion, every
+    stage of every step is checked to lie in the region, and so is the step's linear trial
+    to exceed a limit (the condition for being integrated here at all); the stretch is kept
+    up to its first step that fails either. A step that fails the linear trial ends the
+    stepwise mode; a step whose stages leave the region of its first stage is integrated by
+    :func:`_rk4_scalar`. ``x`` (N+1, 4) and ``active`` (N,) are filled in place; returns the
+    first step that no limit is exceeded in (or N).
+    """
+    n = r.size - 1
+    size = _FIRST_STRETCH
+    while k < n:
+        region = _region_step(model.key, _region_at(model, x[k], float(r[k])))
+        m = min(size, n - k)
+        inputs = np.zeros((m, 11))
+        inputs[:, 4], inputs[:, 5], inputs[:, 10] = r[k:k + m], r[k + 1:k + m + 1], 1.0
+        if w is not None:
+            inputs[:, 6:10] = w[k:k + m]
+        run = _affine_run(region.phi_doublings, x[k], inputs[:, 4:] @ region.gamma.T)
+        inputs[0, :4], inputs[1:, :4] = x[k], run[:-1]
+        _end, flagged = model.trial(inputs[:, :4], inputs[:, 4], inputs[:, 5], None if w is None else inputs[:, 6:10])
+        ok = flagged & region.inside(inputs)
+        j = m if ok.all() else int(np.argmin(ok))
+        x[k + 1:k + 1 + j] = run[:j]
+        active[k:k + j] = region.saturating
+        k += j
+        if j == m:
+            size *= 2
+            continue
+        if not flagged[j]:
+            return k
+        if j == 0:          # the step's stages leave the region of its first one
+            x[k + 1], active[k] = _rk4_scalar(model, x[k], r[k], r[k + 1], None if w is None else w[k], dt)
+            k += 1
+        size = _FIRST_STRETCH
+    return n
+
+
+_FREE = (0, 0, 0)
+"""The saturation region in which no limit is active."""
+
+
+def _region_at(model: _StepModel, x: np.ndarray, r: float) -> tuple[int, int, int]:
+    """The saturation region (steering command, front force, rear force: -1 clipped below, 0 free, +1 clipped
+    above) of the saturated plant's right-hand side at the state ``x`` and reference ``r`` (as :func:`_rk4_scalar`)."""
+    v, mass_v, inertia, kc, a, b, dmax, f_max, r_max = model.plant
+    k0, k1, k2, k3 = model.gain_tuple
+    y, psi, slip, rate = (float(c) for c in x)
+    cmd = -(k0 * (y - r) + k1 * psi + k2 * slip + k3 * rate)
+    side_cmd = 1 if cmd > dmax else -1 if cmd < -dmax else 0
+    front = kc * ((cmd if side_cmd == 0 else side_cmd * dmax) - slip - model.a_over_v * rate)
+    rear = kc * (model.b_over_v * rate - slip)
+    return (side_cmd, 1 if front > f_max else -1 if front < -f_max else 0,
+            1 if rear > r_max else -1 if rear < -r_max else 0)
+
+
+@dataclass(frozen=True, slots=True)
+class _RegionStep:
+    """One step of :func:`_rk4_scalar` while all its stages stay in one saturation region (private).
+
+    In a region (which of the steering command and the two axle forces are clipped, and to
+    which side) the saturated plant is affine, so the sub-stepped RK4 of a step is an affine
+    map of the step's inputs :math:`a = (x_k, r_k, r_{k+1}, w_k, 1)` (11 entries):
+    :math:`x_{k+1} = \\phi x_k + \\gamma a_{4:}`. ``checks`` (S, 11) gives, at every stage of
+    every sub-step, the unclipped steering command and axle forces (the front one from the
+    region's command) as ``checks @ a``; the step stays in the region when each lies on the
+    region's ``side`` of its ``limit`` (-1: below -limit, 0: within +-limit, +1: above).
+    """
+
+    phi: np.ndarray
+    gamma: np.ndarray
+    checks: np.ndarray
+    side: np.ndarray
+    limit: np.ndarray
+    saturating: bool
+    phi_doublings: tuple[np.ndarray, ...]
+
+    def inside(self, inputs: np.ndarray) -> np.ndarray:
+        """Whether the steps with the inputs ``inputs`` (m, 11) stay in the region at every stage, (m,)."""
+        q = inputs @ self.checks.T
+        return np.where(self.side == 0, np.abs(q) <= self.limit,
+                        np.where(self.side > 0, q > self.limit, q < -self.limit)).all(axis=1)
+
+
+@lru_cache(maxsize=2048)
+def _region_step(key: tuple[LateralTracker, float, float, float, float], region: tuple[int, int, int]) -> _RegionStep:
+    """The :class:`_RegionStep` of the step model ``_step_model(*key)`` in ``region``: :func:`_rk4_scalar`'s
+    stages carried out on affine forms (rows over the 11 inputs) instead of numbers."""
+    model = _step_model(*key)
+    v, mass_v, inertia, kc, a, b, dmax, f_max, r_max = model.plant
+    gain = np.array(model.gain_tuple)
+    a_v, b_v = model.a_over_v, model.b_over_v
+    side_cmd, side_front, side_rear = region
+    e = np.eye(11)
+    const = e[10]
+
+    def rhs(z: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        cmd_free = -(gain @ z) + gain[0] * ref
+        cmd = cmd_free if side_cmd == 0 else side_cmd * dmax * const
+        front_free = kc * (cmd - z[2] - a_v * z[3])
+        front = front_free if side_front == 0 else side_front * f_max * const
+        rear_free = kc * (b_v * z[3] - z[2])
+        rear = rear_free if side_rear == 0 else side_rear * r_max * const
+        dz = np.array([v * (z[1] + z[2]) + e[6], z[3] + e[7], (front + rear) / mass_v - z[3] + e[8],
+                       (a * front - b * rear) / inertia + e[9]])
+        return dz, [cmd_free, front_free, rear_free]
+
+    dt = model.disc.dt_s
+    h = dt / model.sub_steps
+    half, sixth = 0.5 * h, h / 6.0
+    slope = (e[5] - e[4]) / dt
+    z = e[:4].copy()
+    checks: list[np.ndarray] = []
+    for i in range(model.sub_steps):
+        ref0 = e[4] + slope * (i * h)
+        ref_m, ref1 = ref0 + slope * half, ref0 + slope * h
+        k1, q1 = rhs(z, ref0)
+        k2, q2 = rhs(z + half * k1, ref_m)
+        k3, q3 = rhs(z + half * k2, ref_m)
+        k4, q4 = rhs(z + h * k3, ref1)
+        z = z + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        checks += q1 + q2 + q3 + q4
+    stages = 4 * model.sub_steps
+    out = (z[:, :4].copy(), z[:, 4:].copy(), np.array(checks), np.tile(np.array(region, dtype=float), stages),
+           np.tile(np.array([dmax, f_max, r_max]), stages))
+    for array in out:
+        array.setflags(write=False)
+    return _RegionStep(*out, region != _FREE, _doublings(out[0]))
+
+
+def _doublings(phi: np.ndarray, levels: int = 13) -> tuple[np.ndarray, ...]:
+    """:math:`\\Phi^{2^d}` for d = 0 .. levels - 1 (read-only), as :func:`_affine_run` needs them."""
+    out = [np.array(phi, dtype=float)]
+    for _ in range(levels - 1):
+        out.append(out[-1] @ out[-1])
+    for array in out:
+        array.setflags(write=False)
+    return tuple(out)
+
+
+def _affine_run(doublings: tuple[np.ndarray, ...], x0: np.ndarray, forcing: np.ndarray) -> np.ndarray:
+    """:math:`x_1 .. x_m` of :math:`x_{j+1} = \\Phi x_j + f_j` from ``x0`` (..., 4); ``forcing`` (..., m, 4).
+
+    A parallel prefix scan over the steps (Hillis-Steele): after round d every entry holds
+    the sum of its last :math:`2^{d+1}` forcing terms, each propagated by the matching power
+    of :math:`\\Phi`, so ``ceil(log2 m)`` vectorised rounds replace m sequential steps.
+    ``doublings`` are :math:`\\Phi^{2^d}` (:func:`_doublings`); more are squared on if needed.
+    """
+    y = np.array(forcing, dtype=float)
+    m = y.shape[-2]
+    if m == 0:
+        return y
+    y[..., 0, :] += x0 @ doublings[0].T
+    powers = list(doublings)
+    span, d = 1, 0
+    while span < m:
+        if d == len(powers):
+            powers.append(powers[-1] @ powers[-1])
+        y[..., span:, :] += y[..., :-span, :] @ powers[d].T
+        span, d = 2 * span, d + 1
+    return y
 
 
 def _rk4_scalar(model: _StepModel, x0: np.ndarray, r0: float, r1: float, w: np.ndarray | None,
@@ -655,14 +846,6 @@ def _rk4_batch(model: _StepModel, x: np.ndarray, r0: float, r1: float, w: np.nda
         k4 = rhs(x + h * k3, ref0 + h * slope)
         x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x, active
-
-
-def _propagate(phi: np.ndarray, forcing: np.ndarray, out: np.ndarray) -> None:
-    """Fill ``out[1:]`` with :math:`x_{k+1} = \\Phi x_k + f_k` from ``out[0]`` (in place)."""
-    x = out[0]
-    for k in range(forcing.shape[0]):
-        x = phi @ x + forcing[k]
-        out[k + 1] = x
 
 
 def _scheduled(params: SingleTrackParams, speed_mps: float) -> float:
