@@ -23,7 +23,11 @@ not sound for it. :attr:`ReachTube.saturated` says whether that happens. Its cen
 maths does not depend on the limits. The flag only covers the nominal run: a member of the
 tube far from the centre can reach a limit when the nominal does not.
 The generators are computed in one batch from the powers :math:`\Phi^i` (no order
-reduction: 4 + 4k generators at step k), so the tube is exact, not only an enclosure.
+reduction: 4 + 4k generators at step k), so the tube is exact, not only an enclosure. They
+are kept in factored form, :math:`\Phi^k G_0` per sample and
+:math:`D_i = \Phi^i\Gamma_w\operatorname{diag}(\bar w)` per step (the generators of sample k
+are :math:`\Phi^k G_0, D_{k-1}, \ldots, D_0`), so a tube over N samples takes O(N) memory and
+its interval hull O(N) time (a running sum of :math:`|D_i|`).
 """
 
 from __future__ import annotations
@@ -53,10 +57,11 @@ class ReachTube:
         Sample times [s] and longitudinal positions [m].
     centers : ndarray, shape (N+1, 4)
         Nominal lateral states :math:`\\bar x_k`.
-    generators : ndarray, shape (N+1, 4, p)
-        Generators of :math:`\\mathcal X_k` (zero-padded to a common p).
-    generator_counts : ndarray of int, shape (N+1,)
-        Number of meaningful generators at each sample.
+    initial_part : ndarray, shape (N+1, 4, p0)
+        :math:`\\Phi^k G_0`: the initial set's generators propagated to sample k.
+    disturbance_part : ndarray, shape (N, 4, nw)
+        :math:`D_i = \\Phi^i \\Gamma_w \\operatorname{diag}(\\bar w)` (the columns of the
+        disturbance bounds that are not 0); sample k has :math:`D_{k-1}, \\ldots, D_0`.
     initial : Zonotope
         :math:`\\mathcal X_0`.
     disturbance_bound : ndarray, shape (4,)
@@ -72,21 +77,39 @@ class ReachTube:
     time_s: np.ndarray
     x_m: np.ndarray
     centers: np.ndarray
-    generators: np.ndarray
-    generator_counts: np.ndarray
+    initial_part: np.ndarray
+    disturbance_part: np.ndarray
     initial: Zonotope
     disturbance_bound: np.ndarray
     speed_mps: float
     dt_s: float
     saturated: bool
 
+    @property
+    def generator_counts(self) -> np.ndarray:
+        """Number of generators of :math:`\\mathcal X_k` at each sample, shape (N+1,)."""
+        return self.initial_part.shape[2] + self.disturbance_part.shape[2] * np.arange(self.time_s.size)
+
+    @property
+    def generators(self) -> np.ndarray:
+        """Generators of every :math:`\\mathcal X_k`, shape (N+1, 4, p0 + N nw): sample k's
+        :math:`\\Phi^k G_0, D_{k-1}, \\ldots, D_0`, zero-padded to a common count (built on each call)."""
+        n, nw = self.disturbance_part.shape[0], self.disturbance_part.shape[2]
+        padded = np.concatenate([self.disturbance_part, np.zeros((1, 4, nw))])
+        k, j = np.arange(n + 1)[:, None], np.arange(n)[None, :]
+        blocks = padded[np.where(j < k, k - 1 - j, n)]  # (N+1, N, 4, nw): Phi^{k-1-j} Gamma_w diag(w)
+        return np.concatenate([self.initial_part, blocks.transpose(0, 2, 1, 3).reshape(n + 1, 4, n * nw)], axis=2)
+
     def at(self, k: int) -> Zonotope:
         """:math:`\\mathcal X_k` as a :class:`Zonotope`."""
-        return Zonotope(self.centers[k], self.generators[k, :, : self.generator_counts[k]])
+        d = self.disturbance_part[:k][::-1]                                  # D_{k-1}, ..., D_0
+        return Zonotope(self.centers[k], np.concatenate([self.initial_part[k],
+                                                        d.transpose(1, 0, 2).reshape(4, d.shape[0] * d.shape[2])], axis=1))
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds, shape (N+1, 4), of every lateral state at every sample."""
-        radius = np.abs(self.generators).sum(axis=2)
+        radius = np.abs(self.initial_part).sum(axis=2)
+        radius[1:] += np.cumsum(np.abs(self.disturbance_part).sum(axis=2), axis=0)
         return self.centers - radius, self.centers + radius
 
     def lateral_position_bounds_m(self) -> tuple[np.ndarray, np.ndarray]:
@@ -158,15 +181,13 @@ def reach_tube(
     nominal = simulate_tracking(tracker, reference, start, n * dt, dt, saturate=False)
     powers = np.empty((n + 1, 4, 4))
     powers[0] = np.eye(4)
-    for i in range(n):
-        powers[i + 1] = d.phi @ powers[i]
-    g0 = powers @ initial.generators
+    span = 1
+    while span <= n:            # doubling: Phi^(span + j) = Phi^span Phi^j, j < span, in one batch
+        step = d.phi @ powers[span - 1]
+        top = min(2 * span, n + 1)
+        powers[span:top] = step @ powers[:top - span]
+        span = top
     w_gens = d.gamma_w[:, w_bar > 0.0] * w_bar[w_bar > 0.0]
-    nw = w_gens.shape[1]
-    padded = np.concatenate([powers[:n] @ w_gens, np.zeros((1, 4, nw))])
-    k, j = np.arange(n + 1)[:, None], np.arange(n)[None, :]
-    blocks = padded[np.where(j < k, k - 1 - j, n)]  # (N+1, N, 4, nw): Phi^{k-1-j} Gamma_w diag(w)
-    generators = np.concatenate([g0, blocks.transpose(0, 2, 1, 3).reshape(n + 1, 4, n * nw)], axis=2)
-    counts = initial.generators.shape[1] + nw * np.arange(n + 1)
-    return ReachTube(nominal.time_s, nominal.x_m, nominal.lateral, generators, counts, initial, w_bar,
+    return ReachTube(nominal.time_s, nominal.x_m, nominal.lateral, powers @ initial.generators, powers[:n] @ w_gens,
+                     initial, w_bar,
                      float(speed_mps), dt, bool(nominal.saturated.any()))

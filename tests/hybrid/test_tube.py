@@ -11,6 +11,7 @@ from hypothesis.extra.numpy import arrays
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import reference_from_waypoints
+from hybrid.simulate import discretise
 from hybrid.tube import reach_tube
 from hybrid.vehicle import SingleTrackParams
 from hybrid.zonotope import Zonotope
@@ -68,6 +69,38 @@ def test_tube_shape_and_centre_is_the_nominal_run() -> None:
     np.testing.assert_allclose(TUBE.x_m, V0 * DT * np.arange(N + 1))
     low, high = TUBE.interval_hull()
     assert np.all(high - low > 0.0)
+
+
+def _dense_generators(phi: np.ndarray, gamma_w: np.ndarray, initial: Zonotope, w_bar: np.ndarray, n: int) -> np.ndarray:
+    """Oracle: the (N+1, 4, p0 + N nw) generators as first built, from powers of Phi taken one at a time."""
+    powers = [np.eye(4)]
+    for _ in range(n):
+        powers.append(phi @ powers[-1])
+    w_gens = gamma_w[:, w_bar > 0.0] * w_bar[w_bar > 0.0]
+    out = np.zeros((n + 1, 4, initial.generators.shape[1] + n * w_gens.shape[1]))
+    for k in range(n + 1):
+        blocks = [powers[k] @ initial.generators] + [powers[k - 1 - j] @ w_gens for j in range(k)]
+        out[k, :, :sum(b.shape[1] for b in blocks)] = np.hstack(blocks)
+    return out
+
+
+@settings(derandomize=True, deadline=None, max_examples=30)
+@given(n=st.integers(1, 70), w_mask=st.integers(0, 15), dt=st.sampled_from([0.05, 0.2]))
+def test_factored_generators_are_the_dense_ones(n: int, w_mask: int, dt: float) -> None:
+    w_bar = W_BAR + 0.01 * np.array([(w_mask >> i) & 1 for i in range(4)])
+    tube = reach_tube(TRACKER, REFERENCE, X0, 0.0, V0, dt, n, w_bar)
+    d = discretise(TRACKER, V0, dt)
+    dense = _dense_generators(d.phi, d.gamma_w, X0, w_bar, n)
+    scale = np.maximum(1.0, np.abs(dense).max())
+    np.testing.assert_allclose(tube.generators, dense, rtol=0.0, atol=1e-12 * scale)
+    radius = np.abs(dense).sum(axis=2)
+    low, high = tube.interval_hull()
+    np.testing.assert_allclose(low, tube.centers - radius, rtol=0.0, atol=1e-12 * scale)
+    np.testing.assert_allclose(high, tube.centers + radius, rtol=0.0, atol=1e-12 * scale)
+    for k in {0, 1, n // 2, n}:
+        zk = tube.at(k)
+        assert zk.generators.shape[1] == tube.generator_counts[k]
+        np.testing.assert_allclose(zk.generators, dense[k, :, :tube.generator_counts[k]], rtol=0.0, atol=1e-12 * scale)
 
 
 @pytest.mark.parametrize(
