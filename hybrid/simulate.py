@@ -599,7 +599,7 @@ def _stepwise(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.n
     return n
 
 
-_FIRST_STRETCH = 4
+_FIRST_STRETCH = 32
 """Steps :func:`_stepwise_single` first tries in one saturation region (doubled while they all are)."""
 
 
@@ -628,8 +628,8 @@ def _stepwise_single(model: _StepModel, x: np.ndarray, k: int, r: np.ndarray, w:
             inputs[:, 6:10] = w[k:k + m]
         run = _affine_run(region.phi_doublings, x[k], inputs[:, 4:] @ region.gamma.T)
         inputs[0, :4], inputs[1:, :4] = x[k], run[:-1]
-        _end, flagged = model.trial(inputs[:, :4], inputs[:, 4], inputs[:, 5], None if w is None else inputs[:, 6:10])
-        ok = flagged & region.inside(inputs)
+        flagged, inside = region.check(inputs)
+        ok = flagged & inside
         j = m if ok.all() else int(np.argmin(ok))
         x[k + 1:k + 1 + j] = run[:j]
         active[k:k + j] = region.saturating
@@ -671,25 +671,35 @@ class _RegionStep:
     In a region (which of the steering command and the two axle forces are clipped, and to
     which side) the saturated plant is affine, so the sub-stepped RK4 of a step is an affine
     map of the step's inputs :math:`a = (x_k, r_k, r_{k+1}, w_k, 1)` (11 entries):
-    :math:`x_{k+1} = \\phi x_k + \\gamma a_{4:}`. ``checks`` (S, 11) gives, at every stage of
-    every sub-step, the unclipped steering command and axle forces (the front one from the
-    region's command) as ``checks @ a``; the step stays in the region when each lies on the
-    region's ``side`` of its ``limit`` (-1: below -limit, 0: within +-limit, +1: above).
+    :math:`x_{k+1} = \\phi x_k + \\gamma a_{4:}`. Whether a step is integrated on the plant at
+    all and whether it stays in the region are linear tests of :math:`a` too: ``tests`` (9 + S, 11)
+    holds first the steering command and the two axle forces of the step's linear trial at its
+    start, middle and end (:meth:`_StepModel.trial`), exceeding ``trial_limits`` (9,) when the
+    step is integrated here; then, at every RK4 stage, the unclipped command and axle forces
+    (the front one from the region's command), multiplied by the region's side for the
+    clipped ones: the step stays in the region when the rows ``free`` lie within their
+    limits and the rows ``clipped`` beyond theirs.
     """
 
     phi: np.ndarray
     gamma: np.ndarray
-    checks: np.ndarray
-    side: np.ndarray
-    limit: np.ndarray
+    tests: np.ndarray
+    trial_limits: np.ndarray
+    free: np.ndarray
+    free_limits: np.ndarray
+    clipped: np.ndarray
+    clipped_limits: np.ndarray
     saturating: bool
     phi_doublings: tuple[np.ndarray, ...]
 
-    def inside(self, inputs: np.ndarray) -> np.ndarray:
-        """Whether the steps with the inputs ``inputs`` (m, 11) stay in the region at every stage, (m,)."""
-        q = inputs @ self.checks.T
-        return np.where(self.side == 0, np.abs(q) <= self.limit,
-                        np.where(self.side > 0, q > self.limit, q < -self.limit)).all(axis=1)
+    def check(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For the steps with the inputs ``inputs`` (m, 11): whether the linear trial exceeds a limit, and
+        whether every RK4 stage stays in the region; two (m,) masks."""
+        q = inputs @ self.tests.T
+        flagged = (np.abs(q[:, :9]) > self.trial_limits).any(axis=1)
+        inside = (np.abs(q[:, self.free]) <= self.free_limits).all(axis=1) \
+            & (q[:, self.clipped] > self.clipped_limits).all(axis=1)
+        return flagged, inside
 
 
 @lru_cache(maxsize=2048)
@@ -731,11 +741,29 @@ def _region_step(key: tuple[LateralTracker, float, float, float, float], region:
         z = z + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         checks += q1 + q2 + q3 + q4
     stages = 4 * model.sub_steps
-    out = (z[:, :4].copy(), z[:, 4:].copy(), np.array(checks), np.tile(np.array(region, dtype=float), stages),
-           np.tile(np.array([dmax, f_max, r_max]), stages))
+    side = np.tile(np.array(region, dtype=float), stages)
+    limit = np.tile(np.array([dmax, f_max, r_max]), stages)
+    free, clipped = np.flatnonzero(side == 0.0), np.flatnonzero(side != 0.0)
+    stage_rows = np.array(checks)
+    stage_rows[clipped] *= side[clipped, None]          # exact: q > limit on the region's side
+    out = (z[:, :4].copy(), z[:, 4:].copy(), np.vstack([_trial_rows(model), stage_rows]), np.tile(model.limits, 3),
+           free + 9, limit[free], clipped + 9, limit[clipped])
     for array in out:
         array.setflags(write=False)
     return _RegionStep(*out, region != _FREE, _doublings(out[0]))
+
+
+def _trial_rows(model: _StepModel) -> np.ndarray:
+    """(9, 11): :meth:`_StepModel.trial`'s command and axle forces at a step's start, middle and end as rows
+    over the step's inputs :math:`(x_k, r_k, r_{k+1}, w_k, 1)` (the order of :class:`_RegionStep`)."""
+    d, (phi_h, g0_h, g1_h, gw_h), rows, ref = model.disc, model.half, model.rows, model.ref
+    zero = np.zeros((3, 1))
+    start = np.hstack([rows, ref[:, None], zero, np.zeros((3, 4)), zero])
+    middle = np.hstack([rows @ phi_h, (rows @ g0_h + 0.5 * ref)[:, None], (rows @ g1_h + 0.5 * ref)[:, None],
+                        rows @ gw_h, zero])
+    end = np.hstack([rows @ d.phi, (rows @ d.gamma_ref0)[:, None], (rows @ d.gamma_ref1 + ref)[:, None],
+                     rows @ d.gamma_w, zero])
+    return np.vstack([start, middle, end])
 
 
 def _doublings(phi: np.ndarray, levels: int = 13) -> tuple[np.ndarray, ...]:

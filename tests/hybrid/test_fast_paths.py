@@ -95,12 +95,15 @@ def test_the_prefix_scan_is_the_recursion(steps: int) -> None:
 def test_a_region_step_is_the_scalar_rk4_inside_its_region(seed, dt, speed) -> None:
     rng = np.random.default_rng(seed)
     model = _step_model(TRACKER, speed, speed, dt, 0.0)
-    x = rng.normal(0.0, [2.0, 0.3, 0.2, 1.0])
-    r0, r1 = rng.normal(0.0, 3.0, 2)
+    scale = rng.choice([0.02, 0.1, 0.3, 1.0])         # from the free region to every limit clipped
+    x = rng.normal(0.0, scale * np.array([2.0, 0.3, 0.2, 1.0]))
+    r0, r1 = rng.normal(0.0, 3.0 * scale, 2)
     w = rng.normal(0.0, [0.0, 0.0, 0.0, 1.0])
     region = _region_step(model.key, _region_at(model, x, float(r0)))
     inputs = np.concatenate([x, [r0, r1], w, [1.0]])
-    if region.inside(inputs[None])[0]:
+    flagged, inside = region.check(inputs[None])
+    assert flagged[0] == model.trial(x[None], r0, r1, w[None])[1][0]
+    if inside[0]:
         expected, active = _rk4_scalar(model, x, r0, r1, w, dt)
         assert _close(region.phi @ x + region.gamma @ inputs[4:], np.array(expected)) <= REL_TOL
         assert active == region.saturating
