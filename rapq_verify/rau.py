@@ -114,7 +114,9 @@ def _interval_probability(lo: np.ndarray, hi: np.ndarray, mean: np.ndarray, std:
     """P(lo <= X <= hi) for X ~ N(mean, std^2), computed on the side without cancellation."""
     a, b = (lo - mean) / std, (hi - mean) / std
     upper = a > 0
-    return np.where(upper, ndtr(-a) - ndtr(-b), ndtr(b) - ndtr(a))
+    side = np.where(upper, -1.0, 1.0)       # upper tail: ndtr(-a) - ndtr(-b); lower: ndtr(b) - ndtr(a)
+    at_a, at_b = ndtr(side * a), ndtr(side * b)
+    return np.where(upper, at_a - at_b, at_b - at_a)
 
 
 def cv_occupancy(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicles: tuple[PredictedVehicle, ...],
@@ -135,7 +137,9 @@ def cv_occupancy_strips(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicl
                         strips: int) -> tuple[np.ndarray, np.ndarray | None]:
     """:func:`cv_occupancy` of ``grid`` and, for ``strips = m > 1``, of its :func:`strip_grid` (else ``None``).
 
-    One pass: the along-road probabilities are shared by the rows and their strips.
+    One pass: the along-road probabilities are shared by the rows and their strips, and
+    each vehicle updates only the block of rows and columns where its factor
+    :math:`1 - p_y p_x` differs from exactly 1 (:func:`_reach`).
     """
     t = np.asarray(times_s, dtype=float)
     if t.ndim != 1 or not np.all(np.isfinite(t)):
@@ -158,9 +162,28 @@ def cv_occupancy_strips(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicl
         for out, (y_lo, width) in zip(free, bands):
             py = _interval_probability(y_lo - v.width_m / 2, y_lo + width + v.width_m / 2,
                                        np.full(y_lo.size, v.y_m), np.full(y_lo.size, v.sigma_y_m))  # (rows,)
-            out *= 1.0 - py[None, :, None] * px[:, None, :]
-    p = [np.clip(1.0 - f, 0.0, 1.0) for f in free]
-    return p[0], (p[1] if m > 1 else None)
+            rows, cols = _reach(py, float(px.max())), _reach(px.max(axis=0), float(py.max()))
+            if rows.stop > rows.start and cols.stop > cols.start:
+                out[:, rows, cols] *= 1.0 - py[None, rows, None] * px[:, None, cols]
+    for f in free:                          # p = clip(1 - free, 0, 1), in place
+        np.clip(np.subtract(1.0, f, out=f), 0.0, 1.0, out=f)
+    return free[0], (free[1] if m > 1 else None)
+
+
+_NO_CHANGE = 2.0**-54
+"""Below this a probability ``q`` leaves ``1 - q`` at exactly 1.0 (half an ulp of 1, ties to even)."""
+
+
+def _reach(p: np.ndarray, other_max: float) -> slice:
+    """The entries of ``p`` (1-d) whose product with any entry up to ``other_max`` can change ``1 - product``.
+
+    Outside the returned span every ``p[i] * q`` with ``0 <= q <= other_max`` is below
+    :data:`_NO_CHANGE` (the rounded product is monotone in both factors), so the factor
+    ``1 - p[i] * q`` of the independent-events product is exactly 1.0 and can be skipped
+    without changing a bit of the result.
+    """
+    hit = np.flatnonzero(p * other_max >= _NO_CHANGE)
+    return slice(int(hit[0]), int(hit[-1]) + 1) if hit.size else slice(0, 0)
 
 
 def combine(*p_occupancy: np.ndarray) -> np.ndarray:
@@ -198,7 +221,7 @@ def risk_set(grid: GridSpec, times_s: np.ndarray, dt_s: float, p_occupancy: np.n
         m = strips.shape[1] // grid.rows if strips.ndim == 3 and strips.shape[1] % grid.rows == 0 else 0
         if m < 1 or strips.shape != (t.size, grid.rows * m, grid.cols):
             raise ConfigError("p_strips", strips.shape, f"an array of shape {(t.size, 'rows * m', grid.cols)}")
-        high = strips[k, :, c].reshape(k.size, grid.rows, m)[np.arange(k.size), r] >= thresholds.tau_p   # (n, m)
+        high = strips[k[:, None], r[:, None] * m + np.arange(m), c[:, None]] >= thresholds.tau_p    # (n, m)
         some = high.any(axis=1)
         first = np.argmax(high, axis=1)
         last = m - 1 - np.argmax(high[:, ::-1], axis=1)
