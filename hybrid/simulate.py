@@ -599,8 +599,8 @@ def _stepwise(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.n
     return n
 
 
-_FIRST_STRETCH = 32
-"""Steps :func:`_stepwise_single` first tries in one saturation region (doubled while they all are)."""
+_STRETCH = 32
+"""Steps :func:`_stepwise_single` tries at once in one saturation region."""
 
 
 def _stepwise_single(model: _StepModel, x: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None, dt: float,
@@ -618,31 +618,31 @@ def _stepwise_single(model: _StepModel, x: np.ndarray, k: int, r: np.ndarray, w:
     first step that no limit is exceeded in (or N).
     """
     n = r.size - 1
-    size = _FIRST_STRETCH
+    z = np.zeros(4 + 7 * _STRETCH)          # x_k, then the inputs (r0, r1, w, 1) of steps k .. k + S - 1
+    u = z[4:].reshape(_STRETCH, 7)          # a view
+    inputs = np.empty((_STRETCH, 11))       # row i: all inputs (x, r0, r1, w, 1) of step k + i
     while k < n:
         region = _region_step(model.key, _region_at(model, x[k], float(r[k])))
-        m = min(size, n - k)
-        inputs = np.zeros((m, 11))
-        inputs[:, 4], inputs[:, 5], inputs[:, 10] = r[k:k + m], r[k + 1:k + m + 1], 1.0
+        m = min(_STRETCH, n - k)
+        z[:4] = x[k]
+        u[:m, 0], u[:m, 1], u[:m, 6], u[m:] = r[k:k + m], r[k + 1:k + m + 1], 1.0, 0.0
         if w is not None:
-            inputs[:, 6:10] = w[k:k + m]
-        run = _affine_run(region.phi_doublings, x[k], inputs[:, 4:] @ region.gamma.T)
-        inputs[0, :4], inputs[1:, :4] = x[k], run[:-1]
-        flagged, inside = region.check(inputs)
+            u[:m, 2:6] = w[k:k + m]
+        run = (region.stretch @ z).reshape(_STRETCH, 4)
+        inputs[0, :4], inputs[1:m, :4], inputs[:m, 4:] = x[k], run[:m - 1], u[:m]
+        flagged, inside = region.check(inputs[:m])
         ok = flagged & inside
         j = m if ok.all() else int(np.argmin(ok))
         x[k + 1:k + 1 + j] = run[:j]
         active[k:k + j] = region.saturating
         k += j
         if j == m:
-            size *= 2
             continue
         if not flagged[j]:
             return k
         if j == 0:          # the step's stages leave the region of its first one
             x[k + 1], active[k] = _rk4_scalar(model, x[k], r[k], r[k + 1], None if w is None else w[k], dt)
             k += 1
-        size = _FIRST_STRETCH
     return n
 
 
@@ -671,86 +671,107 @@ class _RegionStep:
     In a region (which of the steering command and the two axle forces are clipped, and to
     which side) the saturated plant is affine, so the sub-stepped RK4 of a step is an affine
     map of the step's inputs :math:`a = (x_k, r_k, r_{k+1}, w_k, 1)` (11 entries):
-    :math:`x_{k+1} = \\phi x_k + \\gamma a_{4:}`. Whether a step is integrated on the plant at
-    all and whether it stays in the region are linear tests of :math:`a` too: ``tests`` (9 + S, 11)
-    holds first the steering command and the two axle forces of the step's linear trial at its
-    start, middle and end (:meth:`_StepModel.trial`), exceeding ``trial_limits`` (9,) when the
-    step is integrated here; then, at every RK4 stage, the unclipped command and axle forces
-    (the front one from the region's command), multiplied by the region's side for the
-    clipped ones: the step stays in the region when the rows ``free`` lie within their
-    limits and the rows ``clipped`` beyond theirs.
+    :math:`x_{k+1} = \\phi x_k + \\gamma a_{4:}`, and :data:`_STRETCH` steps in a row are one
+    linear map ``stretch`` (4 S, 4 + 7 S) from :math:`x_k` and the steps' ``a_{4:}`` to
+    :math:`x_{k+1}, \\ldots, x_{k+S}` (block lower triangular: the first m rows need only the
+    first m steps' inputs). Whether a step is integrated on the plant at all and whether it
+    stays in the region are linear tests of :math:`a` too, the columns of ``tests_t`` (11 rows)
+    against ``limits``: first, each with its negation, the steering command and the two axle
+    forces of the step's linear trial at its start, middle and end (:meth:`_StepModel.trial`;
+    the step is integrated here when one exceeds its limit); then, at every RK4 stage, the
+    unclipped command and axle forces (the front one from the region's command): ``n_free``
+    rows (each with its negation) that stay within their limits in the region, then the
+    clipped ones multiplied by the region's side, which lie beyond theirs.
     """
 
     phi: np.ndarray
     gamma: np.ndarray
-    tests: np.ndarray
-    trial_limits: np.ndarray
-    free: np.ndarray
-    free_limits: np.ndarray
-    clipped: np.ndarray
-    clipped_limits: np.ndarray
+    tests_t: np.ndarray
+    limits: np.ndarray
+    n_free: int
     saturating: bool
-    phi_doublings: tuple[np.ndarray, ...]
+    stretch: np.ndarray
 
     def check(self, inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For the steps with the inputs ``inputs`` (m, 11): whether the linear trial exceeds a limit, and
         whether every RK4 stage stays in the region; two (m,) masks."""
-        q = inputs @ self.tests.T
-        flagged = (np.abs(q[:, :9]) > self.trial_limits).any(axis=1)
-        inside = (np.abs(q[:, self.free]) <= self.free_limits).all(axis=1) \
-            & (q[:, self.clipped] > self.clipped_limits).all(axis=1)
-        return flagged, inside
+        within = inputs @ self.tests_t <= self.limits                  # (m, rows)
+        end = 18 + self.n_free
+        return ~within[:, :18].all(axis=1), within[:, 18:end].all(axis=1) & ~within[:, end:].any(axis=1)
 
 
 @lru_cache(maxsize=2048)
 def _region_step(key: tuple[LateralTracker, float, float, float, float], region: tuple[int, int, int]) -> _RegionStep:
-    """The :class:`_RegionStep` of the step model ``_step_model(*key)`` in ``region``: :func:`_rk4_scalar`'s
-    stages carried out on affine forms (rows over the 11 inputs) instead of numbers."""
+    """The :class:`_RegionStep` of the step model ``_step_model(*key)`` in ``region``.
+
+    With the reference and its slope as states, :math:`\\zeta = (x, \\rho, \\dot\\rho, w, 1)`, the plant
+    in the region is the linear system :math:`\\dot\\zeta = M\\zeta`, on which each RK4 stage of
+    :func:`_rk4_scalar` is a matrix: :math:`S_1 = I`, :math:`S_2 = I + \\tfrac h2 M`,
+    :math:`S_3 = I + \\tfrac h2 M S_2`, :math:`S_4 = I + h M S_3`, and a sub-step is
+    :math:`T = I + \\tfrac h6 M (S_1 + 2 S_2 + 2 S_3 + S_4)`; stage s of sub-step i is
+    :math:`S_s T^i \\zeta_0` and the step :math:`T^n \\zeta_0`.
+    """
     model = _step_model(*key)
     v, mass_v, inertia, kc, a, b, dmax, f_max, r_max = model.plant
     gain = np.array(model.gain_tuple)
     a_v, b_v = model.a_over_v, model.b_over_v
     side_cmd, side_front, side_rear = region
-    e = np.eye(11)
-    const = e[10]
-
-    def rhs(z: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-        cmd_free = -(gain @ z) + gain[0] * ref
-        cmd = cmd_free if side_cmd == 0 else side_cmd * dmax * const
-        front_free = kc * (cmd - z[2] - a_v * z[3])
-        front = front_free if side_front == 0 else side_front * f_max * const
-        rear_free = kc * (b_v * z[3] - z[2])
-        rear = rear_free if side_rear == 0 else side_rear * r_max * const
-        dz = np.array([v * (z[1] + z[2]) + e[6], z[3] + e[7], (front + rear) / mass_v - z[3] + e[8],
-                       (a * front - b * rear) / inertia + e[9]])
-        return dz, [cmd_free, front_free, rear_free]
-
+    e = np.eye(11)                          # rows over zeta = (y, psi, slip, rate, rho, rho', w0..w3, 1)
+    z, ref, const = e[:4], e[4], e[10]
+    cmd_free = -(gain @ z) + gain[0] * ref
+    cmd = cmd_free if side_cmd == 0 else side_cmd * dmax * const
+    front_free = kc * (cmd - z[2] - a_v * z[3])
+    front = front_free if side_front == 0 else side_front * f_max * const
+    rear_free = kc * (b_v * z[3] - z[2])
+    rear = rear_free if side_rear == 0 else side_rear * r_max * const
+    M = np.zeros((11, 11))
+    M[:4] = [v * (z[1] + z[2]) + e[6], z[3] + e[7], (front + rear) / mass_v - z[3] + e[8],
+             (a * front - b * rear) / inertia + e[9]]
+    M[4, 5] = 1.0                           # the reference's slope; the slope, w and 1 are constant
     dt = model.disc.dt_s
     h = dt / model.sub_steps
-    half, sixth = 0.5 * h, h / 6.0
-    slope = (e[5] - e[4]) / dt
-    z = e[:4].copy()
-    checks: list[np.ndarray] = []
-    for i in range(model.sub_steps):
-        ref0 = e[4] + slope * (i * h)
-        ref_m, ref1 = ref0 + slope * half, ref0 + slope * h
-        k1, q1 = rhs(z, ref0)
-        k2, q2 = rhs(z + half * k1, ref_m)
-        k3, q3 = rhs(z + half * k2, ref_m)
-        k4, q4 = rhs(z + h * k3, ref1)
-        z = z + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        checks += q1 + q2 + q3 + q4
+    eye = np.eye(11)
+    s2 = eye + 0.5 * h * M
+    s3 = eye + 0.5 * h * M @ s2
+    s4 = eye + h * M @ s3
+    sub = eye + h / 6.0 * M @ (eye + 2.0 * s2 + 2.0 * s3 + s4)
+    to_zeta = np.zeros((11, 11))            # (x, r0, r1, w, 1) -> zeta
+    to_zeta[:4, :4] = np.eye(4)
+    to_zeta[4, 4], to_zeta[5, 4], to_zeta[5, 5] = 1.0, -1.0 / dt, 1.0 / dt
+    to_zeta[6:, 6:] = np.eye(5)
+    powers = [to_zeta]
+    for _ in range(model.sub_steps):
+        powers.append(sub @ powers[-1])
+    quantities = np.array([cmd_free, front_free, rear_free])                          # (3, 11) over zeta
+    stage_of = np.array([quantities @ stage for stage in (eye, s2, s3, s4)])           # (4, 3, 11)
+    checks = (stage_of[None] @ np.array(powers[:-1])[:, None]).reshape(-1, 11)         # (sub * 12, 11)
+    step = powers[-1]
+    z = step[:4]
     stages = 4 * model.sub_steps
     side = np.tile(np.array(region, dtype=float), stages)
     limit = np.tile(np.array([dmax, f_max, r_max]), stages)
-    free, clipped = np.flatnonzero(side == 0.0), np.flatnonzero(side != 0.0)
-    stage_rows = np.array(checks)
-    stage_rows[clipped] *= side[clipped, None]          # exact: q > limit on the region's side
-    out = (z[:, :4].copy(), z[:, 4:].copy(), np.vstack([_trial_rows(model), stage_rows]), np.tile(model.limits, 3),
-           free + 9, limit[free], clipped + 9, limit[clipped])
-    for array in out:
+    stage_rows = checks
+    free, clipped = side == 0.0, side != 0.0
+    trial = _trial_rows(model)
+    tests_t = np.ascontiguousarray(np.vstack([trial, -trial, stage_rows[free], -stage_rows[free],
+                                              side[clipped, None] * stage_rows[clipped]]).T)
+    limits = np.concatenate([np.tile(model.limits, 6), limit[free], limit[free], limit[clipped]])
+    phi, gamma = z[:, :4].copy(), z[:, 4:].copy()
+    out = (phi, gamma, tests_t, limits, 2 * int(free.sum()), region != _FREE, _stretch_map(phi, gamma))
+    for array in (phi, gamma, tests_t, limits, out[-1]):
         array.setflags(write=False)
-    return _RegionStep(*out, region != _FREE, _doublings(out[0]))
+    return _RegionStep(*out)
+
+
+def _stretch_map(phi: np.ndarray, gamma: np.ndarray, steps: int = _STRETCH) -> np.ndarray:
+    """(4 S, 4 + 7 S): :math:`x_1 .. x_S` of :math:`x_{i+1} = \\phi x_i + \\gamma u_i` from :math:`(x_0, u_0, .., u_{S-1})`."""
+    powers = np.empty((steps + 1, 4, 4))
+    powers[0] = np.eye(4)
+    for i in range(steps):
+        powers[i + 1] = phi @ powers[i]
+    i, j = np.arange(steps)[:, None], np.arange(steps)[None, :]
+    blocks = np.where((j <= i)[..., None, None], (powers[:steps] @ gamma)[np.maximum(i - j, 0)], 0.0)  # (S, S, 4, 7)
+    return np.hstack([powers[1:].reshape(4 * steps, 4), blocks.transpose(0, 2, 1, 3).reshape(4 * steps, 7 * steps)])
 
 
 def _trial_rows(model: _StepModel) -> np.ndarray:

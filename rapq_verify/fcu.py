@@ -20,6 +20,7 @@ rectangles, plus interval overlap in time); the tests compare the two on random 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -100,8 +101,14 @@ class RiskSet:
 
     @classmethod
     def empty(cls) -> "RiskSet":
-        z = np.zeros(0)
-        return cls(z, z, z, z, z, z, z, np.zeros((0, 2), dtype=np.int64))
+        """The empty high-risk set (one shared instance: its arrays are read-only)."""
+        return _empty_risk_set()
+
+
+@functools.cache
+def _empty_risk_set() -> RiskSet:
+    z = np.zeros(0)
+    return RiskSet(z, z, z, z, z, z, z, np.zeros((0, 2), dtype=np.int64))
 
 
 @dataclass(frozen=True, slots=True)
