@@ -40,7 +40,7 @@ from hybrid._checks import array_of, positive
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import LateralReference
-from hybrid.simulate import discretise, simulate_tracking
+from hybrid.simulate import TrackingTrajectory, discretise, simulate_tracking
 from hybrid.vehicle import VehicleState
 from hybrid.zonotope import Zonotope
 
@@ -139,6 +139,7 @@ def reach_tube(
     dt_s: float,
     n_steps: int,
     disturbance_bound: np.ndarray,
+    nominal: TrackingTrajectory | None = None,
 ) -> ReachTube:
     """Reach tube of the tracked vehicle along ``reference`` over ``n_steps`` samples.
 
@@ -160,6 +161,12 @@ def reach_tube(
         Number of steps N >= 1.
     disturbance_bound : array_like, shape (4,)
         :math:`\\bar w \\ge 0`, the bound on the additive disturbance of each state derivative.
+    nominal : TrackingTrajectory, optional
+        The tube's centres if already simulated: the linear loop's run
+        (``simulate_tracking(..., saturate=False)``) along ``reference`` from
+        ``initial.center`` at ``x0_m`` and ``speed_mps``, ``n_steps`` steps of ``dt_s``. A run
+        of the saturated plant that reaches no limit (``saturated`` nowhere set) is that
+        same run. Its sample count, step, start and speed are checked.
 
     Returns
     -------
@@ -177,8 +184,15 @@ def reach_tube(
         raise HybridConfigError("disturbance_bound", disturbance_bound, "bounds >= 0")
     dt = positive("dt_s", dt_s)
     d = discretise(tracker, speed_mps, dt)
-    start = VehicleState.from_lateral(x0_m, initial.center, speed_mps)
-    nominal = simulate_tracking(tracker, reference, start, n * dt, dt, saturate=False)
+    if nominal is None:
+        start = VehicleState.from_lateral(x0_m, initial.center, speed_mps)
+        nominal = simulate_tracking(tracker, reference, start, n * dt, dt, saturate=False)
+    elif not (isinstance(nominal, TrackingTrajectory) and nominal.time_s.size == n + 1
+              and np.array_equal(nominal.time_s, dt * np.arange(n + 1)) and nominal.x_m[0] == x0_m
+              and np.all(nominal.speed_mps == speed_mps) and np.array_equal(nominal.lateral[0], initial.center)):
+        raise HybridConfigError("nominal", type(nominal).__name__,
+                                f"the run of {n} steps of {dt} s from the initial centre at x = {x0_m} m, "
+                                f"{speed_mps} m/s")
     powers = np.empty((n + 1, 4, 4))
     powers[0] = np.eye(4)
     span = 1

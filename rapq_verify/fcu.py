@@ -43,7 +43,7 @@ def _array(name: str, value: object, n: int | None = None, ndim: int = 1) -> np.
     if arr.ndim != ndim or (n is not None and arr.shape[0] != n):
         want = f"{n} values" if n is not None else f"a {ndim}-d array"
         raise ConfigError(name, arr.shape, want)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ConfigError(name, "non-finite entries", "finite numbers")
     arr.setflags(write=False)
     return arr
@@ -137,13 +137,14 @@ class Footprints:
         for name in ("x_m", "y_m", "yaw_rad"):
             object.__setattr__(self, name, _array(f"footprints.{name}", getattr(self, name), n))
         for name in ("length_m", "width_m"):
-            value = _array(f"footprints.{name}", getattr(self, name), ndim=np.ndim(getattr(self, name)))
-            try:
-                value = np.broadcast_to(value, (n,))
-            except ValueError:
-                raise ConfigError(f"footprints.{name}", value.shape, f"one size or {n} sizes") from None
-            arr = _array(f"footprints.{name}", value, n)
-            if np.any(arr <= 0):
+            arr = _array(f"footprints.{name}", getattr(self, name), ndim=np.ndim(getattr(self, name)))
+            if arr.shape != (n,):
+                try:
+                    arr = np.broadcast_to(arr, (n,)).copy()
+                except ValueError:
+                    raise ConfigError(f"footprints.{name}", arr.shape, f"one size or {n} sizes") from None
+                arr.setflags(write=False)
+            if (arr <= 0).any():
                 raise ConfigError(f"footprints.{name}", float(arr.min()), "positive sizes")
             object.__setattr__(self, name, arr)
 
@@ -317,10 +318,10 @@ def _candidate_pairs(footprints: Footprints, risk: RiskSet) -> tuple[np.ndarray,
     counts = np.maximum(hi - lo, 0)
     b = np.repeat(np.arange(len(risk)), counts)
     f = np.repeat(lo - np.cumsum(counts) + counts, counts) + np.arange(b.size)
-    r = 0.5 * np.hypot(footprints.length_m[f], footprints.width_m[f])
-    x, y = footprints.x_m[f], footprints.y_m[f]
-    near = ((risk.x_min_m[b] <= x + r) & (x - r <= risk.x_max_m[b])
-            & (risk.y_min_m[b] <= y + r) & (y - r <= risk.y_max_m[b]))
+    r = 0.5 * np.hypot(footprints.length_m, footprints.width_m)          # per footprint, then per pair
+    x, y = footprints.x_m, footprints.y_m
+    near = ((risk.x_min_m[b] <= (x + r)[f]) & ((x - r)[f] <= risk.x_max_m[b])
+            & (risk.y_min_m[b] <= (y + r)[f]) & ((y - r)[f] <= risk.y_max_m[b]))
     return f[near], b[near]
 
 

@@ -512,7 +512,8 @@ def check_plan(checker: FeasibilityChecker, tracker: hybrid.LateralTracker, sett
     n = run.time_s.size - 1
     start = Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
     tube = hybrid.reach_tube(tracker, reference, start, ego.x_m, ego.speed_mps, settings.fcu_dt_s, n,
-                             np.array(settings.tube_disturbance))
+                             np.array(settings.tube_disturbance),
+                             nominal=None if run.saturated.any() else run)    # no limit reached: the linear run
     lo, hi = tube.interval_hull()
     sin_yaw = np.sin(np.minimum(np.maximum(np.abs(lo[:, 1]), np.abs(hi[:, 1])), np.pi / 2))
     width = (hi[:, 0] - lo[:, 0]) + ego_length_m * sin_yaw + ego_width_m

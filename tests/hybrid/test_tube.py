@@ -11,9 +11,9 @@ from hypothesis.extra.numpy import arrays
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import reference_from_waypoints
-from hybrid.simulate import discretise
+from hybrid.simulate import discretise, simulate_tracking
 from hybrid.tube import reach_tube
-from hybrid.vehicle import SingleTrackParams
+from hybrid.vehicle import SingleTrackParams, VehicleState
 from hybrid.zonotope import Zonotope
 
 from .oracle import integrate_loop
@@ -101,6 +101,25 @@ def test_factored_generators_are_the_dense_ones(n: int, w_mask: int, dt: float) 
         zk = tube.at(k)
         assert zk.generators.shape[1] == tube.generator_counts[k]
         np.testing.assert_allclose(zk.generators, dense[k, :, :tube.generator_counts[k]], rtol=0.0, atol=1e-12 * scale)
+
+
+def test_a_given_nominal_run_gives_the_same_tube() -> None:
+    # the FCU hands over the tracked run when it reached no limit: it is the linear run
+    quiet = Zonotope.box([0.0, 0.0, 0.0, 0.0], [0.05, 0.0, 0.0, 0.0])
+    reference = reference_from_waypoints(np.column_stack([3.5 * np.arange(45), [0.0] * 10 + [0.3] * 35]), V0,
+                                         SingleTrackParams())
+    start = VehicleState.from_lateral(5.0, quiet.center, V0)
+    plant = simulate_tracking(TRACKER, reference, start, N * 0.05, 0.05)
+    assert not plant.saturated.any()
+    fresh = reach_tube(TRACKER, reference, quiet, 5.0, V0, 0.05, N, W_BAR)
+    given = reach_tube(TRACKER, reference, quiet, 5.0, V0, 0.05, N, W_BAR, nominal=plant)
+    for name in ("time_s", "x_m", "centers", "initial_part", "disturbance_part"):
+        np.testing.assert_array_equal(getattr(given, name), getattr(fresh, name))
+    assert given.saturated == fresh.saturated
+    with pytest.raises(HybridConfigError, match="nominal"):
+        reach_tube(TRACKER, reference, quiet, 5.0, V0, 0.05, N - 1, W_BAR, nominal=plant)
+    with pytest.raises(HybridConfigError, match="nominal"):
+        reach_tube(TRACKER, reference, quiet, 6.0, V0, 0.05, N, W_BAR, nominal=plant)
 
 
 @pytest.mark.parametrize(
