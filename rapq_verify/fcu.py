@@ -12,7 +12,8 @@ height ``t``. One FCL broad-phase manager over all risk boxes then answers every
 ``collide`` call. Only the footprints and boxes whose space-time bounds meet (a numpy
 pre-filter that matches each box's validity interval to the time-ordered samples by binary
 search) are handed to FCL, and their collision objects and geometries are pooled and reused
-between checks (their transforms updated).
+between checks (their transforms updated); a separating-axis test with a millimetre's
+margin drops the pairs that are clearly apart first.
 
 :func:`overlaps_exact` is the independent reference (separating-axis theorem for two
 rectangles, plus interval overlap in time); the tests compare the two on random boxes.
@@ -248,10 +249,12 @@ class FeasibilityChecker:
         none = FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
         if len(footprints) == 0 or len(risk) == 0:
             return none
-        # numpy pre-filter: only footprints and boxes whose space-time AABBs (a footprint's:
-        # its circumscribed square) meet some box's or footprint's are handed to FCL; no
-        # other pair can collide.
+        # numpy pre-filter: only footprints and boxes of pairs whose space-time AABBs (a
+        # footprint's: its circumscribed square) meet, and that no separating axis parts by
+        # more than a millimetre, are handed to FCL; no other pair can collide.
         f_idx, b_idx = _candidate_pairs(footprints, risk)
+        near = _touching(footprints, risk, f_idx, b_idx)
+        f_idx, b_idx = f_idx[near], b_idx[near]
         if f_idx.size == 0:
             return none
         return _result(footprints, risk, self._collide(footprints, risk, np.unique(f_idx), np.unique(b_idx)),
@@ -323,6 +326,27 @@ def _candidate_pairs(footprints: Footprints, risk: RiskSet) -> tuple[np.ndarray,
     near = ((risk.x_min_m[b] <= (x + r)[f]) & ((x - r)[f] <= risk.x_max_m[b])
             & (risk.y_min_m[b] <= (y + r)[f]) & ((y - r)[f] <= risk.y_max_m[b]))
     return f[near], b[near]
+
+
+_SAT_MARGIN_M = 1e-3
+"""Footprints grown by this on every side for :func:`_touching`; FCL's box-box test agrees with the
+separating-axis test to far below it (``tests/rapq_verify/test_fcu.py``: beyond 1e-6 m)."""
+
+
+def _touching(footprints: Footprints, risk: RiskSet, f: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Of the pairs ``(f[i], b[i])`` (met in time), those whose rectangles, the footprint grown by
+    :data:`_SAT_MARGIN_M`, no separating axis parts: every pair FCL can find in contact, and
+    hardly more (the circumscribed squares of :func:`_candidate_pairs` are far looser)."""
+    yaw = footprints.yaw_rad[f]
+    c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
+    cs, sn = np.cos(yaw), np.sin(yaw)
+    hl = footprints.length_m[f] / 2 + _SAT_MARGIN_M
+    hw = footprints.width_m[f] / 2 + _SAT_MARGIN_M
+    dx = (risk.x_min_m[b] + risk.x_max_m[b]) / 2 - footprints.x_m[f]
+    dy = (risk.y_min_m[b] + risk.y_max_m[b]) / 2 - footprints.y_m[f]
+    bx, by = (risk.x_max_m[b] - risk.x_min_m[b]) / 2, (risk.y_max_m[b] - risk.y_min_m[b]) / 2
+    return ((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
+            & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s) & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
 
 
 def _result(footprints: Footprints, risk: RiskSet, pairs: np.ndarray, p_threshold: float) -> FeasibilityResult:

@@ -155,6 +155,29 @@ def test_pre_filtered_pooled_check_equals_fresh_objects_without_pre_filter(seed:
             assert (result.witness.footprint_index, result.witness.box_index) == tuple(int(v) for v in above[0])
 
 
+@pytest.mark.parametrize("gap_m", [-1e-4, -1e-6, 0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-4, 5e-4, 0.9e-3, 1.1e-3, 2e-3, 0.1])
+@pytest.mark.parametrize("yaw", [0.0, 1e-3, 0.1, 0.5, np.pi / 4, 1.3])
+def test_pairs_near_touching_are_left_to_fcl(gap_m: float, yaw: float) -> None:
+    # the separating-axis pre-filter keeps a millimetre's margin: at any gap, the checker
+    # reports what fresh FCL objects for every footprint and box report
+    t = np.linspace(0.0, 1.0, 11)
+    fp = Footprints(t_s=t, x_m=10.0 * t, y_m=0.3 * t, yaw_rad=np.full(11, yaw), length_m=4.5, width_m=1.8)
+    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+    reach_x, reach_y = 2.25 * c + 0.9 * s, 2.25 * s + 0.9 * c
+    k = 5                                    # boxes just ahead of, beside and behind footprint k
+    x, y = fp.x_m[k], fp.y_m[k]
+    boxes = [[x + reach_x + gap_m, x + reach_x + gap_m + 3.5, y - 1.0, y + 1.0],
+             [x - 1.0, x + 1.0, y + reach_y + gap_m, y + reach_y + gap_m + 2.0],
+             [x - reach_x - gap_m - 3.5, x - reach_x - gap_m, y - 1.0, y + 1.0]]
+    risk = _risk(boxes, t=[[0.45, 0.55]] * 3)
+    result = FeasibilityChecker().check(fp, risk)
+    assert {(int(f), int(b)) for f, b in result.pairs} == _fresh_fcl_pairs(fp, risk)
+    if gap_m > 1e-6:
+        assert result.n_overlaps == 0
+    if gap_m < -1e-6:
+        assert result.n_overlaps >= 1 + 2 * (yaw == 0.0)     # a rotated body may pass the side box's corner
+
+
 @PROPERTY
 @given(seed=st.integers(0, 2**32 - 1), n_f=st.integers(1, 200), n_b=st.integers(1, 300), shuffled=st.booleans())
 def test_candidate_pairs_are_the_true_entries_of_the_dense_mask(seed, n_f, n_b, shuffled) -> None:
