@@ -1,4 +1,4 @@
-"""An independent integrator of the sampled-data tracking loop, for cross-checks."""
+"""Independent and step-by-step implementations of the tracking loop and its tube, for cross-checks (tests, bench)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from scipy.integrate import solve_ivp
 
 from hybrid.lqr import LateralTracker
 from hybrid.vehicle import single_track_matrices
+from hybrid.zonotope import Zonotope
 
 
 def integrate_loop(
@@ -80,3 +81,17 @@ def stepwise_plant(tracker: LateralTracker, reference, initial, horizon_s: float
         rear = model.rows[2] @ lateral[k]
         active[k] |= bool(abs(command) > model.limits[0] or abs(front) > model.limits[1] or abs(rear) > model.limits[2])
     return lateral, active
+
+
+def dense_generators(phi: np.ndarray, gamma_w: np.ndarray, initial: Zonotope, w_bar: np.ndarray,
+                     n: int) -> np.ndarray:
+    """Oracle: the (N+1, 4, p0 + N nw) generators as first built, from powers of Phi taken one at a time."""
+    powers = [np.eye(4)]
+    for _ in range(n):
+        powers.append(phi @ powers[-1])
+    w_gens = gamma_w[:, w_bar > 0.0] * w_bar[w_bar > 0.0]
+    out = np.zeros((n + 1, 4, initial.generators.shape[1] + n * w_gens.shape[1]))
+    for k in range(n + 1):
+        blocks = [powers[k] @ initial.generators] + [powers[k - 1 - j] @ w_gens for j in range(k)]
+        out[k, :, :sum(b.shape[1] for b in blocks)] = np.hstack(blocks)
+    return out

@@ -16,7 +16,7 @@ from hybrid.tube import reach_tube
 from hybrid.vehicle import SingleTrackParams, VehicleState
 from hybrid.zonotope import Zonotope
 
-from .oracle import integrate_loop
+from .oracle import dense_generators, integrate_loop
 
 TRACKER = LateralTracker()
 V0, DT, N = 16.75, 0.2, 39  # Example 1: 39 steps of tau_env = 0.2 s
@@ -71,26 +71,13 @@ def test_tube_shape_and_centre_is_the_nominal_run() -> None:
     assert np.all(high - low > 0.0)
 
 
-def _dense_generators(phi: np.ndarray, gamma_w: np.ndarray, initial: Zonotope, w_bar: np.ndarray, n: int) -> np.ndarray:
-    """Oracle: the (N+1, 4, p0 + N nw) generators as first built, from powers of Phi taken one at a time."""
-    powers = [np.eye(4)]
-    for _ in range(n):
-        powers.append(phi @ powers[-1])
-    w_gens = gamma_w[:, w_bar > 0.0] * w_bar[w_bar > 0.0]
-    out = np.zeros((n + 1, 4, initial.generators.shape[1] + n * w_gens.shape[1]))
-    for k in range(n + 1):
-        blocks = [powers[k] @ initial.generators] + [powers[k - 1 - j] @ w_gens for j in range(k)]
-        out[k, :, :sum(b.shape[1] for b in blocks)] = np.hstack(blocks)
-    return out
-
-
 @settings(derandomize=True, deadline=None, max_examples=30)
 @given(n=st.integers(1, 70), w_mask=st.integers(0, 15), dt=st.sampled_from([0.05, 0.2]))
 def test_factored_generators_are_the_dense_ones(n: int, w_mask: int, dt: float) -> None:
     w_bar = W_BAR + 0.01 * np.array([(w_mask >> i) & 1 for i in range(4)])
     tube = reach_tube(TRACKER, REFERENCE, X0, 0.0, V0, dt, n, w_bar)
     d = discretise(TRACKER, V0, dt)
-    dense = _dense_generators(d.phi, d.gamma_w, X0, w_bar, n)
+    dense = dense_generators(d.phi, d.gamma_w, X0, w_bar, n)
     scale = np.maximum(1.0, np.abs(dense).max())
     np.testing.assert_allclose(tube.generators, dense, rtol=0.0, atol=1e-12 * scale)
     radius = np.abs(dense).sum(axis=2)

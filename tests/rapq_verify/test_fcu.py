@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import fcl
 import numpy as np
 import pytest
 from hypothesis import assume, given, strategies as st
 
 from rapq_verify.errors import ConfigError
-from rapq_verify.fcu import (_SLAB_S, FeasibilityChecker, Footprints, RiskSet, _candidate_pairs, _candidates,
-                             overlaps_exact)
+from rapq_verify.fcu import FeasibilityChecker, Footprints, RiskSet, _candidate_pairs, _candidates, overlaps_exact
 
 from .models import PROPERTY
+from .oracles import fresh_fcl_pairs
 
 
 def _risk(boxes, p=None, t=None):
@@ -89,39 +88,6 @@ def test_checker_reuses_objects_between_checks() -> None:
     assert checker.check(Footprints([], [], [], [], 1.0, 1.0), RiskSet.empty()).feasible
 
 
-def _fresh_fcl_pairs(fp: Footprints, risk: RiskSet) -> set[tuple[int, int]]:
-    """Oracle: fresh FCL objects for every footprint and box, one broad phase over all of them, no pre-filter."""
-    def objects(sizes, centres, yaws):
-        out = []
-        for size, centre, yaw in zip(sizes, centres, yaws):
-            c, s = np.cos(yaw), np.sin(yaw)
-            rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            geom = fcl.Box(*size)
-            out.append((geom, fcl.CollisionObject(geom, fcl.Transform(rot, centre))))
-        return out
-    boxes = objects(np.column_stack([risk.x_max_m - risk.x_min_m, risk.y_max_m - risk.y_min_m,
-                                     np.maximum(risk.t_end_s - risk.t_start_s, 2 * _SLAB_S)]),
-                    np.column_stack([(risk.x_max_m + risk.x_min_m) / 2, (risk.y_max_m + risk.y_min_m) / 2,
-                                     (risk.t_end_s + risk.t_start_s) / 2]), np.zeros(len(risk)))
-    feet = objects(np.column_stack([fp.length_m, fp.width_m, np.full(len(fp), 2 * _SLAB_S)]),
-                   np.column_stack([fp.x_m, fp.y_m, fp.t_s]), fp.yaw_rad)
-    index = {id(g): ("b", i) for i, (g, _o) in enumerate(boxes)} | {id(g): ("f", i) for i, (g, _o) in enumerate(feet)}
-    managers = []
-    for objs in (feet, boxes):
-        m = fcl.DynamicAABBTreeCollisionManager()
-        m.registerObjects([o for _g, o in objs])
-        m.setup()
-        managers.append(m)
-    data = fcl.CollisionData(request=fcl.CollisionRequest(num_max_contacts=8 * len(fp) * len(risk) + 8,
-                                                          enable_contact=True))
-    managers[0].collide(managers[1], data, fcl.defaultCollisionCallback)
-    found = set()
-    for contact in data.result.contacts:
-        (k1, i1), (_k2, i2) = index[id(contact.o1)], index[id(contact.o2)]
-        found.add((i1, i2) if k1 == "f" else (i2, i1))
-    return found
-
-
 def _drive(rng: np.random.Generator, n_f: int, n_b: int) -> tuple[Footprints, RiskSet]:
     """A weaving drive sampled in time order past random cell boxes valid over random intervals."""
     t = np.sort(rng.uniform(0.0, 8.0, n_f)) if rng.random() < 0.5 else np.linspace(0.0, 7.8, n_f)
@@ -144,7 +110,7 @@ def test_pre_filtered_pooled_check_equals_fresh_objects_without_pre_filter(seed:
     for _ in range(3):                      # the pools are reused from the second check on
         fp, risk = _drive(rng, int(rng.integers(1, 160)), int(rng.integers(1, 400)))
         result = checker.check(fp, risk)
-        oracle = _fresh_fcl_pairs(fp, risk)
+        oracle = fresh_fcl_pairs(fp, risk)
         assert {(int(f), int(b)) for f, b in result.pairs} == oracle
         assert result.n_overlaps == len(oracle)
         order = [(fp.t_s[f], f, b) for f, b in result.pairs]
@@ -171,7 +137,7 @@ def test_pairs_near_touching_are_left_to_fcl(gap_m: float, yaw: float) -> None:
              [x - reach_x - gap_m - 3.5, x - reach_x - gap_m, y - 1.0, y + 1.0]]
     risk = _risk(boxes, t=[[0.45, 0.55]] * 3)
     result = FeasibilityChecker().check(fp, risk)
-    assert {(int(f), int(b)) for f, b in result.pairs} == _fresh_fcl_pairs(fp, risk)
+    assert {(int(f), int(b)) for f, b in result.pairs} == fresh_fcl_pairs(fp, risk)
     if gap_m > 1e-6:
         assert result.n_overlaps == 0
     if gap_m < -1e-6:

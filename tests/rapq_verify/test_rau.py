@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from hypothesis import given, strategies as st
-from scipy.special import ndtr
 
 from rapq_verify.errors import ConfigError
 from rapq_verify.mdp import GridSpec
 from rapq_verify.rau import (PredictedVehicle, RiskThresholds, categorise, combine, cv_occupancy, cv_occupancy_strips,
-                             risk_set, strip_grid)
+                             risk_set)
 from rapq_verify.safety import SafetyState as Z
 
 from .models import PROPERTY
+from .oracles import dense_occupancy
 
 
 def test_categorisation_at_and_around_the_thresholds() -> None:
@@ -80,27 +80,6 @@ def test_risk_set_holds_every_high_risk_interval_cell() -> None:
     assert np.allclose(rs.p_collision, p[k, r, c]) and np.array_equal(rs.cells, np.column_stack([r, c]))
 
 
-def _dense_occupancy(grid: GridSpec, times: np.ndarray, dt: float, vehicles, strips: int):
-    """Oracle: every vehicle's factor 1 - p_y p_x over the whole (T, rows, cols) block, four ndtr per interval."""
-    def interval(lo, hi, mean, std):
-        a, b = (lo - mean) / std, (hi - mean) / std
-        return np.where(a > 0, ndtr(-a) - ndtr(-b), ndtr(b) - ndtr(a))
-    x_lo = grid.x_min_m + np.arange(grid.cols) * grid.cell_length_m
-    out = []
-    for g in [grid] + ([strip_grid(grid, strips)] if strips > 1 else []):
-        y_lo = g.y_min_m + np.arange(g.rows) * g.cell_width_m
-        free = np.ones((times.size, g.rows, g.cols))
-        for v in vehicles:
-            sweep = 0.5 * abs(v.speed_mps) * dt
-            px = interval(x_lo[None, :] - v.length_m / 2 - sweep, x_lo[None, :] + g.cell_length_m + v.length_m / 2 + sweep,
-                          (v.x_m + v.speed_mps * times)[:, None], (v.sigma_x_m + v.sigma_speed_mps * np.abs(times))[:, None])
-            py = interval(y_lo - v.width_m / 2, y_lo + g.cell_width_m + v.width_m / 2, np.full(g.rows, v.y_m),
-                          np.full(g.rows, v.sigma_y_m))
-            free = free * (1.0 - py[None, :, None] * px[:, None, :])
-        out.append(np.clip(1.0 - free, 0.0, 1.0))
-    return out[0], (out[1] if strips > 1 else None)
-
-
 @PROPERTY
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(0, 6), strips=st.sampled_from([1, 2, 4, 7]))
 def test_occupancy_updates_only_where_a_factor_differs_from_one_bit_for_bit(seed: int, n: int, strips: int) -> None:
@@ -114,6 +93,6 @@ def test_occupancy_updates_only_where_a_factor_differs_from_one_bit_for_bit(seed
     dt = rng.uniform(0.1, 0.5)
     times = dt * np.arange(39)
     p, p_strips = cv_occupancy_strips(grid, times, dt, vehicles, strips)
-    want, want_strips = _dense_occupancy(grid, times, dt, vehicles, strips)
+    want, want_strips = dense_occupancy(grid, times, dt, vehicles, strips)
     assert np.array_equal(p, want)
     assert (p_strips is None and want_strips is None) or np.array_equal(p_strips, want_strips)
