@@ -107,14 +107,14 @@ def fast_paths(repeats: int, scenario, settings: HighwaySettings, tracker: hybri
     lateral, _ = stepwise_plant(tracker, reference, ego, horizon, dt)
     footprints = _footprints_of(run, 0.0, 1, hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M)
     checker = FeasibilityChecker(settings.p_threshold)
-    if (np.abs(run.lateral - lateral).max() > 1e-9
-            or {(int(f), int(b)) for f, b in checker.check(footprints, risk).pairs} != fresh_fcl_pairs(footprints, risk)):
+    pairs = {(int(f), int(b)) for f, b in checker.check(footprints, risk).pairs}
+    if np.abs(run.lateral - lateral).max() > 1e-9 or pairs != fresh_fcl_pairs(footprints, risk):
         raise SystemExit("a fast path and its baseline disagree")  # they must agree before they are timed
     start = hybrid.Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0]))
     w_bar = np.array(settings.tube_disturbance)
     d = hybrid.simulate.discretise(tracker, ego.speed_mps, dt)
-    grid, _p, _s, times, dt_col = highway_occupancy_strips(scenario, ego.x_m, ego.speed_mps, scenario.predicted(),
-                                                           settings.strips_per_row)
+    vehicles, strips = scenario.predicted(), settings.strips_per_row
+    grid, _p, _s, times, dt_col = highway_occupancy_strips(scenario, ego.x_m, ego.speed_mps, vehicles, strips)
     cases = [
         (f"saturated closed loop, Table II, {n} x {dt:g} s",
          lambda: hybrid.simulate_tracking(tracker, reference, ego, horizon, dt),
@@ -124,9 +124,8 @@ def fast_paths(repeats: int, scenario, settings: HighwaySettings, tracker: hybri
         (f"reach tube + hull, {n} steps", lambda: hybrid.reach_tube(tracker, reference, start, ego.x_m, ego.speed_mps,
                                                                    dt, n, w_bar).interval_hull(),
          "dense generators", lambda: np.abs(dense_generators(d.phi, d.gamma_w, start, w_bar, n)).sum(axis=2)),
-        ("RAU occupancy, 4 strips per row",
-         lambda: cv_occupancy_strips(grid, times, dt_col, scenario.predicted(), settings.strips_per_row),
-         "dense, four ndtr", lambda: dense_occupancy(grid, times, dt_col, scenario.predicted(), settings.strips_per_row)),
+        (f"RAU occupancy, {strips} strips per row", lambda: cv_occupancy_strips(grid, times, dt_col, vehicles, strips),
+         "dense, four ndtr", lambda: dense_occupancy(grid, times, dt_col, vehicles, strips)),
     ]
     print(f"{'fast path':46s} {'median':>11s}  {'baseline':26s} {'median':>11s} {'ratio':>7s}")
     for name, fast, base_name, base in cases:

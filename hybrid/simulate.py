@@ -764,7 +764,8 @@ def _region_step(key: tuple[LateralTracker, float, float, float, float], region:
 
 
 def _stretch_map(phi: np.ndarray, gamma: np.ndarray, steps: int = _STRETCH) -> np.ndarray:
-    """(4 S, 4 + 7 S): :math:`x_1 .. x_S` of :math:`x_{i+1} = \\phi x_i + \\gamma u_i` from :math:`(x_0, u_0, .., u_{S-1})`."""
+    """(4 S, 4 + 7 S): :math:`x_1 .. x_S` of :math:`x_{i+1} = \\phi x_i + \\gamma u_i` from
+    :math:`(x_0, u_0, .., u_{S-1})` (block lower triangular)."""
     powers = np.empty((steps + 1, 4, 4))
     powers[0] = np.eye(4)
     for i in range(steps):

@@ -103,8 +103,8 @@ class ReachTube:
     def at(self, k: int) -> Zonotope:
         """:math:`\\mathcal X_k` as a :class:`Zonotope`."""
         d = self.disturbance_part[:k][::-1]                                  # D_{k-1}, ..., D_0
-        return Zonotope(self.centers[k], np.concatenate([self.initial_part[k],
-                                                        d.transpose(1, 0, 2).reshape(4, d.shape[0] * d.shape[2])], axis=1))
+        blocks = d.transpose(1, 0, 2).reshape(4, d.shape[0] * d.shape[2])
+        return Zonotope(self.centers[k], np.concatenate([self.initial_part[k], blocks], axis=1))
 
     def interval_hull(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds, shape (N+1, 4), of every lateral state at every sample."""

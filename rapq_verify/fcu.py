@@ -7,13 +7,13 @@ latest preview; an infeasible plan sets :math:`\\Delta = +` and triggers a repla
 Here both sides live in **space-time** ``(x_m, y_m, t_s)``: a high-risk cell valid during
 ``[t_start_s, t_end_s]`` is an axis-aligned box whose third side is that interval; the ego
 at sample time ``t`` is an oriented box (yaw about the vertical) of vanishing thickness at
-height ``t``. One FCL broad-phase manager over all risk boxes then answers every
+height ``t``. One FCL broad-phase manager over the risk boxes then answers every
 "footprint at time t overlaps a cell that is high-risk at time t" query in one
-``collide`` call. Only the footprints and boxes whose space-time bounds meet (a numpy
-pre-filter that matches each box's validity interval to the time-ordered samples by binary
-search) are handed to FCL, and their collision objects and geometries are pooled and reused
-between checks (their transforms updated); a separating-axis test with a millimetre's
-margin drops the pairs that are clearly apart first.
+``collide`` call. A numpy pre-filter hands FCL only the footprints and boxes of pairs that
+may touch: each box's validity interval is matched to the time-ordered samples by binary
+search, their space-time bounds must meet, and no separating axis may part them by more
+than a millimetre. The collision objects and geometries are pooled and reused between
+checks (their transforms updated).
 
 :func:`overlaps_exact` is the independent reference (separating-axis theorem for two
 rectangles, plus interval overlap in time); the tests compare the two on random boxes.
@@ -263,12 +263,14 @@ class FeasibilityChecker:
     def _collide(self, footprints: Footprints, risk: RiskSet, feet: np.ndarray, boxes: np.ndarray) -> np.ndarray:
         """``(footprint, box)`` index pairs of the footprints ``feet`` and boxes ``boxes`` that FCL finds in
         contact, sorted by the footprint's time, then by index."""
-        b_sizes = np.column_stack([risk.x_max_m[boxes] - risk.x_min_m[boxes], risk.y_max_m[boxes] - risk.y_min_m[boxes],
+        b_sizes = np.column_stack([risk.x_max_m[boxes] - risk.x_min_m[boxes],
+                                   risk.y_max_m[boxes] - risk.y_min_m[boxes],
                                    np.maximum(risk.t_end_s[boxes] - risk.t_start_s[boxes], 2 * _SLAB_S)])
         b_centres = np.column_stack([(risk.x_max_m[boxes] + risk.x_min_m[boxes]) / 2,
                                      (risk.y_max_m[boxes] + risk.y_min_m[boxes]) / 2,
                                      (risk.t_end_s[boxes] + risk.t_start_s[boxes]) / 2])
-        f_sizes = np.column_stack([footprints.length_m[feet], footprints.width_m[feet], np.full(feet.size, 2 * _SLAB_S)])
+        f_sizes = np.column_stack([footprints.length_m[feet], footprints.width_m[feet],
+                                   np.full(feet.size, 2 * _SLAB_S)])
         f_centres = np.column_stack([footprints.x_m[feet], footprints.y_m[feet], footprints.t_s[feet]])
         box_objects = self._objects(self._box_pool, b_sizes, b_centres, None)
         foot_objects = self._objects(self._foot_pool, f_sizes, f_centres, footprints.yaw_rad[feet])
@@ -346,7 +348,8 @@ def _touching(footprints: Footprints, risk: RiskSet, f: np.ndarray, b: np.ndarra
     dy = (risk.y_min_m[b] + risk.y_max_m[b]) / 2 - footprints.y_m[f]
     bx, by = (risk.x_max_m[b] - risk.x_min_m[b]) / 2, (risk.y_max_m[b] - risk.y_min_m[b]) / 2
     return ((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
-            & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s) & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
+            & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s)
+            & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
 
 
 def _result(footprints: Footprints, risk: RiskSet, pairs: np.ndarray, p_threshold: float) -> FeasibilityResult:

@@ -60,8 +60,10 @@ def dense_occupancy(grid: GridSpec, times: np.ndarray, dt: float, vehicles: tupl
         free = np.ones((times.size, g.rows, g.cols))
         for v in vehicles:
             sweep = 0.5 * abs(v.speed_mps) * dt
-            px = interval(x_lo[None, :] - v.length_m / 2 - sweep, x_lo[None, :] + g.cell_length_m + v.length_m / 2 + sweep,
-                          (v.x_m + v.speed_mps * times)[:, None], (v.sigma_x_m + v.sigma_speed_mps * np.abs(times))[:, None])
+            px = interval(x_lo[None, :] - v.length_m / 2 - sweep,
+                          x_lo[None, :] + g.cell_length_m + v.length_m / 2 + sweep,
+                          (v.x_m + v.speed_mps * times)[:, None],
+                          (v.sigma_x_m + v.sigma_speed_mps * np.abs(times))[:, None])
             py = interval(y_lo - v.width_m / 2, y_lo + g.cell_width_m + v.width_m / 2, np.full(g.rows, v.y_m),
                           np.full(g.rows, v.sigma_y_m))
             free = free * (1.0 - py[None, :, None] * px[:, None, :])
