@@ -28,15 +28,15 @@ RK4 with sub-steps (:math:`|\lambda| h \le 0.1` for the fastest open- or closed-
 with the same continuous control law, first-order-hold reference and held :math:`w`. At the
 first step that no run saturates, the linear recursion takes over again.
 
-At constant speed both are vectorised over the steps. The linear recursion is a parallel prefix scan
-(:math:`\lceil\log_2 N\rceil` rounds with the powers :math:`\Phi^{2^d}`). A single run's
-saturated stretch is cut into stretches of steps whose RK4 stages all stay in one saturation
-region (which of the steering command and the two axle forces are clipped, and to which
-side): there the plant is affine and RK4 over a step is an affine map, applied to a guessed
-stretch at once, after which every stage of every step is checked to lie in the region (and
-the step's linear trial to exceed a limit); a step whose stages change region is integrated
-stage by stage. Both reassociate floating-point sums only: the states agree with the
-step-by-step recursion and RK4 to rounding (``tests/hybrid/test_fast_paths.py``).
+At constant speed both are vectorised over the steps. The linear recursion is a parallel
+prefix scan (:math:`\lceil\log_2 N\rceil` rounds with the powers :math:`\Phi^{2^d}`). A
+single run's saturated stretch is cut into stretches of steps whose RK4 stages all stay in
+one saturation region (which of the steering command and the two axle forces are clipped,
+and to which side): there the plant is affine and RK4 over a step is an affine map, applied
+to a guessed stretch at once, after which every stage of every step is checked to lie in the
+region (and the step's linear trial to exceed a limit); a step whose stages change region is
+integrated stage by stage. Both reassociate floating-point sums only: the states agree with
+the step-by-step recursion and RK4 to rounding (``tests/hybrid/test_fast_paths.py``).
 
 The speed is constant, or falls at a constant deceleration down to a floor (the safety mode);
 while braking the lateral model is frozen per step at the step's starting speed
@@ -599,8 +599,8 @@ def _stepwise(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.n
     return n
 
 
-_STRETCH = 32
-"""Steps :func:`_stepwise_single` tries at once in one saturation region."""
+_STRETCH = 16
+"""Steps :func:`_stepwise_single` tries at once in one saturation region (its map takes 4 S x (4 + 7 S) floats)."""
 
 
 def _stepwise_single(model: _StepModel, x: np.ndarray, k: int, r: np.ndarray, w: np.ndarray | None, dt: float,
@@ -700,7 +700,7 @@ class _RegionStep:
         return ~within[:, :18].all(axis=1), within[:, 18:end].all(axis=1) & ~within[:, end:].any(axis=1)
 
 
-@lru_cache(maxsize=2048)
+@lru_cache(maxsize=512)
 def _region_step(key: tuple[LateralTracker, float, float, float, float], region: tuple[int, int, int]) -> _RegionStep:
     """The :class:`_RegionStep` of the step model ``_step_model(*key)`` in ``region``.
 
@@ -744,19 +744,17 @@ def _region_step(key: tuple[LateralTracker, float, float, float, float], region:
         powers.append(sub @ powers[-1])
     quantities = np.array([cmd_free, front_free, rear_free])                          # (3, 11) over zeta
     stage_of = np.array([quantities @ stage for stage in (eye, s2, s3, s4)])           # (4, 3, 11)
-    checks = (stage_of[None] @ np.array(powers[:-1])[:, None]).reshape(-1, 11)         # (sub * 12, 11)
-    step = powers[-1]
-    z = step[:4]
+    stage_rows = (stage_of[None] @ np.array(powers[:-1])[:, None]).reshape(-1, 11)     # (sub * 12, 11)
     stages = 4 * model.sub_steps
     side = np.tile(np.array(region, dtype=float), stages)
     limit = np.tile(np.array([dmax, f_max, r_max]), stages)
-    stage_rows = checks
     free, clipped = side == 0.0, side != 0.0
     trial = _trial_rows(model)
     tests_t = np.ascontiguousarray(np.vstack([trial, -trial, stage_rows[free], -stage_rows[free],
                                               side[clipped, None] * stage_rows[clipped]]).T)
     limits = np.concatenate([np.tile(model.limits, 6), limit[free], limit[free], limit[clipped]])
-    phi, gamma = z[:, :4].copy(), z[:, 4:].copy()
+    step = powers[-1][:4]                   # x_{k+1} over the inputs
+    phi, gamma = step[:, :4].copy(), step[:, 4:].copy()
     out = (phi, gamma, tests_t, limits, 2 * int(free.sum()), region != _FREE, _stretch_map(phi, gamma))
     for array in (phi, gamma, tests_t, limits, out[-1]):
         array.setflags(write=False)
