@@ -203,5 +203,4 @@ def reach_tube(
         span = top
     w_gens = d.gamma_w[:, w_bar > 0.0] * w_bar[w_bar > 0.0]
     return ReachTube(nominal.time_s, nominal.x_m, nominal.lateral, powers @ initial.generators, powers[:n] @ w_gens,
-                     initial, w_bar,
-                     float(speed_mps), dt, bool(nominal.saturated.any()))
+                     initial, w_bar, float(speed_mps), dt, bool(nominal.saturated.any()))
