@@ -7,10 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
+import hybrid
 from rapq_verify.errors import ConfigError
+from rapq_verify.fcu import FeasibilityChecker
 from rapq_verify.highway import HighwayScenario, Vehicle, paper_highway
 from rapq_verify.mdp import GridSpec
-from rapq_verify.pipeline import HighwaySettings, run_highway, run_many
+from rapq_verify.pipeline import (HighwaySettings, _footprints_of, assess_risk, check_plan, plan_waypoints, run_highway,
+                                  run_many)
 
 
 @pytest.fixture(scope="module")
@@ -162,3 +165,28 @@ def test_a_body_beyond_the_road_edge_is_a_road_departure() -> None:
     assert run.first_off_road_s == 0.0
     inside = run_highway(scenario, HighwaySettings(horizon_s=0.4), seed=0)
     assert inside.first_off_road_s is None
+
+
+def test_the_fcu_tube_from_a_handed_over_run_equals_the_tube_from_its_own_simulation() -> None:
+    # check_plan hands reach_tube the tracked run when it reached no limit; the tube's
+    # footprints must be those of a tube that simulates its own linear nominal
+    scenario, settings = paper_highway(), HighwaySettings()
+    tracker, checker = hybrid.LateralTracker(), FeasibilityChecker(settings.p_threshold)
+    settled = dataclasses.replace(scenario.initial_state(), yaw_rad=0.0, sideslip_rad=0.0, yaw_rate_radps=0.0)
+    saturated = []
+    for ego in (settled, scenario.initial_state()):
+        risk = assess_risk(scenario, settings, 0.0, ego, scenario.predicted())
+        reference = plan_waypoints(scenario, settings, ego, scenario.predicted(), np.random.default_rng(0), tracker)[1]
+        run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.fcu_dt_s)
+        saturated.append(bool(run.saturated.any()))
+        nominal, tube, footprints = check_plan(checker, tracker, settings, 0.0, ego, reference, risk, run=run)
+        own = hybrid.reach_tube(tracker, reference,
+                                hybrid.Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0])),
+                                ego.x_m, ego.speed_mps, settings.fcu_dt_s, run.time_s.size - 1,
+                                np.array(settings.tube_disturbance))
+        lo, hi = own.interval_hull()
+        np.testing.assert_array_equal(footprints.y_m, (lo[:, 0] + hi[:, 0]) / 2)
+        np.testing.assert_array_equal(footprints.x_m, own.x_m)
+        again = checker.check(_footprints_of(run, 0.0, 1, hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M), risk)
+        assert nominal.feasible == again.feasible and np.array_equal(nominal.pairs, again.pairs)
+    assert saturated == [False, True]     # the settled car's run is handed over, Table II's is not
