@@ -7,9 +7,13 @@ latest preview; an infeasible plan sets :math:`\\Delta = +` and triggers a repla
 Here both sides live in **space-time** ``(x_m, y_m, t_s)``: a high-risk cell valid during
 ``[t_start_s, t_end_s]`` is an axis-aligned box whose third side is that interval; the ego
 at sample time ``t`` is an oriented box (yaw about the vertical) of vanishing thickness at
-height ``t``. One FCL broad-phase manager over all risk boxes then answers every
+height ``t``. One FCL broad-phase manager over the risk boxes then answers every
 "footprint at time t overlaps a cell that is high-risk at time t" query in one
-``collide`` call. Collision objects and geometries are pooled and reused between checks.
+``collide`` call. A numpy pre-filter hands FCL only the footprints and boxes of pairs that
+may touch: each box's validity interval is matched to the time-ordered samples by binary
+search, their space-time bounds must meet, and no separating axis may part them by more
+than a millimetre. The collision objects and geometries are pooled and reused between
+checks (their transforms updated).
 
 :func:`overlaps_exact` is the independent reference (separating-axis theorem for two
 rectangles, plus interval overlap in time); the tests compare the two on random boxes.
@@ -17,6 +21,7 @@ rectangles, plus interval overlap in time); the tests compare the two on random 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -39,7 +44,7 @@ def _array(name: str, value: object, n: int | None = None, ndim: int = 1) -> np.
     if arr.ndim != ndim or (n is not None and arr.shape[0] != n):
         want = f"{n} values" if n is not None else f"a {ndim}-d array"
         raise ConfigError(name, arr.shape, want)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ConfigError(name, "non-finite entries", "finite numbers")
     arr.setflags(write=False)
     return arr
@@ -97,8 +102,14 @@ class RiskSet:
 
     @classmethod
     def empty(cls) -> "RiskSet":
-        z = np.zeros(0)
-        return cls(z, z, z, z, z, z, z, np.zeros((0, 2), dtype=np.int64))
+        """The empty high-risk set (one shared instance: its arrays are read-only)."""
+        return _empty_risk_set()
+
+
+@functools.cache
+def _empty_risk_set() -> RiskSet:
+    z = np.zeros(0)
+    return RiskSet(z, z, z, z, z, z, z, np.zeros((0, 2), dtype=np.int64))
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,13 +138,14 @@ class Footprints:
         for name in ("x_m", "y_m", "yaw_rad"):
             object.__setattr__(self, name, _array(f"footprints.{name}", getattr(self, name), n))
         for name in ("length_m", "width_m"):
-            value = _array(f"footprints.{name}", getattr(self, name), ndim=np.ndim(getattr(self, name)))
-            try:
-                value = np.broadcast_to(value, (n,))
-            except ValueError:
-                raise ConfigError(f"footprints.{name}", value.shape, f"one size or {n} sizes") from None
-            arr = _array(f"footprints.{name}", value, n)
-            if np.any(arr <= 0):
+            arr = _array(f"footprints.{name}", getattr(self, name), ndim=np.ndim(getattr(self, name)))
+            if arr.shape != (n,):
+                try:
+                    arr = np.broadcast_to(arr, (n,)).copy()
+                except ValueError:
+                    raise ConfigError(f"footprints.{name}", arr.shape, f"one size or {n} sizes") from None
+                arr.setflags(write=False)
+            if (arr <= 0).any():
                 raise ConfigError(f"footprints.{name}", float(arr.min()), "positive sizes")
             object.__setattr__(self, name, arr)
 
@@ -234,40 +246,44 @@ class FeasibilityChecker:
             raise ConfigError("footprints", type(footprints).__name__, "a Footprints instance")
         if not isinstance(risk, RiskSet):
             raise ConfigError("risk", type(risk).__name__, "a RiskSet instance")
-        n_f, n_b = len(footprints), len(risk)
-        if n_f == 0 or n_b == 0:
-            return FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
-        # numpy pre-filter: only boxes whose space-time AABB meets some footprint's AABB
-        # (circumscribed square) are handed to FCL; the others cannot collide.
-        keep = np.nonzero(_candidates(footprints, risk).any(axis=0))[0]
-        if keep.size == 0:
-            return FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
-        sub = _subset(risk, keep)
-        result = self._check(footprints, sub)
-        pairs = result.pairs.copy()
-        pairs[:, 1] = keep[pairs[:, 1]]
-        return _result(footprints, risk, pairs, self.p_threshold)
+        none = FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
+        if len(footprints) == 0 or len(risk) == 0:
+            return none
+        # numpy pre-filter: only footprints and boxes of pairs whose space-time AABBs (a
+        # footprint's: its circumscribed square) meet, and that no separating axis parts by
+        # more than a millimetre, are handed to FCL; no other pair can collide.
+        f_idx, b_idx = _candidate_pairs(footprints, risk)
+        near = _touching(footprints, risk, f_idx, b_idx)
+        f_idx, b_idx = f_idx[near], b_idx[near]
+        if f_idx.size == 0:
+            return none
+        return _result(footprints, risk, self._collide(footprints, risk, np.unique(f_idx), np.unique(b_idx)),
+                       self.p_threshold)
 
-    def _check(self, footprints: Footprints, risk: RiskSet) -> FeasibilityResult:
-        n_f, n_b = len(footprints), len(risk)
-        b_sizes = np.column_stack([risk.x_max_m - risk.x_min_m, risk.y_max_m - risk.y_min_m,
-                                   np.maximum(risk.t_end_s - risk.t_start_s, 2 * _SLAB_S)])
-        b_centres = np.column_stack([(risk.x_max_m + risk.x_min_m) / 2, (risk.y_max_m + risk.y_min_m) / 2,
-                                     (risk.t_end_s + risk.t_start_s) / 2])
-        f_sizes = np.column_stack([footprints.length_m, footprints.width_m, np.full(n_f, 2 * _SLAB_S)])
-        f_centres = np.column_stack([footprints.x_m, footprints.y_m, footprints.t_s])
-        boxes = self._objects(self._box_pool, b_sizes, b_centres, None)
-        feet = self._objects(self._foot_pool, f_sizes, f_centres, footprints.yaw_rad)
-        index = {id(g): ("b", i) for i, (g, _o) in enumerate(boxes)}
-        index.update({id(g): ("f", i) for i, (g, _o) in enumerate(feet)})
+    def _collide(self, footprints: Footprints, risk: RiskSet, feet: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """``(footprint, box)`` index pairs of the footprints ``feet`` and boxes ``boxes`` that FCL finds in
+        contact, sorted by the footprint's time, then by index."""
+        b_sizes = np.column_stack([risk.x_max_m[boxes] - risk.x_min_m[boxes],
+                                   risk.y_max_m[boxes] - risk.y_min_m[boxes],
+                                   np.maximum(risk.t_end_s[boxes] - risk.t_start_s[boxes], 2 * _SLAB_S)])
+        b_centres = np.column_stack([(risk.x_max_m[boxes] + risk.x_min_m[boxes]) / 2,
+                                     (risk.y_max_m[boxes] + risk.y_min_m[boxes]) / 2,
+                                     (risk.t_end_s[boxes] + risk.t_start_s[boxes]) / 2])
+        f_sizes = np.column_stack([footprints.length_m[feet], footprints.width_m[feet],
+                                   np.full(feet.size, 2 * _SLAB_S)])
+        f_centres = np.column_stack([footprints.x_m[feet], footprints.y_m[feet], footprints.t_s[feet]])
+        box_objects = self._objects(self._box_pool, b_sizes, b_centres, None)
+        foot_objects = self._objects(self._foot_pool, f_sizes, f_centres, footprints.yaw_rad[feet])
+        index = {id(g): ("b", int(i)) for i, (g, _o) in zip(boxes, box_objects)}
+        index.update({id(g): ("f", int(i)) for i, (g, _o) in zip(feet, foot_objects)})
         m_boxes = fcl.DynamicAABBTreeCollisionManager()
-        m_boxes.registerObjects([o for _g, o in boxes])
+        m_boxes.registerObjects([o for _g, o in box_objects])
         m_boxes.setup()
         m_feet = fcl.DynamicAABBTreeCollisionManager()
-        m_feet.registerObjects([o for _g, o in feet])
+        m_feet.registerObjects([o for _g, o in foot_objects])
         m_feet.setup()
         # every box-box contact names its two geometries; the cap is far above any count here
-        request = fcl.CollisionRequest(num_max_contacts=8 * n_f * n_b + 8, enable_contact=True)
+        request = fcl.CollisionRequest(num_max_contacts=8 * feet.size * boxes.size + 8, enable_contact=True)
         data = fcl.CollisionData(request=request)
         m_feet.collide(m_boxes, data, fcl.defaultCollisionCallback)
         found = set()
@@ -275,9 +291,8 @@ class FeasibilityChecker:
             k1, i1 = index[id(contact.o1)]
             _k2, i2 = index[id(contact.o2)]
             found.add((i1, i2) if k1 == "f" else (i2, i1))
-        pairs = np.array(sorted(found, key=lambda fb: (footprints.t_s[fb[0]], fb[0], fb[1])),
-                         dtype=np.int64).reshape(-1, 2)
-        return _result(footprints, risk, pairs, self.p_threshold)
+        return np.array(sorted(found, key=lambda fb: (footprints.t_s[fb[0]], fb[0], fb[1])),
+                        dtype=np.int64).reshape(-1, 2)
 
 
 def _candidates(footprints: Footprints, risk: RiskSet) -> np.ndarray:
@@ -291,9 +306,50 @@ def _candidates(footprints: Footprints, risk: RiskSet) -> np.ndarray:
             & (risk.y_min_m[None, :] <= y + r) & (y - r <= risk.y_max_m[None, :]))
 
 
-def _subset(risk: RiskSet, keep: np.ndarray) -> RiskSet:
-    return RiskSet(risk.t_start_s[keep], risk.t_end_s[keep], risk.x_min_m[keep], risk.x_max_m[keep],
-                   risk.y_min_m[keep], risk.y_max_m[keep], risk.p_collision[keep], risk.cells[keep])
+def _candidate_pairs(footprints: Footprints, risk: RiskSet) -> tuple[np.ndarray, np.ndarray]:
+    """Footprint and box indices of the ``True`` entries of :func:`_candidates`, in any order.
+
+    Footprints sampled in time order (as every tracked run is) are matched to each box's
+    validity interval by binary search, and only those pairs are tested in space: the same
+    comparisons as :func:`_candidates` on a few pairs per box instead of all of them.
+    """
+    t = footprints.t_s
+    if t.size > 1 and np.any(t[1:] < t[:-1]):
+        return np.nonzero(_candidates(footprints, risk))
+    # t_start <= t + slab and t - slab <= t_end: both sides are monotone in t, so each box
+    # meets a contiguous run [lo, hi) of the sorted footprints
+    lo = np.searchsorted(t + _SLAB_S, risk.t_start_s, side="left")
+    hi = np.searchsorted(t - _SLAB_S, risk.t_end_s, side="right")
+    counts = np.maximum(hi - lo, 0)
+    b = np.repeat(np.arange(len(risk)), counts)
+    f = np.repeat(lo - np.cumsum(counts) + counts, counts) + np.arange(b.size)
+    r = 0.5 * np.hypot(footprints.length_m, footprints.width_m)          # per footprint, then per pair
+    x, y = footprints.x_m, footprints.y_m
+    near = ((risk.x_min_m[b] <= (x + r)[f]) & ((x - r)[f] <= risk.x_max_m[b])
+            & (risk.y_min_m[b] <= (y + r)[f]) & ((y - r)[f] <= risk.y_max_m[b]))
+    return f[near], b[near]
+
+
+_SAT_MARGIN_M = 1e-3
+"""Footprints grown by this on every side for :func:`_touching`; FCL's box-box test agrees with the
+separating-axis test to far below it (``tests/rapq_verify/test_fcu.py``: beyond 1e-6 m)."""
+
+
+def _touching(footprints: Footprints, risk: RiskSet, f: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Of the pairs ``(f[i], b[i])`` (met in time), those whose rectangles, the footprint grown by
+    :data:`_SAT_MARGIN_M`, no separating axis parts: every pair FCL can find in contact, and
+    hardly more (the circumscribed squares of :func:`_candidate_pairs` are far looser)."""
+    yaw = footprints.yaw_rad[f]
+    c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
+    cs, sn = np.cos(yaw), np.sin(yaw)
+    hl = footprints.length_m[f] / 2 + _SAT_MARGIN_M
+    hw = footprints.width_m[f] / 2 + _SAT_MARGIN_M
+    dx = (risk.x_min_m[b] + risk.x_max_m[b]) / 2 - footprints.x_m[f]
+    dy = (risk.y_min_m[b] + risk.y_max_m[b]) / 2 - footprints.y_m[f]
+    bx, by = (risk.x_max_m[b] - risk.x_min_m[b]) / 2, (risk.y_max_m[b] - risk.y_min_m[b]) / 2
+    return ((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
+            & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s)
+            & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
 
 
 def _result(footprints: Footprints, risk: RiskSet, pairs: np.ndarray, p_threshold: float) -> FeasibilityResult:

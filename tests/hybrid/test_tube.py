@@ -11,11 +11,12 @@ from hypothesis.extra.numpy import arrays
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import reference_from_waypoints
+from hybrid.simulate import discretise, simulate_tracking
 from hybrid.tube import reach_tube
-from hybrid.vehicle import SingleTrackParams
+from hybrid.vehicle import SingleTrackParams, VehicleState
 from hybrid.zonotope import Zonotope
 
-from .oracle import integrate_loop
+from .oracle import dense_generators, integrate_loop
 
 TRACKER = LateralTracker()
 V0, DT, N = 16.75, 0.2, 39  # Example 1: 39 steps of tau_env = 0.2 s
@@ -68,6 +69,44 @@ def test_tube_shape_and_centre_is_the_nominal_run() -> None:
     np.testing.assert_allclose(TUBE.x_m, V0 * DT * np.arange(N + 1))
     low, high = TUBE.interval_hull()
     assert np.all(high - low > 0.0)
+
+
+@settings(derandomize=True, deadline=None, max_examples=30)
+@given(n=st.integers(1, 70), w_mask=st.integers(0, 15), dt=st.sampled_from([0.05, 0.2]))
+def test_factored_generators_are_the_dense_ones(n: int, w_mask: int, dt: float) -> None:
+    w_bar = W_BAR + 0.01 * np.array([(w_mask >> i) & 1 for i in range(4)])
+    tube = reach_tube(TRACKER, REFERENCE, X0, 0.0, V0, dt, n, w_bar)
+    d = discretise(TRACKER, V0, dt)
+    dense = dense_generators(d.phi, d.gamma_w, X0, w_bar, n)
+    scale = np.maximum(1.0, np.abs(dense).max())
+    np.testing.assert_allclose(tube.generators, dense, rtol=0.0, atol=1e-12 * scale)
+    radius = np.abs(dense).sum(axis=2)
+    low, high = tube.interval_hull()
+    np.testing.assert_allclose(low, tube.centers - radius, rtol=0.0, atol=1e-12 * scale)
+    np.testing.assert_allclose(high, tube.centers + radius, rtol=0.0, atol=1e-12 * scale)
+    for k in {0, 1, n // 2, n}:
+        zk = tube.at(k)
+        assert zk.generators.shape[1] == tube.generator_counts[k]
+        np.testing.assert_allclose(zk.generators, dense[k, :, :tube.generator_counts[k]], rtol=0.0, atol=1e-12 * scale)
+
+
+def test_a_given_nominal_run_gives_the_same_tube() -> None:
+    # the FCU hands over the tracked run when it reached no limit: it is the linear run
+    quiet = Zonotope.box([0.0, 0.0, 0.0, 0.0], [0.05, 0.0, 0.0, 0.0])
+    reference = reference_from_waypoints(np.column_stack([3.5 * np.arange(45), [0.0] * 10 + [0.3] * 35]), V0,
+                                         SingleTrackParams())
+    start = VehicleState.from_lateral(5.0, quiet.center, V0)
+    plant = simulate_tracking(TRACKER, reference, start, N * 0.05, 0.05)
+    assert not plant.saturated.any()
+    fresh = reach_tube(TRACKER, reference, quiet, 5.0, V0, 0.05, N, W_BAR)
+    given = reach_tube(TRACKER, reference, quiet, 5.0, V0, 0.05, N, W_BAR, nominal=plant)
+    for name in ("time_s", "x_m", "centers", "initial_part", "disturbance_part"):
+        np.testing.assert_array_equal(getattr(given, name), getattr(fresh, name))
+    assert given.saturated == fresh.saturated
+    with pytest.raises(HybridConfigError, match="nominal"):
+        reach_tube(TRACKER, reference, quiet, 5.0, V0, 0.05, N - 1, W_BAR, nominal=plant)
+    with pytest.raises(HybridConfigError, match="nominal"):
+        reach_tube(TRACKER, reference, quiet, 6.0, V0, 0.05, N, W_BAR, nominal=plant)
 
 
 @pytest.mark.parametrize(

@@ -7,9 +7,10 @@ import pytest
 from hypothesis import assume, given, strategies as st
 
 from rapq_verify.errors import ConfigError
-from rapq_verify.fcu import FeasibilityChecker, Footprints, RiskSet, overlaps_exact
+from rapq_verify.fcu import FeasibilityChecker, Footprints, RiskSet, _candidate_pairs, _candidates, overlaps_exact
 
 from .models import PROPERTY
+from .oracles import fresh_fcl_pairs
 
 
 def _risk(boxes, p=None, t=None):
@@ -85,6 +86,77 @@ def test_checker_reuses_objects_between_checks() -> None:
     assert not a.feasible and b.feasible and not c.feasible
     assert all(checker._box_pool[k][0][1] is v[0][1] for k, v in pooled.items())
     assert checker.check(Footprints([], [], [], [], 1.0, 1.0), RiskSet.empty()).feasible
+
+
+def _drive(rng: np.random.Generator, n_f: int, n_b: int) -> tuple[Footprints, RiskSet]:
+    """A weaving drive sampled in time order past random cell boxes valid over random intervals."""
+    t = np.sort(rng.uniform(0.0, 8.0, n_f)) if rng.random() < 0.5 else np.linspace(0.0, 7.8, n_f)
+    fp = Footprints(t_s=t, x_m=16.75 * t, y_m=rng.normal(0.0, 1.5, n_f), yaw_rad=rng.normal(0.0, 0.3, n_f),
+                    length_m=rng.uniform(2.0, 6.0, n_f), width_m=rng.uniform(1.0, 4.0, n_f))
+    col, row = rng.integers(0, 39, n_b), rng.integers(-5, 6, n_b)
+    t0 = rng.choice([rng.uniform(0, 8, n_b), 0.209 * rng.integers(0, 39, n_b) - 0.1045])
+    risk = RiskSet(t_start_s=t0, t_end_s=t0 + rng.choice([0.209, 0.0, 1.0]), x_min_m=3.5 * col,
+                   x_max_m=3.5 * col + 3.5, y_min_m=row - 0.5 + rng.choice([0.0, 0.25], n_b), y_max_m=row + 0.5,
+                   p_collision=rng.uniform(0.0, 1.0, n_b), cells=np.column_stack([row, col]))
+    return fp, risk
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_pre_filtered_pooled_check_equals_fresh_objects_without_pre_filter(seed: int) -> None:
+    # the checker hands FCL only the pre-filtered footprints and boxes, as pooled objects whose
+    # transforms it updates; the pairs must be those of fresh objects for all of them
+    rng = np.random.default_rng(seed)
+    checker = FeasibilityChecker(p_threshold=0.3)
+    for _ in range(3):                      # the pools are reused from the second check on
+        fp, risk = _drive(rng, int(rng.integers(1, 160)), int(rng.integers(1, 400)))
+        result = checker.check(fp, risk)
+        oracle = fresh_fcl_pairs(fp, risk)
+        assert {(int(f), int(b)) for f, b in result.pairs} == oracle
+        assert result.n_overlaps == len(oracle)
+        order = [(fp.t_s[f], f, b) for f, b in result.pairs]
+        assert order == sorted(order)
+        above = [(f, b) for f, b in result.pairs if risk.p_collision[b] > 0.3]
+        assert result.feasible == (not above)
+        if above:
+            assert (result.witness.footprint_index, result.witness.box_index) == tuple(int(v) for v in above[0])
+
+
+@pytest.mark.parametrize("gap_m", [-1e-4, -1e-6, 0.0, 1e-9, 1e-7, 1e-6, 1e-5, 1e-4, 5e-4, 0.9e-3, 1.1e-3, 2e-3, 0.1])
+@pytest.mark.parametrize("yaw", [0.0, 1e-3, 0.1, 0.5, np.pi / 4, 1.3])
+def test_pairs_near_touching_are_left_to_fcl(gap_m: float, yaw: float) -> None:
+    # the separating-axis pre-filter keeps a millimetre's margin: at any gap, the checker
+    # reports what fresh FCL objects for every footprint and box report
+    t = np.linspace(0.0, 1.0, 11)
+    fp = Footprints(t_s=t, x_m=10.0 * t, y_m=0.3 * t, yaw_rad=np.full(11, yaw), length_m=4.5, width_m=1.8)
+    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+    reach_x, reach_y = 2.25 * c + 0.9 * s, 2.25 * s + 0.9 * c
+    k = 5                                    # boxes just ahead of, beside and behind footprint k
+    x, y = fp.x_m[k], fp.y_m[k]
+    boxes = [[x + reach_x + gap_m, x + reach_x + gap_m + 3.5, y - 1.0, y + 1.0],
+             [x - 1.0, x + 1.0, y + reach_y + gap_m, y + reach_y + gap_m + 2.0],
+             [x - reach_x - gap_m - 3.5, x - reach_x - gap_m, y - 1.0, y + 1.0]]
+    risk = _risk(boxes, t=[[0.45, 0.55]] * 3)
+    result = FeasibilityChecker().check(fp, risk)
+    assert {(int(f), int(b)) for f, b in result.pairs} == fresh_fcl_pairs(fp, risk)
+    if gap_m > 1e-6:
+        assert result.n_overlaps == 0
+    if gap_m < -1e-6:
+        assert result.n_overlaps >= 1 + 2 * (yaw == 0.0)     # a rotated body may pass the side box's corner
+
+
+@PROPERTY
+@given(seed=st.integers(0, 2**32 - 1), n_f=st.integers(1, 200), n_b=st.integers(1, 300), shuffled=st.booleans())
+def test_candidate_pairs_are_the_true_entries_of_the_dense_mask(seed, n_f, n_b, shuffled) -> None:
+    rng = np.random.default_rng(seed)
+    fp, risk = _drive(rng, n_f, n_b)
+    if shuffled:    # not in time order: the dense fallback
+        order = rng.permutation(n_f)
+        fp = Footprints(fp.t_s[order], fp.x_m[order], fp.y_m[order], fp.yaw_rad[order], fp.length_m[order],
+                        fp.width_m[order])
+    f, b = _candidate_pairs(fp, risk)
+    mask = np.zeros((n_f, n_b), dtype=bool)
+    mask[f, b] = True
+    assert f.size == mask.sum() and np.array_equal(mask, _candidates(fp, risk))
 
 
 @pytest.mark.parametrize("make, match", [
