@@ -305,6 +305,9 @@ def _safety_of(scenario: HighwayScenario, p: np.ndarray, thresholds: RiskThresho
                rows: np.ndarray | None = None) -> np.ndarray:
     """Safety codes of probabilities ``p``, road-edge rows (``rows``: the row of each entry) at least ``lr``."""
     z = categorise(p, thresholds)
-    edge = np.isin(np.arange(p.shape[0])[:, None] if rows is None else rows, scenario.edge_rows)
+    n_rows = p.shape[0] if rows is None else int(rows.max(initial=-1)) + 1
+    is_edge = np.zeros(max(n_rows, max(scenario.edge_rows, default=-1) + 1), dtype=bool)
+    is_edge[list(scenario.edge_rows)] = True
+    edge = is_edge[:p.shape[0], None] if rows is None else is_edge[rows]
     z[edge & (z == SafetyState.SA.code)] = SafetyState.LR.code
     return z

@@ -24,6 +24,7 @@ which are exact and finite for any finite ``t``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Union
@@ -229,12 +230,12 @@ class RewardModel:
         return self._by_state[SafetyState(state).code]
 
     def log_mgf_table(self, t: float) -> np.ndarray:
-        """:math:`\\log \\mathbb{E} e^{tR}` per safety state, indexed by ``SafetyState.code``."""
-        return np.array([d.log_mgf(t) for d in self._by_state])
+        """:math:`\\log \\mathbb{E} e^{tR}` per safety state, indexed by ``SafetyState.code`` (read-only, cached)."""
+        return _log_mgf_table(self, float(t))
 
     def mean_table(self) -> np.ndarray:
-        """:math:`\\mathbb{E} R` per safety state, indexed by ``SafetyState.code``."""
-        return np.array([d.expected for d in self._by_state])
+        """:math:`\\mathbb{E} R` per safety state, indexed by ``SafetyState.code`` (read-only, cached)."""
+        return _mean_table(self)
 
     def scaled(self, factor: float) -> "RewardModel":
         """The same model with every cost (means, deviations, bounds) multiplied by ``factor > 0``."""
@@ -273,6 +274,20 @@ class RewardModel:
             except ConfigError as err:
                 raise ConfigError(f"rewards.{name}.{err.field}", err.value, err.expected) from None
         return cls(**kwargs, dominance_ratio=dominance_ratio)
+
+
+@functools.lru_cache(maxsize=256)
+def _log_mgf_table(model: RewardModel, t: float) -> np.ndarray:
+    table = np.array([d.log_mgf(t) for d in model._by_state])
+    table.setflags(write=False)
+    return table
+
+
+@functools.lru_cache(maxsize=64)
+def _mean_table(model: RewardModel) -> np.ndarray:
+    table = np.array([d.expected for d in model._by_state])
+    table.setflags(write=False)
+    return table
 
 
 def paper_reward_model() -> RewardModel:

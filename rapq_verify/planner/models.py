@@ -124,14 +124,26 @@ def swept_cost_moments(mdp: LocalMDP, scales: tuple[float, ...]) -> tuple[list[n
     cheaper in risk than the steps it replaces (docs/manoeuvre-mdp.md).
     Raises OverflowError when a moment overflows.
     """
+    weight = zone_weights(mdp)                                               # (S, A, K, Z)
+    logmgf = [weight @ mdp.rewards.log_mgf_table(float(t)) for t in scales]
+    return logmgf, weight @ mdp.rewards.mean_table()
+
+
+def zone_weights(mdp: LocalMDP) -> np.ndarray:
+    """``W[s, a, k, z]``: the summed discount :math:`\\sum_j \\gamma^{d_j}` of the charged swept
+    cells of entry ``(s, a, k)`` whose safety state has code ``z``, shape (S, A, K, 6).
+
+    Every cost term of an entry is linear in its cells' per-state terms, ``W @ table``
+    (:func:`swept_cost_moments`): one pass over the swept entries for all of them.
+    """
     tr = mdp.transitions
     charged = mdp.swept_charged
-    zone = mdp.swept_safety
     factor = _column_discounts(mdp, int(tr.steps.max()))[np.maximum(tr.sweep_delay, 0)]
-    logmgf = [np.where(charged, factor * mdp.rewards.log_mgf_table(float(t))[zone], 0.0).sum(axis=3)
-              for t in scales]
-    mean = np.where(charged, factor * mdp.rewards.mean_table()[zone], 0.0).sum(axis=3)
-    return logmgf, mean
+    n_entries = tr.prob.size
+    n_zones = len(SafetyState)
+    slot = np.arange(n_entries).reshape(tr.prob.shape)[..., None] * n_zones + mdp.swept_safety
+    weight = np.bincount(slot[charged], weights=factor[charged], minlength=n_entries * n_zones)
+    return weight.reshape(tr.prob.shape + (n_zones,))
 
 
 def sampled_cost_moment(samples: PreviewSamples, t: float) -> np.ndarray:

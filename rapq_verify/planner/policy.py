@@ -103,6 +103,10 @@ def plan_reference(grid: GridSpec, start_row: int, moves: tuple[Move, ...], star
                             arrival_delay_m=np.zeros(len(rows)))
 
 
+#: Safety codes a shielded path may not sweep or pass through: ``hr`` and ``un`` (indexed by code).
+_BLOCKS = np.array([z in (SafetyState.HR, SafetyState.UN) for z in SafetyState])
+
+
 @dataclass(frozen=True, slots=True)
 class Shield:
     """Which actions keep a path free of high risk to the end of the preview.
@@ -151,22 +155,27 @@ def shield_of(mdp: LocalMDP) -> Shield:
     if grid is None:
         raise ConfigError("mdp.grid", None, "a grid-world MDP (LocalMDP.on_grid) to shield")
     tr = mdp.transitions
-    risky = [SafetyState.HR.code, SafetyState.UN.code]
-    intended = np.argmax(tr.prob, axis=2)[..., None]                                       # (S, A, 1)
-    swept = np.take_along_axis(mdp.swept_safety, intended[..., None], axis=2)[:, :, 0]     # (S, A, J)
-    used = np.take_along_axis(tr.sweep_delay, intended[..., None], axis=2)[:, :, 0] >= 0
-    clear = ~(np.isin(swept, risky) & used).any(axis=2)
-    nxt = np.take_along_axis(tr.next_state, intended, axis=2)[..., 0]
-    leaves = np.take_along_axis(tr.exits, intended, axis=2)[..., 0]
+    n_s, n_a = mdp.n_states, mdp.n_actions
+    s_index, a_index = np.arange(n_s)[:, None], np.arange(n_a)[None, :]
+    intended = np.argmax(tr.prob, axis=2)                                                  # (S, A)
+    swept = mdp.swept_safety[s_index, a_index, intended]                                    # (S, A, J)
+    used = tr.sweep_delay[s_index, a_index, intended] >= 0
+    clear = ~(_BLOCKS[swept] & used).any(axis=2)
+    nxt = tr.next_state[s_index, a_index, intended]
+    leaves = tr.exits[s_index, a_index, intended]
     goal = mdp.safety == SafetyState.TG.code
-    passable = ~np.isin(mdp.safety, risky) & ~(mdp.terminal & ~goal)
+    passable = ~_BLOCKS[mdp.safety] & ~(mdp.terminal & ~goal)
+    ok = clear & passable[:, None]
+    # column-major copies: one contiguous block per column for the backward pass
+    by_col = np.arange(n_s).reshape(grid.rows, grid.cols).T.copy()                         # (cols, rows)
+    ok_c, leaves_c, nxt_c = ok[by_col], leaves[by_col], nxt[by_col]                         # (cols, rows, A)
     safe = goal.copy()
-    allowed = np.zeros(clear.shape, dtype=bool)
-    by_col = np.arange(mdp.n_states).reshape(grid.rows, grid.cols)
+    allowed_c = np.zeros(ok_c.shape, dtype=bool)
     for col in range(grid.cols - 1, -1, -1):        # every action moves at least one column forward
-        s = by_col[:, col]
-        allowed[s] = clear[s] & (leaves[s] | safe[nxt[s]]) & passable[s, None]
-        safe[s] |= allowed[s].any(axis=1)
+        allowed_c[col] = ok_c[col] & (leaves_c[col] | safe[nxt_c[col]])
+        safe[by_col[col]] |= allowed_c[col].any(axis=1)
+    allowed = np.empty((n_s, n_a), dtype=bool)
+    allowed[by_col] = allowed_c
     for arr in (safe, allowed):
         arr.setflags(write=False)
     return Shield(safe=safe, allowed=allowed)
