@@ -46,8 +46,8 @@ from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_refere
 from .rau import PredictedVehicle, RiskThresholds, risk_set
 from .safety import Action
 
-__all__ = ["HighwaySettings", "PlanRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway", "run_many",
-           "assess_risk", "plan_mdp", "start_clear", "plan_waypoints", "check_plan", "safest_lane_manoeuvre", "safety_horizon_s"]
+__all__ = ["HighwaySettings", "PlanRecord", "RauRecord", "FcuRecord", "HighwayRun", "HighwayRuns", "run_highway",
+           "run_many", "assess_risk", "assess_rau", "plan_mdp", "start_clear", "plan_waypoints", "check_plan", "safest_lane_manoeuvre", "safety_horizon_s"]
 
 
 MAX_SUCCESS_RUNS = 100_000
@@ -219,6 +219,31 @@ class PlanRecord:
 
 
 @dataclass(frozen=True, slots=True)
+class RauRecord:
+    """One risk assessment of a run (at t = 0 and at every env transition): what the planner and the FCU read.
+
+    ``x_min_m`` is the rear edge of the ego-centred grid (the scenario's grid moved to the
+    ego); ``occupancy_now`` (rows, cols) each cell's occupancy probability in the preview's
+    first interval; ``occupancy_diagonal`` (rows, cols) that of cell ``(r, c)`` in interval
+    ``c``, the space-time diagonal the local MDP reads; ``risk`` the high-risk set
+    :math:`R_h` the FCU checks until the next assessment. Output code draws these; it never
+    recomputes them.
+    """
+
+    time_s: float
+    x_min_m: float
+    occupancy_now: np.ndarray = field(repr=False)
+    occupancy_diagonal: np.ndarray = field(repr=False)
+    risk: RiskSet = field(repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ("occupancy_now", "occupancy_diagonal"):
+            arr = np.array(getattr(self, name), dtype=float, copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+
+@dataclass(frozen=True, slots=True)
 class FcuRecord:
     """One feasibility check: when, on which plan, the nominal and the tube verdicts.
 
@@ -277,6 +302,10 @@ class HighwayRun:
     plan_deviation_m : ndarray, shape (T,)
         :math:`|Y - Y_p(X)|` of the tracked vehicle at every sample against the reference it
         is asked to follow: the plan's, or in safety mode the safety manoeuvre's.
+    rau : tuple of RauRecord
+        Every risk assessment, in time order (the last of an instant is the one in force).
+    vehicle_size_m : ndarray, shape (V, 2)
+        Length and width [m] of each vehicle of the traffic.
     timings_s : dict
         Seconds spent in RAU, planning and FCU, and in total.
     """
@@ -299,6 +328,8 @@ class HighwayRun:
     timings_s: dict
     plan_deviation_m: np.ndarray
     first_off_road_s: float | None = None
+    rau: tuple[RauRecord, ...] = ()
+    vehicle_size_m: np.ndarray | None = None
 
     def replan_times_s(self) -> np.ndarray:
         """Times of the rpl transitions."""
@@ -319,9 +350,18 @@ def _footprints_of(run: hybrid.TrackingTrajectory, t0: float, every: int, length
 def assess_risk(scenario: HighwayScenario, settings: HighwaySettings, time_s: float, ego: VehicleState,
                 vehicles: tuple[PredictedVehicle, ...]) -> RiskSet:
     """RAU: the high-risk set :math:`R_h` (absolute times) of the preview seen from ``ego`` at ``time_s``."""
+    return assess_rau(scenario, settings, time_s, ego, vehicles).risk
+
+
+def assess_rau(scenario: HighwayScenario, settings: HighwaySettings, time_s: float, ego: VehicleState,
+               vehicles: tuple[PredictedVehicle, ...]) -> RauRecord:
+    """RAU: the preview seen from ``ego`` at ``time_s``, its occupancy and :math:`R_h`, as a run records it."""
     grid, p, strips, times, dt_col = highway_occupancy_strips(scenario, ego.x_m, ego.speed_mps, vehicles,
                                                               settings.strips_per_row)
-    return risk_set(grid, time_s + times, dt_col, p, settings.thresholds, strips)
+    cols = np.arange(grid.cols)
+    return RauRecord(time_s=float(time_s), x_min_m=grid.x_min_m, occupancy_now=p[0],
+                     occupancy_diagonal=p[cols, :, cols].T,
+                     risk=risk_set(grid, time_s + times, dt_col, p, settings.thresholds, strips))
 
 
 def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
@@ -594,15 +634,17 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     plans: list[PlanRecord] = []
     checks: list[FcuRecord] = []
     clock = {"rau": 0.0, "plan": 0.0, "fcu": 0.0}
+    assessments: list[RauRecord] = []
     veh = scenario.vehicles
     env0 = _Env(0.0, np.array([v.x_m for v in veh]), np.array([v.y_m for v in veh]),
                 np.array([v.speed_mps for v in veh]))
 
     def assess(env: _Env, ego: VehicleState) -> _Env:
         t0 = time.perf_counter()
-        risk = assess_risk(scenario, settings, env.time_s, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps))
+        record = assess_rau(scenario, settings, env.time_s, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps))
         clock["rau"] += time.perf_counter() - t0
-        return replace(env, risk=risk)
+        assessments.append(record)
+        return replace(env, risk=record.risk)
 
     def environment_update(env: _Env, time_s: float) -> _Env:
         steps = int(round((time_s - env.time_s) / settings.tau_env_s))
@@ -691,7 +733,9 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
                       traffic_x_m=tx, traffic_y_m=ty, events=events, plans=tuple(plans), fcu=tuple(checks),
                       collided=collided, first_collision_s=first, min_clearance_m=clearance,
                       timings_s=dict(clock, total=total), plan_deviation_m=deviation,
-                      first_off_road_s=float(samples.time_s[np.argmax(off)]) if off.any() else None)
+                      first_off_road_s=float(samples.time_s[np.argmax(off)]) if off.any() else None,
+                      rau=tuple(assessments),
+                      vehicle_size_m=np.array([[v.length_m, v.width_m] for v in veh], dtype=float).reshape(-1, 2))
 
 
 def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,

@@ -102,7 +102,7 @@ import os
 import uuid
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
 from types import MappingProxyType
@@ -115,17 +115,11 @@ from rerun.error_utils import RerunWarning
 import hybrid
 
 from .errors import ConfigError
-from .fcu import RiskSet
-from .highway import (
-    HighwayScenario,
-    highway_occupancy_strips,
-    paper_highway,
-)
+from .highway import HighwayScenario, paper_highway
+from .kinds import HighwayResult, kind_of
 from .mdp import GridSpec
 from .overtaking import LANE_WIDTH_M, POLICIES, OvertakingResult
-from .kinds import HighwayResult, kind_of
-from .pipeline import HighwayRun
-from .rau import PredictedVehicle, cv_occupancy_strips, risk_set
+from .pipeline import HighwayRun, RauRecord
 from .safety import SafetyState
 from .scenario_files import ScenarioFile
 
@@ -372,18 +366,13 @@ def _log_highway(rec: rr.RecordingStream, result: HighwayResult, scenario: Highw
             _log_highway_run(rec, run_path(mode, run.seed), run, scenario)
 
 
-def _traffic_at(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[PredictedVehicle, ...]:
-    """The actual vehicles at sample ``i`` as the RAU sees them (speeds from the forward difference)."""
-    dt = run.time_s[i + 1] - run.time_s[i]
-    speed = (run.traffic_x_m[i + 1] - run.traffic_x_m[i]) / dt
-    return scenario.predicted(run.traffic_x_m[i], run.traffic_y_m[i], speed)
-
-
-def _sample(run: HighwayRun, time_s: float) -> int:
-    i = int(np.argmin(np.abs(run.time_s - time_s)))
-    if abs(run.time_s[i] - time_s) > 1e-6:
-        raise ConfigError("run.time_s", time_s, "an instant that is one of the run's samples")
-    return i
+def _rau_at(run: HighwayRun, time_s: float) -> RauRecord:
+    """The risk assessment in force at ``time_s`` (the last one made then), as the run recorded it."""
+    found = [r for r in run.rau if abs(r.time_s - time_s) < run.settings.dt_s / 2]
+    if not found:
+        raise ConfigError("run.rau", f"no risk assessment at t = {time_s:g} s of run seed {run.seed}",
+                          "a run of run_highway (it records every assessment)")
+    return found[-1]
 
 
 def _log_highway_run(rec: rr.RecordingStream, base: str, run: HighwayRun, scenario: HighwayScenario) -> None:
@@ -393,6 +382,14 @@ def _log_highway_run(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
     if n_veh != len(scenario.vehicles):
         raise ConfigError("highway.vehicles", len(scenario.vehicles),
                           f"the {n_veh} vehicles of run seed {run.seed} (the scenario the runs were made with)")
+    sizes = np.array([[v.length_m, v.width_m] for v in scenario.vehicles], dtype=float).reshape(-1, 2)
+    if run.vehicle_size_m is not None and not np.array_equal(sizes, run.vehicle_size_m):
+        raise ConfigError("highway.vehicles", sizes.tolist(), f"the bodies {run.vehicle_size_m.tolist()} [m] of "
+                                                              f"run seed {run.seed} (the scenario the runs were made with)")
+    grid = scenario.grid
+    if any(r.occupancy_now.shape != (grid.rows, grid.cols) for r in run.rau):
+        raise ConfigError("highway.grid", f"{grid.rows} x {grid.cols}",
+                          f"the grid of run seed {run.seed} (the scenario the runs were made with)")
     t = run.time_s
     idx = _indexes(t, dt)
     xy = np.column_stack([run.x_m, run.y_m])
@@ -405,7 +402,7 @@ def _log_highway_run(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
     rec.send_columns(f"{base}/ego/heading", idx, rr.Arrows2D.columns(
         origins=xy, vectors=EGO_LENGTH_M * np.column_stack([np.cos(run.yaw_rad), np.sin(run.yaw_rad)])))
     rec.log(f"{base}/traffic", rr.Boxes2D.from_fields(
-        half_sizes=[[v.length_m / 2, v.width_m / 2] for v in scenario.vehicles], colors=[_TRAFFIC_COLOUR],
+        half_sizes=sizes / 2, colors=[_TRAFFIC_COLOUR],
         labels=[f"vehicle {k + 1}" for k in range(n_veh)], draw_order=40.0), static=True)
     rec.send_columns(f"{base}/traffic", idx, rr.Boxes2D.columns(
         centers=np.stack([run.traffic_x_m, run.traffic_y_m], axis=-1).reshape(-1, 2)).partition(np.full(t.size, n_veh)))
@@ -432,20 +429,16 @@ def _log_plans(rec: rr.RecordingStream, base: str, run: HighwayRun, scenario: Hi
     points = []
     mapped, safety, diag, x_min = [], [], [], []
     for plan in run.plans:
-        i = _sample(run, plan.time_s)
-        grid = replace(scenario.grid, x_min_m=float(run.x_m[i]) - scenario.grid.cell_length_m / 2)
         points.append(np.asarray(plan.waypoints_m, dtype=float).reshape(-1, 2))
         q = plan.result
         entries.append((plan.time_s, "INFO", (f"plan: {len(plan.cells)} cells from {plan.cells[0]} to "
                                               f"{plan.cells[-1]}, ends '{plan.end}'; {q.solver} {q.status}, "
                                               f"alpha = {q.alpha:g}, {plan.solve_s * 1e3:.1f} ms")))
-        if i == run.time_s.size - 1:      # the last sample has no forward difference of the traffic
-            continue
-        _grid, p, _risk = _full_risk(run, i, scenario)
+        rau = _rau_at(run, plan.time_s)           # the preview the plan was made from
         mapped.append(plan.time_s)
         safety.append(np.asarray(plan.safety_map).astype(np.uint8))      # the map the planner solved
-        diag.append(p[np.arange(grid.cols), :, np.arange(grid.cols)].T.astype(np.float32))
-        x_min.append(grid.x_min_m)
+        diag.append(rau.occupancy_diagonal.astype(np.float32))
+        x_min.append(rau.x_min_m)
     if mapped:
         m_idx = _indexes(np.array(mapped), dt)
         for entity in ("grid/safety", "grid/occupancy"):
@@ -464,49 +457,19 @@ def _log_plans(rec: rr.RecordingStream, base: str, run: HighwayRun, scenario: Hi
     rec.send_columns(f"{base}/plan/path", idx, rr.LineStrips2D.columns(strips=points))
 
 
-def _full_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[GridSpec, np.ndarray, RiskSet]:
-    """The RAU's full preview at sample ``i``: grid, occupancy ``p[k, row, col]`` and :math:`R_h`.
-
-    The box count is checked against the FCU's record at that instant, if there is one.
-    """
-    time_s = float(run.time_s[i])
-    grid, p, strips, times, dt_col = highway_occupancy_strips(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
-                                                              _traffic_at(run, i, scenario), run.settings.strips_per_row)
-    risk = risk_set(grid, time_s + times, dt_col, p, run.settings.thresholds, strips)
-    check = next((f for f in run.fcu if abs(f.time_s - time_s) < run.settings.dt_s / 2), None)
-    if check is not None and len(risk) != check.n_risk_boxes:
-        raise ConfigError("highway", f"{len(risk)} R_h boxes at t = {time_s:g} s of run seed {run.seed}",
-                          f"the {check.n_risk_boxes} boxes the FCU checked (the scenario the runs were made with)")
-    return grid, p, risk
-
-
-def _near_risk(run: HighwayRun, i: int, scenario: HighwayScenario) -> tuple[GridSpec, np.ndarray, RiskSet]:
-    """The first two intervals of the RAU's preview at sample ``i`` (those that meet the next env period).
-
-    The same numbers as the first two intervals of
-    :func:`~rapq_verify.highway.highway_occupancy` (on its ego-centred grid), without
-    computing the other 37: this runs at every environment update of every run.
-    """
-    base = scenario.grid
-    grid = replace(base, x_min_m=float(run.x_m[i]) - base.cell_length_m / 2)
-    dt_col = grid.cell_length_m / float(run.speed_mps[i])
-    times = dt_col * np.arange(2)
-    p, strips = cv_occupancy_strips(grid, times, dt_col, _traffic_at(run, i, scenario), run.settings.strips_per_row)
-    return grid, p, risk_set(grid, float(run.time_s[i]) + times, dt_col, p, run.settings.thresholds, strips)
-
-
 def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenario: HighwayScenario,
                      entries: list[tuple[float, str, str]]) -> None:
     settings = run.settings
     dt = settings.dt_s
     thresholds = settings.thresholds
-    env_times = sorted({0.0, *(e_t for e_t, label, _c in run.events if label == "env"), *(f.time_s for f in run.fcu)})
-    env_times = [s for s in env_times if s < run.time_s[-1] - dt / 2]   # the last sample has no forward difference
+    in_force = {round(r.time_s / dt): r for r in run.rau}               # the last assessment of each instant
+    env_times = [r.time_s for _k, r in sorted(in_force.items())]
     occupancy, x_min, rh_centres, rh_half, rh_p, rh_counts = [], [], [], [], [], []
     for time_s in env_times:
-        grid, p, risk = _near_risk(run, _sample(run, time_s), scenario)
-        occupancy.append(_p_colours(p[0], thresholds.p_negligible))
-        x_min.append(grid.x_min_m)
+        rau = _rau_at(run, time_s)
+        risk = rau.risk
+        occupancy.append(_p_colours(rau.occupancy_now, thresholds.p_negligible))
+        x_min.append(rau.x_min_m)
         now = (risk.t_start_s < time_s + settings.tau_env_s) & (risk.t_end_s > time_s)
         rh_centres.append(np.column_stack([(risk.x_min_m + risk.x_max_m)[now] / 2, (risk.y_min_m + risk.y_max_m)[now] / 2]))
         rh_half.append(np.column_stack([(risk.x_max_m - risk.x_min_m)[now] / 2, (risk.y_max_m - risk.y_min_m)[now] / 2]))
@@ -532,9 +495,7 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
     cells, halves, egos, labels, counts = [], [], [], [], []
     for f in run.fcu:
         n = 0
-        risk = None
-        if not f.feasible and f.time_s < run.time_s[-1] - dt / 2:
-            risk = _full_risk(run, _sample(run, f.time_s), scenario)[2]
+        risk = None if f.feasible else _rau_at(run, f.time_s).risk
         for which, res in (("footprint", f.nominal), ("reach tube", f.tube)):
             if res is None or res.witness is None:
                 continue

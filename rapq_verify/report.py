@@ -166,8 +166,10 @@ def highway_report(scenario_file: Any, result: HighwayResult) -> dict:
     source = "scenario_file" if scenario is not None else "paper_highway()"
     scenario = paper_highway() if scenario is None else scenario
     grid = scenario.grid
-    thresholds = next(iter(variants.values())).runs[0].settings.thresholds
-    zmap = scenario.mdp(thresholds).safety_map()
+    first = next(iter(variants.values())).runs[0]
+    if not first.plans:
+        raise ConfigError("results", f"run seed {first.seed} without a plan", "runs of run_highway (a plan at t = 0)")
+    zmap = first.plans[0].safety_map          # the map the planner solved at t = 0 (the same for every seed)
     road = {
         "source": source,
         "grid": {"rows": grid.rows, "cols": grid.cols, "cell_width_m": grid.cell_width_m,
@@ -591,8 +593,8 @@ def _fig_highway_road(fig: Figure, report: Mapping[str, Any]) -> str:
     ax.set_xlabel("longitudinal position x [m]")
     ax.set_ylabel("lateral position y [m]")
     g = road["grid"]
-    return (f"Road and {g['rows']} x {g['cols']} grid with the safety states of the local MDP at t = 0 s "
-            f"({road['source']})")
+    return (f"Road and {g['rows']} x {g['cols']} grid with the safety states of the local MDP the planner "
+            f"solved at t = 0 s ({road['source']})")
 
 
 def _fig_highway_paths(fig: Figure, report: Mapping[str, Any]) -> str:

@@ -238,16 +238,29 @@ def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway
     np.testing.assert_allclose(centres, want, atol=1e-4)
 
 
-def test_current_occupancy_is_the_previews_first_intervals(highway: HighwayResult) -> None:
-    """The per-update shortcut computes exactly the first two intervals of the RAU's full preview."""
+def test_the_recording_draws_the_runs_own_risk_assessments(highway_chunks: dict, highway: HighwayResult) -> None:
+    """Output code reads results: each update's occupancy image is the run's record, and the record is
+    the RAU's preview of the actual traffic at that instant (recomputed here, independently)."""
     scenario = paper_highway()
     run = highway.variants["averse"].runs[1]
-    for i in (0, 37, 90, run.time_s.size - 2):
-        grid, p, _risk = recording._near_risk(run, i, scenario)
-        full_grid, full, _times, _dt = highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
-                                                         recording._traffic_at(run, i, scenario))
-        assert grid == full_grid
-        np.testing.assert_array_equal(p, full[:2])
+    base = run_path("averse", run.seed)
+    thresholds = run.settings.thresholds
+    checked = 0
+    for rau in run.rau:
+        i = int(np.argmin(np.abs(run.time_s - rau.time_s)))
+        if i == run.time_s.size - 1:
+            continue
+        speed = (run.traffic_x_m[i + 1] - run.traffic_x_m[i]) / (run.time_s[i + 1] - run.time_s[i])
+        grid, p, _times, _dt = highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
+                                                 scenario.predicted(run.traffic_x_m[i], run.traffic_y_m[i], speed))
+        np.testing.assert_allclose(rau.occupancy_now, p[0], rtol=1e-9, atol=1e-12)
+        cols = np.arange(grid.cols)
+        np.testing.assert_allclose(rau.occupancy_diagonal, p[cols, :, cols].T, rtol=1e-9, atol=1e-12)
+        assert rau.x_min_m == pytest.approx(grid.x_min_m, abs=1e-9)
+        rgba = _image(highway_chunks[f"{base}/occupancy_now"], "Image", rau.time_s, np.uint8)
+        np.testing.assert_array_equal(rgba[..., 3] > 0, rau.occupancy_now > thresholds.p_negligible)
+        checked += 1
+    assert checked >= 10
 
 
 def test_events_hold_the_automatons_transitions(highway_chunks: dict, highway: HighwayResult) -> None:
@@ -331,8 +344,8 @@ def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
     assert 'kind = "highway"' in doc and loaded.source in doc
     assert _static(chunks[f"{run_path('averse', 0)}/traffic"], "Boxes2D:half_sizes") == [
         [2.5, v.width_m / 2] for v in hw.vehicles]
-    with pytest.raises(ConfigError, match="R_h boxes at t = 0 s of run seed 0"):
-        write_recording(tmp_path / "paper.rrd", None, HighwayResult.of(runs))
+    with pytest.raises(ConfigError, match=r"expected the bodies \[\[5.0, 4.0\].* of run seed 0"):
+        write_recording(tmp_path / "paper.rrd", None, HighwayResult.of(runs))     # the paper's 7 m bodies
     assert list(tmp_path.iterdir()) == [path]
 
 
@@ -474,9 +487,9 @@ def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: HighwayR
     fewer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__}, "vehicles": paper.vehicles[:3]})
     with pytest.raises(ConfigError, match="highway.vehicles = 3: expected the 4 vehicles"):
         write_recording(tmp_path / "x.rrd", None, highway, highway=fewer)
-    moved = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__},
-                           "vehicles": tuple(type(v)(v.x_m, v.y_m, v.speed_mps, 12.0, v.width_m)
-                                             for v in paper.vehicles)})
-    with pytest.raises(ConfigError, match="R_h boxes at t = 0 s of run seed 0"):
-        write_recording(tmp_path / "x.rrd", None, highway, highway=moved)
+    longer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__},
+                            "vehicles": tuple(type(v)(v.x_m, v.y_m, v.speed_mps, 12.0, v.width_m)
+                                              for v in paper.vehicles)})
+    with pytest.raises(ConfigError, match=r"highway.vehicles = .*expected the bodies .* of run seed 0"):
+        write_recording(tmp_path / "x.rrd", None, highway, highway=longer)
     assert list(tmp_path.iterdir()) == []
