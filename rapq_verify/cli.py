@@ -38,24 +38,18 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, NoReturn, Sequence, TextIO
-
-import numpy as np
-
-from hybrid.errors import HybridConfigError
-from reach.errors import ReachConfigError
+from typing import TYPE_CHECKING, Any, Callable, Mapping, NoReturn, Sequence, TextIO
 
 from . import __version__
+from ._lite import SHIPPED_CAMPAIGNS, SHIPPED_SCENARIOS as SHIPPED, parse_value
 from .errors import ConfigError, VerifyError
-from .highway import paper_highway
-from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 from .safety import SafetyState
-from .campaign.backends import default_workers
-from .campaign.spec import SHIPPED_CAMPAIGNS
-from ._atomic import write_texts
-from .scenario_files import SHIPPED, ScenarioFile, load, parse_value, shipped, template
-from .kinds import kind_named, kind_of, run_scenario
-from .verdict import judge
+
+if TYPE_CHECKING:
+    from .scenario_files import ScenarioFile
+
+# The numerical packages (numpy, scipy, cvxpy, python-control, the layers) load when a command
+# runs, not when the parser is built: --help, --version and usage errors stay fast.
 
 __all__ = ["main", "Verdict", "verdict", "run_scenario"]
 
@@ -204,6 +198,11 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _plan(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .highway import paper_highway
+    from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
+
     scenario = paper_highway()
     rewards = scenario.rewards if args.cost_scale == 1.0 else scenario.rewards.scaled(args.cost_scale)
     mdp = scenario.mdp().with_rewards(rewards)
@@ -256,7 +255,7 @@ class Verdict:
     summary: str
 
 
-def verdict(scenario: ScenarioFile, results: object) -> Verdict:
+def verdict(scenario: "ScenarioFile", results: object) -> Verdict:
     """Judge a run's results against its scenario (the property :mod:`rapq_verify.report` states).
 
     Example 1 (:class:`~rapq_verify.kinds.HighwayResult`): violated (1) when the
@@ -267,6 +266,8 @@ def verdict(scenario: ScenarioFile, results: object) -> Verdict:
     exceeds the RAU's high-risk threshold ``tau_p`` in some evaluation interval; its plans
     are certified by the solver, which raises otherwise.
     """
+    from .verdict import judge
+
     judged = judge(results)
     return Verdict(judged.code, judged.summary)
 
@@ -304,11 +305,22 @@ class _Progress:
             self.stream.flush()
 
 
+def run_scenario(scenario: "ScenarioFile", on_step: Callable[[str], None] = lambda label: None,
+                 on_done: Callable[[], None] = lambda: None) -> Any:
+    """:func:`rapq_verify.kinds.run_scenario`: run ``scenario`` by its kind, the typed result."""
+    from .kinds import run_scenario as run
+
+    return run(scenario, on_step, on_done)
+
+
 class _BadInput(Exception):
     """Bad input found by the CLI itself (paths); one line."""
 
 
 def _init(args: argparse.Namespace) -> int:
+    from ._atomic import write_texts
+    from .scenario_files import template
+
     path = Path(args.path)
     if path.suffix != ".toml":
         raise _BadInput(f"{path}: expected a file name ending in .toml")
@@ -322,14 +334,20 @@ def _init(args: argparse.Namespace) -> int:
 
 
 def _scenarios(_args: argparse.Namespace) -> int:
-    files = shipped()
-    width = max(len(f.name) for f in files)
-    for f in files:
-        print(f"{f.name:<{width}}  {f.description}")
+    import tomllib
+    from importlib import resources
+
+    width = max(len(name) for name in SHIPPED)
+    for name in SHIPPED:              # the files' own descriptions, read without loading the models
+        text = resources.files("rapq_verify.scenarios").joinpath(f"{name}.toml").read_text(encoding="utf-8")
+        print(f"{name:<{width}}  {tomllib.loads(text)['description']}")
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
+    from .kinds import kind_named
+    from .scenario_files import load
+
     scenario = load(args.scenario)
     if args.settings:
         scenario = scenario.with_settings(args.settings)
@@ -356,6 +374,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     from .campaign import replay
+    from .kinds import kind_of
 
     out, rrd = _outputs(args.out, args.rrd)
     again = replay(args.campaign_dir, args.run)
@@ -392,7 +411,7 @@ def _outputs(out_arg: str | None, rrd_arg: str | None) -> tuple[Path | None, Pat
     return out, rrd
 
 
-def _write_outputs(out: Path | None, rrd: Path | None, scenario: ScenarioFile, results: object) -> None:
+def _write_outputs(out: Path | None, rrd: Path | None, scenario: "ScenarioFile", results: object) -> None:
     if out is not None:
         from .report import build_report, write_report   # matplotlib loads only when a report is written
 
@@ -431,6 +450,7 @@ def _check_output_dir(option: str, out: Path) -> None:
 def _campaign(args: argparse.Namespace) -> int:
     from .campaign import load_campaign, run_campaign
     from .campaign.aggregate import RATES
+    from .campaign.backends import default_workers
 
     spec = load_campaign(args.campaign)
     out = Path(args.out)
@@ -510,6 +530,22 @@ def _on_sigterm(_signum: int, _frame: object) -> None:
     raise _Terminated()
 
 
+def _bad_input(err: BaseException) -> int:
+    print("rapq-verify: error: " + " ".join(str(err).split()), file=sys.stderr)
+    return 2
+
+
+def _layer_config_errors() -> tuple[type[BaseException], ...]:
+    """The configuration errors of the layers (``hybrid``, ``reach``) that are loaded: an error of a
+    layer that was never imported cannot have been raised, so --help never imports them."""
+    found = []
+    for module, name in (("hybrid.errors", "HybridConfigError"), ("reach.errors", "ReachConfigError")):
+        loaded = sys.modules.get(module)
+        if loaded is not None:
+            found.append(getattr(loaded, name))
+    return tuple(found)
+
+
 def _internal_error(err: BaseException) -> int:
     """Exit 3: one line naming the error and where its traceback was saved."""
     text = "".join(traceback.format_exception(type(err), err, err.__traceback__))
@@ -556,9 +592,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         else None
     try:
         return _COMMANDS[args.command](args)
-    except (VerifyError, _BadInput, HybridConfigError, ReachConfigError) as err:   # the layers' bad input too
-        print("rapq-verify: error: " + " ".join(str(err).split()), file=sys.stderr)
-        return 2
+    except (VerifyError, _BadInput) as err:
+        return _bad_input(err)
     except KeyboardInterrupt as stop:
         name, code = ("SIGTERM", 143) if isinstance(stop, _Terminated) else ("SIGINT", 130)
         done = "; completed before it: " + ", ".join(_WRITTEN) if _WRITTEN else ""
@@ -569,6 +604,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         return _environment_error(err)
     except Exception as err:              # noqa: BLE001 - the contract: never a traceback, never a verdict
+        if isinstance(err, _layer_config_errors()):          # the layers' bad input too
+            return _bad_input(err)
         if getattr(args, "debug", False):
             raise
         return _internal_error(err)

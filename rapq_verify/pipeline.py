@@ -208,13 +208,13 @@ class PlanRecord:
     """
 
     time_s: float
-    result: QResult
-    cells: tuple[tuple[int, int], ...]
+    result: QResult = field(repr=False)
+    cells: tuple[tuple[int, int], ...] = field(repr=False)
     end: str
     solve_s: float
-    waypoints_m: np.ndarray
-    controller: ControllerModel
-    safety_map: np.ndarray
+    waypoints_m: np.ndarray = field(repr=False)
+    controller: ControllerModel = field(repr=False)
+    safety_map: np.ndarray = field(repr=False)
     shielded: bool = False
 
 

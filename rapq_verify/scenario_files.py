@@ -64,6 +64,7 @@ from pathlib import Path
 from typing import Any, Callable, Literal, Mapping, NoReturn, Sequence
 
 
+from ._lite import SHIPPED_SCENARIOS, parse_value
 from .errors import ConfigError
 from .highway import HighwayScenario, Vehicle
 from .mdp import ControllerModel, GridSpec
@@ -77,7 +78,7 @@ __all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "res
 
 Kind = Literal["highway", "overtaking"]
 KINDS: tuple[Kind, ...] = ("highway", "overtaking")
-SHIPPED: tuple[str, ...] = ("highway", "overtaking")
+SHIPPED: tuple[str, ...] = SHIPPED_SCENARIOS
 """Names of the scenario files shipped in :mod:`rapq_verify.scenarios`."""
 
 
@@ -281,15 +282,6 @@ def locate(mapping: dict[str, Any], key: object, *, source: str, field: str,
             return node, step
         node = node[step]
     raise AssertionError("unreachable")  # pragma: no cover
-
-
-def parse_value(text: str) -> Any:
-    """A value given on the command line (``--set key=VALUE``): a TOML value (``0.2``, ``true``,
-    ``[1, 2]``, ``"text"``), else the text itself (``constant`` for ``"constant"``)."""
-    try:
-        return tomllib.loads(f"value = {text}")["value"]
-    except (tomllib.TOMLDecodeError, RecursionError):
-        return text
 
 
 @dataclass(frozen=True, slots=True)

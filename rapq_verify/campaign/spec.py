@@ -49,13 +49,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
+from .._lite import SHIPPED_CAMPAIGNS
 from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, locate, not_a_file, parse
 
 __all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign",
            "spec_from_mapping"]
 
-SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep", "fidelity")
-"""Names of the campaign files shipped in :mod:`rapq_verify.campaigns`."""
 
 _KEYS = {"name", "description", "scenario", "first_seed", "seeds", "confidence", "sweep"}
 _UNSWEPT = {"kind", "name", "description", "seed", "runs"}

@@ -99,9 +99,9 @@ class QResult:
         that solver's error, with its name and status.
     """
 
-    q: np.ndarray
-    policy: np.ndarray
-    values: np.ndarray
+    q: np.ndarray = field(repr=False)
+    policy: np.ndarray = field(repr=False)
+    values: np.ndarray = field(repr=False)
     certificate: Certificate
     solver: str
     status: str
@@ -110,7 +110,7 @@ class QResult:
     variant: Variant
     form: Form
     iterations: int
-    timings_s: Mapping[str, float] = field(default_factory=dict)
+    timings_s: Mapping[str, float] = field(default_factory=dict, repr=False)
     seed: int | None = None
     model: str = "exact"
     fallback_reason: str | None = None

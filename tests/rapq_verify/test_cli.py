@@ -433,10 +433,17 @@ def test_a_campaign_below_a_file_exits_2_before_any_work(tmp_path: Path, capsys)
     assert len(err.splitlines()) == 1 and "afile is a file" in err
 
 
-def test_the_cli_starts_without_loading_the_heavy_packages() -> None:
-    """--help and 'scenarios' need none of python-control (scipy.signal), matplotlib or rerun."""
-    code = ("import sys, rapq_verify.cli; "
-            "print(sorted(m for m in ('control', 'matplotlib', 'rerun', 'scipy.signal') if m in sys.modules))")
+_HEAVY = ("numpy", "scipy", "cvxpy", "control", "matplotlib", "rerun", "fcl", "hybrid", "reach")
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["run", "--help"], ["scenarios"], ["--version"], ["run"]])
+def test_the_cli_starts_without_loading_the_numerical_packages(argv: list[str]) -> None:
+    """--help, usage errors and 'scenarios' load none of numpy, scipy, cvxpy, python-control, matplotlib,
+    rerun, python-fcl or the layers (so they answer in a small fraction of a second)."""
+    code = ("import sys, contextlib, io; from rapq_verify.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+            f"    main({argv!r})\n"
+            f"print(sorted(m for m in {_HEAVY!r} if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
 
