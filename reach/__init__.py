@@ -63,15 +63,30 @@ transitions  TransitionSpec, build/cache of Phi(T) and Phi([0, T]) (simulation, 
 geometry     Regions, intersection_indicator, swept_regions, RoadGrid, PathGrid
 prediction   Participant, PathHypothesis, PredictionSettings, build_participant_chains, predict
 occupancy    position_regions, OccupancyMap / occupancy_map, occupancy, collision_probability
-montecarlo   simulate_monte_carlo (the independent reference), l1_disagreement
+montecarlo   simulate_monte_carlo (the independent reference), simulated_trajectories, l1_disagreement
+bound        ReachTube / reach_tube: sound weighted boxes (upper bounds of occupancy and collision)
+footprint    EgoTrajectory (the ego's own rectangle over time), collision estimate and upper bound, Monte Carlo reference
 scenarios    t_intersection (bicycle ahead, side-road car with two weighted path hypotheses)
 """
 
+from reach.bound import HypothesisTube, ReachTube, TubeSettings, reach_tube
 from reach.driver import DriverModel
+from reach.footprint import (
+    EgoTrajectory,
+    FootprintCollision,
+    MonteCarloCollision,
+    collision_estimate,
+    collision_upper_bound,
+    contact_table,
+    footprint_collision,
+    monte_carlo_collision,
+    prediction_instants_s,
+    rectangles_overlap,
+)
 from reach.errors import ReachConfigError, ReachError
 from reach.geometry import PathGrid, Regions, RoadGrid, intersection_indicator, swept_regions
 from reach.markov import MarkovChain, Propagation, as_column_stochastic
-from reach.montecarlo import l1_disagreement, simulate_monte_carlo
+from reach.montecarlo import l1_disagreement, simulate_monte_carlo, simulated_trajectories
 from reach.models import AlthoffLongitudinalModel, Body, Example2EgoModel, LongitudinalModel
 from reach.partition import InputPartition, LateralStrips, StatePartition
 from reach.path import Arc, Line, Path
@@ -99,6 +114,7 @@ from reach.scenarios import TIntersection, ego_overtaking_path, t_intersection
 from reach.transitions import (
     TransitionMatrices,
     TransitionSpec,
+    build_instant_matrices,
     build_transition_matrices,
     cache_key,
     cached_transition_matrices,
@@ -113,13 +129,17 @@ __all__ = [
     "Body",
     "CollisionProbability",
     "DriverModel",
+    "EgoTrajectory",
     "Example2EgoModel",
+    "FootprintCollision",
     "HypothesisPrediction",
+    "HypothesisTube",
     "InputPartition",
     "LateralStrips",
     "Line",
     "LongitudinalModel",
     "MarkovChain",
+    "MonteCarloCollision",
     "Occupancy",
     "OccupancyMap",
     "Participant",
@@ -132,30 +152,42 @@ __all__ = [
     "Propagation",
     "ReachConfigError",
     "ReachError",
+    "ReachTube",
     "Regions",
     "RoadGrid",
     "StatePartition",
     "TIntersection",
     "TransitionMatrices",
     "TransitionSpec",
+    "TubeSettings",
     "as_column_stochastic",
+    "build_instant_matrices",
     "build_participant_chains",
     "build_transition_matrices",
     "cache_key",
     "cached_transition_matrices",
+    "collision_estimate",
     "collision_probability",
+    "collision_upper_bound",
     "combined_chain",
+    "contact_table",
     "default_cache_dir",
     "ego_overtaking_path",
+    "footprint_collision",
     "intersection_indicator",
     "l1_disagreement",
     "load_transition_matrices",
+    "monte_carlo_collision",
     "occupancy",
     "occupancy_map",
     "position_regions",
     "predict",
+    "prediction_instants_s",
+    "reach_tube",
+    "rectangles_overlap",
     "save_transition_matrices",
     "simulate_monte_carlo",
+    "simulated_trajectories",
     "swept_regions",
     "t_intersection",
 ]

@@ -7,16 +7,23 @@ on the state cell (Althoff et al. 2009; NOTES.md section 4).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from reach._validate import check_nonnegative, check_positive, check_probability_vector
 from reach.errors import ReachConfigError
-from reach.partition import InputPartition, StatePartition
+from reach.partition import InputPartition, StatePartition, centred_samples
 from reach.path import Path
 
-__all__ = ["DriverModel"]
+__all__ = ["DriverModel", "GammaEvaluation"]
+
+GammaEvaluation = Literal["centre", "mean", "bound"]
+"""Where :meth:`DriverModel.input_matrices` evaluates the curve restriction in a state cell:
+``"centre"`` at the cell centre, ``"mean"`` averaged over the cell (a better estimate),
+``"bound"`` over the whole cell so that the support of ``Gamma`` contains the support at
+every state of the cell (sound for the over-approximation)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,6 +101,21 @@ class DriverModel:
         weighted = priority[..., :, None] * self.base_matrix()
         return weighted / weighted.sum(axis=-2, keepdims=True)
 
+    def _speed_limit_sq_at_vertices(self, path: Path) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """``v_lim^2`` per level at the path's vertices (``inf`` where no curve lies ahead) and the last finite vertex per level."""
+        s_path = path.s_m
+        rho = path.radius_m(s_path)
+        b = self.anticipation_decel_mps2
+        v2 = np.empty((len(self.lat_accel_mps2), s_path.size))
+        last = np.full(len(self.lat_accel_mps2), -1, dtype=np.int64)
+        for k, a_lat in enumerate(self.lat_accel_mps2):
+            term = a_lat * rho + 2.0 * b * s_path
+            v2[k] = np.minimum.accumulate(term[::-1])[::-1] - 2.0 * b * s_path
+            finite = np.flatnonzero(np.isfinite(v2[k]))
+            if finite.size:
+                last[k] = finite[-1]  # v2 is a suffix minimum: finite up to `last`
+        return v2, last
+
     def speed_limits_mps(self, path: Path, s_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """Accepted speed ``v_lim(s)`` [m/s] per lateral-acceleration level at positions ``s_m``.
 
@@ -107,21 +129,70 @@ class DriverModel:
             ``inf`` where no curve lies ahead.
         """
         s_path = path.s_m
-        rho = path.radius_m(s_path)
-        b = self.anticipation_decel_mps2
         s = np.asarray(s_m, dtype=float)
+        v2, last = self._speed_limit_sq_at_vertices(path)
         out = np.empty((len(self.lat_accel_mps2),) + s.shape)
-        for k, a_lat in enumerate(self.lat_accel_mps2):
-            term = a_lat * rho + 2.0 * b * s_path
-            v2 = np.minimum.accumulate(term[::-1])[::-1] - 2.0 * b * s_path
-            finite = np.isfinite(v2)
-            if not finite.any():
+        for k in range(len(self.lat_accel_mps2)):
+            if last[k] < 0:
                 out[k] = np.inf
                 continue
-            last = int(np.flatnonzero(finite)[-1])  # v2 is a suffix minimum: finite up to `last`
-            v_k = np.sqrt(np.maximum(np.interp(s, s_path[: last + 1], v2[: last + 1]), 0.0))
-            out[k] = np.where(s > s_path[last], np.inf, v_k)
+            n = int(last[k]) + 1
+            v_k = np.sqrt(np.maximum(np.interp(s, s_path[:n], v2[k, :n]), 0.0))
+            out[k] = np.where(s > s_path[last[k]], np.inf, v_k)
         return out
+
+    def speed_limit_range_mps(
+        self, path: Path, s_lo_m: NDArray[np.float64], s_hi_m: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Exact minimum and maximum of ``v_lim`` over position intervals ``[s_lo, s_hi]``.
+
+        ``v_lim^2`` is piecewise linear between the path's vertices, so its extremes over an
+        interval are attained at the interval's ends or at the vertices inside; the vertex
+        extremes come from a sparse table (``O(1)`` per interval, vectorised).
+
+        Returns
+        -------
+        (v_min, v_max) : ndarrays, shape (len(lat_accel_mps2), n)
+            ``inf`` where no curve lies ahead (``v_max`` is ``inf`` as soon as the interval
+            reaches past the last curved vertex).
+        """
+        lo = np.atleast_1d(np.asarray(s_lo_m, dtype=float))
+        hi = np.atleast_1d(np.asarray(s_hi_m, dtype=float))
+        ends = self.speed_limits_mps(path, np.stack([lo, hi]))  # (n_levels, 2, n)
+        v_min = ends.min(axis=1)
+        v_max = ends.max(axis=1)
+        s_path = path.s_m
+        first = np.searchsorted(s_path, lo, side="right")  # vertices strictly inside (lo, hi)
+        stop = np.searchsorted(s_path, hi, side="left")
+        inner = stop > first
+        if np.any(inner):
+            v2, _ = self._speed_limit_sq_at_vertices(path)
+            vert = np.sqrt(np.maximum(v2, 0.0))
+            a, b = first[inner], stop[inner]
+            lo_tab, hi_tab = _sparse_tables(vert)
+            level = np.floor(np.log2(b - a)).astype(np.int64)
+            width = 1 << level
+            mins = np.minimum(lo_tab[level, :, a], lo_tab[level, :, b - width]).T
+            maxs = np.maximum(hi_tab[level, :, a], hi_tab[level, :, b - width]).T
+            v_min[:, inner] = np.minimum(v_min[:, inner], mins)
+            v_max[:, inner] = np.maximum(v_max[:, inner], maxs)
+        return v_min, v_max
+
+    def p_restricted_range(
+        self, path: Path, s_lo_m: NDArray[np.float64], s_hi_m: NDArray[np.float64],
+        v_lo_mps: NDArray[np.float64], v_hi_mps: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Smallest and largest restriction probability ``p_r`` over boxes ``[s_lo, s_hi] x [v_lo, v_hi]``.
+
+        ``p_max = sum_k P(a_k) [v_hi > min_s v_lim(s; a_k)]`` (some state of the box is too
+        fast), ``p_min = sum_k P(a_k) [v_lo > max_s v_lim(s; a_k)]`` (every state is), so
+        ``p_min <= p_r(s, v) <= p_max`` for every state of the box.
+        """
+        v_min, v_max = self.speed_limit_range_mps(path, s_lo_m, s_hi_m)
+        p = np.asarray(self.p_lat_accel)
+        p_max = p @ (np.atleast_1d(np.asarray(v_hi_mps, dtype=float))[None] > v_min).astype(float)
+        p_min = p @ (np.atleast_1d(np.asarray(v_lo_mps, dtype=float))[None] > v_max).astype(float)
+        return p_min, p_max
 
     def p_restricted(self, path: Path, s_m: NDArray[np.float64], v_mps: NDArray[np.float64]) -> NDArray[np.float64]:
         """Probability that a driver at ``(s, v)`` is over the accepted curve speed.
@@ -150,11 +221,19 @@ class DriverModel:
         free, restricted = self.reweighted(np.stack([p_free, braking / braking.sum()]))
         return free, restricted
 
-    def input_matrices(self, path: Path, partition: StatePartition, inputs: InputPartition) -> NDArray[np.float64]:
+    def input_matrices(
+        self, path: Path, partition: StatePartition, inputs: InputPartition, evaluate: GammaEvaluation = "centre",
+        n_samples: int = 5,
+    ) -> NDArray[np.float64]:
         """Input-cell transition matrix of every state cell, incl. the outside cell.
 
-        ``Gamma(x) = (1 - p_r) Gamma_free + p_r Gamma_restricted`` with ``p_r`` evaluated at
-        the cell centre.
+        ``Gamma(x) = (1 - p_r) Gamma_free + p_r Gamma_restricted`` with ``p_r`` evaluated
+        according to ``evaluate``: at the cell centre (``"centre"``, the original
+        abstraction), averaged over ``n_samples x n_samples`` cell-centred points
+        (``"mean"``), or over the whole cell (``"bound"``): with ``p_min <= p_r <= p_max``
+        on the cell (:meth:`p_restricted_range`), ``p_r = (p_min + p_max) / 2``, so an
+        input cell that some state of the cell can switch to has positive probability
+        (the support covers every state of the cell, also on curved paths).
 
         Returns
         -------
@@ -164,8 +243,33 @@ class DriverModel:
         """
         free, restricted = self.free_and_restricted(inputs)
         s_lo, s_hi, v_lo, v_hi = partition.bounds()
-        p_r = self.p_restricted(path, 0.5 * (s_lo + s_hi), 0.5 * (v_lo + v_hi))
+        if evaluate == "centre":
+            p_r = self.p_restricted(path, 0.5 * (s_lo + s_hi), 0.5 * (v_lo + v_hi))
+        elif evaluate == "mean":
+            s = np.repeat(centred_samples(s_lo, s_hi, n_samples), n_samples, axis=1)
+            v = np.tile(centred_samples(v_lo, v_hi, n_samples), (1, n_samples))
+            p_r = self.p_restricted(path, s, v).mean(axis=-1)
+        elif evaluate == "bound":
+            p_min, p_max = self.p_restricted_range(path, s_lo, s_hi, v_lo, v_hi)
+            p_r = 0.5 * (p_min + p_max)
+        else:
+            raise ReachConfigError("evaluate", evaluate, "'centre', 'mean' or 'bound'")
         gamma = np.empty((partition.n_cells + 1, inputs.n_u, inputs.n_u))
         gamma[:-1] = (1.0 - p_r)[:, None, None] * free + p_r[:, None, None] * restricted
         gamma[-1] = np.eye(inputs.n_u)
         return gamma
+
+
+def _sparse_tables(values: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Range-minimum and range-maximum sparse tables of ``values`` (levels, rows, n) along the last axis."""
+    n = values.shape[-1]
+    levels = max(1, int(np.floor(np.log2(max(n, 1)))) + 1)
+    lo = np.empty((levels,) + values.shape)
+    hi = np.empty((levels,) + values.shape)
+    lo[0], hi[0] = values, values
+    for j in range(1, levels):
+        half = 1 << (j - 1)
+        lo[j], hi[j] = lo[j - 1], hi[j - 1]
+        lo[j, :, : n - half] = np.minimum(lo[j - 1, :, : n - half], lo[j - 1, :, half:])
+        hi[j, :, : n - half] = np.maximum(hi[j - 1, :, : n - half], hi[j - 1, :, half:])
+    return lo, hi

@@ -24,7 +24,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from reach._validate import check_count, check_nonnegative, check_positive, check_probability_vector
-from reach.driver import DriverModel
+from reach.driver import DriverModel, GammaEvaluation
 from reach.errors import ReachConfigError
 from reach.markov import MarkovChain
 from reach.models import AlthoffLongitudinalModel, Body
@@ -97,6 +97,11 @@ class PredictionSettings:
         reported per step.
     region_boxes : int
         Boxes per position region for occupancy and collision geometry.
+    gamma_evaluation : {"centre", "mean", "bound"}, optional
+        Where the driver's curve restriction is evaluated in a state cell
+        (:meth:`reach.DriverModel.input_matrices`); default ``"bound"`` (the whole cell:
+        the support covers every state, also on curved paths) for ``method="overapprox"``
+        and ``"centre"`` for ``"simulation"``.
     """
 
     dt_s: float = 0.5
@@ -109,13 +114,23 @@ class PredictionSettings:
     n_input_samples: int = 5
     prune_below: float = 1e-12
     region_boxes: int = 5
+    gamma_evaluation: GammaEvaluation | None = None
 
     def __post_init__(self) -> None:
         check_positive("dt_s", self.dt_s)
+        if self.gamma_evaluation not in (None, "centre", "mean", "bound"):
+            raise ReachConfigError("gamma_evaluation", self.gamma_evaluation, "None, 'centre', 'mean' or 'bound'")
         check_count("n_steps", self.n_steps)
         check_nonnegative("prune_below", self.prune_below)
         check_count("region_boxes", self.region_boxes)
         self.transition_spec(AlthoffLongitudinalModel.car())  # validates the remaining fields
+
+    @property
+    def gamma_evaluation_used(self) -> GammaEvaluation:
+        """The effective :attr:`gamma_evaluation` (its default resolved by ``method``)."""
+        if self.gamma_evaluation is not None:
+            return self.gamma_evaluation
+        return "bound" if self.method == "overapprox" else "centre"
 
     def transition_spec(self, model: AlthoffLongitudinalModel) -> TransitionSpec:
         """The :class:`TransitionSpec` of ``model`` under these settings."""
@@ -298,7 +313,9 @@ def build_participant_chains(
         raise ReachConfigError("matrices.spec", matrices.spec, "the transition spec of these settings and model")
     chains = []
     for h in participant.hypotheses:
-        gamma = participant.driver.input_matrices(h.path, settings.partition, settings.inputs)
+        gamma = participant.driver.input_matrices(
+            h.path, settings.partition, settings.inputs, settings.gamma_evaluation_used, settings.n_state_samples
+        )
         chains.append(ParticipantChain(h, matrices, gamma, combined_chain(matrices, gamma)))
     return tuple(chains)
 

@@ -49,6 +49,7 @@ __all__ = [
     "TransitionSpec",
     "TransitionMatrices",
     "build_transition_matrices",
+    "build_instant_matrices",
     "cache_key",
     "default_cache_dir",
     "save_transition_matrices",
@@ -176,9 +177,8 @@ def _expand(
     return matrix
 
 
-def _simulation_triplets(
-    spec: TransitionSpec, path: Path | None, start: NDArray[np.int64]
-) -> list[tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]]:
+def _simulated_cells(spec: TransitionSpec, path: Path | None, start: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Cells of the simulated samples at the instants ``j T / n_substeps``: shape (n_t, n_u, n_start, n_x^2, n_w)."""
     part, inputs = spec.partition, spec.inputs
     n_x, n_w = spec.n_state_samples, spec.n_input_samples
     s_lo, s_hi, v_lo, v_hi = (b[start] for b in part.bounds())
@@ -192,20 +192,57 @@ def _simulation_triplets(
     u_b = np.broadcast_to(u[:, None, None, :], shape)
     times = spec.dt_s * np.arange(spec.n_substeps + 1) / spec.n_substeps
     s_t, v_t = spec.model.trajectory(s0_b, v0_b, u_b, times, path)
-    cells = part.cell_of(s_t, v_t)  # (n_t, n_u, n_start, n_x^2, n_w)
-    n_samples = n_x * n_x * n_w
+    return part.cell_of(s_t, v_t)
+
+
+def _count_triplets(
+    part: StatePartition, start: NDArray[np.int64], cells: NDArray[np.int64]
+) -> tuple[NDArray, NDArray, NDArray]:
+    """Triplets (start cell, target cell, share) of sample cells of shape (n_t, n_start, ...)."""
     n = part.n_cells + 1
-    start_slot = np.broadcast_to(np.arange(start.size)[None, None, :, None, None], cells.shape)
-    result = []
-    for a in range(inputs.n_u):
-        pair = []
-        for sel, total in ((cells[-1:, a], n_samples), (cells[:, a], n_samples * times.size)):
-            keys = start_slot[: sel.shape[0], a].ravel() * n + sel.ravel()
-            uniq, counts = np.unique(keys, return_counts=True)
-            slot, target = np.divmod(uniq, n)
-            pair.append((start[slot], target, counts / total))
-        result.append((pair[0], pair[1]))
-    return result
+    slot = np.broadcast_to(np.arange(start.size).reshape((1, -1) + (1,) * (cells.ndim - 2)), cells.shape)
+    uniq, counts = np.unique(slot.ravel() * n + cells.ravel(), return_counts=True)
+    slot_u, target = np.divmod(uniq, n)
+    return start[slot_u], target, counts / (cells.size / start.size)
+
+
+def _simulation_triplets(
+    spec: TransitionSpec, path: Path | None, start: NDArray[np.int64]
+) -> list[tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]]:
+    cells = _simulated_cells(spec, path, start)  # (n_t, n_u, n_start, n_x^2, n_w)
+    return [
+        (_count_triplets(spec.partition, start, cells[-1:, a]), _count_triplets(spec.partition, start, cells[:, a]))
+        for a in range(spec.inputs.n_u)
+    ]
+
+
+def build_instant_matrices(spec: TransitionSpec, path: Path | None = None) -> tuple[tuple[sp.csc_array, ...], ...]:
+    """Simulated ``Phi^alpha(j T / n_substeps)`` for every instant ``j = 0 .. n_substeps`` and input cell.
+
+    ``Phi([0, T])`` of the simulation method is their mean; they give the distribution at
+    each instant of a step (for a time-resolved collision estimate). Built by simulation
+    whatever ``spec.method`` is.
+
+    Parameters
+    ----------
+    spec : TransitionSpec
+        Model, cells, step and sampling.
+    path : Path, optional
+        Needed only for a model that depends on the position along the path.
+
+    Returns
+    -------
+    tuple of tuple of scipy.sparse.csc_array
+        ``out[j][alpha]``, each (n_cells + 1) x (n_cells + 1), column-stochastic.
+    """
+    part = spec.partition
+    invariant = not spec.model.depends_on_position(path)
+    start = part.index(0, np.arange(part.n_v)) if invariant else np.arange(part.n_cells)
+    cells = _simulated_cells(spec, None if invariant else path, start)
+    return tuple(
+        tuple(_expand(part, *_count_triplets(part, start, cells[j : j + 1, a]), invariant) for a in range(spec.inputs.n_u))
+        for j in range(cells.shape[0])
+    )
 
 
 def _box_triplets(

@@ -1,0 +1,373 @@
+"""Sound upper bounds of occupancy and collision probabilities: probability-weighted reach boxes.
+
+The Markov chain's cell distributions are estimates: inside a cell the chain forgets where
+the state is, so its probabilities are not bounds. This module propagates instead a finite
+set of *weighted boxes* ``(alpha, [s_lo, s_hi] x [v_lo, v_hi], m)`` that over-approximates
+the participant's stochastic model at the state and the input level:
+
+- **Exact probability splits.** The initial state is uniform on a box, split into
+  sub-boxes of exactly known probability; the input ``u`` is drawn uniformly from its
+  input cell at every step, split into ``n_input_splits`` sub-intervals of probability
+  exactly ``1 / n_input_splits`` each.
+- **Sound state enclosure.** For a model whose exact solution is monotone in ``(s0, v0, u)``
+  (:attr:`reach.AlthoffLongitudinalModel.exact_monotone`), every state reachable from a
+  box under an input in a sub-interval lies in the box spanned by the solutions from the
+  lower corner with the lowest input and from the upper corner with the highest input
+  (comparison principle), at every instant of the step.
+- **Sound input enclosure.** The next input cell is drawn from
+  ``(1 - p_r) Gamma_free + p_r Gamma_restricted`` with ``p_r`` the curve restriction at the
+  continuous end state. Over the whole end box ``p_min <= p_r <= p_max`` (exact extremes of
+  the speed limit over the box's positions, :meth:`reach.DriverModel.speed_limit_range_mps`).
+  Drawing the next cell by inverse CDF with one uniform ``Q`` (:class:`_InputSplits`), every
+  piece of ``Q`` gets an exact probability and the range of input cells the quantile can
+  take for any input cell of the box's range and any ``p_r`` in ``[p_min, p_max]``; a box
+  then holds an input-cell range ``[a_lo, a_hi]`` and its input is ``u = edges[alpha] +
+  w U`` with ``U`` uniform and independent of ``alpha``, so splitting ``U`` stays exact.
+  No weight is ever duplicated: the weights sum to at most 1.
+- **Merging and pruning.** Boxes with the same input-cell range whose lower corners fall in
+  the same quantum (``s_quantum_m`` x ``v_quantum_mps``) are replaced by their hull with the
+  summed weight; boxes lighter than ``prune_below`` are dropped and their weight is added
+  to every later bound (it may be anywhere). Boxes entirely past the partition's position
+  range have left (positions never decrease) and are dropped.
+
+By induction every trajectory of the model belongs, at every instant, to some box whose
+weight bounds the probability of the trajectories it holds, so for any target set ``A``
+
+.. math:: P(x(t) \\in A) \\le \\sum_{\\text{boxes } B \\cap A \\ne \\emptyset} m_B + m_{pruned}(t).
+
+Lateral strips are independent of ``(s, v)`` with exact probabilities, so a target given per
+(position, strip) is bounded by ``sum_B m_B sum_k p_strip(k) [B meets A_k]``. The weights are
+stored per instant on a grid of position bins (:class:`ReachTube`), independent of the target,
+so one tube serves every ego plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from reach._validate import check_count, check_nonnegative, check_positive
+from reach.errors import ReachConfigError
+from reach.prediction import Participant, PredictionSettings
+
+__all__ = ["TubeSettings", "HypothesisTube", "ReachTube", "reach_tube"]
+
+
+@dataclass(frozen=True, slots=True)
+class TubeSettings:
+    """Resolution of the weighted-box over-approximation.
+
+    Parameters
+    ----------
+    n_input_splits : int
+        Sub-intervals of equal probability per input cell and step.
+    initial_splits : (int, int)
+        Sub-boxes of the initial box in position and speed.
+    s_quantum_m, v_quantum_mps : float
+        Boxes whose lower corners fall in the same quantum [m] x [m/s] are merged into their hull.
+    prune_below : float
+        Boxes lighter than this are dropped (their weight is added to the bound).
+    bin_m : float
+        Width of the position bins [m] on which the weights are stored per instant.
+    """
+
+    n_input_splits: int = 8
+    initial_splits: tuple[int, int] = (20, 8)
+    s_quantum_m: float = 0.5
+    v_quantum_mps: float = 0.1
+    prune_below: float = 1e-9
+    bin_m: float = 0.25
+
+    def __post_init__(self) -> None:
+        check_count("n_input_splits", self.n_input_splits)
+        if len(self.initial_splits) != 2:
+            raise ReachConfigError("initial_splits", self.initial_splits, "two counts (position, speed)")
+        for k, n in enumerate(self.initial_splits):
+            check_count(f"initial_splits[{k}]", n)
+        check_positive("s_quantum_m", self.s_quantum_m)
+        check_positive("v_quantum_mps", self.v_quantum_mps)
+        check_nonnegative("prune_below", self.prune_below)
+        check_positive("bin_m", self.bin_m)
+
+
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
+class HypothesisTube:
+    """Weighted position intervals of one path hypothesis at every instant ``i T / n_substeps``.
+
+    Attributes
+    ----------
+    lo_bin, hi_bin : tuple of ndarray of int
+        Per instant, the first and last position bin of every weighted interval.
+    weight : tuple of ndarray
+        Per instant, the weights (sum >= the probability still inside the position range).
+    pruned_mass : ndarray, shape (n_instants,)
+        Weight pruned up to each instant (added to every bound at that instant).
+    n_boxes : ndarray of int, shape (n_steps + 1,)
+        Number of weighted boxes after each step (diagnostic).
+    """
+
+    lo_bin: tuple[NDArray[np.int64], ...]
+    hi_bin: tuple[NDArray[np.int64], ...]
+    weight: tuple[NDArray[np.float64], ...]
+    pruned_mass: NDArray[np.float64]
+    n_boxes: NDArray[np.int64]
+
+    def bound(self, hits: NDArray[np.bool_], p_strip: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Upper bound per instant of the probability of a target.
+
+        Parameters
+        ----------
+        hits : ndarray of bool, shape (n_instants, n_bins, n_strips)
+            ``hits[i, b, k]``: some body with its centre in position bin ``b`` and strip
+            ``k`` can meet the target at instant ``i`` (a conservative table).
+        p_strip : ndarray, shape (n_strips,)
+        """
+        n_inst = len(self.weight)
+        if hits.shape[0] != n_inst:
+            raise ReachConfigError("hits", hits.shape, f"{n_inst} instants")
+        count = np.concatenate([np.zeros((n_inst, 1, hits.shape[2])), np.cumsum(hits, axis=1)], axis=1)
+        n_bins = hits.shape[1]
+        out = np.empty(n_inst)
+        for i in range(n_inst):
+            lo, hi, w = self.lo_bin[i], self.hi_bin[i], self.weight[i]
+            keep = lo < n_bins
+            lo, hi, w = lo[keep], np.minimum(hi[keep], n_bins - 1), w[keep]
+            met = (count[i, hi + 1] - count[i, lo]) > 0  # (n_intervals, n_strips)
+            out[i] = float(w @ (met.astype(float) @ p_strip)) + self.pruned_mass[i]
+        return np.clip(out, 0.0, 1.0)
+
+
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
+class ReachTube:
+    """Sound weighted over-approximation of a participant (one :class:`HypothesisTube` per path).
+
+    Attributes
+    ----------
+    participant : Participant
+    settings : PredictionSettings
+    tube_settings : TubeSettings
+    hypotheses : tuple of HypothesisTube
+        Conditional on each hypothesis; weighted by the hypothesis' probability.
+    """
+
+    participant: Participant
+    settings: PredictionSettings
+    tube_settings: TubeSettings
+    hypotheses: tuple[HypothesisTube, ...]
+
+    @property
+    def bin_edges_m(self) -> NDArray[np.float64]:
+        """Edges of the position bins [m] (from the partition's lower position bound)."""
+        lo, hi = self.settings.partition.s_range_m
+        n = int(np.ceil((hi - lo) / self.tube_settings.bin_m - 1e-9))
+        return lo + self.tube_settings.bin_m * np.arange(n + 1)
+
+    def bound(self, hits: tuple[NDArray[np.bool_], ...]) -> NDArray[np.float64]:
+        """Upper bound per instant of the probability of a target given per hypothesis (:meth:`HypothesisTube.bound`)."""
+        if len(hits) != len(self.hypotheses):
+            raise ReachConfigError("hits", len(hits), f"{len(self.hypotheses)} tables (one per hypothesis)")
+        p_strip = np.asarray(self.participant.strips.p_strip)
+        total = sum(h.p_weight * t.bound(table, p_strip)
+                    for h, t, table in zip(self.participant.hypotheses, self.hypotheses, hits))
+        return np.clip(np.asarray(total, dtype=float), 0.0, 1.0)
+
+
+def _initial_boxes(
+    participant: Participant, settings: PredictionSettings, tube: TubeSettings
+) -> tuple[NDArray, ...]:
+    n_s, n_v = tube.initial_splits
+    s_edges = np.linspace(*participant.initial_s_m, n_s + 1)
+    v_edges = np.linspace(*participant.initial_v_mps, n_v + 1)
+    i_s, i_v = np.divmod(np.arange(n_s * n_v), n_v)
+    p_in = participant.input_distribution()
+    alphas = np.flatnonzero(p_in > 0.0)
+    a = np.repeat(alphas, n_s * n_v)
+    tile = lambda x: np.tile(x, alphas.size)  # noqa: E731
+    mass = np.repeat(p_in[alphas], n_s * n_v) / (n_s * n_v)
+    return (a, a.copy(), tile(s_edges[i_s]), tile(s_edges[i_s + 1]), tile(v_edges[i_v]), tile(v_edges[i_v + 1]), mass)
+
+
+def _bins(values: NDArray[np.float64], s0: float, bin_m: float) -> NDArray[np.int64]:
+    return np.floor((values - s0) / bin_m).astype(np.int64)
+
+
+def _aggregate(lo: NDArray[np.int64], hi: NDArray[np.int64], w: NDArray[np.float64]) -> tuple[NDArray, NDArray, NDArray]:
+    """Sum the weights of equal (lo, hi) bin pairs."""
+    if lo.size == 0:
+        return lo, hi, w
+    span = int(hi.max()) + 2
+    uniq, inverse = np.unique(lo * span + hi, return_inverse=True)
+    return uniq // span, uniq % span, np.bincount(inverse, weights=w)
+
+
+def _merge(keys: NDArray[np.int64], *arrays: NDArray) -> tuple[NDArray, ...]:
+    """Per group of equal keys: first of ``a_lo, a_hi``, hull of the box, summed weight."""
+    a_lo, a_hi, s_lo, s_hi, v_lo, v_hi, m = arrays
+    order = np.argsort(keys, kind="stable")
+    k = keys[order]
+    start = np.flatnonzero(np.concatenate([[True], k[1:] != k[:-1]]))
+    return (
+        a_lo[order][start],
+        a_hi[order][start],
+        np.minimum.reduceat(s_lo[order], start),
+        np.maximum.reduceat(s_hi[order], start),
+        np.minimum.reduceat(v_lo[order], start),
+        np.maximum.reduceat(v_hi[order], start),
+        np.add.reduceat(m[order], start),
+    )
+
+
+@dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
+class _InputSplits:
+    """Quantile coupling of the next input cell, tabulated per (input range, restriction range).
+
+    A trajectory in input cell ``a`` with restriction probability ``p`` draws its next
+    input cell as the ``Q``-quantile of ``(1 - p) Gamma_free[:, a] + p Gamma_restricted[:, a]``
+    with ``Q ~ U(0, 1)`` independent of the past (inverse-CDF sampling). For ``a`` in
+    ``[a_lo, a_hi]`` and ``p`` in ``[p_lo, p_hi]`` the CDF lies between the pointwise minimum
+    and maximum of the CDFs at the range's ends in ``p`` (it is linear in ``p``), so the
+    quantile lies between their quantiles: each piece of ``Q`` between consecutive CDF
+    values has an exact probability and an input-cell range ``[b_lo, b_hi]``.
+
+    ``p`` takes ``n_levels + 1`` values: the restricted levels always form a prefix of the
+    levels sorted by accepted lateral acceleration (a lower acceleration limit gives a lower
+    speed limit everywhere), so ``p`` is a cumulative sum of their probabilities.
+    """
+
+    p_cum: NDArray[np.float64]
+    level_order: NDArray[np.int64]
+    mass: NDArray[np.float64]  # (n_combos, n_pieces)
+    b_lo: NDArray[np.int64]
+    b_hi: NDArray[np.int64]
+
+    @classmethod
+    def build(cls, free: NDArray[np.float64], restricted: NDArray[np.float64], lat: tuple, p_lat: tuple) -> "_InputSplits":
+        order = np.argsort(np.asarray(lat), kind="stable")
+        p_cum = np.concatenate([[0.0], np.cumsum(np.asarray(p_lat)[order])])
+        p_cum[-1] = 1.0
+        n_u = free.shape[0]
+        n_c = p_cum.size
+        cdf = np.cumsum((1.0 - p_cum)[:, None, None] * free[None] + p_cum[:, None, None] * restricted[None], axis=1)
+        cdf[:, -1, :] = 1.0  # (n_c, n_u (b), n_u (a))
+        n_pieces = 2 * n_u + 1
+        n_combo = n_u * n_u * n_c * n_c
+        mass = np.zeros((n_combo, n_pieces))
+        b_lo = np.zeros((n_combo, n_pieces), dtype=np.int64)
+        b_hi = np.zeros((n_combo, n_pieces), dtype=np.int64)
+        for a_lo in range(n_u):
+            for a_hi in range(a_lo, n_u):
+                for c_lo in range(n_c):
+                    for c_hi in range(c_lo, n_c):
+                        cands = cdf[[c_lo, c_hi]][:, :, a_lo : a_hi + 1]  # (2, n_u, n_a)
+                        f_max = cands.max(axis=(0, 2))
+                        f_min = cands.min(axis=(0, 2))
+                        cuts = np.unique(np.concatenate([[0.0], f_max, f_min, [1.0]]))
+                        q = 0.5 * (cuts[:-1] + cuts[1:])
+                        idx = ((a_lo * n_u + a_hi) * n_c + c_lo) * n_c + c_hi
+                        k = q.size
+                        mass[idx, :k] = np.diff(cuts)
+                        b_lo[idx, :k] = np.minimum((f_max[None, :] < q[:, None]).sum(axis=1), n_u - 1)
+                        b_hi[idx, :k] = np.minimum((f_min[None, :] < q[:, None]).sum(axis=1), n_u - 1)
+        return cls(p_cum, order, mass, b_lo, b_hi)
+
+    def levels(self, driver, path, s_lo, s_hi, v_lo, v_hi) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Indices into ``p_cum`` of the smallest and largest restriction probability over each box."""
+        v_min, v_max = driver.speed_limit_range_mps(path, s_lo, s_hi)
+        c_hi = (v_hi[None] > v_min).sum(axis=0)  # some state too fast for these levels
+        c_lo = (v_lo[None] > v_max).sum(axis=0)  # every state too fast
+        return c_lo, c_hi
+
+
+def _hypothesis_tube(participant: Participant, path, settings: PredictionSettings, tube: TubeSettings) -> HypothesisTube:
+    model, driver, inputs, part = participant.model, participant.driver, settings.inputs, settings.partition
+    free, restricted = driver.free_and_restricted(inputs)
+    splits = _InputSplits.build(free, restricted, driver.lat_accel_mps2, driver.p_lat_accel)
+    n_u, n_c = inputs.n_u, splits.p_cum.size
+    u_edges = inputs.edges
+    u_width = float(u_edges[1] - u_edges[0])
+    n_split = tube.n_input_splits
+    times = settings.dt_s * np.arange(settings.n_substeps + 1) / settings.n_substeps
+    s0, s_end = part.s_range_m
+    v_top = part.v_range_mps[1]
+    a_lo, a_hi, s_lo, s_hi, v_lo, v_hi, m = _initial_boxes(participant, settings, tube)
+    los: list[NDArray] = []
+    his: list[NDArray] = []
+    ws: list[NDArray] = []
+    pruned_at: list[float] = []
+    n_boxes = [a_lo.size]
+    pruned = 0.0
+
+    def record(lo_s: NDArray, hi_s: NDArray, w: NDArray) -> None:
+        lo_b, hi_b, w_b = _aggregate(_bins(lo_s, s0, tube.bin_m), _bins(hi_s, s0, tube.bin_m), w)
+        los.append(lo_b)
+        his.append(hi_b)
+        ws.append(w_b)
+        pruned_at.append(pruned)
+
+    record(s_lo, s_hi, m)
+    qs, qv = tube.s_quantum_m, tube.v_quantum_mps
+    n_qs = int(np.ceil((s_end - s0) / qs)) + 2
+    n_qv = int(np.ceil(v_top / qv)) + 2
+    for _ in range(settings.n_steps):
+        # u = edges[alpha] + u_width * U with U ~ U(0, 1) independent of alpha: split U exactly
+        q = np.tile(np.arange(n_split), a_lo.size)
+        rep = lambda x: np.repeat(x, n_split)  # noqa: E731
+        u_lo = u_edges[rep(a_lo)] + u_width * q / n_split
+        u_hi = u_edges[rep(a_hi)] + u_width * (q + 1) / n_split
+        sl, vl = model.trajectory(rep(s_lo), rep(v_lo), u_lo, times)
+        sh, vh = model.trajectory(rep(s_hi), rep(v_hi), u_hi, times)
+        w = rep(m) / n_split
+        ca_lo, ca_hi = rep(a_lo), rep(a_hi)
+        for j in range(1, times.size):
+            record(sl[j], sh[j], w)
+        # next input cell: quantile pieces over the whole end box and input range
+        inside = sl[-1] < s_end  # boxes entirely past the range have left for good
+        e_sl, e_sh, e_vl, e_vh = sl[-1][inside], sh[-1][inside], vl[-1][inside], np.minimum(vh[-1][inside], v_top)
+        c_lo, c_hi = splits.levels(driver, path, e_sl, e_sh, e_vl, e_vh)
+        combo = ((ca_lo[inside] * n_u + ca_hi[inside]) * n_c + c_lo) * n_c + c_hi
+        wb = w[inside, None] * splits.mass[combo]  # (n_inside, n_pieces)
+        nb_lo, nb_hi = splits.b_lo[combo], splits.b_hi[combo]
+        light = wb < tube.prune_below
+        pruned += float(wb[light].sum())
+        keep = ~light
+        shape = wb.shape
+        box = lambda x: np.broadcast_to(x[:, None], shape)[keep]  # noqa: E731
+        nb_lo, nb_hi, wb = nb_lo[keep], nb_hi[keep], wb[keep]
+        cs_lo, cs_hi, cv_lo, cv_hi = box(e_sl), box(e_sh), box(e_vl), box(e_vh)
+        keys = (((nb_lo * n_u + nb_hi) * n_qs + np.floor((cs_lo - s0) / qs).astype(np.int64)) * n_qv
+                + np.floor(cv_lo / qv).astype(np.int64))
+        a_lo, a_hi, s_lo, s_hi, v_lo, v_hi, m = _merge(keys, nb_lo, nb_hi, cs_lo, cs_hi, cv_lo, cv_hi, wb)
+        n_boxes.append(a_lo.size)
+    freeze = lambda xs: tuple(x.copy() for x in xs)  # noqa: E731
+    return HypothesisTube(freeze(los), freeze(his), freeze(ws), np.array(pruned_at), np.array(n_boxes))
+
+
+def reach_tube(participant: Participant, settings: PredictionSettings, tube: TubeSettings = TubeSettings()) -> ReachTube:
+    """Build the sound weighted over-approximation of ``participant`` (module docstring).
+
+    Instants are ``i T / n_substeps``, ``i = 0 .. n_steps * n_substeps`` (the instants of
+    ``Phi([0, T])`` and of the Monte Carlo reference).
+
+    Parameters
+    ----------
+    participant : Participant
+        Model (exact and monotone), driver, initial box, paths.
+    settings : PredictionSettings
+        Step, horizon, instants, input cells and the position range.
+    tube : TubeSettings
+        Resolution of the boxes.
+
+    Raises
+    ------
+    ReachConfigError
+        If the participant's model has no exact monotone solution.
+    """
+    if not isinstance(tube, TubeSettings):
+        raise ReachConfigError("tube", tube, "a TubeSettings")
+    participant.check_against(settings)
+    if not participant.model.exact_monotone:
+        raise ReachConfigError("participant.model", participant.model, "a model with an exact monotone solution")
+    tubes = tuple(_hypothesis_tube(participant, h.path, settings, tube) for h in participant.hypotheses)
+    return ReachTube(participant, settings, tube, tubes)
