@@ -1,0 +1,234 @@
+"""Sound upper bounds (reach.bound) and the ego footprint (reach.footprint) against independent references."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings as hyp_settings, strategies as st
+
+from reach import (
+    Arc,
+    Body,
+    EgoTrajectory,
+    Line,
+    Participant,
+    Path,
+    PathHypothesis,
+    PredictionSettings,
+    StatePartition,
+    TubeSettings,
+    build_participant_chains,
+    collision_estimate,
+    collision_upper_bound,
+    contact_table,
+    monte_carlo_collision,
+    reach_tube,
+    rectangles_overlap,
+    t_intersection,
+)
+from reach.bound import _InputSplits
+
+COARSE = TubeSettings(n_input_splits=4, initial_splits=(10, 4), s_quantum_m=1.0, v_quantum_mps=0.25, prune_below=1e-8)
+
+
+def _curved_path(straight_m: float, radius_m: float, angle_rad: float, turn: str) -> Path:
+    arc = Arc(radius_m, angle_rad, turn)
+    return Path.from_pieces((0.0, 0.0), 0.0, [Line(straight_m), arc, Line(220.0 - straight_m - arc.length_m)])
+
+
+def test_speed_limit_range_matches_dense_sampling() -> None:
+    scene = t_intersection()
+    driver = scene.side_car.driver
+    rng = np.random.default_rng(3)
+    for h in scene.side_car.hypotheses:
+        lo = rng.uniform(0.0, 180.0, 300)
+        hi = lo + rng.uniform(0.0, 12.0, 300)
+        v_min, v_max = driver.speed_limit_range_mps(h.path, lo, hi)
+        for i in range(lo.size):
+            dense = driver.speed_limits_mps(h.path, np.linspace(lo[i], hi[i], 4001))
+            assert np.all(v_min[:, i] <= dense.min(axis=1) + 1e-9)
+            assert np.all(v_max[:, i] >= dense.max(axis=1) - 1e-9)
+            # exact, not merely conservative: attained up to the sampling resolution
+            finite = np.isfinite(dense.min(axis=1))
+            assert np.allclose(v_min[finite, i], dense.min(axis=1)[finite], atol=1e-2)
+
+
+def test_whole_cell_gamma_covers_the_support_of_every_state_on_a_curve() -> None:
+    scene = t_intersection()
+    car = scene.side_car
+    settings = PredictionSettings()
+    part, inputs = settings.partition, settings.inputs
+    rng = np.random.default_rng(5)
+    s_lo, s_hi, v_lo, v_hi = part.bounds()
+    n_pts = 40
+    s = rng.uniform(s_lo[:, None], s_hi[:, None], (part.n_cells, n_pts))
+    v = rng.uniform(v_lo[:, None], v_hi[:, None], (part.n_cells, n_pts))
+    free, restricted = car.driver.free_and_restricted(inputs)
+    misses = {}
+    for h in car.hypotheses:
+        p_r = car.driver.p_restricted(h.path, s, v)  # at continuous states
+        state_support = ((1.0 - p_r)[..., None, None] * free + p_r[..., None, None] * restricted) > 0.0
+        for evaluate in ("bound", "centre"):
+            gamma = car.driver.input_matrices(h.path, part, inputs, evaluate)[:-1] > 0.0
+            misses[(h.name, evaluate)] = int((state_support & ~gamma[:, None]).sum())
+    assert all(misses[(h.name, "bound")] == 0 for h in car.hypotheses), misses
+    assert sum(misses[(h.name, "centre")] for h in car.hypotheses) > 0, "the centre evaluation should miss states"
+
+
+def test_quantile_pieces_contain_the_next_input_cell_of_every_state() -> None:
+    driver = t_intersection().side_car.driver
+    free, restricted = driver.free_and_restricted(PredictionSettings().inputs)
+    splits = _InputSplits.build(free, restricted, driver.lat_accel_mps2, driver.p_lat_accel)
+    n_u, n_c = free.shape[0], splits.p_cum.size
+    assert np.allclose(splits.mass.sum(axis=1)[splits.mass.sum(axis=1) > 0], 1.0)
+    rng = np.random.default_rng(11)
+    for _ in range(3000):
+        a_lo, a_hi = np.sort(rng.integers(0, n_u, 2))
+        c_lo, c_hi = np.sort(rng.integers(0, n_c, 2))
+        a = int(rng.integers(a_lo, a_hi + 1))
+        p = rng.uniform(splits.p_cum[c_lo], splits.p_cum[c_hi])
+        q = rng.random()
+        column = (1.0 - p) * free[:, a] + p * restricted[:, a]
+        b = min(int(np.searchsorted(np.cumsum(column), q, side="right")), n_u - 1)
+        combo = ((a_lo * n_u + a_hi) * n_c + c_lo) * n_c + c_hi
+        cuts = np.concatenate([[0.0], np.cumsum(splits.mass[combo])])
+        piece = min(int(np.searchsorted(cuts, q, side="right")) - 1, splits.mass.shape[1] - 1)
+        assert splits.b_lo[combo, piece] <= b <= splits.b_hi[combo, piece]
+
+
+def test_tube_weights_never_exceed_one_and_conserve_mass_on_a_straight_path() -> None:
+    scene = t_intersection()
+    tube = reach_tube(scene.bicycle, PredictionSettings(n_steps=8), COARSE)
+    for h in tube.hypotheses:
+        totals = np.array([w.sum() for w in h.weight])
+        assert np.all(totals <= 1.0 + 1e-9)
+        assert np.allclose(totals + h.pruned_mass, 1.0, atol=1e-9)  # nothing leaves the range within 8 steps
+
+
+@hyp_settings(max_examples=40, deadline=None, derandomize=True)
+@given(
+    cx=st.floats(-3.0, 3.0), cy=st.floats(-3.0, 3.0), ha=st.floats(-np.pi, np.pi), hb=st.floats(-np.pi, np.pi),
+    la=st.floats(0.3, 3.0), wa=st.floats(0.3, 2.0), lb=st.floats(0.3, 3.0), wb=st.floats(0.3, 2.0),
+)
+def test_rectangle_overlap_agrees_with_point_sampling(cx, cy, ha, hb, la, wa, lb, wb) -> None:
+    """Sampled points of ``a`` inside ``b`` prove overlap; the separating-axis test must then say so, and vice versa
+    (up to a sampling resolution: a thin sliver may be missed by the samples)."""
+    g = np.linspace(-1.0, 1.0, 61)
+    u, w = np.meshgrid(g * la, g * wa)
+    px = u * np.cos(ha) - w * np.sin(ha)
+    py = u * np.sin(ha) + w * np.cos(ha)
+    rx = (px - cx) * np.cos(hb) + (py - cy) * np.sin(hb)
+    ry = -(px - cx) * np.sin(hb) + (py - cy) * np.cos(hb)
+    inside = (np.abs(rx) < lb) & (np.abs(ry) < wb)
+    sat = bool(rectangles_overlap(0.0, 0.0, ha, (la, wa), cx, cy, hb, (lb, wb)))
+    if inside.any():
+        assert sat
+    # shrunk copies that still overlap under SAT must show sampled overlap of the originals
+    if bool(rectangles_overlap(0.0, 0.0, ha, (0.9 * la, 0.9 * wa), cx, cy, hb, (0.9 * lb, 0.9 * wb))):
+        assert inside.any()
+
+
+def test_contact_table_is_conservative_for_random_bodies_in_each_bin() -> None:
+    scene = t_intersection()
+    car = scene.side_car
+    settings = PredictionSettings()
+    tube = reach_tube(car, settings, COARSE)
+    t = np.linspace(0.0, 9.0, 91)
+    ego = EgoTrajectory.along_path(scene.ego_path, t, 16.0 * t, scene.ego_body)
+    rng = np.random.default_rng(2)
+    edges = tube.bin_edges_m
+    d_lo, d_hi = car.strips.bounds_m()
+    from reach.footprint import _hits, prediction_instants_s
+
+    n_collisions = 0
+    for h in car.hypotheses:
+        table = contact_table(tube, h.path, ego)
+        if not table.any():
+            continue
+        flagged = np.flatnonzero(table.any(axis=(0, 2)))
+        b = rng.integers(max(flagged.min() - 8, 0), min(flagged.max() + 9, edges.size - 1), 4000)  # near the conflict
+        k = rng.integers(0, car.strips.n_strips, 4000)
+        s = rng.uniform(edges[b], edges[b + 1])
+        d = rng.uniform(d_lo[k], d_hi[k])
+        exact = _hits(car, h.path, ego, prediction_instants_s(settings), s, d, 0.0)  # (n_instants, 4000)
+        n_collisions += int(exact.sum())
+        assert not np.any(exact & ~table[:, b, k])
+    assert n_collisions > 100, "the samples should contain collisions for the test to be meaningful"
+
+
+def _participant(path: Path, v0: float, car: Participant) -> Participant:
+    return dataclasses.replace(car, hypotheses=(PathHypothesis("h", path, 1.0),), initial_s_m=(10.0, 16.0),
+                               initial_v_mps=(v0, v0 + 2.0))
+
+
+@hyp_settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    curved=st.booleans(),
+    straight_m=st.floats(25.0, 60.0),
+    radius_m=st.floats(8.0, 25.0),
+    turn=st.sampled_from(["left", "right"]),
+    v0=st.floats(4.0, 14.0),
+    ego_speed=st.floats(6.0, 18.0),
+    crossing_s=st.floats(30.0, 70.0),
+    ego_angle=st.floats(0.3, 2.8),
+)
+def test_upper_bound_is_above_the_monte_carlo_confidence_limit(
+    curved: bool, straight_m: float, radius_m: float, turn: str, v0: float, ego_speed: float, crossing_s: float,
+    ego_angle: float,
+) -> None:
+    """Random straight and curved paths, initial speeds and ego plans: ``upper_bound >= UCL_99.9%`` everywhere."""
+    path = (_curved_path(straight_m, radius_m, np.pi / 2, turn) if curved
+            else Path.from_pieces((0.0, 0.0), 0.0, [Line(221.0)]))
+    participant = _participant(path, v0, t_intersection().side_car)
+    settings = PredictionSettings(n_steps=10)
+    # the ego crosses the participant's path at arc length crossing_s, arriving there after 2.5 s
+    xy, heading = path.pose(crossing_s)
+    direction = float(heading) + ego_angle
+    t = np.linspace(0.0, settings.n_steps * settings.dt_s, 51)
+    along = ego_speed * (t - 2.5)
+    ego = EgoTrajectory(t, xy[0] + along * np.cos(direction), xy[1] + along * np.sin(direction),
+                        np.full(t.shape, direction), Body(4.0, 2.0))
+    tube = reach_tube(participant, settings, COARSE)
+    ub_time, ub_interval = collision_upper_bound(tube, ego)
+    mc = monte_carlo_collision(participant, settings, ego, 4000, 17)
+    assert np.all(ub_interval >= mc.interval_upper_confidence(0.999) - 1e-12), (ub_interval, mc.interval)
+    assert np.all(ub_time >= mc.per_instant[:: settings.n_substeps])
+
+
+@pytest.fixture(scope="module")
+def side_car_at_16_mps():
+    scene = t_intersection()
+    settings = PredictionSettings()
+    t = np.linspace(0.0, 9.0, 91)
+    ego = EgoTrajectory.along_path(scene.ego_path, t, 16.0 * t, scene.ego_body)
+    mc = monte_carlo_collision(scene.side_car, settings, ego, 40_000, 2026)
+    return scene, settings, ego, mc
+
+
+def test_side_car_estimate_is_within_25_percent_of_monte_carlo(side_car_at_16_mps) -> None:
+    scene, settings, ego, mc = side_car_at_16_mps
+    chains = build_participant_chains(scene.side_car, settings)
+    est_time, est = collision_estimate(scene.side_car, settings, chains, ego)
+    assert mc.interval.sum() > 0.05  # the Monte Carlo reference sees the conflict
+    assert abs(est.sum() - mc.interval.sum()) <= 0.25 * mc.interval.sum()
+    assert est_time.shape == (settings.n_steps + 1,) and est.shape == (settings.n_steps,)
+
+
+def test_side_car_estimate_converges_under_refinement(side_car_at_16_mps) -> None:
+    scene, settings, ego, mc = side_car_at_16_mps
+    errors = []
+    for ds, dv in ((10.0, 4.0), (5.0, 2.0)):
+        fine = dataclasses.replace(settings, partition=StatePartition(ds_m=ds, dv_mps=dv))
+        est = collision_estimate(scene.side_car, fine, build_participant_chains(scene.side_car, fine), ego)[1]
+        errors.append(float(np.abs(est - mc.interval).sum()))
+    assert errors[1] < errors[0]
+
+
+def test_side_car_upper_bound_is_above_monte_carlo(side_car_at_16_mps) -> None:
+    scene, settings, ego, mc = side_car_at_16_mps
+    tube = reach_tube(scene.side_car, settings, COARSE)
+    ub_time, ub = collision_upper_bound(tube, ego)
+    assert np.all(ub >= mc.interval_upper_confidence(0.999) - 1e-12)
+    assert ub.sum() > mc.interval.sum()
