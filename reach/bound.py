@@ -16,11 +16,13 @@ the participant's stochastic model at the state and the input level:
   (comparison principle), at every instant of the step.
 - **Sound input enclosure.** The next input cell is drawn from
   ``(1 - p_r) Gamma_free + p_r Gamma_restricted`` with ``p_r`` the curve restriction at the
-  continuous end state. Over the whole end box ``p_min <= p_r <= p_max`` (exact extremes of
-  the speed limit over the box's positions, :meth:`reach.DriverModel.speed_limit_range_mps`).
-  Drawing the next cell by inverse CDF with one uniform ``Q`` (:class:`_InputSplits`), every
-  piece of ``Q`` gets an exact probability and the range of input cells the quantile can
-  take for any input cell of the box's range and any ``p_r`` in ``[p_min, p_max]``; a box
+  continuous end state: the accepted lateral acceleration level is drawn afresh (exact
+  probabilities), and given the level the whole end box is free, restricted or both (exact
+  extremes of the speed limit over the box's positions,
+  :meth:`reach.DriverModel.speed_limit_range_mps`). Drawing the next cell by inverse CDF
+  with one uniform ``Q`` (:class:`_InputSplits`), every piece of ``Q`` gets an exact
+  probability and the range of input cells the quantile can take for any input cell of
+  the box's range and any admissible status; a box
   then holds an input-cell range ``[a_lo, a_hi]`` and its input is ``u = edges[alpha] +
   w U`` with ``U`` uniform and independent of ``alpha``, so splitting ``U`` stays exact.
   No weight is ever duplicated: the weights sum to at most 1.
@@ -221,70 +223,70 @@ def _merge(keys: NDArray[np.int64], *arrays: NDArray) -> tuple[NDArray, ...]:
 
 @dataclass(frozen=True, slots=True, eq=False)  # holds arrays: identity equality
 class _InputSplits:
-    """Quantile coupling of the next input cell, tabulated per (input range, restriction range).
+    """Exact coupling of the next input cell, tabulated per (input-cell range, restriction status).
 
-    A trajectory in input cell ``a`` with restriction probability ``p`` draws its next
-    input cell as the ``Q``-quantile of ``(1 - p) Gamma_free[:, a] + p Gamma_restricted[:, a]``
-    with ``Q ~ U(0, 1)`` independent of the past (inverse-CDF sampling). For ``a`` in
-    ``[a_lo, a_hi]`` and ``p`` in ``[p_lo, p_hi]`` the CDF lies between the pointwise minimum
-    and maximum of the CDFs at the range's ends in ``p`` (it is linear in ``p``), so the
-    quantile lies between their quantiles: each piece of ``Q`` between consecutive CDF
-    values has an exact probability and an input-cell range ``[b_lo, b_hi]``.
-
-    ``p`` takes ``n_levels + 1`` values: the restricted levels always form a prefix of the
-    levels sorted by accepted lateral acceleration (a lower acceleration limit gives a lower
-    speed limit everywhere), so ``p`` is a cumulative sum of their probabilities.
+    The driver's accepted lateral acceleration is drawn afresh at every step (level ``k``
+    with probability ``p_lat_accel[k]``); given the level, a state is restricted when its
+    speed exceeds ``v_lim(s; a_k)``. Over a box the level is *free* (no state too fast),
+    *restricted* (every state too fast) or *both*. Given the level, the next input cell is
+    the ``Q``-quantile of ``Gamma_free[:, a]`` or ``Gamma_restricted[:, a]`` with
+    ``Q ~ U(0, 1)`` independent of the past (inverse-CDF sampling). For ``a`` in
+    ``[a_lo, a_hi]`` and the candidate matrices of the status, the quantile lies between
+    the quantiles of the pointwise largest and smallest candidate CDF; each piece of ``Q``
+    between consecutive candidate CDF values has an exact probability and an input-cell
+    range ``[b_lo, b_hi]``.
     """
 
-    p_cum: NDArray[np.float64]
-    level_order: NDArray[np.int64]
     mass: NDArray[np.float64]  # (n_combos, n_pieces)
     b_lo: NDArray[np.int64]
     b_hi: NDArray[np.int64]
 
+    FREE, RESTRICTED, BOTH = 0, 1, 2
+
     @classmethod
-    def build(cls, free: NDArray[np.float64], restricted: NDArray[np.float64], lat: tuple, p_lat: tuple) -> "_InputSplits":
-        order = np.argsort(np.asarray(lat), kind="stable")
-        p_cum = np.concatenate([[0.0], np.cumsum(np.asarray(p_lat)[order])])
-        p_cum[-1] = 1.0
+    def build(cls, free: NDArray[np.float64], restricted: NDArray[np.float64]) -> "_InputSplits":
         n_u = free.shape[0]
-        n_c = p_cum.size
-        cdf = np.cumsum((1.0 - p_cum)[:, None, None] * free[None] + p_cum[:, None, None] * restricted[None], axis=1)
-        cdf[:, -1, :] = 1.0  # (n_c, n_u (b), n_u (a))
-        n_pieces = 2 * n_u + 1
-        n_combo = n_u * n_u * n_c * n_c
+        cdf = np.cumsum(np.stack([free, restricted]), axis=1)
+        cdf[:, -1, :] = 1.0  # (2, n_u (b), n_u (a))
+        n_pieces = 4 * n_u + 1
+        n_combo = n_u * n_u * 3
         mass = np.zeros((n_combo, n_pieces))
         b_lo = np.zeros((n_combo, n_pieces), dtype=np.int64)
         b_hi = np.zeros((n_combo, n_pieces), dtype=np.int64)
         for a_lo in range(n_u):
             for a_hi in range(a_lo, n_u):
-                for c_lo in range(n_c):
-                    for c_hi in range(c_lo, n_c):
-                        cands = cdf[[c_lo, c_hi]][:, :, a_lo : a_hi + 1]  # (2, n_u, n_a)
-                        f_max = cands.max(axis=(0, 2))
-                        f_min = cands.min(axis=(0, 2))
-                        cuts = np.unique(np.concatenate([[0.0], f_max, f_min, [1.0]]))
-                        q = 0.5 * (cuts[:-1] + cuts[1:])
-                        idx = ((a_lo * n_u + a_hi) * n_c + c_lo) * n_c + c_hi
-                        k = q.size
-                        mass[idx, :k] = np.diff(cuts)
-                        b_lo[idx, :k] = np.minimum((f_max[None, :] < q[:, None]).sum(axis=1), n_u - 1)
-                        b_hi[idx, :k] = np.minimum((f_min[None, :] < q[:, None]).sum(axis=1), n_u - 1)
-        return cls(p_cum, order, mass, b_lo, b_hi)
+                for status, rows in ((cls.FREE, [0]), (cls.RESTRICTED, [1]), (cls.BOTH, [0, 1])):
+                    cands = cdf[rows][:, :, a_lo : a_hi + 1]  # (n_rows, n_u, n_a)
+                    f_max = cands.max(axis=(0, 2))
+                    f_min = cands.min(axis=(0, 2))
+                    cuts = np.unique(np.concatenate([[0.0], f_max, f_min, [1.0]]))
+                    q = 0.5 * (cuts[:-1] + cuts[1:])
+                    idx = cls.combo(a_lo, a_hi, status, n_u)
+                    mass[idx, : q.size] = np.diff(cuts)
+                    b_lo[idx, : q.size] = np.minimum((f_max[None, :] < q[:, None]).sum(axis=1), n_u - 1)
+                    b_hi[idx, : q.size] = np.minimum((f_min[None, :] < q[:, None]).sum(axis=1), n_u - 1)
+        return cls(mass, b_lo, b_hi)
 
-    def levels(self, driver, path, s_lo, s_hi, v_lo, v_hi) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Indices into ``p_cum`` of the smallest and largest restriction probability over each box."""
+    @staticmethod
+    def combo(a_lo, a_hi, status, n_u: int):
+        """Row of the tables for input-cell range ``[a_lo, a_hi]`` and restriction status."""
+        return (a_lo * n_u + a_hi) * 3 + status
+
+    @classmethod
+    def statuses(cls, driver, path, s_lo, s_hi, v_lo, v_hi) -> NDArray[np.int64]:
+        """Restriction status of every level over each box: shape (n_levels, n_boxes)."""
         v_min, v_max = driver.speed_limit_range_mps(path, s_lo, s_hi)
-        c_hi = (v_hi[None] > v_min).sum(axis=0)  # some state too fast for these levels
-        c_lo = (v_lo[None] > v_max).sum(axis=0)  # every state too fast
-        return c_lo, c_hi
+        some = v_hi[None] > v_min  # some state of the box too fast for the level
+        every = v_lo[None] > v_max  # every state too fast
+        return np.where(every, cls.RESTRICTED, np.where(some, cls.BOTH, cls.FREE))
 
 
 def _hypothesis_tube(participant: Participant, path, settings: PredictionSettings, tube: TubeSettings) -> HypothesisTube:
     model, driver, inputs, part = participant.model, participant.driver, settings.inputs, settings.partition
     free, restricted = driver.free_and_restricted(inputs)
-    splits = _InputSplits.build(free, restricted, driver.lat_accel_mps2, driver.p_lat_accel)
-    n_u, n_c = inputs.n_u, splits.p_cum.size
+    splits = _InputSplits.build(free, restricted)
+    n_u = inputs.n_u
+    p_level = np.asarray(driver.p_lat_accel)
     u_edges = inputs.edges
     u_width = float(u_edges[1] - u_edges[0])
     n_split = tube.n_input_splits
@@ -325,10 +327,12 @@ def _hypothesis_tube(participant: Participant, path, settings: PredictionSetting
         # next input cell: quantile pieces over the whole end box and input range
         inside = sl[-1] < s_end  # boxes entirely past the range have left for good
         e_sl, e_sh, e_vl, e_vh = sl[-1][inside], sh[-1][inside], vl[-1][inside], np.minimum(vh[-1][inside], v_top)
-        c_lo, c_hi = splits.levels(driver, path, e_sl, e_sh, e_vl, e_vh)
-        combo = ((ca_lo[inside] * n_u + ca_hi[inside]) * n_c + c_lo) * n_c + c_hi
-        wb = w[inside, None] * splits.mass[combo]  # (n_inside, n_pieces)
-        nb_lo, nb_hi = splits.b_lo[combo], splits.b_hi[combo]
+        status = _InputSplits.statuses(driver, path, e_sl, e_sh, e_vl, e_vh)  # (n_levels, n_inside)
+        combo = _InputSplits.combo(ca_lo[inside][None], ca_hi[inside][None], status, n_u)
+        # (n_inside, n_levels * n_pieces): level probability x quantile piece probability
+        wb = (w[inside, None, None] * p_level[None, :, None] * splits.mass[combo.T]).reshape(combo.shape[1], -1)
+        nb_lo = splits.b_lo[combo.T].reshape(wb.shape)
+        nb_hi = splits.b_hi[combo.T].reshape(wb.shape)
         light = wb < tube.prune_below
         pruned += float(wb[light].sum())
         keep = ~light

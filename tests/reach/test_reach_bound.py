@@ -80,22 +80,25 @@ def test_whole_cell_gamma_covers_the_support_of_every_state_on_a_curve() -> None
 def test_quantile_pieces_contain_the_next_input_cell_of_every_state() -> None:
     driver = t_intersection().side_car.driver
     free, restricted = driver.free_and_restricted(PredictionSettings().inputs)
-    splits = _InputSplits.build(free, restricted, driver.lat_accel_mps2, driver.p_lat_accel)
-    n_u, n_c = free.shape[0], splits.p_cum.size
-    assert np.allclose(splits.mass.sum(axis=1)[splits.mass.sum(axis=1) > 0], 1.0)
+    splits = _InputSplits.build(free, restricted)
+    n_u = free.shape[0]
+    used = splits.mass.sum(axis=1) > 0
+    assert np.allclose(splits.mass.sum(axis=1)[used], 1.0)
     rng = np.random.default_rng(11)
     for _ in range(3000):
         a_lo, a_hi = np.sort(rng.integers(0, n_u, 2))
-        c_lo, c_hi = np.sort(rng.integers(0, n_c, 2))
+        status = int(rng.integers(0, 3))
         a = int(rng.integers(a_lo, a_hi + 1))
-        p = rng.uniform(splits.p_cum[c_lo], splits.p_cum[c_hi])
+        restricted_now = {0: False, 1: True, 2: bool(rng.random() < 0.5)}[status]
+        column = restricted[:, a] if restricted_now else free[:, a]
         q = rng.random()
-        column = (1.0 - p) * free[:, a] + p * restricted[:, a]
         b = min(int(np.searchsorted(np.cumsum(column), q, side="right")), n_u - 1)
-        combo = ((a_lo * n_u + a_hi) * n_c + c_lo) * n_c + c_hi
+        combo = _InputSplits.combo(a_lo, a_hi, status, n_u)
         cuts = np.concatenate([[0.0], np.cumsum(splits.mass[combo])])
         piece = min(int(np.searchsorted(cuts, q, side="right")) - 1, splits.mass.shape[1] - 1)
         assert splits.b_lo[combo, piece] <= b <= splits.b_hi[combo, piece]
+        if a_lo == a_hi and status != 2:  # one known column: the coupling is exact
+            assert splits.b_lo[combo, piece] == splits.b_hi[combo, piece]
 
 
 def test_tube_weights_never_exceed_one_and_conserve_mass_on_a_straight_path() -> None:
