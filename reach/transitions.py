@@ -29,6 +29,7 @@ import hashlib
 import json
 import os
 import tempfile
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path as FsPath
 from typing import Literal
@@ -55,10 +56,17 @@ __all__ = [
     "save_transition_matrices",
     "load_transition_matrices",
     "cached_transition_matrices",
+    "cached_transition_matrices_with_record",
+    "CacheRecord",
+    "content_digest",
+    "input_digest",
 ]
 
 Method = Literal["simulation", "overapprox"]
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
+"""Version of the cache files: 2 records the content and input digests of every entry."""
+N_VERIFY_COLUMNS = 3
+"""Start columns (per input cell) that :func:`load_transition_matrices` recomputes and compares exactly."""
 OVERAPPROX_BLOAT = 1e-7
 """Enlargement of the over-approximating boxes [m, m/s]: covers boundary points and rounding."""
 
@@ -127,12 +135,16 @@ class TransitionMatrices:
         ``Phi^alpha([0, T])``, same shapes, column-stochastic.
     key : str
         :func:`cache_key` of ``spec`` (and of the path when the model depends on it).
+    provenance : CacheRecord, optional
+        Whether the matrices were built or loaded from the cache, with their digests (set
+        by :func:`cached_transition_matrices`; None for matrices built in memory).
     """
 
     spec: TransitionSpec
     phi_time: tuple[sp.csc_array, ...]
     phi_interval: tuple[sp.csc_array, ...]
     key: str
+    provenance: "CacheRecord | None" = None
 
     def __post_init__(self) -> None:
         n_u = self.spec.inputs.n_u
@@ -310,6 +322,30 @@ def build_transition_matrices(spec: TransitionSpec, path: Path | None = None) ->
     return TransitionMatrices(spec, phi_time, phi_interval, cache_key(spec, path))
 
 
+def _key_content(spec: TransitionSpec, path: Path | None) -> str:
+    content = {
+        "format": CACHE_FORMAT,
+        "model": type(spec.model).__name__,
+        "spec": asdict(spec),
+    }
+    if path is not None and spec.model.depends_on_position(path):
+        content["path"] = hashlib.sha256(np.ascontiguousarray(path.xy_m).tobytes()).hexdigest()
+    return json.dumps(content, sort_keys=True, default=repr)
+
+
+def input_digest(spec: TransitionSpec, path: Path | None = None) -> str:
+    """Full SHA-256 (64 hexadecimal digits) of every input that determines the matrices (:func:`cache_key` is its prefix).
+
+    Parameters
+    ----------
+    spec : TransitionSpec
+        Settings of the matrices.
+    path : Path, optional
+        The path, for models that depend on the position along it.
+    """
+    return hashlib.sha256(_key_content(spec, path).encode()).hexdigest()
+
+
 def cache_key(spec: TransitionSpec, path: Path | None = None) -> str:
     """SHA-256 key of every parameter that affects the matrices.
 
@@ -326,17 +362,60 @@ def cache_key(spec: TransitionSpec, path: Path | None = None) -> str:
     Returns
     -------
     str
-        32 hexadecimal digits.
+        32 hexadecimal digits (the first of :func:`input_digest`).
     """
-    content = {
-        "format": CACHE_FORMAT,
-        "model": type(spec.model).__name__,
-        "spec": asdict(spec),
-    }
-    if path is not None and spec.model.depends_on_position(path):
-        content["path"] = hashlib.sha256(np.ascontiguousarray(path.xy_m).tobytes()).hexdigest()
-    text = json.dumps(content, sort_keys=True, default=repr)
-    return hashlib.sha256(text.encode()).hexdigest()[:32]
+    return input_digest(spec, path)[:32]
+
+
+def content_digest(matrices: TransitionMatrices) -> str:
+    """SHA-256 of the matrices' content: shape, dtype and bytes of every CSC array, in a fixed order.
+
+    Parameters
+    ----------
+    matrices : TransitionMatrices
+    """
+    return _digest(matrices.phi_time, matrices.phi_interval)
+
+
+def _digest(phi_time: tuple[sp.csc_array, ...], phi_interval: tuple[sp.csc_array, ...]) -> str:
+    h = hashlib.sha256()
+    for mats in (phi_time, phi_interval):
+        for m in mats:
+            h.update(repr(m.shape).encode())
+            for arr in (m.indptr, m.indices, m.data):
+                a = np.ascontiguousarray(arr)
+                h.update(f"{a.dtype.str}{a.shape}".encode())
+                h.update(a.tobytes())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True, slots=True)
+class CacheRecord:
+    """Where a set of transition matrices came from, for a report.
+
+    Attributes
+    ----------
+    status : {"built", "loaded", "rebuilt"}
+        Built (no cache entry), loaded (verified entry), or rebuilt because the entry
+        failed verification (``rejected`` says why).
+    key : str
+        :func:`cache_key` (the file name).
+    input_digest : str
+        :func:`input_digest` of the spec (and path).
+    content_digest : str
+        :func:`content_digest` of the matrices used.
+    file : str or None
+        The cache file (None when nothing was written or read).
+    rejected : str or None
+        Why an existing entry was not used.
+    """
+
+    status: Literal["built", "loaded", "rebuilt"]
+    key: str
+    input_digest: str
+    content_digest: str
+    file: str | None = None
+    rejected: str | None = None
 
 
 def default_cache_dir() -> FsPath:
@@ -349,20 +428,38 @@ def _file(cache_dir: FsPath | str, key: str) -> FsPath:
     return FsPath(cache_dir) / f"transitions-{key}.npz"
 
 
-def save_transition_matrices(matrices: TransitionMatrices, cache_dir: FsPath | str | None = None) -> FsPath:
+def save_transition_matrices(
+    matrices: TransitionMatrices, cache_dir: FsPath | str | None = None, path: Path | None = None
+) -> FsPath:
     """Write ``matrices`` to ``cache_dir`` (default :func:`default_cache_dir`) atomically.
 
     The file is written to a temporary file in the same directory and moved into place
     with :func:`os.replace`, so readers never see a partial file.
+
+    The file records the :func:`input_digest` of the spec (and ``path``) and the
+    :func:`content_digest` of the matrices; :func:`load_transition_matrices` verifies both.
+
+    Parameters
+    ----------
+    matrices : TransitionMatrices
+    cache_dir : path-like, optional
+    path : Path, optional
+        The path the matrices were built for (models that depend on the position).
 
     Returns
     -------
     pathlib.Path
         The written file, named by :attr:`TransitionMatrices.key`.
     """
+    if input_digest(matrices.spec, path)[:32] != matrices.key:
+        raise ReachConfigError("path", path, "the path the matrices were built for (their key includes it)")
     directory = FsPath(cache_dir) if cache_dir is not None else default_cache_dir()
     directory.mkdir(parents=True, exist_ok=True)
-    arrays: dict[str, NDArray] = {"key": np.array(matrices.key)}
+    arrays: dict[str, NDArray] = {
+        "key": np.array(matrices.key),
+        "input_digest": np.array(input_digest(matrices.spec, path)),
+        "content_digest": np.array(content_digest(matrices)),
+    }
     for name in ("phi_time", "phi_interval"):
         for a, m in enumerate(getattr(matrices, name)):
             arrays[f"{name}_{a}_data"] = m.data
@@ -381,27 +478,60 @@ def save_transition_matrices(matrices: TransitionMatrices, cache_dir: FsPath | s
     return target
 
 
-def load_transition_matrices(
-    spec: TransitionSpec, path: Path | None = None, cache_dir: FsPath | str | None = None
-) -> TransitionMatrices | None:
-    """Load the matrices of ``spec`` from the cache, or return None when absent or unreadable.
+def _verify(spec: TransitionSpec, path: Path | None, matrices: TransitionMatrices) -> str | None:
+    """Recompute :data:`N_VERIFY_COLUMNS` start columns per input cell and compare them exactly; None when equal.
 
-    Parameters
-    ----------
-    spec : TransitionSpec
-        Settings of the matrices (they determine the file name via :func:`cache_key`).
-    path : Path, optional
-        The path, for models that depend on the position along it.
-    cache_dir : path-like, optional
-        Cache directory (default :func:`default_cache_dir`).
+    The columns are chosen from the content digest, so a modified entry cannot know in
+    advance which columns are checked. Only for the simulation method (deterministic
+    sample points: the rebuild is bit-identical).
     """
+    part = spec.partition
+    invariant = not spec.model.depends_on_position(path)
+    if invariant:  # every column must be its speed's first-position column, shifted
+        base = part.index(0, np.arange(part.n_v))
+        for name in ("phi_time", "phi_interval"):
+            for a, stored in enumerate(getattr(matrices, name)):
+                sub = sp.coo_array(stored[:, base])
+                again = _expand(part, base[sub.col], sub.row, sub.data, True)
+                again.sort_indices()
+                if not (np.array_equal(again.indptr, stored.indptr) and np.array_equal(again.indices, stored.indices)
+                        and np.array_equal(again.data, stored.data)):
+                    return f"{name}[{a}] is not translation invariant"
+    if spec.method != "simulation":
+        return None
+    candidates = part.index(0, np.arange(part.n_v)) if invariant else np.arange(part.n_cells)
+    rng = np.random.default_rng(int(content_digest(matrices)[:16], 16))
+    start = np.sort(rng.choice(candidates, size=min(N_VERIFY_COLUMNS, candidates.size), replace=False))
+    fresh = _simulation_triplets(spec, None if invariant else path, start)
+    for a, (time, interval) in enumerate(fresh):
+        for name, (cols, rows, vals) in (("phi_time", time), ("phi_interval", interval)):
+            stored = getattr(matrices, name)[a]
+            for c in np.unique(cols):
+                lo, hi = stored.indptr[c], stored.indptr[c + 1]
+                got = dict(zip(stored.indices[lo:hi].tolist(), stored.data[lo:hi].tolist()))
+                sel = cols == c
+                want = dict(zip(rows[sel].tolist(), np.clip(vals[sel], 0.0, 1.0).tolist()))
+                if got.keys() != want.keys() or any(abs(got[r] - want[r]) > 1e-12 for r in want):
+                    return f"{name}[{a}] column {int(c)} differs from a rebuild"
+    return None
+
+
+def _load(
+    spec: TransitionSpec, path: Path | None, cache_dir: FsPath | str | None
+) -> tuple[TransitionMatrices | None, FsPath, str | None]:
+    """Load and verify an entry: (matrices or None, file, reason for rejecting an existing entry)."""
     key = cache_key(spec, path)
     file = _file(cache_dir if cache_dir is not None else default_cache_dir(), key)
     n = spec.partition.n_cells + 1
+    if not file.exists():
+        return None, file, None
     try:
         with np.load(file, allow_pickle=False) as data:
             if str(data["key"]) != key:
-                return None
+                return None, file, "key differs from the file name"
+            if str(data["input_digest"]) != input_digest(spec, path):
+                return None, file, "input digest differs from the spec's"
+            stored_digest = str(data["content_digest"])
             mats = {
                 name: tuple(
                     sp.csc_array(
@@ -412,15 +542,78 @@ def load_transition_matrices(
                 )
                 for name in ("phi_time", "phi_interval")
             }
-    except (OSError, KeyError, ValueError):
-        return None
-    return TransitionMatrices(spec, mats["phi_time"], mats["phi_interval"], key)
+        digest = _digest(mats["phi_time"], mats["phi_interval"])
+        if digest != stored_digest:
+            return None, file, "content digest differs from the recorded one"
+        record = CacheRecord("loaded", key, input_digest(spec, path), digest, str(file))
+        matrices = TransitionMatrices(spec, mats["phi_time"], mats["phi_interval"], key, record)
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        return None, file, f"unreadable or invalid entry ({type(exc).__name__}: {str(exc)[:120]})"
+    problem = _verify(spec, path, matrices)
+    if problem is not None:
+        return None, file, problem
+    return matrices, file, None
+
+
+def load_transition_matrices(
+    spec: TransitionSpec, path: Path | None = None, cache_dir: FsPath | str | None = None
+) -> TransitionMatrices | None:
+    """Load the matrices of ``spec`` from the cache, or return None when absent or failing verification.
+
+    An entry is used only when its key, its recorded input digest (:func:`input_digest`)
+    and its recorded content digest (:func:`content_digest`) match, the matrices are
+    column-stochastic, and :data:`N_VERIFY_COLUMNS` start columns per input cell recomputed
+    from the spec equal the stored ones exactly (simulation method). A planted or corrupted
+    entry is therefore rejected, never silently used.
+
+    Parameters
+    ----------
+    spec : TransitionSpec
+        Settings of the matrices (they determine the file name via :func:`cache_key`).
+    path : Path, optional
+        The path, for models that depend on the position along it.
+    cache_dir : path-like, optional
+        Cache directory (default :func:`default_cache_dir`).
+    """
+    return _load(spec, path, cache_dir)[0]
+
+
+def cached_transition_matrices_with_record(
+    spec: TransitionSpec, path: Path | None = None, cache_dir: FsPath | str | None = None
+) -> tuple[TransitionMatrices, CacheRecord]:
+    """Load the verified matrices of ``spec`` from ``cache_dir``, or build and save them; say which.
+
+    Parameters
+    ----------
+    spec : TransitionSpec
+        Settings of the matrices.
+    path : Path, optional
+        The path, for models that depend on the position along it.
+    cache_dir : path-like, optional
+        Cache directory (default :func:`default_cache_dir`); the only place written.
+
+    Returns
+    -------
+    (TransitionMatrices, CacheRecord)
+        The record is also the matrices' ``provenance``.
+    """
+    loaded, file, rejected = _load(spec, path, cache_dir)
+    if loaded is not None and loaded.provenance is not None:
+        return loaded, loaded.provenance
+    built = build_transition_matrices(spec, path)
+    target = save_transition_matrices(built, cache_dir, path)
+    record = CacheRecord("rebuilt" if rejected else "built", built.key, input_digest(spec, path), content_digest(built),
+                         str(target), rejected)
+    return TransitionMatrices(spec, built.phi_time, built.phi_interval, built.key, record), record
 
 
 def cached_transition_matrices(
     spec: TransitionSpec, path: Path | None = None, cache_dir: FsPath | str | None = None
 ) -> TransitionMatrices:
-    """Load the matrices of ``spec`` from ``cache_dir``, or build and save them.
+    """Load the verified matrices of ``spec`` from ``cache_dir``, or build and save them.
+
+    The result's ``provenance`` (:class:`CacheRecord`) says whether they were built, loaded
+    or rebuilt, with their digests.
 
     Parameters
     ----------
@@ -431,9 +624,4 @@ def cached_transition_matrices(
     cache_dir : path-like, optional
         Cache directory (default :func:`default_cache_dir`); the only place written.
     """
-    loaded = load_transition_matrices(spec, path, cache_dir)
-    if loaded is not None:
-        return loaded
-    matrices = build_transition_matrices(spec, path)
-    save_transition_matrices(matrices, cache_dir)
-    return matrices
+    return cached_transition_matrices_with_record(spec, path, cache_dir)[0]
