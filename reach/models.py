@@ -77,17 +77,28 @@ class AlthoffLongitudinalModel:
         Speed above which acceleration is power-limited [m/s].
     v_max_mps : float
         Speed cap [m/s].
+    decel_max_mps2 : float, optional
+        Gain of the braking input ``u < 0`` [m/s^2] (``dv/dt = decel_max u``); default
+        ``accel_max_mps2``. CORA's bicycle brakes with 7 (:meth:`bicycle_cora`).
     """
 
     accel_max_mps2: float
     v_switch_mps: float
     v_max_mps: float = 20.0
+    decel_max_mps2: float | None = None
     exact_monotone: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         check_positive("accel_max_mps2", self.accel_max_mps2)
         check_positive("v_switch_mps", self.v_switch_mps)
         check_positive("v_max_mps", self.v_max_mps)
+        if self.decel_max_mps2 is not None:
+            check_positive("decel_max_mps2", self.decel_max_mps2)
+
+    @property
+    def braking_gain_mps2(self) -> float:
+        """``decel_max_mps2``, or ``accel_max_mps2`` when unset [m/s^2]."""
+        return self.accel_max_mps2 if self.decel_max_mps2 is None else float(self.decel_max_mps2)
 
     @classmethod
     def car(cls) -> "AlthoffLongitudinalModel":
@@ -99,6 +110,11 @@ class AlthoffLongitudinalModel:
         """Bicycle: 2.5 m/s^2, switching speed 2.5 m/s, cap 20 m/s (the partition's bound)."""
         return cls(accel_max_mps2=2.5, v_switch_mps=2.5, v_max_mps=20.0)
 
+    @classmethod
+    def bicycle_cora(cls) -> "AlthoffLongitudinalModel":
+        """CORA's bicycle (``initBicycle``): accelerates like :meth:`bicycle`, brakes with ``7 u`` m/s^2."""
+        return cls(accel_max_mps2=2.5, v_switch_mps=2.5, v_max_mps=20.0, decel_max_mps2=7.0)
+
     def accel_mps2(self, speed_mps: ArrayLike, u: ArrayLike, radius_m: ArrayLike | None = None) -> FloatArray:
         """Acceleration ``dv/dt`` [m/s^2] at speed ``speed_mps`` under input ``u`` (radius unused)."""
         v = np.asarray(speed_mps, dtype=float)
@@ -106,7 +122,7 @@ class AlthoffLongitudinalModel:
         a, vs, vm = self.accel_max_mps2, self.v_switch_mps, self.v_max_mps
         power = a * vs * u_a / np.maximum(v, vs)
         positive = np.where(v >= vm, 0.0, np.where(v <= vs, a * u_a, power))
-        negative = np.where(v <= 0.0, 0.0, a * u_a)
+        negative = np.where(v <= 0.0, 0.0, self.braking_gain_mps2 * u_a)
         return np.where(u_a > 0.0, positive, negative)
 
     def depends_on_position(self, path: Path | None) -> bool:
@@ -123,7 +139,7 @@ class AlthoffLongitudinalModel:
         vs = min(self.v_switch_mps, vm)
         with np.errstate(over="ignore", divide="ignore"):  # tiny |u|: switching times become inf
             # braking or coasting (u <= 0): constant deceleration until standstill
-            dec = a * np.minimum(u_a, 0.0)
+            dec = self.braking_gain_mps2 * np.minimum(u_a, 0.0)
             t_stop = np.where(dec < 0.0, v0 / np.where(dec < 0.0, -dec, 1.0), np.inf)
             # accelerating (u > 0): constant acceleration to v_switch, then v^2 linear in t, then the cap
             up = np.maximum(u_a, 0.0)

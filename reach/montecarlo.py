@@ -67,12 +67,13 @@ def simulated_trajectories(
         s = rng.uniform(*participant.initial_s_m, size=m)
         v = rng.uniform(*participant.initial_v_mps, size=m)
         alpha = rng.choice(inputs.n_u, size=m, p=p_input0)
-        gone = part.cell_of(s, v) == part.outside
+        upper = settings.conventions == "cora"
+        gone = part.cell_of(s, v, upper) == part.outside
         yield h, -1, s[None], v[None], gone[None]
         for k in range(settings.n_steps):
             u = rng.uniform(u_edges[alpha], u_edges[alpha + 1])
             s_t, v_t = model.trajectory(s, v, u, times)
-            gone_t = gone[None] | (part.cell_of(s_t, v_t) == part.outside)
+            gone_t = gone[None] | (part.cell_of(s_t, v_t, upper) == part.outside)
             yield h, k, s_t, v_t, gone_t
             s, v = s_t[-1], v_t[-1]
             gone = gone_t[-1]
@@ -107,18 +108,20 @@ def simulate_monte_carlo(
     """
     part = settings.partition
     n = part.n_cells + 1
+    upper = settings.conventions == "cora"
+    first = 1 if upper else 0  # CORA's time interval: the instants T/n .. T
     out = []
     for h, k, s_t, v_t, gone in simulated_trajectories(participant, settings, n_samples, seed):
         m = s_t.shape[1]
-        cells = np.where(gone, part.outside, part.cell_of(s_t, v_t))
+        cells = np.where(gone, part.outside, part.cell_of(s_t, v_t, upper))
         if k < 0:
             p_time = np.zeros((settings.n_steps + 1, n))
             p_interval = np.zeros((settings.n_steps, n))
             if m > 0:
-                p_time[0] = _histogram(part.cell_of(s_t[0], v_t[0]), n, m)
+                p_time[0] = _histogram(part.cell_of(s_t[0], v_t[0], upper), n, m)
             continue
         if m > 0:
-            p_interval[k] = _histogram(cells, n, cells.size)
+            p_interval[k] = _histogram(cells[first:], n, cells[first:].size)
             p_time[k + 1] = _histogram(cells[-1], n, m)
         if k == settings.n_steps - 1:
             out.append(HypothesisPrediction(h, m / n_samples, p_time, p_interval, np.zeros(settings.n_steps)))

@@ -135,16 +135,19 @@ class StatePartition:
         """Cell index ``i_s * n_v + i_v``."""
         return np.asarray(i_s, dtype=np.int64) * self.n_v + np.asarray(i_v, dtype=np.int64)
 
-    def cell_of(self, s_m: ArrayLike, v_mps: ArrayLike) -> NDArray[np.int64]:
+    def cell_of(self, s_m: ArrayLike, v_mps: ArrayLike, upper_closed: bool = False) -> NDArray[np.int64]:
         """Cell index of states ``(s_m, v_mps)``; ``outside`` when ``s`` leaves the range.
 
-        Cells are half-open ``[lo, hi)``; the top speed cell is closed so that a speed at
-        the upper bound stays inside. Speeds are clipped to ``v_range_mps``.
+        Cells are half-open ``[lo, hi)`` (``floor``); with ``upper_closed`` they are
+        ``(lo, hi]`` (``ceil``, CORA's ``findSegment``), so a position exactly at the lower
+        range bound is outside. Speeds are clipped to ``v_range_mps`` (the top speed cell,
+        or with ``upper_closed`` the bottom one, keeps a speed at the bound inside).
         """
         s = np.asarray(s_m, dtype=float)
         v = np.asarray(v_mps, dtype=float)
-        i_s = np.floor((s - self.s_range_m[0]) / self.ds_m).astype(np.int64)
-        i_v = np.clip(np.floor((v - self.v_range_mps[0]) / self.dv_mps).astype(np.int64), 0, self.n_v - 1)
+        index = (lambda x: np.ceil(x) - 1.0) if upper_closed else np.floor
+        i_s = index((s - self.s_range_m[0]) / self.ds_m).astype(np.int64)
+        i_v = np.clip(index((v - self.v_range_mps[0]) / self.dv_mps).astype(np.int64), 0, self.n_v - 1)
         out = (i_s < 0) | (i_s >= self.n_s)
         return np.where(out, self.outside, self.index(np.clip(i_s, 0, self.n_s - 1), i_v))
 

@@ -31,6 +31,7 @@ from reach.models import AlthoffLongitudinalModel, Body
 from reach.partition import InputPartition, LateralStrips, StatePartition
 from reach.path import Path
 from reach.transitions import (
+    Conventions,
     Method,
     TransitionMatrices,
     TransitionSpec,
@@ -102,6 +103,12 @@ class PredictionSettings:
         (:meth:`reach.DriverModel.input_matrices`); default ``"bound"`` (the whole cell:
         the support covers every state, also on curved paths) for ``method="overapprox"``
         and ``"centre"`` for ``"simulation"``.
+    conventions : {"default", "cora"}
+        ``"cora"`` reproduces CORA's Markov-chain conventions: ``Phi([0, T])`` from the
+        instants ``T/n .. T``, cells ``(lo, hi]``, and CORA's pruning (after ``Phi(T)`` and
+        before ``Gamma``, every entry ``<= 10 / (n_u (n_cells + 1))`` of the combined vector
+        is removed, ``prune_below`` unused). For CORA's initial input distribution
+        ``[0 0 0 1 0 0]`` and bicycle braking ``7 u`` use ``t_intersection(conventions="cora")``.
     """
 
     dt_s: float = 0.5
@@ -115,6 +122,7 @@ class PredictionSettings:
     prune_below: float = 1e-12
     region_boxes: int = 5
     gamma_evaluation: GammaEvaluation | None = None
+    conventions: Conventions = "default"
 
     def __post_init__(self) -> None:
         check_positive("dt_s", self.dt_s)
@@ -124,6 +132,11 @@ class PredictionSettings:
         check_nonnegative("prune_below", self.prune_below)
         check_count("region_boxes", self.region_boxes)
         self.transition_spec(AlthoffLongitudinalModel.car())  # validates the remaining fields
+
+    @property
+    def cora_prune_threshold(self) -> float:
+        """CORA's pruning threshold ``10 / (n_u (n_cells + 1))`` on the combined vector."""
+        return 10.0 / (self.inputs.n_u * (self.partition.n_cells + 1))
 
     @property
     def gamma_evaluation_used(self) -> GammaEvaluation:
@@ -143,6 +156,7 @@ class PredictionSettings:
             n_state_samples=self.n_state_samples,
             n_input_samples=self.n_input_samples,
             method=self.method,
+            conventions=self.conventions,
         )
 
 
@@ -255,11 +269,7 @@ def combined_chain(matrices: TransitionMatrices, gamma: NDArray[np.float64]) -> 
     n = matrices.phi_time[0].shape[0]
     if gamma.shape != (n, n_u, n_u):
         raise ReachConfigError("gamma", gamma.shape, f"shape {(n, n_u, n_u)}")
-    a, b = np.meshgrid(np.arange(n_u), np.arange(n_u), indexing="ij")
-    i = np.arange(n)
-    rows = (a[None] * n + i[:, None, None]).ravel()
-    cols = (b[None] * n + i[:, None, None]).ravel()
-    gamma_big = sp.csc_array((gamma.ravel(), (rows, cols)), shape=(n * n_u, n * n_u))
+    gamma_big = _gamma_operator(gamma)
     phi_time = sp.block_diag(matrices.phi_time, format="csc")
     phi_interval = sp.block_diag(matrices.phi_interval, format="csc")
     step = sp.csc_array(gamma_big @ phi_time)
@@ -380,6 +390,40 @@ class Prediction:
         return np.concatenate([h.p_weight * getattr(h, name) for h in self.hypotheses], axis=1)
 
 
+def _gamma_operator(gamma: NDArray[np.float64]) -> sp.csc_array:
+    """Block matrix of the per-cell input chains on the combined vector ``p[alpha * N + i]``."""
+    n, n_u = gamma.shape[0], gamma.shape[1]
+    a, b = np.meshgrid(np.arange(n_u), np.arange(n_u), indexing="ij")
+    i = np.arange(n)
+    rows = (a[None] * n + i[:, None, None]).ravel()
+    cols = (b[None] * n + i[:, None, None]).ravel()
+    return sp.csc_array((gamma.ravel(), (rows, cols)), shape=(n * n_u, n * n_u))
+
+
+def _propagate_cora(
+    chain: ParticipantChain, p0: NDArray[np.float64], settings: PredictionSettings
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """CORA's ``drivingOptimized`` loop: ``p <- Phi(T) p``, remove entries ``<= 10 / n_combined``, then ``p <- Gamma p``."""
+    phi_time = sp.csr_array(sp.block_diag(chain.matrices.phi_time, format="csr"))
+    phi_interval = sp.csr_array(sp.block_diag(chain.matrices.phi_interval, format="csr"))
+    gamma = sp.csr_array(_gamma_operator(chain.gamma))
+    threshold = settings.cora_prune_threshold
+    p = np.asarray(p0, dtype=float)
+    p_time = np.empty((settings.n_steps + 1, p.size))
+    p_interval = np.empty((settings.n_steps, p.size))
+    pruned = np.zeros(settings.n_steps)
+    p_time[0] = p
+    for k in range(settings.n_steps):
+        p_interval[k] = phi_interval @ p
+        p = phi_time @ p
+        small = p <= threshold
+        pruned[k] = float(p[small].sum())
+        p[small] = 0.0
+        p = gamma @ p
+        p_time[k + 1] = p
+    return p_time, p_interval, pruned
+
+
 def predict(
     participant: Participant, settings: PredictionSettings, chains: Sequence[ParticipantChain] | None = None
 ) -> Prediction:
@@ -400,10 +444,14 @@ def predict(
     n = settings.partition.n_cells + 1
     out = []
     for h, c in zip(participant.hypotheses, chains):
-        prop = c.chain.propagate(p0, settings.n_steps, settings.prune_below)
-        if prop.p_interval is None:
-            raise ReachConfigError("chains", c, "chains with an interval matrix (from combined_chain)")
-        p_time = prop.p_time.reshape(-1, settings.inputs.n_u, n).sum(axis=1)
-        p_interval = prop.p_interval.reshape(-1, settings.inputs.n_u, n).sum(axis=1)
-        out.append(HypothesisPrediction(h, h.p_weight, p_time, p_interval, prop.pruned_mass))
+        if settings.conventions == "cora":
+            p_comb, p_int, pruned = _propagate_cora(c, p0, settings)
+        else:
+            prop = c.chain.propagate(p0, settings.n_steps, settings.prune_below)
+            if prop.p_interval is None:
+                raise ReachConfigError("chains", c, "chains with an interval matrix (from combined_chain)")
+            p_comb, p_int, pruned = prop.p_time, prop.p_interval, prop.pruned_mass
+        p_time = p_comb.reshape(-1, settings.inputs.n_u, n).sum(axis=1)
+        p_interval = p_int.reshape(-1, settings.inputs.n_u, n).sum(axis=1)
+        out.append(HypothesisPrediction(h, h.p_weight, p_time, p_interval, pruned))
     return Prediction(participant, settings, tuple(out))

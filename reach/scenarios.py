@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from reach._validate import check_positive
+from reach.errors import ReachConfigError
 from reach.geometry import PathGrid
 from reach.models import AlthoffLongitudinalModel, Body
 from reach.partition import LateralStrips
@@ -97,7 +98,7 @@ class TIntersection:
         return self.bicycle, self.side_car
 
 
-def t_intersection(p_turn_right: float = 0.5, p_turn_left: float = 0.5) -> TIntersection:
+def t_intersection(p_turn_right: float = 0.5, p_turn_left: float = 0.5, conventions: str = "default") -> TIntersection:
     """Build the T-intersection scenario.
 
     Parameters
@@ -106,7 +107,15 @@ def t_intersection(p_turn_right: float = 0.5, p_turn_left: float = 0.5) -> TInte
         Probability that the side-road car turns right into the overtaking lane.
     p_turn_left : float
         Probability that it turns left ahead of the ego; the two must sum to 1.
+    conventions : {"default", "cora"}
+        ``"cora"``: CORA's initial input distribution ``[0 0 0 1 0 0]`` for both road
+        users and CORA's bicycle (:meth:`AlthoffLongitudinalModel.bicycle_cora`, braking
+        ``7 u``); use with ``PredictionSettings(conventions="cora")``.
     """
+    if conventions not in ("default", "cora"):
+        raise ReachConfigError("conventions", conventions, "'default' or 'cora'")
+    cora = conventions == "cora"
+    p_input0 = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0) if cora else None
     ego_path = ego_overtaking_path()
     bicycle_path = Path.from_pieces((EGO_LANE_X_M, 0.0), np.pi / 2, [Line(PATH_LENGTH_M + PATH_MARGIN_M)])
     right_straight = -LANE_WIDTH_M / 2 - 9.5 - SIDE_START_X_M
@@ -123,12 +132,13 @@ def t_intersection(p_turn_right: float = 0.5, p_turn_left: float = 0.5) -> TInte
     )
     bicycle = Participant(
         name="bicycle",
-        model=AlthoffLongitudinalModel.bicycle(),
+        model=AlthoffLongitudinalModel.bicycle_cora() if cora else AlthoffLongitudinalModel.bicycle(),
         body=Body(length_m=2.0, width_m=1.0),
         strips=LateralStrips.bicycle(),
         hypotheses=(PathHypothesis("lane", bicycle_path, 1.0),),
         initial_s_m=(40.0, 50.0),
         initial_v_mps=(5.0, 7.0),
+        p_input0=p_input0,
     )
     side_car = Participant(
         name="side_car",
@@ -138,6 +148,7 @@ def t_intersection(p_turn_right: float = 0.5, p_turn_left: float = 0.5) -> TInte
         hypotheses=(PathHypothesis("turn_right", right, p_turn_right), PathHypothesis("turn_left", left, p_turn_left)),
         initial_s_m=(30.0, 40.0),
         initial_v_mps=(10.0, 12.0),
+        p_input0=p_input0,
     )
     ego_grid = PathGrid(ego_path, (0.0, PATH_LENGTH_M), (-3.0, 3.0), 4.0, 2.0)
     return TIntersection(ego_path, Body(length_m=3.5, width_m=2.0), ego_grid, bicycle, side_car)

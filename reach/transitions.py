@@ -63,6 +63,7 @@ __all__ = [
 ]
 
 Method = Literal["simulation", "overapprox"]
+Conventions = Literal["default", "cora"]
 CACHE_FORMAT = 2
 """Version of the cache files: 2 records the content and input digests of every entry."""
 N_VERIFY_COLUMNS = 3
@@ -93,6 +94,10 @@ class TransitionSpec:
         Input values per input cell (simulation method).
     method : {"simulation", "overapprox"}
         How the matrices are computed (module docstring).
+    conventions : {"default", "cora"}
+        ``"cora"`` reproduces CORA's Markov-chain conventions (``carReach``,
+        ``findSegment``): ``Phi([0, T])`` from the instants ``T/n, ..., T`` (not 0) and
+        cells ``(lo, hi]`` (``ceil``); the default uses ``0, T/n, ..., T`` and ``[lo, hi)``.
     """
 
     model: AlthoffLongitudinalModel | Example2EgoModel
@@ -103,8 +108,11 @@ class TransitionSpec:
     n_state_samples: int = 5
     n_input_samples: int = 5
     method: Method = "simulation"
+    conventions: Conventions = "default"
 
     def __post_init__(self) -> None:
+        if self.conventions not in ("default", "cora"):
+            raise ReachConfigError("conventions", self.conventions, "'default' or 'cora'")
         if not isinstance(self.model, (AlthoffLongitudinalModel, Example2EgoModel)):
             raise ReachConfigError("model", self.model, "an AlthoffLongitudinalModel or Example2EgoModel")
         if not isinstance(self.partition, StatePartition):
@@ -204,7 +212,7 @@ def _simulated_cells(spec: TransitionSpec, path: Path | None, start: NDArray[np.
     u_b = np.broadcast_to(u[:, None, None, :], shape)
     times = spec.dt_s * np.arange(spec.n_substeps + 1) / spec.n_substeps
     s_t, v_t = spec.model.trajectory(s0_b, v0_b, u_b, times, path)
-    return part.cell_of(s_t, v_t)
+    return part.cell_of(s_t, v_t, upper_closed=spec.conventions == "cora")
 
 
 def _count_triplets(
@@ -222,8 +230,9 @@ def _simulation_triplets(
     spec: TransitionSpec, path: Path | None, start: NDArray[np.int64]
 ) -> list[tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]]:
     cells = _simulated_cells(spec, path, start)  # (n_t, n_u, n_start, n_x^2, n_w)
+    first = 1 if spec.conventions == "cora" else 0  # CORA's time interval: the instants T/n .. T
     return [
-        (_count_triplets(spec.partition, start, cells[-1:, a]), _count_triplets(spec.partition, start, cells[:, a]))
+        (_count_triplets(spec.partition, start, cells[-1:, a]), _count_triplets(spec.partition, start, cells[first:, a]))
         for a in range(spec.inputs.n_u)
     ]
 
