@@ -1,13 +1,19 @@
-"""Benchmark of the reach package: offline build, cached load, online propagation, chain vs Monte Carlo.
+"""Benchmark of the reach package: accuracy and speed of the chain, the sound bound, the cache, Monte Carlo.
 
-Run: ``.venv/bin/python bench/reach.py``. Prints medians of repeated runs; nothing is
-asserted. The cache timings use a temporary directory that is removed afterwards.
+Run: ``.venv/bin/python bench/reach.py``. Prints medians of repeated runs and ratios against
+baselines measured in the same run; nothing is asserted. The cache timings use a temporary
+directory that is removed afterwards.
 
-Chain vs Monte Carlo at equal accuracy: a Monte Carlo run with ``N_REF`` samples is the
-reference. The chain's accuracy is its L1 disagreement with the reference (joint
-(hypothesis, state cell) interval distributions, mean over the 18 steps). The smallest
-power-of-two sample count whose Monte Carlo estimate is at least as accurate (mean over
-``N_SEEDS`` seeds) is timed against the chain's online propagation of the same model.
+Per participant and resolution (the T-intersection, 18 steps of 0.5 s):
+
+- ``L1``: mean over the steps of the L1 distance between the chain's estimate and a Monte
+  Carlo reference (``N_REF`` samples; joint (hypothesis, state cell) interval distributions);
+- build (offline matrices) and online propagation times (median);
+- Monte Carlo at equal accuracy: the smallest power-of-two sample count whose estimate is at
+  least as close to the reference (mean over ``N_SEEDS`` seeds), and its time;
+- the footprint collision probability (ego at 16 m/s on its path): the interval sum of the
+  estimate, of the sound upper bound (``reach.reach_tube``) and of Monte Carlo, the bound's
+  coverage (share of intervals with ``upper_bound >= `` the Monte Carlo 99.9% limit) and time.
 """
 
 from __future__ import annotations
@@ -19,101 +25,106 @@ from _bench import median_s  # first: keeps bench/ off sys.path, so `import reac
 import numpy as np  # noqa: E402
 
 from reach import (  # noqa: E402
+    EgoTrajectory,
     PredictionSettings,
-    RoadGrid,
     StatePartition,
+    TubeSettings,
     build_participant_chains,
     build_transition_matrices,
-    collision_probability,
+    collision_estimate,
+    collision_upper_bound,
     l1_disagreement,
     load_transition_matrices,
-    occupancy,
+    monte_carlo_collision,
     predict,
+    reach_tube,
     save_transition_matrices,
     simulate_monte_carlo,
     t_intersection,
 )
 
-N_REF = 400_000
-N_SEEDS = 5
-N_MC_AGREEMENT = 100_000
-
-
-def row(label: str, value: str, note: str = "") -> None:
-    print(f"| {label:<58} | {value:>12} | {note:<44} |")
+N_REF = 200_000
+N_SEEDS = 3
+N_MC_COLLISION = 100_000
+RESOLUTIONS = ((5.0, 2.0), (2.5, 1.0), (1.25, 0.5), (1.25, 0.25))
+TUBES = {
+    "fast": TubeSettings(n_input_splits=4, initial_splits=(10, 4), s_quantum_m=1.0, v_quantum_mps=0.25, prune_below=1e-8),
+    "default": TubeSettings(),
+}
 
 
 def main() -> None:
     scenario = t_intersection(p_turn_right=0.5, p_turn_left=0.5)
-    settings = PredictionSettings()
-    print("reach benchmark: T-intersection participants, 40 x 10 cells x 6 inputs, 18 steps of 0.5 s\n")
-    print(f"| {'quantity (median)':<58} | {'value':>12} | {'note':<44} |")
-    print(f"|{'-' * 60}|{'-' * 14}|{'-' * 46}|")
+    base = PredictionSettings()
+    t = np.linspace(0.0, base.n_steps * base.dt_s, 91)
+    ego = EgoTrajectory.along_path(scenario.ego_path, t, 16.0 * t, scenario.ego_body)
+    mc_collision = {p.name: monte_carlo_collision(p, base, ego, N_MC_COLLISION, 2026) for p in scenario.participants}
 
-    spec = settings.transition_spec(scenario.side_car.model)
-    row("offline build Phi(T), Phi([0,T]), simulation (car)", f"{1e3 * median_s(lambda: build_transition_matrices(spec), 7):.1f} ms",
-        "5x5 states x 5 inputs per cell; target <= 2 s")
-    over = PredictionSettings(method="overapprox").transition_spec(scenario.side_car.model)
-    row("offline build, over-approximation (car)", f"{1e3 * median_s(lambda: build_transition_matrices(over), 7):.1f} ms", "")
-    for part in scenario.participants:
-        row(f"offline chains incl. driver Gamma ({part.name}, {len(part.hypotheses)} path(s))",
-            f"{1e3 * median_s(lambda: build_participant_chains(part, settings), 5):.1f} ms", "")
-
-    matrices = build_transition_matrices(spec)
-    with tempfile.TemporaryDirectory() as cache:
-        save_transition_matrices(matrices, cache)
-        load = median_s(lambda: load_transition_matrices(spec, cache_dir=cache), 21)
-    row("cached load of the matrices (npz)", f"{1e3 * load:.2f} ms", "target <= 20 ms")
-
-    chains = {p.name: build_participant_chains(p, settings) for p in scenario.participants}
-    online = {}
-    for part in scenario.participants:
-        online[part.name] = median_s(lambda: predict(part, settings, chains[part.name]), 51)
-        row(f"online propagation, 18 steps ({part.name})", f"{1e3 * online[part.name]:.2f} ms",
-            f"{len(part.hypotheses)} hypothesis(es); target <= 5 ms each")
-    preds = [predict(p, settings, chains[p.name]) for p in scenario.participants]
-    highway = RoadGrid((-8.0, -8.0 + 16.0), (0.0, 203.0), 2.0, 3.5)
-    row("occupancy on a 8 x 58 grid along the main road (both)",
-        f"{1e3 * median_s(lambda: [occupancy(p, highway) for p in preds], 11):.2f} ms", "incl. swept-region indicator")
-    grid = scenario.ego_grid
-    ego_regions = grid.body_regions(scenario.ego_body)
-    p_ego = np.zeros((settings.n_steps, grid.n_d * grid.n_s))
-    p_ego[np.arange(settings.n_steps), grid.n_s + np.arange(settings.n_steps) * 2] = 1.0
-    row("collision probability, ego path grid (both)",
-        f"{1e3 * median_s(lambda: collision_probability(ego_regions, p_ego, preds), 11):.2f} ms", "incl. intersection indicator")
-
-    print("\nchain vs Monte Carlo at equal accuracy (reference: Monte Carlo with "
-          f"{N_REF:,} samples; accuracy = mean L1 per step)\n")
-    print(f"| {'participant':<11} | {'cells':<12} | {'chain L1':>8} | {'chain ms':>8} | {'MC N':>7} | {'MC L1':>6} | {'MC ms':>8} | {'MC/chain':>8} |")
-    print(f"|{'-' * 13}|{'-' * 14}|{'-' * 10}|{'-' * 10}|{'-' * 9}|{'-' * 8}|{'-' * 10}|{'-' * 10}|")
-    for ds, dv in ((5.0, 2.0), (2.5, 1.0)):
+    print("reach benchmark: T-intersection participants, 6 inputs, 18 steps of 0.5 s\n")
+    print(f"chain vs Monte Carlo (reference {N_REF:,} samples; L1 = mean per step) and at equal accuracy\n")
+    print(f"| {'participant':<11} | {'cells':<13} | {'L1':>6} | {'build ms':>8} | {'chain ms':>8} | {'MC N':>7} | "
+          f"{'MC L1':>6} | {'MC ms':>8} | {'MC/chain':>8} | {'P_c est':>7} | {'P_c MC':>7} |")
+    print("|" + "|".join("-" * (w + 2) for w in (11, 13, 6, 8, 8, 7, 6, 8, 8, 7, 7)) + "|")
+    for ds, dv in RESOLUTIONS:
         st = PredictionSettings(partition=StatePartition(ds_m=ds, dv_mps=dv))
         for part in scenario.participants:
-            ch = build_participant_chains(part, st)
+            spec = st.transition_spec(part.model)
+            t_build = median_s(lambda: build_transition_matrices(spec), 3)
+            ch = build_participant_chains(part, st, build_transition_matrices(spec))
             chain = predict(part, st, ch)
             ref = simulate_monte_carlo(part, st, N_REF, 99)
             chain_err = float(l1_disagreement(chain, ref).mean())
-            t_chain = median_s(lambda: predict(part, st, ch), 21)
+            t_chain = median_s(lambda: predict(part, st, ch), 11)
             n, mc_err = 4, np.inf
             while mc_err > chain_err and n < N_REF // 4:
                 n *= 2
-                mc_err = float(np.mean([l1_disagreement(simulate_monte_carlo(part, st, n, s), ref).mean() for s in range(N_SEEDS)]))
-            t_mc = median_s(lambda: simulate_monte_carlo(part, st, n, 0), 11)
-            print(f"| {part.name:<11} | {f'{ds:g}m x {dv:g}m/s':<12} | {chain_err:>8.3f} | {1e3 * t_chain:>8.2f} | {n:>7} | "
-                  f"{mc_err:>6.3f} | {1e3 * t_mc:>8.2f} | {t_mc / t_chain:>8.2f} |")
+                mc_err = float(np.mean([l1_disagreement(simulate_monte_carlo(part, st, n, s), ref).mean()
+                                        for s in range(N_SEEDS)]))
+            t_mc = median_s(lambda: simulate_monte_carlo(part, st, n, 0), 5)
+            est = collision_estimate(part, st, ch, ego)[1].sum()
+            print(f"| {part.name:<11} | {f'{ds:g} m x {dv:g} m/s':<13} | {chain_err:>6.3f} | {1e3 * t_build:>8.1f} | "
+                  f"{1e3 * t_chain:>8.2f} | {n:>7} | {mc_err:>6.3f} | {1e3 * t_mc:>8.2f} | {t_mc / t_chain:>8.2f} | "
+                  f"{est:>7.4f} | {mc_collision[part.name].interval.sum():>7.4f} |")
 
-    print(f"\nL1 disagreement per time step, chain vs Monte Carlo ({N_MC_AGREEMENT:,} samples, seed 2026), "
-          "default 5 m x 2 m cells, interval distributions [t_k, t_k+1]:")
-    for part in scenario.participants:
-        chain = predict(part, settings, chains[part.name])
-        mc = simulate_monte_carlo(part, settings, N_MC_AGREEMENT, 2026)
-        print(f"  {part.name:<9}", " ".join(f"{x:.3f}" for x in l1_disagreement(chain, mc)))
-    fine = PredictionSettings(partition=StatePartition(ds_m=1.25, dv_mps=0.5))
-    print("same on 1.25 m x 0.5 m/s cells:")
-    for part in scenario.participants:
-        chain = predict(part, fine)
-        mc = simulate_monte_carlo(part, fine, N_MC_AGREEMENT, 2026)
-        print(f"  {part.name:<9}", " ".join(f"{x:.3f}" for x in l1_disagreement(chain, mc)))
+    print(f"\nsound upper bound of the footprint collision probability (ego 16 m/s; Monte Carlo {N_MC_COLLISION:,}, "
+          "interval sums; coverage = intervals with upper_bound >= Monte Carlo 99.9% limit)\n")
+    print(f"| {'participant':<11} | {'tube':<8} | {'ub sum':>7} | {'MC sum':>7} | {'ub/MC':>7} | {'coverage':>8} | "
+          f"{'tube s':>7} | {'boxes':>7} |")
+    print("|" + "|".join("-" * (w + 2) for w in (11, 8, 7, 7, 7, 8, 7, 7)) + "|")
+    for name, ts in TUBES.items():
+        for part in scenario.participants:
+            t_tube = median_s(lambda: reach_tube(part, base, ts), 1, warm_up=False)
+            tube = reach_tube(part, base, ts)
+            ub = collision_upper_bound(tube, ego)[1]
+            mc = mc_collision[part.name]
+            cover = float(np.mean(ub >= mc.interval_upper_confidence(0.999) - 1e-12))
+            ratio = ub.sum() / mc.interval.sum() if mc.interval.sum() > 0 else np.inf
+            print(f"| {part.name:<11} | {name:<8} | {ub.sum():>7.3f} | {mc.interval.sum():>7.4f} | {ratio:>7.1f} | "
+                  f"{cover:>8.2f} | {t_tube:>7.1f} | {max(h.n_boxes.max() for h in tube.hypotheses):>7} |")
+
+    print("\nconventions: L1 per step of the chain's interval distributions vs Monte Carlo of the same conventions "
+          f"({N_REF:,} samples), default 5 m x 2 m/s cells\n")
+    for conventions in ("default", "cora"):
+        scene = t_intersection(conventions=conventions)
+        st = PredictionSettings(conventions=conventions)
+        errs = [float(l1_disagreement(predict(p, st), simulate_monte_carlo(p, st, N_REF, 7)).mean())
+                for p in scene.participants]
+        print(f"  {conventions:<8} bicycle {errs[0]:.3f}   side_car {errs[1]:.3f}")
+    print("same scenario (default participants), only the time-interval instants and cells differ:")
+    for conventions in ("default", "cora"):
+        st = PredictionSettings(conventions=conventions)
+        errs = [float(l1_disagreement(predict(p, st), simulate_monte_carlo(p, st, N_REF, 7)).mean())
+                for p in scenario.participants]
+        print(f"  {conventions:<8} bicycle {errs[0]:.3f}   side_car {errs[1]:.3f}")
+
+    spec = base.transition_spec(scenario.side_car.model)
+    matrices = build_transition_matrices(spec)
+    with tempfile.TemporaryDirectory() as cache:
+        save_transition_matrices(matrices, cache)
+        load = median_s(lambda: load_transition_matrices(spec, cache_dir=cache), 11)
+    build = median_s(lambda: build_transition_matrices(spec), 11)
+    print(f"\ncached load with verification (digests, invariance, rebuilt columns): {1e3 * load:.1f} ms; "
+          f"build: {1e3 * build:.1f} ms (load/build {load / build:.2f}); default cells, car")
 
 
 if __name__ == "__main__":

@@ -61,6 +61,10 @@ __all__ = ["TubeSettings", "HypothesisTube", "ReachTube", "reach_tube"]
 class TubeSettings:
     """Resolution of the weighted-box over-approximation.
 
+    The defaults take about 2 s (bicycle) and 20 s (side car, two paths) for the
+    T-intersection's 18 steps; finer settings tighten the bound slowly at a much higher
+    cost (docs/reach.md).
+
     Parameters
     ----------
     n_input_splits : int
@@ -75,11 +79,11 @@ class TubeSettings:
         Width of the position bins [m] on which the weights are stored per instant.
     """
 
-    n_input_splits: int = 8
-    initial_splits: tuple[int, int] = (20, 8)
-    s_quantum_m: float = 0.5
-    v_quantum_mps: float = 0.1
-    prune_below: float = 1e-9
+    n_input_splits: int = 4
+    initial_splits: tuple[int, int] = (10, 4)
+    s_quantum_m: float = 1.0
+    v_quantum_mps: float = 0.25
+    prune_below: float = 1e-8
     bin_m: float = 0.25
 
     def __post_init__(self) -> None:
