@@ -17,6 +17,7 @@ from reach import (
     Path,
     PathHypothesis,
     PredictionSettings,
+    ReachConfigError,
     StatePartition,
     TubeSettings,
     build_participant_chains,
@@ -235,3 +236,25 @@ def test_side_car_upper_bound_is_above_monte_carlo(side_car_at_16_mps) -> None:
     ub_time, ub = collision_upper_bound(tube, ego)
     assert np.all(ub >= mc.interval_upper_confidence(0.999) - 1e-12)
     assert ub.sum() > mc.interval.sum()
+
+
+def test_gamma_evaluation_defaults_by_method_and_rejects_unknown_names() -> None:
+    assert PredictionSettings().gamma_evaluation_used == "centre"
+    assert PredictionSettings(method="overapprox").gamma_evaluation_used == "bound"
+    assert PredictionSettings(gamma_evaluation="mean").gamma_evaluation_used == "mean"
+    with pytest.raises(ReachConfigError, match="gamma_evaluation"):
+        PredictionSettings(gamma_evaluation="corner")
+    car = t_intersection().side_car
+    settings = PredictionSettings()
+    path = car.hypotheses[0].path
+    with pytest.raises(ReachConfigError, match="evaluate"):
+        car.driver.input_matrices(path, settings.partition, settings.inputs, "corner")
+    # the mean lies between the whole-cell extremes of the restriction, cell by cell
+    free, restricted = car.driver.free_and_restricted(settings.inputs)
+    mean = car.driver.input_matrices(path, settings.partition, settings.inputs, "mean")[:-1]
+    s_lo, s_hi, v_lo, v_hi = settings.partition.bounds()
+    p_min, p_max = car.driver.p_restricted_range(path, s_lo, s_hi, v_lo, v_hi)
+    for p_r, sign in ((p_min, 1.0), (p_max, -1.0)):
+        bound = (1.0 - p_r)[:, None, None] * free + p_r[:, None, None] * restricted
+        # Gamma is affine in p_r: mean(p_r) in [p_min, p_max] elementwise along (restricted - free)
+        assert np.all(sign * ((mean - bound) * (restricted - free)[None]) >= -1e-12)
