@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings as hyp_settings, strategies as st
+from hypothesis import HealthCheck, Phase, given, settings as hyp_settings, strategies as st
 
 from reach import (
     Arc,
@@ -167,7 +167,8 @@ def _participant(path: Path, v0: float, car: Participant) -> Participant:
                                initial_v_mps=(v0, v0 + 2.0))
 
 
-@hyp_settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@hyp_settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow],
+              phases=[Phase.explicit, Phase.generate])  # no shrinking: a failure shows its example at once
 @given(
     curved=st.booleans(),
     straight_m=st.floats(25.0, 60.0),
@@ -182,7 +183,13 @@ def test_upper_bound_is_above_the_monte_carlo_confidence_limit(
     curved: bool, straight_m: float, radius_m: float, turn: str, v0: float, ego_speed: float, crossing_s: float,
     ego_angle: float,
 ) -> None:
-    """Random straight and curved paths, initial speeds and ego plans: ``upper_bound >= UCL_99.9%`` everywhere."""
+    """Random straight and curved paths, initial speeds and ego plans: ``upper_bound >= UCL_99.9%`` everywhere.
+
+    The estimate's L1 over the intervals shrinks under refinement (10 m x 4 m/s, 5 m x 2 m/s,
+    2.5 m x 1 m/s; each step may lose 0.01 to the reference's own noise), falls on the finest
+    cells to at most 60% of its value on the coarsest (+ 0.01), and is there within the
+    stated tolerance ``0.1 + 15%`` of the Monte Carlo interval sum.
+    """
     path = (_curved_path(straight_m, radius_m, np.pi / 2, turn) if curved
             else Path.from_pieces((0.0, 0.0), 0.0, [Line(221.0)]))
     participant = _participant(path, v0, t_intersection().side_car)
@@ -199,6 +206,15 @@ def test_upper_bound_is_above_the_monte_carlo_confidence_limit(
     mc = monte_carlo_collision(participant, settings, ego, 4000, 17)
     assert np.all(ub_interval >= mc.interval_upper_confidence(0.999) - 1e-12), (ub_interval, mc.interval)
     assert np.all(ub_time >= mc.per_instant[:: settings.n_substeps])
+    errors = []
+    for ds, dv in ((10.0, 4.0), (5.0, 2.0), (2.5, 1.0)):
+        fine = dataclasses.replace(settings, partition=StatePartition(ds_m=ds, dv_mps=dv))
+        est = collision_estimate(participant, fine, build_participant_chains(participant, fine), ego)[1]
+        errors.append(float(np.abs(est - mc.interval).sum()))
+    noise = 0.01  # Monte Carlo noise of the 4000-sample reference on an L1 over the intervals
+    assert errors[1] <= errors[0] + noise and errors[2] <= errors[1] + noise, errors
+    assert errors[2] <= 0.6 * errors[0] + noise, errors
+    assert errors[2] <= 0.1 + 0.15 * float(mc.interval.sum()), errors
 
 
 @pytest.fixture(scope="module")
