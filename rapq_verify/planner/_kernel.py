@@ -34,6 +34,10 @@ from .._validate import real
 from ..errors import ConfigError
 
 Variant = Literal["nested", "paper"]
+#: Below this risk factor the entropic operator is evaluated around the mean
+#: (:func:`~rapq_verify.planner.operators.entropic_mean`): ``log-sum-exp / alpha`` would
+#: carry rounding of order ``eps / alpha``.
+STABLE_BELOW = 1e-3
 Form = Literal["exact", "relaxed"]
 VARIANTS = ("nested", "paper")
 FORMS = ("exact", "relaxed")
@@ -43,8 +47,10 @@ FORMS = ("exact", "relaxed")
 class Kernel:
     """Arrays of one Bellman operator; see the module docstring.
 
-    ``next_state``, ``cont``, ``prob`` have shape (S, A, K); ``logw`` (``alpha > 0``) or
-    ``cost`` (``alpha = 0``) too; ``terminal`` has shape (S,). Rows of terminal states
+    ``next_state``, ``cont``, ``prob`` have shape (S, A, K); ``logw`` and ``ce``
+    (``alpha > 0``) or ``cost`` (``alpha = 0``) too; ``terminal`` has shape (S,). ``ce`` is
+    the certainty equivalent of entry ``k``'s cost, :math:`(w_k - \\log p_k)/\\alpha`
+    computed without that cancellation. Rows of terminal states
     are never used: their Q is 0 by definition. ``discount`` (A,) is the factor on the
     successor's value per action, :math:`\\gamma^{k_a}` for a manoeuvre of ``k_a``
     columns (default ``gamma`` for every action); ``gamma``, the largest of them, is the
@@ -62,9 +68,12 @@ class Kernel:
     variant: Variant
     horizon: int | None
     discount: np.ndarray | None = None
+    ce: np.ndarray | None = None
     fast_succ: np.ndarray = field(init=False, repr=False, compare=False)
     fast_weight: np.ndarray = field(init=False, repr=False, compare=False)
     fast_cost: np.ndarray | None = field(init=False, repr=False, compare=False)
+    fast_ce: np.ndarray | None = field(init=False, repr=False, compare=False)
+    fast_p: np.ndarray | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n_s, n_a = self.prob.shape[0], self.prob.shape[1]
@@ -87,6 +96,18 @@ class Kernel:
         object.__setattr__(self, "fast_succ", lay(succ))
         object.__setattr__(self, "fast_weight", lay(weight))
         object.__setattr__(self, "fast_cost", None if cost is None else lay(weight * cost))
+        if self.alpha > 0 and self.ce is None:
+            raise ConfigError("kernel.ce", None, "the per-entry certainty equivalents (alpha > 0)")
+        stable = self.stable
+        object.__setattr__(self, "fast_ce", lay(np.where(term, 0.0, self.ce)) if stable else None)
+        object.__setattr__(self, "fast_p", lay(np.where(term, first.astype(float), self.prob)) if stable else None)
+
+    @property
+    def stable(self) -> bool:
+        """Whether the operator is evaluated around the mean
+        (:func:`~rapq_verify.planner.operators.entropic_mean`), ``0 < alpha < STABLE_BELOW``,
+        rather than as ``log-sum-exp / alpha``."""
+        return 0.0 < self.alpha < STABLE_BELOW
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -104,7 +125,7 @@ class Kernel:
         if not live.any():
             return 0.0, 0.0
         if self.alpha > 0:
-            ce = (self.logw[live] - np.log(self.prob[live])) / self.alpha
+            ce = self.ce[live]
         else:
             ce = self.cost[live]
         return float(ce.min()), float(ce.max())
@@ -122,6 +143,35 @@ class Kernel:
         lo, hi = self.step_bounds()
         factor = self.horizon_factor()
         return min(lo, 0.0) * factor, max(hi, 0.0) * factor
+
+
+def entropic_mean(c: np.ndarray, p: np.ndarray, alpha: float, axis: int = 0) -> np.ndarray:
+    """:math:`\\frac1\\alpha\\log\\sum_k \\bar p_k e^{\\alpha c_k}` with :math:`\\bar p = p/\\sum_k p_k`,
+    accurate to a few rounding units of :math:`\\max_k |c_k|` for every ``alpha > 0``.
+
+    The plain ``log-sum-exp / alpha`` carries an absolute rounding error of order
+    ``eps / alpha``, which swamps the result for tiny ``alpha``. Here the terms are
+    centred on their mean :math:`m`, :math:`x_k = \\alpha(c_k - m)`, and
+
+    * where :math:`\\max_k |x_k| \\le 1`: :math:`m + \\operatorname{log1p}(\\sum_k \\bar p_k
+      \\operatorname{expm1}(x_k))/\\alpha`, whose error is of order ``eps * max|c - m|``;
+    * elsewhere (then ``1/alpha < max|c - m|``): :math:`m + (t + \\log\\sum_k \\bar p_k e^{x_k - t})/\\alpha`
+      with :math:`t = \\max_k x_k`, whose ``eps / alpha`` is below ``eps * max|c - m|``.
+
+    Entries with ``p_k = 0`` take no part; ``p`` need not be normalised.
+    """
+    live = p > 0
+    total = p.sum(axis=axis)
+    m = np.where(live, p * c, 0.0).sum(axis=axis) / total
+    x = np.where(live, alpha * (c - np.expand_dims(m, axis)), 0.0)
+    small = np.abs(x).max(axis=axis) <= 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = m + np.log1p((p * np.expm1(np.minimum(x, 1.0))).sum(axis=axis) / total) / alpha
+        if not small.all():
+            top = np.where(live, x, -np.inf).max(axis=axis)
+            rest = (p * np.exp(x - np.expand_dims(top, axis))).sum(axis=axis) / total
+            out = np.where(small, out, m + (top + np.log(rest)) / alpha)
+    return out
 
 
 def check_alpha(alpha: object) -> float:
@@ -150,16 +200,20 @@ def build_kernel(next_state: np.ndarray, cont: np.ndarray, prob: np.ndarray, *,
     """
     with np.errstate(divide="ignore"):
         logp = np.log(prob)
-    logw = cost = None
+    logw = cost = ce = None
     if alpha > 0:
         if variant == "nested":
             logw = logp + np.where(prob > 0, logmgf_alpha, 0.0)
+            ce = np.where(prob > 0, logmgf_alpha, 0.0) / alpha
         else:
             g_alpha = logsumexp(logp + np.where(prob > 0, logmgf_alpha_gamma, 0.0), axis=2)
             logw = logp + g_alpha[:, :, None]
+            # g_a(s) itself is an entropic mean: of gamma CE_{alpha gamma}(R_k), at alpha
+            g = entropic_mean(np.where(prob > 0, logmgf_alpha_gamma, 0.0) / alpha, prob, alpha, axis=2)
+            ce = np.broadcast_to(g[:, :, None], prob.shape).copy()
     else:
         factor = 1.0 if variant == "nested" else gamma
         cost = factor * np.where(prob > 0, mean_cost, 0.0)
     discount = None if steps is None or np.all(np.asarray(steps) == 1) else gamma ** np.asarray(steps, dtype=float)
-    return Kernel(next_state=next_state, cont=cont, prob=prob, logw=logw, cost=cost,
+    return Kernel(next_state=next_state, cont=cont, prob=prob, logw=logw, cost=cost, ce=ce,
                   terminal=terminal, alpha=alpha, gamma=gamma, variant=variant, horizon=horizon, discount=discount)

@@ -11,16 +11,19 @@
 Both are monotone and satisfy :math:`TQ + \\gamma_{min} c \\le T(Q + c) \\le TQ + \\gamma c`
 for ``c >= 0`` (an action of ``k`` columns discounts by :math:`\\gamma^k \\le \\gamma`), hence
 are :math:`\\gamma`-contractions in the sup norm. All sums of exponentials are log-sum-exp,
-exact for any cost magnitude.
+exact for any cost magnitude; for ``alpha`` below
+:data:`~rapq_verify.planner._kernel.STABLE_BELOW` they are evaluated around the mean
+(:func:`entropic_mean`), so the rounding stays a few units of ``||Q||`` instead of growing
+as ``eps / alpha``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ._kernel import Form, Kernel
+from ._kernel import Form, Kernel, entropic_mean
 
-__all__ = ["bellman", "greedy"]
+__all__ = ["bellman", "entropic_mean", "greedy"]
 
 
 def _lse0(x: np.ndarray) -> np.ndarray:
@@ -39,6 +42,8 @@ def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarra
     if form == "exact":
         v = np.append(qt.min(axis=0), 0.0)                    # (S + 1,), sentinel value 0
         vn = v[succ]                                          # (K, A, S)
+        if kernel.stable:
+            return entropic_mean(kernel.fast_ce + g * vn, kernel.fast_p, a, axis=0)
         if a > 0:
             vn *= a * g
             vn += weight
@@ -46,6 +51,8 @@ def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarra
         return kernel.fast_cost.sum(axis=0) + g * (weight * vn).sum(axis=0)
     q_ext = np.concatenate([qt, np.zeros((qt.shape[0], 1))], axis=1)   # (A', S + 1)
     qn = q_ext[:, succ]                                       # (A', K, A, S)
+    if kernel.stable:
+        return entropic_mean(kernel.fast_ce[None] + g * qn, kernel.fast_p[None], a, axis=1).min(axis=0)
     if a > 0:
         qn *= a * g
         qn += weight

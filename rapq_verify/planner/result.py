@@ -13,14 +13,14 @@ from ..errors import SolverError
 from ._kernel import Form, Kernel, Variant
 from .operators import bellman, greedy
 
-__all__ = ["Certificate", "QResult", "certify"]
+__all__ = ["Certificate", "QResult", "certify", "rounding_bound"]
 
 
 @dataclass(frozen=True, slots=True)
 class Certificate:
-    """A posteriori accuracy certificate of a candidate Q.
+    """A posteriori accuracy certificate of a candidate Q, sound in floating point.
 
-    Since :math:`T` is monotone with :math:`T(Q+c) = TQ + \\gamma c`, for any ``Q``
+    Since :math:`T` is monotone with :math:`T(Q+c) \\le TQ + \\gamma c`, for any ``Q``
 
     .. math::
 
@@ -28,19 +28,34 @@ class Certificate:
         \\le \\frac{\\|TQ - Q\\|_\\infty}{1 - \\gamma},
 
     with ``H`` the longest run of the model (``1/(1-gamma)`` when runs are unbounded).
+    :math:`TQ` is only known as the floating-point :math:`\\tilde TQ`, so the bound uses
+    :math:`\\|TQ - Q\\| \\le \\|\\tilde TQ - Q\\| + \\delta` with :math:`\\delta`
+    (:func:`rounding_bound`) an upper bound on the operator's rounding error. Without it
+    the certificate is not a bound for tiny ``alpha``, where ``log-sum-exp / alpha``
+    rounds by ``eps / alpha`` (docs/planner.md, "Certificates in floating point").
 
     Attributes
     ----------
     residual : float
-        :math:`\\|TQ - Q\\|_\\infty` over non-terminal states.
+        :math:`\\|\\tilde TQ - Q\\|_\\infty` over non-terminal states.
     bound : float
-        Upper bound on :math:`\\|Q - Q^*\\|_\\infty`.
+        Upper bound on :math:`\\|Q - Q^*\\|_\\infty`: ``(residual + rounding) * sum_j gamma^j``.
     relative : float
         ``bound / ||Q||_inf`` (``bound`` when ``Q = 0``).
     form : str
         The operator the certificate refers to (``"exact"`` or ``"relaxed"``).
     lower_bound : bool
-        ``Q <= TQ`` holds everywhere, so ``Q <= Q*`` (Proposition 3).
+        ``Q <= TQ`` holds everywhere, rounding included, so ``Q <= Q*`` (Proposition 3).
+    rounding : float
+        :math:`\\delta`, the bound on the rounding error of one operator application.
+    entry_relative : float
+        The largest relative error bound of a single entry, ``bound / |Q(s, a)|`` over the
+        non-terminal entries with ``|Q(s, a)| > bound`` (0 when there are none): the
+        sup-norm ``bound`` holds for every entry, so entries much smaller than
+        ``||Q||_inf`` are known far less accurately, relatively, than ``relative`` suggests.
+    n_unresolved : int
+        Non-terminal entries with ``|Q(s, a)| <= bound``: zero to within the certificate,
+        with no relative accuracy at all (e.g. a move that leaves the grid at no cost).
     """
 
     residual: float
@@ -48,21 +63,67 @@ class Certificate:
     relative: float
     form: Form
     lower_bound: bool
+    rounding: float = 0.0
+    entry_relative: float = 0.0
+    n_unresolved: int = 0
+
+
+#: Unit roundoff of a double.
+_U = float(np.finfo(float).eps) / 2
+
+
+def rounding_bound(kernel: Kernel, q: np.ndarray, tq: np.ndarray) -> float:
+    """An upper bound on :math:`\\|\\tilde TQ - TQ\\|_\\infty`, the rounding of one application
+    of the operator (:func:`~rapq_verify.planner.operators.bellman`) to ``q``, with ``tq``
+    its computed value.
+
+    A ``K``-term weighted sum, mean, ``expm1``/``log1p`` or log-sum-exp of terms bounded by
+    :math:`C = \\max|\\ell| + \\gamma\\max|Q|` rounds by at most ``c (K + 3) u C`` for a small
+    constant ``c`` (``u`` the unit roundoff); 16 is taken for ``c``, with ``max |TQ|`` added
+    for the final operations. The log-sum-exp form used for ``alpha >= STABLE_BELOW``
+    rounds its ``log p_k + alpha gamma V`` terms absolutely, hence the extra
+    :math:`(K + 3) u (1 + \\max|\\log p|)/\\alpha` and the deviation of :math:`\\sum_k p_k`
+    from 1 (the operator is defined on the normalised :math:`p`).
+    """
+    n = kernel.prob.shape[2] + 3
+    live = (kernel.prob > 0) & ~kernel.terminal[:, None, None]
+    if not live.any():
+        return 0.0
+    per_entry = kernel.ce if kernel.alpha > 0 else kernel.cost
+    c_max = float(np.abs(per_entry[live]).max())
+    v_max = float(np.abs(q).max(initial=0.0))
+    t_max = float(np.abs(tq).max(initial=0.0))
+    mass = kernel.prob.sum(axis=2)[~kernel.terminal]
+    mass_dev = float(np.abs(mass - 1.0).max(initial=0.0)) + n * _U
+    delta = 16 * n * _U * (c_max + kernel.gamma * v_max + t_max)
+    if kernel.alpha == 0:
+        delta += mass_dev * (c_max + kernel.gamma * v_max)
+    elif not kernel.stable:
+        log_p = float(np.abs(np.log(kernel.prob[live])).max())
+        delta += (4 * n * _U * (1.0 + log_p) + mass_dev) / kernel.alpha
+    return delta
 
 
 def certify(kernel: Kernel, q: np.ndarray, form: Form) -> Certificate:
     """Certificate of ``q`` for the operator of ``kernel`` and ``form`` (one operator application)."""
     q = np.asarray(q, dtype=float)
     if q.shape != kernel.shape or not np.all(np.isfinite(q)):
-        return Certificate(np.inf, np.inf, np.inf, form, False)
+        n_live = int((~kernel.terminal).sum()) * kernel.shape[1]
+        return Certificate(np.inf, np.inf, np.inf, form, False, np.inf, np.inf, n_live)
     tq = bellman(kernel, q, form)
-    diff = (tq - q)[~kernel.terminal]
+    live = ~kernel.terminal
+    diff = (tq - q)[live]
     residual = float(np.abs(diff).max()) if diff.size else 0.0
-    bound = residual * kernel.horizon_factor()
+    delta = rounding_bound(kernel, q, tq)
+    bound = (residual + delta) * kernel.horizon_factor()
     scale = float(np.abs(q).max())
     relative = bound / scale if scale > 0 else bound
-    lower = bool(diff.size == 0 or diff.min() >= -1e-12 * max(scale, 1.0))
-    return Certificate(residual=residual, bound=bound, relative=relative, form=form, lower_bound=lower)
+    entries = np.abs(q[live])
+    resolved = entries[entries > bound]
+    entry_relative = float(bound / resolved.min()) if resolved.size else 0.0
+    lower = bool(diff.size == 0 or diff.min() >= delta)
+    return Certificate(residual=residual, bound=bound, relative=relative, form=form, lower_bound=lower,
+                       rounding=delta, entry_relative=entry_relative, n_unresolved=int(entries.size - resolved.size))
 
 
 @dataclass(frozen=True, slots=True)

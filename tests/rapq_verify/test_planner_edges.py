@@ -59,8 +59,9 @@ def _grid_mdp(rows: int, cols: int, gamma: float = 0.3, z: np.ndarray | None = N
 
 def test_one_by_one_grid() -> None:
     r = solve(_grid_mdp(1, 1), 0.2)
-    # the only move leaves the grid at no cost: Q = 0 (to rounding), and straight is chosen
-    assert r.q.shape == (1, 3) and np.abs(r.q).max() < 1e-14 and r.certificate.bound < 1e-14
+    # the only move leaves the grid at no cost: Q = 0 to rounding, which the certificate
+    # bounds (its rounding term included), and straight is chosen
+    assert r.q.shape == (1, 3) and np.abs(r.q).max() <= r.certificate.bound < 1e-12
     assert r.policy.tolist() == [0]
 
 
