@@ -1,4 +1,4 @@
-"""The paper's Example 2: overtaking a bicycle before a T-intersection (NOTES §4).
+"""The paper's Example 2: overtaking a bicycle before a T-intersection (docs/scenarios.md).
 
 The ego drives north along its lane; a bicycle rides ahead of it at the right edge of the
 lane; a car comes from a side road at ``y = 150 m`` and either turns right into the
@@ -59,20 +59,30 @@ Local MDP (planner)
 Two rows (row 0 the ego lane, row 1 the overtaking lane; the road edges act as walls,
 :class:`rapq_verify.mdp.ControllerModel`) and ``plan_columns`` columns; column ``c`` is
 the time interval ``[t + c dt_c, t + (c + 1) dt_c]``, ``dt_c = preview_s / plan_columns``,
-and the place the ego reaches during it when driving freely (full throttle), as in the
-highway's space-time grid. The probability of cell ``(row, c)`` is the largest combined
-conflict probability (:func:`rapq_verify.rau.combine` over the participants) of the fine
-cells at the lane's centre over that stretch and the prediction intervals meeting that
-time interval; :func:`rapq_verify.rau.categorise` gives its safety state. The overtaking
-lane is the oncoming lane: its cells are at least low risk. The last column of the ego
-lane is the goal (unless it is high risk or unsafe); column 0 holds the ego (``cp``).
-The greedy plan's first move gives the wanted lane.
+and in each lane the place the ego would reach during it there: in the overtaking lane
+driving freely (full throttle), in the ego lane under its closed loop (the following law
+behind the bicycle), so a lane blocked by the bicycle shows as ground lost. The
+probability of cell ``(row, c)`` is the largest combined conflict probability
+(:func:`rapq_verify.rau.combine` over the participants) of the fine cells at the lane's
+centre over that stretch and the prediction intervals meeting that time interval;
+:func:`rapq_verify.rau.categorise` gives its safety state. The goal (``tg``) is the last
+column of the lane that gets furthest along the road (the ego lane on a tie within one
+cell), unless it is high risk or unsafe (then the other lane's); column 0 holds the ego
+(``cp``). A lane change is the manoeuvre of the manoeuvre MDP
+(:func:`rapq_verify.mdp.grid_transitions`): it spans
+``lane_change_columns = ceil(lane_change_s / dt_c)`` columns (5 by default), pays every
+hazard cell it sweeps and the centre cell of each column, and its successor is
+discounted by :math:`\\gamma^k`; so no plan defers a change for free. The greedy plan's
+first move gives the wanted lane.
 
-A lane change is one column step of the MDP, but takes ``lane_change_s`` on the road, so
-the plan's manoeuvre is checked (the FCU's role, on this grid instead of FCL boxes): the
-ego's closed loop (lateral manoeuvre, following law, ego model) is simulated over the
-preview and the conflict probability read every ``check_dt_s``; when its maximum
-reaches ``tau_p`` (the manoeuvre meets the high-risk set :math:`R_h`) and the other lane's
+The plan's manoeuvre is checked (the FCU's role, on this grid instead of FCL boxes): the
+ego's closed loop (lateral manoeuvre, following law, ego model) is simulated and the
+conflict probability read every ``check_dt_s``. Keeping a lane or returning to the ego
+lane is checked over the preview. A change out of the ego lane commits the ego to an
+overtaking, so the whole of it is checked: out, then the overtaking lane at full throttle
+until the ego's rear is past the bicycle's conservative front (its ``1 - p_lead_quantile``
+quantile), then back, to the end of the prediction at most. When the maximum reaches
+``tau_p`` (the manoeuvre meets the high-risk set :math:`R_h`) and the other lane's
 manoeuvre scores lower, the update replans to the other lane (event ``"rpl"``, with the
 witness: time, place and probability of the worst instant).
 
@@ -187,7 +197,7 @@ def _multiple(field_name: str, value: float, step_name: str, step: float) -> int
 
 @dataclass(frozen=True, slots=True)
 class OvertakingConfig:
-    """Settings of Example 2 (the paper's parameters by default, NOTES §4).
+    """Settings of Example 2 (the paper's parameters by default, docs/scenarios.md).
 
     Parameters
     ----------
@@ -212,6 +222,10 @@ class OvertakingConfig:
     p_turn_right, p_turn_left : float
         Weights of the side-road car's hypotheses (into the overtaking lane / ahead of the
         ego); they sum to 1.
+    side_car_initial_s_m : (float, float)
+        The side-road car's initial position interval along its paths [m] (Althoff:
+        30-40, i.e. on the side road 30 m before its turn). A car further along
+        (above about 65 m) is already in the overtaking lane or the ego's lane.
     prediction_dt_s : float
         Step of the Markov chains and the evaluation intervals [s] (Althoff: 0.5).
     plan_columns : int
@@ -242,7 +256,9 @@ class OvertakingConfig:
     thresholds : RiskThresholds
         Safety-state thresholds of the RAU (default ``tau_p = 0.01``, module docstring).
     controller : ControllerModel
-        Success probabilities of the MDP's moves.
+        Success probabilities of the MDP's moves. Its ``turn_columns`` is derived
+        (:attr:`lane_change_columns`): 1 (the class default) stands for that value, any
+        other must equal it.
     rewards : RewardModel
         Cost distributions per safety state (the paper gives none for Example 2: its
         Example 1 costs, :func:`rapq_verify.rewards.paper_reward_model`).
@@ -264,6 +280,7 @@ class OvertakingConfig:
     car_width_m: float = 2.0
     p_turn_right: float = 0.5
     p_turn_left: float = 0.5
+    side_car_initial_s_m: tuple[float, float] = (30.0, 40.0)
     prediction_dt_s: float = 0.5
     plan_columns: int = 6
     control_dt_s: float = 0.05
@@ -337,9 +354,21 @@ class OvertakingConfig:
                               f"an interval after overtake_out_m = {out} and before {ROAD_LENGTH_M:g} m")
         object.__setattr__(self, "overtake_out_m", out)
         object.__setattr__(self, "overtake_back_m", back)
+        side = _interval("side_car_initial_s_m", self.side_car_initial_s_m)
+        if side[1] > ROAD_LENGTH_M:
+            raise ConfigError("side_car_initial_s_m", self.side_car_initial_s_m,
+                              f"an interval along the side car's paths within their first {ROAD_LENGTH_M:g} m")
+        object.__setattr__(self, "side_car_initial_s_m", side)
         for name, cls in (("thresholds", RiskThresholds), ("controller", ControllerModel), ("rewards", RewardModel)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(name, getattr(self, name), f"a {cls.__name__}")
+        if self.controller.turn_columns not in (1, self.lane_change_columns):
+            raise ConfigError("controller.turn_columns", self.controller.turn_columns,
+                              f"{self.lane_change_columns} (Example 2 derives it: ceil(lane_change_s / (preview_s / "
+                              "plan_columns)) columns)")
+        if self.controller.turn_columns != self.lane_change_columns:     # 1: the class default, unset
+            object.__setattr__(self, "controller", dataclasses.replace(
+                self.controller, turn_columns=self.lane_change_columns, turn_sweep=None))
         if self.method not in ("vi", "convex"):
             raise ConfigError("method", self.method, "'vi' or 'convex'")
         if abs(round(LANE_WIDTH_M / 2.0 / self.grid_dd_m) * self.grid_dd_m - LANE_WIDTH_M / 2.0) > 1e-9:
@@ -372,7 +401,7 @@ class OvertakingConfig:
                 kwargs[name] = kind(**sub)
         if isinstance(kwargs.get("rewards"), Mapping):
             kwargs["rewards"] = RewardModel.from_mapping(kwargs["rewards"])  # type: ignore[arg-type]
-        for name in ("overtake_out_m", "overtake_back_m"):
+        for name in ("overtake_out_m", "overtake_back_m", "side_car_initial_s_m"):
             if isinstance(kwargs.get(name), list):
                 kwargs[name] = tuple(kwargs[name])  # type: ignore[arg-type]
         return cls(**kwargs)  # type: ignore[arg-type]
@@ -391,6 +420,12 @@ class OvertakingConfig:
     def n_prediction_steps(self) -> int:
         """Steps of the prediction: the run plus one preview."""
         return math.ceil((self.horizon_s + self.preview_s) / self.prediction_dt_s - _EPS)
+
+    @property
+    def lane_change_columns(self) -> int:
+        """Columns of the local MDP that a lane change spans: ``ceil(lane_change_s / dt_c)``,
+        ``dt_c = preview_s / plan_columns`` (5 with the defaults: 2.5 s over 0.5 s columns)."""
+        return max(1, math.ceil(self.lane_change_s / (self.preview_s / self.plan_columns) - 1e-9))
 
     @property
     def n_control_steps(self) -> int:
@@ -475,7 +510,8 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
                           f"the {ROAD_LENGTH_M:g} m road (it would reach {furthest:.1f} m)")
     base = reach.t_intersection(p_turn_right=config.p_turn_right, p_turn_left=config.p_turn_left)
     bicycle = dataclasses.replace(base.bicycle, body=reach.Body(config.bicycle_length_m, config.bicycle_width_m))
-    side_car = dataclasses.replace(base.side_car, body=reach.Body(config.car_length_m, config.car_width_m))
+    side_car = dataclasses.replace(base.side_car, body=reach.Body(config.car_length_m, config.car_width_m),
+                                   initial_s_m=config.side_car_initial_s_m)
     ego_body = reach.Body(config.ego_length_m, config.ego_width_m)
     scenario = dataclasses.replace(base, ego_body=ego_body, bicycle=bicycle, side_car=side_car)
     settings = reach.PredictionSettings(dt_s=config.prediction_dt_s, n_steps=config.n_prediction_steps)
@@ -709,6 +745,7 @@ class _Prediction:
     conflict: np.ndarray      # (n_steps, n_d, n_s): combined conflict probability per ego-centre cell
     lead_time_s: np.ndarray   # (n_steps + 1,)
     lead_rear_m: np.ndarray   # conservative rear of the bicycle at the time points (lower quantile)
+    lead_front_m: np.ndarray  # conservative front of the bicycle at the time points (upper quantile)
 
 
 def _rau_predict(model: OvertakingModel) -> _Prediction:
@@ -722,8 +759,10 @@ def _rau_predict(model: OvertakingModel) -> _Prediction:
     cdf = np.concatenate([np.zeros((pos.shape[0], 1)), np.cumsum(pos, axis=1)], axis=1)
     q, edges = model.config.p_lead_quantile, part.s_edges_m
     lower = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
+    upper = np.array([np.interp(1.0 - q, c, edges) if c[-1] > 1.0 - q else edges[-1] for c in cdf])
     times = st.dt_s * np.arange(st.n_steps + 1)
-    return _Prediction(preds, conflict, times, lower - 0.5 * sc.bicycle.body.length_m)
+    half = 0.5 * sc.bicycle.body.length_m
+    return _Prediction(preds, conflict, times, lower - half, upper + half)
 
 
 def _lead(rau: _Prediction, t: float) -> tuple[float, float]:
@@ -821,6 +860,25 @@ def _drive(model: OvertakingModel, rau: _Prediction, ego: _Ego, i0: int, n: int,
         ego.step(i, a_w, a_n, d_next)
 
 
+def _drive_overtaking(model: OvertakingModel, rau: _Prediction, ego: _Ego, out: _Manoeuvre) -> int:
+    """The committed overtaking from instant 0 of ``ego``: the lane change ``out``, then the
+    overtaking lane until the ego's rear is past the bicycle's conservative front, then the
+    lane change back. Stops once back in lane or at ``ego``'s last instant; returns the
+    instants simulated."""
+    cfg = model.config
+    n = ego.t.size - 1
+    man, back_end = out, math.inf
+    for i in range(n):
+        t = float(ego.t[i])
+        if (man.lane == 1 and t - out.start_s >= cfg.lane_change_s - _EPS
+                and ego.s[i] - 0.5 * cfg.ego_length_m >= float(np.interp(t, rau.lead_time_s, rau.lead_front_m))):
+            man, back_end = _Manoeuvre(0, t, float(ego.d[i])), t + cfg.lane_change_s
+        _drive(model, rau, ego, i, 1, man)
+        if ego.t[i + 1] >= back_end - _EPS:
+            return i + 1
+    return n
+
+
 def _free_positions(model: OvertakingModel, s: float, v: float, dt_ahead: np.ndarray) -> np.ndarray:
     """Nominal (free-driving, full-throttle, straight) positions ``dt_ahead`` seconds ahead of state (s, v)."""
     return _free_ahead(model.free_time_s, model.free_s_m, model.free_speed_mps, s, v, dt_ahead)
@@ -860,43 +918,79 @@ class _Planner:
         self.t_rau = 0.0
         self.t_plan = 0.0
 
-    def lane_map(self, t: float, s: float, v: float, lane: int) -> tuple[np.ndarray, np.ndarray]:
-        """Conflict probability and safety codes of the (2, plan_columns) lane grid at one update."""
+    def lane_positions(self, ego: _Ego, i: int, man: _Manoeuvre, edges_t: np.ndarray) -> np.ndarray:
+        """Where the ego would be at the column edges ``edges_t`` in each lane, shape (2, n + 1).
+
+        The overtaking lane: free driving (full throttle). The ego lane: the closed loop of
+        keeping (or returning to) it, the following law behind the bicycle included, so a lane
+        blocked by the bicycle shows as ground lost.
+        """
+        cfg = self.cfg
+        pos = np.empty((2, edges_t.size))
+        t, s_now, v_now = float(ego.t[i]), float(ego.s[i]), float(ego.v[i])
+        pos[1] = _free_positions(self.model, s_now, v_now, edges_t - t)
+        keep = man if man.lane == 0 else _Manoeuvre(0, t, float(ego.d[i]))
+        trial = _Ego(self.model, self.n_check, t, s_now, v_now, float(ego.d[i]), dt_s=cfg.check_dt_s)
+        _drive(self.model, self.rau, trial, 0, self.n_check, keep)
+        pos[0] = np.interp(edges_t, trial.t, trial.s)
+        return pos
+
+    def lane_map(self, ego: _Ego, i: int, man: _Manoeuvre) -> tuple[np.ndarray, np.ndarray]:
+        """Conflict probability and safety codes of the (2, plan_columns) lane grid at one update.
+
+        Column ``c`` of lane ``r`` is where the ego would be in that lane during the column's
+        time interval (:meth:`lane_positions`). The goal (``tg``) is the last column of the lane
+        that gets furthest along the road (the ego lane on a tie, within one cell), unless it
+        is high risk or unsafe (then the other lane's, under the same rule).
+        """
         cfg, grid, conflict = self.cfg, self.model.grid, self.rau.conflict
         n = cfg.plan_columns
+        t = float(ego.t[i])
         edges_t = t + self.dt_c * np.arange(n + 1)
-        pos = _free_positions(self.model, s, v, edges_t - t)
+        pos = self.lane_positions(ego, i, man, edges_t)
         n_steps, _, n_s = conflict.shape
         k0 = np.minimum(np.floor(edges_t[:-1] / cfg.prediction_dt_s + _EPS).astype(int), n_steps - 1)
         k1 = np.minimum(np.maximum(np.ceil(edges_t[1:] / cfg.prediction_dt_s - _EPS).astype(int), k0 + 1), n_steps)
-        j0 = np.clip(np.floor((pos[:-1] - grid.s_range_m[0]) / grid.ds_m).astype(int), 0, n_s - 1)
-        j1 = np.clip(np.floor((pos[1:] - grid.s_range_m[0]) / grid.ds_m).astype(int) + 1, j0 + 1, n_s)
+        j0 = np.clip(np.floor((pos[:, :-1] - grid.s_range_m[0]) / grid.ds_m).astype(int), 0, n_s - 1)
+        j1 = np.clip(np.floor((pos[:, 1:] - grid.s_range_m[0]) / grid.ds_m).astype(int) + 1, j0 + 1, n_s)
         p = np.empty((2, n))
-        for c in range(n):
-            p[:, c] = conflict[k0[c]:k1[c], self.rows, j0[c]:j1[c]].max(axis=(0, 2))
+        for r in range(2):
+            for c in range(n):
+                p[r, c] = conflict[k0[c]:k1[c], self.rows[r], j0[r, c]:j1[r, c]].max()
         z = categorise(p, cfg.thresholds)
-        over = z[1]
-        over[over == SafetyState.SA.code] = SafetyState.LR.code
-        if z[0, -1] in (SafetyState.SA.code, SafetyState.LR.code):
-            z[0, -1] = SafetyState.TG.code
-        z[lane, 0] = SafetyState.CP.code
+        order = (1, 0) if pos[1, -1] > pos[0, -1] + grid.ds_m else (0, 1)
+        for r in order:
+            if z[r, -1] in (SafetyState.SA.code, SafetyState.LR.code):
+                z[r, -1] = SafetyState.TG.code
+                break
+        z[man.lane, 0] = SafetyState.CP.code
         return p, z
 
     def check(self, ego: _Ego, i: int, man: _Manoeuvre) -> CheckWitness:
-        """Feasibility of a manoeuvre: the largest conflict on the ego's closed-loop path over the preview.
+        """Feasibility of a manoeuvre: the largest conflict on the ego's closed-loop path.
 
-        The closed loop is simulated every ``check_dt_s``; the conflict probability of the
-        cell and prediction interval of every sample is read from the RAU's grid.
+        The closed loop is simulated every ``check_dt_s`` and the conflict probability of
+        the cell and prediction interval of every sample is read from the RAU's grid. A
+        manoeuvre that stays in (or returns to) a lane is checked over the preview. A lane
+        change out of the ego lane commits the ego to an overtaking, so the whole of it is
+        checked: out, then in the overtaking lane at full throttle until its rear is past the
+        bicycle's conservative front, then back, until back in lane (or the prediction ends).
 
         Returns the worst sample (the witness).
         """
         cfg, grid = self.cfg, self.model.grid
-        trial = _Ego(self.model, self.n_check, float(ego.t[i]), float(ego.s[i]), float(ego.v[i]), float(ego.d[i]),
-                     dt_s=cfg.check_dt_s)
-        _drive(self.model, self.rau, trial, 0, self.n_check, man)
+        t = float(ego.t[i])
+        overtaking = man.lane == 1 and abs(float(ego.d[i])) < LANE_WIDTH_M / 2.0
+        end = self.rau.lead_time_s[-1] if overtaking else t + cfg.preview_s
+        n = max(1, int(math.floor((end - t) / cfg.check_dt_s + _EPS)))
+        trial = _Ego(self.model, n, t, float(ego.s[i]), float(ego.v[i]), float(ego.d[i]), dt_s=cfg.check_dt_s)
+        if overtaking:
+            n = _drive_overtaking(self.model, self.rau, trial, man)
+        else:
+            _drive(self.model, self.rau, trial, 0, n, man)
         n_steps = self.flat.shape[0]
-        k = np.minimum(np.floor(trial.t[1:] / cfg.prediction_dt_s - _EPS).astype(int), n_steps - 1)
-        cells = grid.cell_of(trial.s[1:], trial.d[1:])
+        k = np.minimum(np.floor(trial.t[1:n + 1] / cfg.prediction_dt_s - _EPS).astype(int), n_steps - 1)
+        cells = grid.cell_of(trial.s[1:n + 1], trial.d[1:n + 1])
         p = np.where(cells >= 0, self.flat[k, np.maximum(cells, 0)], 0.0)
         j = int(np.argmax(p))
         return CheckWitness(man.lane, float(p[j]), float(trial.t[j + 1]), float(trial.s[j + 1]), float(trial.d[j + 1]))
@@ -906,7 +1000,7 @@ class _Planner:
         cfg = self.cfg
         t, lane = float(ego.t[i]), man.lane
         t0 = time.perf_counter()
-        p, z = self.lane_map(t, float(ego.s[i]), float(ego.v[i]), lane)
+        p, z = self.lane_map(ego, i, man)
         t1 = time.perf_counter()
         mdp = self.model.mdp.with_safety(z)
         result = solve(mdp, cfg.alpha, method=cfg.method)

@@ -817,6 +817,57 @@ class OvertakingOracle:
                 n_samples=self.settings.n_samples))
         return tuple(out)
 
+    def judge_run(self, side_car_s_m: float, turn_weight: float, times_s: FloatArray, s_m: FloatArray,
+                  d_m: FloatArray) -> RunJudgement:
+        """Judge one ego run (recorded at the control instants) on the variant, by the oracle's rules."""
+        cfg = self.config
+        times = np.asarray(times_s, dtype=float)
+        if times.shape != self.all_candidates.times_s.shape or np.max(np.abs(times - self.all_candidates.times_s)) > 1e-9:
+            raise ValueError("the run must be recorded at the control instants of the oracle")
+        s = np.asarray(s_m, dtype=float)[None, :]
+        d = np.asarray(d_m, dtype=float)[None, :]
+        speed = np.gradient(s[0], times)[None, :]
+        rate = np.gradient(d[0], times)[None, :]
+        heading = np.pi / 2.0 + np.arctan2(rate, np.maximum(speed, 1e-9))
+        zeros = np.zeros_like(s)
+        run = EgoCandidates(start_s=np.zeros(1), gap_m=np.zeros(1), return_s=np.zeros(1), overtakes=np.zeros(1, bool),
+                            times_s=times, s_m=s, d_m=d, speed_mps=speed, d_rate_mps=rate, a_lat_mps2=zeros,
+                            a_tan_mps2=zeros, x_m=EGO_LANE_X_M - d, y_m=s, heading_rad=heading,
+                            half_length_m=0.5 * cfg.ego_length_m, half_width_m=0.5 * cfg.ego_width_m)
+        counts = {}
+        for name in ("turn_right", "turn_left"):
+            union = collision_events(run, self.side_car_samples(side_car_s_m, name, 1), self.per, self.n_intervals)
+            union |= collision_events(run, self.bicycle_samples[1], self.per, self.n_intervals)
+            counts[name] = union.sum(axis=2)
+        p, _, up = estimate(Counts(counts["turn_right"], counts["turn_left"], self.settings.n_samples),
+                            float(turn_weight), self.settings.z)
+        bicycle = self.bicycle_samples[0]
+        front = float(np.quantile(bicycle.s_m[-1], 1.0 - cfg.p_lead_quantile)) + bicycle.half_length_m
+        left = bool(np.any(d[0] > LANE_WIDTH_M / 2.0))
+        back = abs(float(d[0, -1])) <= 0.1
+        ahead = float(s[0, -1]) - 0.5 * cfg.ego_length_m >= front
+        return RunJudgement(left and back and ahead, float(p.max()), float(up.max()))
+
+
+@dataclass(frozen=True, slots=True)
+class RunJudgement:
+    """An ego run judged as the oracle judges its candidates (:meth:`OvertakingOracle.judge_run`).
+
+    Attributes
+    ----------
+    overtakes : bool
+        Left its lane (centre past the lane boundary), is back in it (centre within 0.1 m of
+        the lane's centre line) at ``horizon_s``, and its rear is then ahead of the bicycle's
+        conservative (99%) front.
+    p_max, p_upper : float
+        Largest per-interval Monte Carlo collision probability of the run and its Wilson
+        upper bound (set B, at the variant's turn weight).
+    """
+
+    overtakes: bool
+    p_max: float
+    p_upper: float
+
 
 def judge_grid(config: OvertakingConfig, side_car_positions_m: Sequence[float], turn_weights: Sequence[float],
                settings: OracleSettings = OracleSettings()) -> tuple[OracleVerdict, ...]:

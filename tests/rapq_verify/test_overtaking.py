@@ -246,7 +246,11 @@ def test_feasibility_witnesses_match_the_conflict_grid(fast_model: OvertakingMod
             k = int(np.floor(witness.time_s / cfg.prediction_dt_s - 1e-9))
             cell = int(grid.cell_of(witness.s_m, witness.d_m))
             assert witness.p_conflict == pytest.approx(conflict[k, cell], rel=1e-12, abs=1e-15)
-            assert event.time_s < witness.time_s <= event.time_s + cfg.preview_s + 1e-9
+            # a change out of the ego lane is checked as the whole overtaking (to the
+            # prediction's end at most); staying or returning over the preview
+            window = (cfg.n_prediction_steps * cfg.prediction_dt_s if witness.lane == 1
+                      else event.time_s + cfg.preview_s)
+            assert event.time_s < witness.time_s <= window + 1e-9
         assert event.check.lane == event.lane
     for event in replans:
         assert event.rejected.lane != event.lane

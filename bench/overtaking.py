@@ -1,0 +1,92 @@
+"""Example 2's planner against the oracle of "a safe overtaking exists": the confusion table.
+
+For every variant of the oracle's grid (side-car initial position x right-turn weight,
+docs/overtaking-oracle.md) the planner runs Example 2 (``build_overtaking`` +
+``run_overtaking`` with ``side_car_initial_s_m`` and ``p_turn_right`` set) and its run is
+judged by the oracle's own rules (``OvertakingOracle.judge_run``): does it overtake (out,
+back in lane by the end, ahead of the bicycle's 99% front), and its largest per-interval
+Monte Carlo collision probability. Prints the per-variant table, the confusion table
+(oracle decision x planner overtakes) and the medians of one Example 2 run. Usage:
+``python bench/overtaking.py [--samples N] [--start-step S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import _bench  # noqa: F401  first: keeps bench/ off sys.path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository: tests.rapq_verify.overtaking_oracle
+
+from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking  # noqa: E402
+from tests.rapq_verify.overtaking_oracle import (  # noqa: E402
+    GRID_POSITIONS_M,
+    GRID_TURN_WEIGHTS,
+    OracleSettings,
+    OvertakingOracle,
+)
+
+
+def variant_config(base: OvertakingConfig, side_car_s_m: float, weight: float, spread_m: float) -> OvertakingConfig:
+    """``base`` with the side car's initial interval centred on ``side_car_s_m`` and right-turn ``weight``."""
+    import dataclasses
+
+    half = 0.5 * spread_m
+    return dataclasses.replace(base, side_car_initial_s_m=(side_car_s_m - half, side_car_s_m + half),
+                               p_turn_right=weight, p_turn_left=1.0 - weight)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=4000, help="oracle trajectories per set and hypothesis")
+    parser.add_argument("--start-step", type=float, default=0.05, help="oracle's spacing of lane-change starts [s]")
+    parser.add_argument("--seed", type=int, default=2026)
+    args = parser.parse_args()
+    base = OvertakingConfig()
+    settings = OracleSettings(n_samples=args.samples, start_step_s=args.start_step, seed=args.seed)
+    t0 = time.perf_counter()
+    oracle = OvertakingOracle(base, settings)
+    rows, confusion, run_s = [], {}, []
+    for s0 in GRID_POSITIONS_M:
+        verdicts = oracle.verdicts(s0, GRID_TURN_WEIGHTS)
+        for verdict in verdicts:
+            w = verdict.turn_weight
+            cfg = variant_config(base, s0, w, settings.side_car_spread_m)
+            t1 = time.perf_counter()
+            result = run_overtaking(build_overtaking(cfg))
+            run_s.append(time.perf_counter() - t1)
+            run = result.runs["planner"]
+            judged = oracle.judge_run(s0, w, run.times_s, run.s_m, run.d_m)
+            key = (verdict.decision, judged.overtakes)
+            confusion[key] = confusion.get(key, 0) + 1
+            rows.append((s0, w, verdict.decision, judged, run))
+    total = time.perf_counter() - t0
+    print("| side car s0 [m] | w | oracle | planner overtakes | planner's largest MC p (<= upper) | end s [m] |")
+    print("|---|---|---|---|---|---|")
+    for s0, w, decision, judged, run in rows:
+        print(f"| {s0:g} | {w:g} | {decision} | {'yes' if judged.overtakes else 'no'} | "
+              f"{judged.p_max:.4f} (<= {judged.p_upper:.4f}) | {run.progress_m:.1f} |")
+    print()
+    print("| oracle \\ planner | overtakes | does not |")
+    print("|---|---|---|")
+    for decision in ("exists", "none", "undecided"):
+        print(f"| {decision} | {confusion.get((decision, True), 0)} | {confusion.get((decision, False), 0)} |")
+    exists = confusion.get(("exists", True), 0) + confusion.get(("exists", False), 0)
+    rate = confusion.get(("exists", True), 0) / exists if exists else float("nan")
+    print()
+    print(f"planner overtakes in {confusion.get(('exists', True), 0)}/{exists} = {rate:.0%} of the variants where a "
+          f"safe overtaking exists (target >= 90%) and in {confusion.get(('none', True), 0)} where none exists "
+          "(target 0)")
+    unsafe = sum(1 for _, _, _, j, _ in rows if j.p_upper > base.thresholds.tau_p)
+    print(f"planner runs whose Monte Carlo upper bound exceeds tau_p = {base.thresholds.tau_p:g} in some interval: "
+          f"{unsafe}/{len(rows)}")
+    print(f"one Example 2 build + run (planner and both baselines): median {statistics.median(run_s):.3f} s; "
+          f"whole bench {total:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
