@@ -1,4 +1,4 @@
-"""The paper's Example 1: a 3-lane highway on an 11 x 39 grid (Section V, NOTES §3).
+"""The paper's Example 1: a 3-lane highway on an 11 x 39 grid (Section V, docs/scenarios.md).
 
 The road is 22 m wide (``y`` in [-11, 11] m, lane centres at -6, 0, 6 m; rows 0 and 10
 are the road edges), each cell 2 m wide and 3.5 m long: 0.2 s of travel at 16.75 m/s,
@@ -135,7 +135,7 @@ class HighwayScenario:
 
 
 def paper_highway(rewards: RewardModel | None = None) -> HighwayScenario:
-    """Example 1 at t = 0 with the paper's positions, speeds and parameters (NOTES §3).
+    """Example 1 at t = 0 with the paper's positions, speeds and parameters (docs/scenarios.md).
 
     Vehicle 1's speed is not given in the paper; it is a static obstacle here.
     """

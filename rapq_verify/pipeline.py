@@ -61,7 +61,7 @@ MAX_STRIPS_PER_ROW = 64
 
 @dataclass(frozen=True, slots=True)
 class HighwaySettings:
-    """Settings of an Example 1 run (defaults: the paper's, NOTES §3).
+    """Settings of an Example 1 run (defaults: the paper's, docs/scenarios.md).
 
     Parameters
     ----------

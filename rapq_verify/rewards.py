@@ -294,7 +294,7 @@ def paper_reward_model() -> RewardModel:
     """The paper's Example 1 costs, under the documented reading of its parameter list.
 
     The paper lists "tau = 15, M = -10000, tau_l = 10000, tau_h = 0, sigma = 1,
-    tau_l_bar = 10, tau_h_bar = 0, sigma_bar = 1". Our reading (docs/NOTES):
+    tau_l_bar = 10, tau_h_bar = 0, sigma_bar = 1". Our reading (docs/scenarios.md):
     goal reward magnitude ``1e4`` (``Gamma = -1e4``); high-risk costs truncated to
     ``[0, 1e4]`` with ``sigma = 1``; low-risk costs truncated to ``[0, 10]`` with
     ``sigma = 1``. The parent means are not given: we take ``M_lr = 5`` (the middle of

@@ -1,7 +1,7 @@
 """Risk-averse Q planner: entropic-risk Bellman operators, solvers and certificates.
 
 Entry point :func:`solve`; every solver returns a :class:`QResult` with its
-:class:`Certificate`. See NOTES §2 in the docs for the three objects hiding behind
+:class:`Certificate`. See docs/planner.md ("three objects") for the three objects hiding behind
 "the risk-averse cost" and why the convex program lives in exponential coordinates.
 """
 

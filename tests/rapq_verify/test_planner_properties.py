@@ -160,7 +160,7 @@ def test_sampled_model_converges_to_the_exact_one(variant) -> None:
 
 def test_lemma1_expansion_against_monte_carlo_of_the_static_objective() -> None:
     """For gamma = 1 the nested value is the static entropic risk of the policy's total cost
-    (NOTES §2, object 2 = object 1), and for small alpha it is E L + alpha/2 Var L (Lemma 1)."""
+    (docs/planner.md: object 2 = object 1), and for small alpha it is E L + alpha/2 Var L (Lemma 1)."""
     from .models import small_rewards
     from rapq_verify.mdp import LocalMDP, Transitions
     from rapq_verify.safety import SafetyState as Z
