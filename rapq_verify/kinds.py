@@ -149,14 +149,22 @@ def _run_overtaking(scenario: Any, on_step: Callable[[str], None], on_done: Call
     model = build_overtaking(scenario.overtaking)
     on_done()
     on_step("planner and baselines")
-    result = run_overtaking(model)
+    result = run_overtaking(model, range(scenario.seed, scenario.seed + scenario.runs))
     on_done()
     return result
 
 
 def _overtaking_summary(_scenario: Any, result: OvertakingResult) -> list[str]:
-    return [f"{policy}: largest collision probability per interval {run.max_p_collision:.4f}, "
-            f"progress {result.progress_m(policy):.1f} m" for policy, run in result.runs.items()]
+    lines = [f"{policy}: largest collision probability per interval {run.max_p_collision:.4f}, "
+             f"progress {result.progress_m(policy):.1f} m" for policy, run in result.runs.items()]
+    if result.experiments:
+        n = len(result.experiments)
+        crashed = sum(e.collision_s is not None for e in result.experiments)
+        overtook = sum(e.overtakes for e in result.experiments)
+        progress = sorted(e.progress_m for e in result.experiments)
+        lines.append(f"planner in {_n(n, 'experiment')} against realised traffic: {crashed}/{n} collide, "
+                     f"{overtook}/{n} overtake, progress {progress[0]:.0f}-{progress[-1]:.0f} m")
+    return lines
 
 
 KINDS: Mapping[str, ScenarioKind] = MappingProxyType({

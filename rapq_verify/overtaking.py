@@ -99,11 +99,29 @@ With 0.5 m rows the cell of an ego at its lane centre reaches to ``d = 0.25 m``,
 curvature term) make its body region touch (by 7 mm) the region of the car coming down
 the overtaking lane, although the bodies are 0.25 m apart even at the cell's edge.
 
-The prediction has no observation model (no realised traffic is revealed during the
-run), so the RAU's Markov-chain prediction over ``horizon_s + preview_s`` is propagated
-once at the start of the run (one sparse mat-vec per step) and every environment update
-reads its preview window from it; the categorisation, MDP and plan are redone at every
-update.
+Two ways to run the planner
+---------------------------
+**Against the prediction alone** (:func:`run_overtaking`'s three policies, Althoff's
+comparison). No realised traffic is revealed during the run, so the RAU's Markov-chain
+prediction from the initial sets over ``horizon_s + preview_s`` is propagated once at the
+start (one sparse mat-vec per step), and every environment update reads its preview window
+from it. The categorisation, the MDP and the plan are redone at every update. This is the
+setting of the oracle of ``docs/overtaking-oracle.md``: a manoeuvre judged against the
+traffic's distribution.
+
+**Experiments** (:func:`run_experiment`, ``seeds`` of :func:`run_overtaking`; the paper's
+figure has ten). Each seed draws the traffic from the participants' own continuous models
+(:func:`realise_traffic`: path by weight, initial state in its box, inputs as the driver
+model chooses them). The planner runs the same loop, but at every environment update the
+RAU observes each road user:
+
+- its position and speed along its path, which the chain represents by that state cell;
+- its path, once the hypotheses have parted (:func:`_divergence_m`).
+
+The RAU then predicts from there with the same chains (:func:`_observed_prediction`), as
+Example 1's RAU reads the actual traffic. The outcome is judged on the realised traffic by
+exact geometry: the ego's body against each road user's (separating axes at every control
+instant). Any collision makes the verdict *violated*.
 
 The paper's ``N_k = 1000`` imagined samples (Algorithm 1) are not drawn: the local MDP's
 transition probabilities and cost distributions are known, so it is solved exactly
@@ -121,8 +139,9 @@ Usage
 ::
 
     model = build_overtaking(OvertakingConfig())   # offline: chains (cached matrices), maps, MDP
-    result = run_overtaking(model)                 # online: RAU, plans, baselines, evaluation
+    result = run_overtaking(model, range(10))      # online: RAU, plans, baselines, evaluation, 10 experiments
     result.p_collision_sum("planner"), result.progress_m("never_overtake"), result.events
+    [(e.seed, e.collision_s, e.overtakes, e.progress_m) for e in result.experiments]
 
 The result keeps its config; its timings are wall-clock seconds per module (RAU, plan,
 the planner's closed loop, baselines, evaluation, total). Nothing is printed or written.
@@ -162,6 +181,11 @@ __all__ = [
     "PolicyRun",
     "OvertakingResult",
     "run_overtaking",
+    "RealisedTraffic",
+    "realise_traffic",
+    "ExperimentRun",
+    "run_experiment",
+    "run_experiments",
 ]
 
 Policy = Literal["planner", "always_overtake", "never_overtake"]
@@ -702,7 +726,11 @@ class OvertakingResult:
     timings_s : Mapping[str, float]
         ``"rau"`` (prediction, conflict maps, categorisation), ``"plan"`` (MDPs, solves,
         plans, feasibility checks), ``"planner_total"`` (the planner's whole closed loop incl. the ego's
-        motion), ``"baselines"``, ``"evaluate"`` and ``"total"``.
+        motion), ``"baselines"``, ``"evaluate"`` and ``"total"`` (of those; each experiment
+        keeps its own, :attr:`ExperimentRun.timings_s`).
+    experiments : tuple of ExperimentRun
+        The planner against seeded realised traffic, observed at every update
+        (:func:`run_experiment`; the paper's figure has ten); empty when none were run.
     """
 
     config: OvertakingConfig
@@ -714,8 +742,10 @@ class OvertakingResult:
     grid: reach.PathGrid
     conflict: np.ndarray
     timings_s: Mapping[str, float]
+    experiments: tuple[ExperimentRun, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "experiments", tuple(self.experiments))
         for name in ("interval_start_s", "interval_end_s", "conflict"):
             arr = np.array(getattr(self, name), dtype=float, copy=True)
             arr.setflags(write=False)
@@ -741,34 +771,48 @@ class OvertakingResult:
 class _Prediction:
     """The RAU's view of the traffic for one run (from one Markov-chain propagation)."""
 
-    predictions: tuple[reach.Prediction, ...]
+    predictions: tuple[reach.Prediction | None, ...]   # None: the participant has gone
     conflict: np.ndarray      # (n_steps, n_d, n_s): combined conflict probability per ego-centre cell
-    lead_time_s: np.ndarray   # (n_steps + 1,)
+    lead_time_s: np.ndarray   # (n_steps + 1,): absolute times [s], from the prediction's start t0_s
     lead_rear_m: np.ndarray   # conservative rear of the bicycle at the time points (lower quantile)
     lead_front_m: np.ndarray  # conservative front of the bicycle at the time points (upper quantile)
+    t0_s: float = 0.0         # start of the prediction: conflict[k] is the interval [t0 + k T, t0 + (k + 1) T]
 
 
 def _rau_predict(model: OvertakingModel) -> _Prediction:
-    """Markov-chain prediction, conflict per cell and interval, and the bicycle's conservative position."""
-    sc, st, grid = model.scenario, model.settings, model.grid
-    preds = tuple(reach.predict(p, st, c) for p, c in zip(sc.participants, model.chains))
-    conflict = combine(*(m.apply(p) for m, p in zip(model.conflict_maps, preds))).reshape((-1,) + grid.shape)
+    """Markov-chain prediction from the scenario's initial sets, for the whole run."""
+    return _predict(model, model.scenario.participants, model.settings, 0.0)
+
+
+def _predict(model: OvertakingModel, participants: tuple[reach.Participant | None, ...],
+             settings: reach.PredictionSettings, t0_s: float) -> _Prediction:
+    """Markov-chain prediction of ``participants`` from ``t0_s``: conflict per cell and interval,
+    and the bicycle's conservative rear and front. ``None`` stands for a participant that is
+    gone (it contributes nothing)."""
+    grid = model.grid
+    preds = tuple(None if p is None else reach.predict(p, settings, c) for p, c in zip(participants, model.chains))
+    parts = [m.apply(p) for m, p in zip(model.conflict_maps, preds) if p is not None]
+    conflict = (combine(*parts) if parts else np.zeros((settings.n_steps, grid.n_d * grid.n_s))
+                ).reshape((-1,) + grid.shape)
     conflict.setflags(write=False)
-    part = st.partition
+    times = t0_s + settings.dt_s * np.arange(settings.n_steps + 1)
+    half = 0.5 * model.scenario.bicycle.body.length_m
+    if preds[0] is None:                  # the bicycle has gone: nothing to follow or to pass
+        far = np.full(times.size, ROAD_LENGTH_M + 1e3)
+        return _Prediction(preds, conflict, times, far, far, t0_s)
+    part = settings.partition
     pos = sum(h.p_weight * part.position_marginal(h.p_state_time) for h in preds[0].hypotheses)
     cdf = np.concatenate([np.zeros((pos.shape[0], 1)), np.cumsum(pos, axis=1)], axis=1)
     q, edges = model.config.p_lead_quantile, part.s_edges_m
     lower = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
     upper = np.array([np.interp(1.0 - q, c, edges) if c[-1] > 1.0 - q else edges[-1] for c in cdf])
-    times = st.dt_s * np.arange(st.n_steps + 1)
-    half = 0.5 * sc.bicycle.body.length_m
-    return _Prediction(preds, conflict, times, lower - half, upper + half)
+    return _Prediction(preds, conflict, times, lower - half, upper + half, t0_s)
 
 
 def _lead(rau: _Prediction, t: float) -> tuple[float, float]:
     """Conservative rear position [m] and speed [m/s] of the bicycle at time ``t``."""
     times, rear = rau.lead_time_s, rau.lead_rear_m
-    k = min(int(t / times[1]), times.size - 2)
+    k = min(max(int((t - times[0]) / (times[1] - times[0])), 0), times.size - 2)
     return float(np.interp(t, times, rear)), max((rear[k + 1] - rear[k]) / (times[k + 1] - times[k]), 0.0)
 
 
@@ -918,6 +962,12 @@ class _Planner:
         self.t_rau = 0.0
         self.t_plan = 0.0
 
+    def observe(self, rau: _Prediction, seconds: float) -> None:
+        """Plan from now on with the prediction ``rau`` (an update's observation), made in ``seconds``."""
+        self.rau = rau
+        self.flat = rau.conflict.reshape(rau.conflict.shape[0], -1)
+        self.t_rau += seconds
+
     def lane_positions(self, ego: _Ego, i: int, man: _Manoeuvre, edges_t: np.ndarray) -> np.ndarray:
         """Where the ego would be at the column edges ``edges_t`` in each lane, shape (2, n + 1).
 
@@ -949,8 +999,9 @@ class _Planner:
         edges_t = t + self.dt_c * np.arange(n + 1)
         pos = self.lane_positions(ego, i, man, edges_t)
         n_steps, _, n_s = conflict.shape
-        k0 = np.minimum(np.floor(edges_t[:-1] / cfg.prediction_dt_s + _EPS).astype(int), n_steps - 1)
-        k1 = np.minimum(np.maximum(np.ceil(edges_t[1:] / cfg.prediction_dt_s - _EPS).astype(int), k0 + 1), n_steps)
+        rel = (edges_t - self.rau.t0_s) / cfg.prediction_dt_s       # in steps of the prediction
+        k0 = np.clip(np.floor(rel[:-1] + _EPS).astype(int), 0, n_steps - 1)
+        k1 = np.minimum(np.maximum(np.ceil(rel[1:] - _EPS).astype(int), k0 + 1), n_steps)
         j0 = np.clip(np.floor((pos[:, :-1] - grid.s_range_m[0]) / grid.ds_m).astype(int), 0, n_s - 1)
         j1 = np.clip(np.floor((pos[:, 1:] - grid.s_range_m[0]) / grid.ds_m).astype(int) + 1, j0 + 1, n_s)
         p = np.empty((2, n))
@@ -989,7 +1040,8 @@ class _Planner:
         else:
             _drive(self.model, self.rau, trial, 0, n, man)
         n_steps = self.flat.shape[0]
-        k = np.minimum(np.floor(trial.t[1:n + 1] / cfg.prediction_dt_s - _EPS).astype(int), n_steps - 1)
+        rel = (trial.t[1:n + 1] - self.rau.t0_s) / cfg.prediction_dt_s
+        k = np.clip(np.floor(rel - _EPS).astype(int), 0, n_steps - 1)
         cells = grid.cell_of(trial.s[1:n + 1], trial.d[1:n + 1])
         p = np.where(cells >= 0, self.flat[k, np.maximum(cells, 0)], 0.0)
         j = int(np.argmax(p))
@@ -1029,8 +1081,14 @@ class _Planner:
         return _Decision(wanted, kind, cause, plan.end, plan.expected_cost, chosen, rejected, result)
 
 
-def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[Event, ...], float, float]:
-    """The receding-horizon loop: a decision at every environment update, lane changes committed."""
+def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraffic | None = None,
+                 ) -> tuple[_Ego, tuple[Event, ...], float, float]:
+    """The receding-horizon loop: a decision at every environment update, lane changes committed.
+
+    With ``traffic`` (an experiment), the RAU observes it at every update and predicts
+    from there (:func:`_observed_prediction`); otherwise the one prediction ``rau`` from the
+    initial sets serves the whole run.
+    """
     cfg = model.config
     ego = _Ego(model, cfg.n_control_steps)
     planner = _Planner(model, rau)
@@ -1039,6 +1097,10 @@ def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[
     man = _Manoeuvre(0, -math.inf, 0.0)
     for i in range(0, cfg.n_control_steps, per_update):
         t = float(ego.t[i])
+        if traffic is not None:
+            t_obs = time.perf_counter()
+            rau = _observed_prediction(model, traffic, i)
+            planner.observe(rau, time.perf_counter() - t_obs)
         if t - man.start_s < cfg.lane_change_s - _EPS:
             events.append(Event(t, "env", f"lane change to lane {man.lane} in progress", man.lane))
         else:
@@ -1081,13 +1143,256 @@ def _evaluate(model: OvertakingModel, rau: _Prediction, ego: _Ego) -> reach.Coll
     return reach.collision_probability(model.ego_regions, p_ego, rau.predictions, maps=model.conflict_maps)
 
 
-def run_overtaking(model: OvertakingModel) -> OvertakingResult:
-    """Run Example 2: the planner's receding-horizon loop and both baselines on one prediction.
+@dataclass(frozen=True, slots=True, eq=False)
+class RealisedTraffic:
+    """One seeded draw of the road users from their own continuous models: the traffic an
+    experiment meets (arrays read-only).
 
-    Deterministic in ``model``; returns data only (timings are wall-clock measurements).
+    Each participant follows one of its path hypotheses, drawn by weight, from an initial
+    state drawn uniformly in its initial box; its input is drawn uniformly in an input cell
+    and held for ``prediction_dt_s``, and the next input cell is drawn from the driver's
+    ``Gamma`` column at the continuous state (curve speed restriction included), as the
+    Markov chains abstract it; its lateral offset is drawn once, by strip weight.
+
+    Attributes
+    ----------
+    seed : int
+    names, hypotheses : tuple of str
+        Participant names and the path hypothesis each follows.
+    times_s : ndarray, shape (n_t,)
+        The control instants of the run.
+    s_m, v_mps : ndarray, shape (n_participants, n_t)
+        Position along its path [m] and speed [m/s].
+    x_m, y_m, heading_rad : ndarray, shape (n_participants, n_t)
+        Body centre [m] and heading [rad] in the world frame.
+    present : ndarray of bool, shape (n_participants, n_t)
+        False once the participant has left the partition's position range (gone).
+    half_length_m, half_width_m : ndarray, shape (n_participants,)
+    """
+
+    seed: int
+    names: tuple[str, ...]
+    hypotheses: tuple[str, ...]
+    times_s: np.ndarray
+    s_m: np.ndarray
+    v_mps: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    present: np.ndarray
+    half_length_m: np.ndarray
+    half_width_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("times_s", "s_m", "v_mps", "x_m", "y_m", "heading_rad", "present", "half_length_m",
+                     "half_width_m"):
+            arr = np.array(getattr(self, name), copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+
+def realise_traffic(model: OvertakingModel, seed: int) -> RealisedTraffic:
+    """Draw the traffic of one experiment (:class:`RealisedTraffic`) from ``seed``."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError("seed", seed, "an integer seed >= 0")
+    cfg, st = model.config, model.settings
+    per = round(cfg.prediction_dt_s / cfg.control_dt_s)
+    n_steps = cfg.n_intervals
+    sub = cfg.prediction_dt_s * np.arange(per + 1) / per
+    inputs, edges = st.inputs, st.inputs.edges
+    lo, hi = st.partition.s_range_m
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in ("s", "v", "x", "y", "heading", "present")}
+    names, hyps, half_l, half_w = [], [], [], []
+    for index, p in enumerate(model.scenario.participants):
+        rng = np.random.default_rng([seed, index])
+        h = int(rng.choice(len(p.hypotheses), p=[hyp.p_weight for hyp in p.hypotheses]))
+        path = p.hypotheses[h].path
+        free, restricted = p.driver.free_and_restricted(inputs)
+        s_all, v_all = np.empty(n_steps * per + 1), np.empty(n_steps * per + 1)
+        s, v = rng.uniform(*p.initial_s_m), rng.uniform(*p.initial_v_mps)
+        cell = int(rng.choice(inputs.n_u, p=p.input_distribution()))
+        d_lo, d_hi = p.strips.bounds_m()
+        strip = int(rng.choice(p.strips.n_strips, p=np.asarray(p.strips.p_strip)))
+        d = rng.uniform(d_lo[strip], d_hi[strip])
+        s_all[0], v_all[0] = s, v
+        for k in range(n_steps):
+            u = rng.uniform(edges[cell], edges[cell + 1])
+            s_t, v_t = p.model.trajectory(s, v, u, sub)
+            s_all[k * per + 1:(k + 1) * per + 1], v_all[k * per + 1:(k + 1) * per + 1] = s_t[1:], v_t[1:]
+            s, v = float(s_t[-1]), float(v_t[-1])
+            p_r = float(p.driver.p_restricted(path, np.array([s]), np.array([v]))[0])
+            column = (1.0 - p_r) * free[:, cell] + p_r * restricted[:, cell]
+            cell = int(rng.choice(inputs.n_u, p=column / column.sum()))
+        xy, heading = path.pose(s_all)
+        rows["s"].append(s_all)
+        rows["v"].append(v_all)
+        rows["x"].append(xy[:, 0] - d * np.sin(heading))
+        rows["y"].append(xy[:, 1] + d * np.cos(heading))
+        rows["heading"].append(heading)
+        rows["present"].append(np.logical_and.accumulate((s_all >= lo) & (s_all < hi)))
+        names.append(p.name)
+        hyps.append(p.hypotheses[h].name)
+        half_l.append(0.5 * p.body.length_m)
+        half_w.append(0.5 * p.body.width_m)
+    times = cfg.control_dt_s * np.arange(n_steps * per + 1)
+    return RealisedTraffic(seed, tuple(names), tuple(hyps), times, np.array(rows["s"]), np.array(rows["v"]),
+                           np.array(rows["x"]), np.array(rows["y"]), np.array(rows["heading"]),
+                           np.array(rows["present"]), np.array(half_l), np.array(half_w))
+
+
+def _divergence_m(participant: reach.Participant) -> float:
+    """Arc length from which the participant's path hypotheses part (``inf`` for one path):
+    an observation beyond it reveals the path."""
+    if len(participant.hypotheses) < 2:
+        return math.inf
+    s = np.arange(0.0, ROAD_LENGTH_M, 0.25)
+    points = np.stack([h.path.pose(s)[0] for h in participant.hypotheses])
+    apart = np.nonzero(np.ptp(points, axis=0).max(axis=1) > 0.05)[0]
+    return float(s[apart[0]]) if apart.size else math.inf
+
+
+def _observed_prediction(model: OvertakingModel, traffic: RealisedTraffic, i: int) -> _Prediction:
+    """The RAU at control instant ``i`` of an experiment: every present participant observed
+    (position and speed along its path: the chain's initial set is its state cell; its path
+    once the hypotheses have parted), and predicted from there to the end of the run's
+    prediction window by the same Markov chains; a participant gone contributes nothing."""
+    cfg = model.config
+    t = float(traffic.times_s[i])
+    n_steps = max(1, math.ceil((cfg.horizon_s + cfg.preview_s - t) / cfg.prediction_dt_s - _EPS))
+    settings = dataclasses.replace(model.settings, n_steps=n_steps)
+    (s_lo, s_hi), (v_lo, v_hi) = settings.partition.s_range_m, settings.partition.v_range_mps
+    observed: list[reach.Participant | None] = []
+    for j, p in enumerate(model.scenario.participants):
+        if not traffic.present[j, i]:
+            observed.append(None)
+            continue
+        s = min(max(float(traffic.s_m[j, i]), s_lo + 1e-6), s_hi - 1e-6)
+        v = min(max(float(traffic.v_mps[j, i]), v_lo + 1e-6), v_hi - 1e-6)
+        hyps = p.hypotheses
+        if s >= _divergence_m(p):
+            hyps = tuple(dataclasses.replace(h, p_weight=float(h.name == traffic.hypotheses[j])) for h in hyps)
+        observed.append(dataclasses.replace(p, hypotheses=hyps, initial_s_m=(s - 1e-6, s + 1e-6),
+                                            initial_v_mps=(v - 1e-6, v + 1e-6)))
+    return _predict(model, tuple(observed), settings, t)
+
+
+def _rectangles_overlap(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Whether oriented rectangles ``(x, y, heading, half_length, half_width)`` overlap with
+    positive area (separating-axis test, elementwise over broadcast arrays)."""
+    centre = np.stack([b[0] - a[0], b[1] - a[1]], axis=-1)
+    apart = np.zeros(np.broadcast(a[0], b[0]).shape, dtype=bool)
+    axes = []
+    for heading in (a[2], b[2]):
+        c, s_ = np.cos(heading), np.sin(heading)
+        axes += [np.stack([c, s_], axis=-1), np.stack([-s_, c], axis=-1)]
+
+    def radius(rect: tuple[np.ndarray, ...], axis: np.ndarray) -> np.ndarray:
+        c, s_ = np.cos(rect[2]), np.sin(rect[2])
+        along = np.abs(axis[..., 0] * c + axis[..., 1] * s_)
+        across = np.abs(-axis[..., 0] * s_ + axis[..., 1] * c)
+        return rect[3] * along + rect[4] * across
+
+    for axis in axes:
+        gap = np.abs((centre * axis).sum(axis=-1))
+        apart |= gap >= radius(a, axis) + radius(b, axis)
+    return ~apart
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ExperimentRun:
+    """The planner in one experiment: the realised traffic, observed at every update (arrays read-only).
+
+    Attributes
+    ----------
+    seed : int
+    traffic : RealisedTraffic
+    times_s, s_m, d_m, speed_mps : ndarray, shape (n_control_steps + 1,)
+        The ego's run: time, progress along its lane, lateral offset (left positive), speed.
+    events : tuple of Event
+        The planner's updates.
+    collision_s : float or None
+        First control instant at which the ego's body overlaps a road user's (None: none).
+    collided_with : str or None
+        That road user.
+    overtakes : bool
+        Left its lane, back in it (centre within 0.1 m of the lane's centre line) at
+        ``horizon_s``, and its rear then ahead of the realised bicycle's front.
+    progress_m : float
+        ``s`` at ``horizon_s``.
+    timings_s : Mapping[str, float]
+        ``"rau"`` (observation and prediction), ``"plan"``, ``"total"``.
+    """
+
+    seed: int
+    traffic: RealisedTraffic
+    times_s: np.ndarray
+    s_m: np.ndarray
+    d_m: np.ndarray
+    speed_mps: np.ndarray
+    events: tuple[Event, ...]
+    collision_s: float | None
+    collided_with: str | None
+    overtakes: bool
+    progress_m: float
+    timings_s: Mapping[str, float]
+
+    def __post_init__(self) -> None:
+        for name in ("times_s", "s_m", "d_m", "speed_mps"):
+            arr = np.array(getattr(self, name), dtype=float, copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "timings_s", MappingProxyType(dict(self.timings_s)))
+
+
+def run_experiment(model: OvertakingModel, seed: int) -> ExperimentRun:
+    """One experiment: the planner's closed loop against the traffic :func:`realise_traffic`
+    draws from ``seed``, which the RAU observes at every environment update."""
+    if not isinstance(model, OvertakingModel):
+        raise ConfigError("model", model, "an OvertakingModel from build_overtaking")
+    cfg = model.config
+    t0 = time.perf_counter()
+    traffic = realise_traffic(model, seed)
+    ego, events, t_rau, t_plan = _run_planner(model, _rau_predict(model), traffic)
+    rate = np.gradient(ego.d, ego.t)
+    me = (EGO_LANE_X_M - ego.d, ego.s, np.pi / 2.0 + np.arctan2(rate, np.maximum(ego.v, 1e-9)),
+          np.full(ego.t.size, 0.5 * cfg.ego_length_m), np.full(ego.t.size, 0.5 * cfg.ego_width_m))
+    hit = np.zeros((len(traffic.names), ego.t.size), dtype=bool)
+    for j in range(len(traffic.names)):
+        other = (traffic.x_m[j], traffic.y_m[j], traffic.heading_rad[j],
+                 np.full(ego.t.size, traffic.half_length_m[j]), np.full(ego.t.size, traffic.half_width_m[j]))
+        hit[j] = _rectangles_overlap(me, other) & traffic.present[j]
+    first = np.nonzero(hit.any(axis=0))[0]
+    collision_s = float(ego.t[first[0]]) if first.size else None
+    with_whom = traffic.names[int(np.argmax(hit[:, first[0]]))] if first.size else None
+    bicycle = traffic.names.index(model.scenario.bicycle.name)
+    front = float(traffic.s_m[bicycle, -1]) + float(traffic.half_length_m[bicycle])
+    overtakes = bool(np.any(ego.d > LANE_WIDTH_M / 2.0) and abs(float(ego.d[-1])) <= 0.1
+                     and float(ego.s[-1]) - 0.5 * cfg.ego_length_m >= front)
+    return ExperimentRun(seed=seed, traffic=traffic, times_s=ego.t, s_m=ego.s, d_m=ego.d, speed_mps=ego.v,
+                         events=events, collision_s=collision_s, collided_with=with_whom, overtakes=overtakes,
+                         progress_m=float(ego.s[-1]),
+                         timings_s={"rau": t_rau, "plan": t_plan, "total": time.perf_counter() - t0})
+
+
+def run_experiments(model: OvertakingModel, seeds: range | tuple[int, ...]) -> tuple[ExperimentRun, ...]:
+    """:func:`run_experiment` for every seed (the paper's figure has ten)."""
+    return tuple(run_experiment(model, int(seed)) for seed in seeds)
+
+
+def run_overtaking(model: OvertakingModel, seeds: range | tuple[int, ...] = ()) -> OvertakingResult:
+    """Run Example 2: the planner's receding-horizon loop and both baselines on one prediction
+    from the initial sets (Althoff's comparison), then the planner's experiments against the
+    realised traffic of each of ``seeds`` (:func:`run_experiment`).
+
+    Deterministic in ``model`` and ``seeds``; returns data only (timings are wall-clock
+    measurements).
     """
     if not isinstance(model, OvertakingModel):
         raise ConfigError("model", model, "an OvertakingModel from build_overtaking")
+    seeds = tuple(seeds)
+    for seed in seeds:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError("seeds", seeds, "integer seeds >= 0")
     cfg = model.config
     n_int = cfg.n_intervals
     t_start = time.perf_counter()
@@ -1114,9 +1419,11 @@ def run_overtaking(model: OvertakingModel) -> OvertakingResult:
                                p_collision=col.p_collision[:, :n_int], p_collision_sum=col.p_collision_sum[:n_int],
                                progress_m=float(ego.s[-1]), timings_s={"simulate": t_sim, "evaluate": t_eval})
     total = time.perf_counter() - t_start
+    experiments = run_experiments(model, seeds)
     starts = cfg.prediction_dt_s * np.arange(n_int)
     timings = {"rau": t_predict + t_rau, "plan": t_plan, "planner_total": t_predict + t_planner,
                "baselines": t_baselines, "evaluate": t_eval_all, "total": total}
     return OvertakingResult(config=cfg, interval_start_s=starts, interval_end_s=starts + cfg.prediction_dt_s,
                             participants=tuple(p.name for p in model.scenario.participants), runs=runs,
-                            events=events, grid=model.grid, conflict=rau.conflict, timings_s=timings)
+                            events=events, grid=model.grid, conflict=rau.conflict, timings_s=timings,
+                            experiments=experiments)

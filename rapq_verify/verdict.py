@@ -7,7 +7,9 @@ certificate (never a verdict without one), else *verified*. The first infeasible
 check (:math:`\\Delta = +`, which triggers a replan) is reported with its witness whatever
 the verdict. Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`): *violated* when the
 planner's summed collision probability (Althoff et al. 2009) exceeds the RAU's
-high-risk threshold ``tau_p`` in some evaluation interval, the witness being the first.
+high-risk threshold ``tau_p`` in some evaluation interval, the witness being the first, or
+when one of its experiments against realised traffic collides, the witness being the
+earliest collision.
 
 Exit codes: 0 verified, 1 violated, 2 failed.
 """
@@ -131,15 +133,33 @@ def _first_infeasible(variants: Mapping[str, HighwayRuns], order: Mapping[str, i
 
 
 def judge_overtaking(result: OvertakingResult) -> Judgement:
-    """Example 2: the planner's summed collision probability against ``tau_p`` per interval."""
+    """Example 2: the planner's summed collision probability against ``tau_p`` per interval,
+    then its experiments against realised traffic: none may collide."""
     tau = result.config.thresholds.tau_p
     planner = result.runs["planner"]
     p = planner.p_collision_sum
     prop = f"the planner's summed collision probability stays <= tau_p = {tau:g} in every evaluation interval"
+    if result.experiments:
+        prop += f", and none of its {len(result.experiments)} experiments against realised traffic collides"
     over = np.nonzero(p > tau)[0]
+    crashed = [e for e in result.experiments if e.collision_s is not None]
+    if not over.size and crashed:
+        e = min(crashed, key=lambda x: (x.collision_s, x.seed))
+        i = int(np.argmin(np.abs(e.times_s - e.collision_s)))
+        j = e.traffic.names.index(e.collided_with)
+        witness = {"type": "collision", "policy": "planner", "experiment_seed": e.seed, "time_s": e.collision_s,
+                   "with": e.collided_with,
+                   "ego": {"s_m": e.s_m[i], "d_m": e.d_m[i], "speed_mps": e.speed_mps[i]},
+                   "other": {"x_m": e.traffic.x_m[j, i], "y_m": e.traffic.y_m[j, i],
+                             "heading_rad": e.traffic.heading_rad[j, i]}}
+        return Judgement("violated", f"violated: experiment {e.seed} collides with the {e.collided_with} at "
+                                     f"t = {e.collision_s:.2f} s ({len(crashed)}/{len(result.experiments)} "
+                                     "experiments collide)", prop, witness)
     if not over.size:
+        tail = (f"; none of {len(result.experiments)} experiments against realised traffic collides"
+                if result.experiments else "")
         return Judgement("verified", f"verified: the planner's collision probability stays <= tau_p = {tau:g} "
-                                     f"(largest {float(p.max()):.3g}) in all {p.size} intervals", prop, None)
+                                     f"(largest {float(p.max()):.3g}) in all {p.size} intervals{tail}", prop, None)
     k = int(over[0])
     t0 = float(result.interval_start_s[k])
     i = int(np.argmin(np.abs(planner.times_s - t0)))
