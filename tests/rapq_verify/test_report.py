@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import html
 import json
 import re
 import subprocess
@@ -83,7 +84,7 @@ def test_contents_of_the_highway_report(highway) -> None:
     assert resolved["settings"]["averse"]["horizon_s"] == SHORT
     assert resolved["settings"]["averse"]["thresholds"]["tau_p"] > 0
     assert resolved["road_scenario_source"] == "paper_highway()"
-    assert set(highway["figures"]) == {"road", "paths", "collision_probability", "events"}
+    assert set(highway["figures"]) == {"road", "paths", "collision_probability", "events", "witnesses"}
     road = highway["figures"]["road"]
     assert np.array(road["safety"]).shape == (11, 39) and road["safety"][5][38] == "tg"
     paths = highway["figures"]["paths"]["averse"]
@@ -156,7 +157,7 @@ def test_another_seed_changes_the_stochastic_figures(highway) -> None:
 
 # -------------------------------------------------------------------------------------- the HTML
 
-@pytest.mark.parametrize("kind, n_figures", [("highway", 7), ("overtaking", 5)])
+@pytest.mark.parametrize("kind, n_figures", [("highway", 8), ("overtaking", 5)])
 def test_html_is_self_contained_with_every_figure(kind, n_figures, written) -> None:
     text = (written[kind] / "report.html").read_text(encoding="utf-8")
     assert text.startswith("<!DOCTYPE html>") and text.rstrip().endswith("</html>")
@@ -167,9 +168,10 @@ def test_html_is_self_contained_with_every_figure(kind, n_figures, written) -> N
     report = rpt.load_report(written[kind])
     figures = rpt.draw_figures(report)
     assert len(figures) == n_figures
-    for key, title, _fig, alt in figures:
-        assert f"id='fig-{key}'" in text and title.replace("'", "&#x27;") in text
-        assert alt.startswith("axes: ") and re.search(r"\[(s|m|-)\]", alt), alt
+    for key, title, _fig, caption, axes in figures:
+        assert f"id='fig-{key}'" in text and html.escape(title) in text
+        assert caption.endswith(".") and html.escape(caption) in text, (key, caption)
+        assert axes.startswith("axes: ") and re.search(r"\[(s|m|-)\]", axes), axes
 
 
 _CATEGORICAL = {"module", "run (variant, seed)", "lane"}
@@ -178,7 +180,7 @@ _CATEGORICAL = {"module", "run (variant, seed)", "lane"}
 @pytest.mark.parametrize("kind", ["highway", "overtaking"])
 def test_every_axis_is_labelled_with_units(kind, highway, overtaking) -> None:
     report = {"highway": highway, "overtaking": overtaking}[kind]
-    for key, title, fig, _alt in rpt.draw_figures(report):
+    for key, title, fig, _caption, _axes in rpt.draw_figures(report):
         assert title and fig.get_suptitle() == title
         plots = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
         assert plots, key
@@ -193,10 +195,10 @@ def test_every_axis_is_labelled_with_units(kind, highway, overtaking) -> None:
 
 def test_rerender_from_json_alone(written) -> None:
     for kind, out in written.items():
-        html = rpt.render_html(rpt.load_report(out))
+        page = rpt.render_html(rpt.load_report(out))
         original = (out / "report.html").read_text(encoding="utf-8")
-        assert html.count("<img ") == original.count("<img ")
-        assert re.sub(r"base64,[^'\"]+", "", html) == re.sub(r"base64,[^'\"]+", "", original)
+        assert page.count("<img ") == original.count("<img ")
+        assert re.sub(r"base64,[^'\"]+", "", page) == re.sub(r"base64,[^'\"]+", "", original)
 
 
 def test_figures_drawn_from_the_dict_only(highway) -> None:
@@ -207,9 +209,9 @@ def test_figures_drawn_from_the_dict_only(highway) -> None:
     report = json.loads(rpt.report_json(highway))
     figures = rpt.draw_figures(report)
     assert [key for key, *_ in figures] == [
-        "road", "paths", "averse_vs_neutral", "tracking", "collision_probability", "events", "timings"]
+        "road", "paths", "averse_vs_neutral", "progress", "tracking", "collision_probability", "events", "timings"]
     assert plt.get_fignums() == before == []
-    assert all(type(fig.canvas).__name__ == "FigureCanvasBase" for _k, _t, fig, _a in figures)
+    assert all(type(fig.canvas).__name__ == "FigureCanvasBase" for _k, _t, fig, _c, _a in figures)
 
 
 # -------------------------------------------------------------------------------------- verdicts
@@ -390,8 +392,9 @@ def test_report_states_the_controller_model_and_how_closely_the_car_followed_its
 
 
 def _legend_texts(report: dict) -> set[str]:
-    return {t.get_text() for _key, _title, fig, _axes in rpt.draw_figures(report) for ax in fig.axes
-            if ax.get_legend() is not None for t in ax.get_legend().get_texts()}
+    return {t.get_text() for _key, _title, fig, _caption, _axes in rpt.draw_figures(report)
+            for legend in [ax.get_legend() for ax in fig.axes] + list(fig.legends) if legend is not None
+            for t in legend.get_texts()}
 
 
 def test_example_2_legends_name_the_planners_real_alpha(overtaking) -> None:
