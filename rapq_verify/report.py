@@ -1170,7 +1170,8 @@ def _fig_highway_events(fig: Figure, report: Mapping[str, Any]) -> tuple[str, st
                     zorder=5, label="first infeasible FCU check (witness)" if first["fcu"] else None)
             first["fcu"] = False
     ax.set_ylabel("run (variant, seed)")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     return ("Event timeline of the hybrid automaton",
             "One row per run: environment updates (env), plans (pl) and replans after an infeasible FCU check "
             "(rpl), with each run's witnesses at their times (star: collision; cross: road departure; diamond: "
