@@ -555,9 +555,14 @@ def _table(rows: list[Mapping[str, Any]], columns: list[str]) -> str:
     return f"<div class='scroll'><table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></div>"
 
 
+_FIRST = ("type", "variant", "policy", "seed", "time_s", "plan_created_s", "checked")
+
+
 def _kv(data: Mapping[str, Any]) -> str:
+    """A two-column table of ``data``'s plain values: what, which run and when first, then the rest."""
+    ordered = sorted(data.items(), key=lambda kv: _FIRST.index(kv[0]) if kv[0] in _FIRST else len(_FIRST))
     rows = "".join(f"<tr><th title='{_esc(k)}'>{_esc(_label(k))}</th><td>{_esc(_fmt(v))}</td></tr>"
-                   for k, v in data.items()
+                   for k, v in ordered
                    if not isinstance(v, (dict, list))
                    or isinstance(v, list) and len(v) <= 4 and not any(isinstance(x, (dict, list)) for x in v))
     return f"<div class='scroll'><table class='kv'>{rows}</table></div>"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import enum
 import html
 import json
@@ -13,8 +14,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
+from matplotlib.colors import to_hex
 
+from rapq_verify import palette
 from rapq_verify import report as rpt
+from rapq_verify.campaign.aggregate import wilson_interval as scipy_wilson
 from rapq_verify.errors import ConfigError
 from rapq_verify.highway import Vehicle, paper_highway
 from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking
@@ -22,6 +27,7 @@ from rapq_verify.kinds import HighwayResult
 from rapq_verify.pipeline import HighwaySettings, run_many
 
 SHORT = 3.0
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def highway_results(seed: int, scenario=None) -> HighwayResult:
@@ -403,3 +409,136 @@ def test_example_2_legends_name_the_planners_real_alpha(overtaking) -> None:
     neutral["config"]["resolved"]["overtaking"]["alpha"] = 0.0
     texts = _legend_texts(neutral)
     assert "planner, risk neutral (α = 0)" in texts and not any("averse" in t for t in texts)
+
+
+# ------------------------------------------------------------------- the verdict as a safety case
+
+@settings(derandomize=True, deadline=None, max_examples=200)
+@given(n=st.integers(0, 5000), frac=st.floats(0.0, 1.0), conf=st.sampled_from([0.8, 0.9, 0.95, 0.99]))
+def test_wilson_interval_equals_scipys(n, frac, conf) -> None:
+    k = int(round(frac * n))
+    low, high = rpt.wilson_interval(k, n, conf)
+    ref_low, ref_high = scipy_wilson(k, n, conf)            # scipy.stats.binomtest(...).proportion_ci
+    assert low == pytest.approx(ref_low, abs=1e-12) and high == pytest.approx(ref_high, abs=1e-12)
+    assert 0.0 <= low <= (k / n if n else 0.0) <= high <= 1.0 or n == 0
+
+
+def test_wilson_interval_of_zero_in_ten_and_bad_counts() -> None:
+    assert rpt.wilson_interval(0, 10) == (0.0, pytest.approx(0.2775, abs=1e-4))     # the issue's "about 0.28"
+    for k, n in ((3, 2), (-1, 4), (1.5, 4)):
+        with pytest.raises(ConfigError, match="expected integers with 0 <= k <= n"):
+            rpt.wilson_interval(k, n)
+
+
+def test_the_verdict_states_its_runs_collisions_and_interval(highway, written) -> None:
+    q = highway["verdict"]["qualification"]
+    assert q["confidence"] == rpt.CONFIDENCE == 0.95
+    for name in ("averse", "neutral"):
+        row = q["variants"][name]
+        assert (row["runs"], row["collisions"]) == (2, 0) == (highway["summary"][name]["runs"], 0)
+        assert (row["wilson_low"], row["wilson_high"]) == pytest.approx(rpt.wilson_interval(0, 2), rel=1e-7)
+    assert highway["verdict"]["summary"].startswith("verified: no collision in 4 runs")
+    page = (written["highway"] / "report.html").read_text(encoding="utf-8")
+    verdict = page[page.index("<div class='verdict"):page.index("</div>", page.index("<div class='verdict"))]
+    assert "risk averse: 0 of 2 runs collided, collision rate in [0, 0.6576]" in verdict
+    assert "rapq-verify campaign" in verdict and "Wilson" in verdict
+
+
+ONCOMING = dataclasses.replace(paper_highway(), vehicles=tuple(
+    Vehicle(45.0, 1.0, -20.0) if i == 1 else v for i, v in enumerate(paper_highway().vehicles)))
+
+
+@pytest.fixture(scope="module")
+def oncoming():
+    """A vehicle oncoming in the ego's lane: every run collides; the earliest FCU infeasibility over all
+    runs is in another run than the verdict's collision (the issue's case)."""
+    results = highway_results(0, ONCOMING)
+    return results, rpt.build_report(ONCOMING, results)
+
+
+def test_every_witness_is_read_from_the_run_it_describes(oncoming) -> None:
+    results, report = oncoming
+    witnesses = report["figures"]["witnesses"]
+    for name, runs in results.variants.items():
+        for run in runs.runs:
+            mine = {w["type"]: w for w in witnesses if (w["variant"], w["seed"]) == (name, run.seed)}
+            assert run.collided and "collision" in mine
+            c = mine["collision"]
+            k = int(np.argmin(np.abs(run.time_s - run.first_collision_s)))
+            assert c["time_s"] == pytest.approx(run.first_collision_s)
+            assert (c["ego"]["x_m"], c["ego"]["y_m"], c["ego"]["yaw_rad"]) == pytest.approx(
+                (run.x_m[k], run.y_m[k], run.yaw_rad[k]), rel=1e-7, abs=1e-9)
+            assert [v["x_m"] for v in c["vehicles"]] == pytest.approx(run.traffic_x_m[k], rel=1e-7, abs=1e-9)
+            assert all(v["length_m"] == 7.0 and v["width_m"] == 4.0 for v in c["vehicles"])
+            rec = run.first_infeasible()
+            f = mine["first infeasible FCU check"]
+            assert f["time_s"] == pytest.approx(rec.time_s) and f["plan_created_s"] == pytest.approx(rec.plan_created_s)
+            bad = rec.nominal if not rec.nominal.feasible else rec.tube
+            assert f["p_violation"] == pytest.approx(bad.p_violation, rel=1e-7)
+            assert f["conflict"]["cell"] == list(bad.witness.cell)
+    w, first = report["verdict"]["witness"], report["verdict"]["first_infeasible"]
+    assert (w["variant"], w["seed"]) != (first["variant"], first["seed"])      # the case the issue saw
+    page = rpt.render_html(report)
+    block = page[page.index("First infeasible FCU check of the same run"):page.index("Earliest infeasible")]
+    assert f"(risk {w['variant']}, seed {w['seed']})" in block
+    same = next(x for x in witnesses if x["type"] == "first infeasible FCU check"
+                and (x["variant"], x["seed"]) == (w["variant"], w["seed"]))
+    assert f"<td>{same['time_s']:.4g}</td>" in block and f"<td>{same['conflict']['time_s']:.4g}</td>" in block
+
+
+def _colours(artist) -> set[str]:
+    out = set()
+    for get in ("get_color", "get_facecolor", "get_edgecolor", "get_markerfacecolor", "get_markeredgecolor"):
+        try:
+            value = getattr(artist, get)()
+        except (AttributeError, TypeError):
+            continue
+        try:
+            out.add(to_hex(value, keep_alpha=False))
+        except ValueError:
+            try:
+                out.update(to_hex(v, keep_alpha=False) for v in value)
+            except (ValueError, TypeError):
+                pass
+    return out
+
+
+def test_the_witnesses_are_drawn_on_the_road_paths_timeline_and_probability(oncoming) -> None:
+    _results, report = oncoming
+    w = report["verdict"]["witness"]
+    figures = {key: fig for key, _t, fig, _c, _a in rpt.draw_figures(report)}
+    for key in ("road", "paths", "progress", "events", "collision_probability"):
+        artists = [a for ax in figures[key].axes for a in ax.get_children()]
+        assert any(to_hex(palette.WITNESS) in _colours(a) for a in artists), key
+    for key in ("road", "paths"):
+        texts = [t.get_text() for ax in figures[key].axes for t in ax.texts]
+        assert any(f"collision, {w['variant']} seed {w['seed']}, t = {w['time_s']:.2f} s" in t for t in texts), texts
+        # the ego's footprint at the collision: a polygon centred on the witness position
+        centres = [np.asarray(p.get_xy())[:4].mean(axis=0) for ax in figures[key].axes for p in ax.patches
+                   if to_hex(palette.WITNESS) in _colours(p)]
+        assert any(np.allclose(c, (w["ego"]["x_m"], w["ego"]["y_m"]), atol=1e-6) for c in centres), key
+
+
+def test_the_same_run_from_another_directory_writes_the_same_bytes(tmp_path) -> None:
+    """report.json records the scenario by name and content digest: neither the path as typed nor the
+    shipped file's install path (issue 15)."""
+    copy_dir = tmp_path / "elsewhere" / "deeper"
+    copy_dir.mkdir(parents=True)
+    shipped_text = (ROOT / "rapq_verify" / "scenarios" / "highway.toml").read_text(encoding="utf-8")
+    (copy_dir / "my-highway.toml").write_text(shipped_text, encoding="utf-8")
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    args = ["--runs", "1", "--alpha", "0", "--set", "settings.horizon_s=2"]
+    runs = [(ROOT, "highway", tmp_path / "a"), (tmp_path, "elsewhere/deeper/my-highway.toml", tmp_path / "b"),
+            (copy_dir, str(ROOT / "rapq_verify" / "scenarios" / "highway.toml"), tmp_path / "c")]
+    texts = []
+    for cwd, scenario, out in runs:
+        done = subprocess.run([sys.executable, "-m", "rapq_verify", "run", scenario, *args, "--out", str(out)],
+                              cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        texts.append(without_timings(json.loads((out / "report.json").read_text(encoding="utf-8"))))
+    assert texts[0] == texts[1] == texts[2]
+    report = json.loads(texts[0])
+    assert report["scenario"]["name"] == "highway" and re.fullmatch(r"[0-9a-f]{64}", report["scenario"]["digest"])
+    assert "source" not in report["config"]["scenario_file"]
+    for path in (str(ROOT), str(tmp_path), "scenarios/highway.toml", "my-highway"):
+        assert path not in texts[0]
