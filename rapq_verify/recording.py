@@ -114,6 +114,7 @@ from rerun.error_utils import RerunWarning
 
 import hybrid
 
+from . import palette
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
 from .kinds import HighwayResult, kind_of
@@ -131,25 +132,20 @@ EGO_LENGTH_M = hybrid.EGO_LENGTH_M
 EGO_WIDTH_M = hybrid.EGO_WIDTH_M
 """Ego body width [m] (the pipeline's default)."""
 
+_ALPHA = {SafetyState.UN: 200, SafetyState.SA: 90, SafetyState.HR: 180, SafetyState.LR: 150, SafetyState.TG: 170,
+          SafetyState.CP: 200}
 SAFETY_COLOURS: Mapping[SafetyState, tuple[int, int, int, int]] = MappingProxyType({
-    SafetyState.UN: (170, 20, 20, 200),
-    SafetyState.SA: (215, 235, 215, 90),
-    SafetyState.HR: (240, 120, 0, 180),
-    SafetyState.LR: (245, 215, 80, 150),
-    SafetyState.TG: (50, 110, 230, 170),
-    SafetyState.CP: (120, 40, 160, 200),
-})
-"""RGBA colour of each safety state in ``grid/safety``."""
+    s: palette.rgba(palette.SAFETY[s.value], _ALPHA[s]) for s in SafetyState})
+"""RGBA colour of each safety state in ``grid/safety`` (:mod:`rapq_verify.palette`, as in the reports)."""
 
-_EGO_COLOUR = (30, 90, 220, 255)
-_TRAFFIC_COLOUR = (60, 60, 60, 255)
-_PLAN_COLOUR = (0, 170, 90, 255)
-_TRACKED_COLOUR = (30, 90, 220, 255)
-_WITNESS_COLOUR = (220, 0, 140, 255)
-_TUBE_COLOUR = (90, 90, 220, 160)
-_POLICY_COLOURS = {"planner": (30, 90, 220, 255), "always_overtake": (220, 60, 30, 255),
-                   "never_overtake": (40, 150, 60, 255)}
-_MODE_COLOURS = {"averse": (30, 90, 220, 255), "neutral": (220, 120, 20, 255)}
+_EGO_COLOUR = palette.rgba(palette.EGO)
+_TRAFFIC_COLOUR = palette.rgba(palette.TRAFFIC)
+_PLAN_COLOUR = palette.rgba(palette.PLAN)
+_TRACKED_COLOUR = palette.rgba(palette.EGO)
+_WITNESS_COLOUR = palette.rgba(palette.FCU_WITNESS)
+_TUBE_COLOUR = palette.rgba(palette.MODULE["rau"], 160)
+_POLICY_COLOURS = {name: palette.rgba(colour) for name, colour in palette.POLICY.items()}
+_MODE_COLOURS = {name: palette.rgba(colour) for name, colour in palette.VARIANT.items()}
 _LEVEL = {"env": "DEBUG", "pl": "INFO", "rpl": "WARN"}
 _MIRROR_Y = rr.Transform3D(scale=[1.0, -1.0, 1.0])
 

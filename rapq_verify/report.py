@@ -19,7 +19,16 @@ Example 1 (:class:`~rapq_verify.kinds.HighwayResult`): *violated* when the ego's
 footprint met an actual vehicle's (exact geometry) in any run; the witness is the earliest
 collision (variant, seed, time, ego and vehicle positions). The first infeasible FCU check
 (:math:`\\Delta = +`, which triggers a replan) is reported with its witness whatever the
-verdict.
+verdict. The verdict carries its statistical qualification: per variant the runs, the
+collisions and the 95 % Wilson score interval of the collision rate (:func:`wilson_interval`),
+so that a "verified" over 10 runs says the rate is below about 0.28, no more; campaigns make
+tighter claims.
+
+Every run's witnesses are read from its record (never recomputed) into
+``figures.witnesses``: its collision, its road departure and its first infeasible FCU
+check, each with the ego's pose and footprint and the other vehicles (positions and sizes)
+at that time; the HTML shows, under the verdict's witness, the first infeasible check *of
+the same run*.
 
 Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`): *violated* when the planner's summed
 collision probability (Althoff et al. 2009) exceeds the RAU's high-risk threshold
@@ -27,16 +36,25 @@ collision probability (Althoff et al. 2009) exceeds the RAU's high-risk threshol
 ego's state at its start. Example 2 is deterministic (no sampling): its seed is recorded as
 ``null``. Its certificates are those of the plan made at each environment update.
 
+Path independence
+-----------------
+The scenario is recorded by its name and the SHA-256 digest of its resolved content
+(``scenario``), never by the path it was read from: the same run from another directory or
+checkout writes the same ``report.json`` outside ``"timings"``.
+
 Figures
 -------
 Drawn from the report dict only (:func:`draw_figures`), with matplotlib's object-oriented
-API on the Agg canvas (no pyplot state). Example 1: the road and grid with the safety
-states at t = 0, planned and tracked paths with the [10 %, 90 %] band per variant, risk
-averse against risk neutral, the FCU's collision probability over time, the event
-timeline, the computation time per module. Example 2: the road and its grid of conflict
-probabilities with the three policies' paths, progress and lateral offset over time,
-collision probability per interval (planner, always overtake, never overtake), the
-planner's event timeline, the computation time per module.
+API on the Agg canvas (no pyplot state), in the colours of :mod:`rapq_verify.palette`; each
+has a title and one caption sentence. Example 1: the space-time grid of the local MDP at
+t = 0 with the plans and every witness; planned and tracked paths with the [10 %, 90 %] band
+over the runs at each longitudinal position; risk averse against risk neutral over time;
+progress and speed over time; the distance of the car from its reference; the FCU's
+collision probability over time; the event timeline with the witnesses; the computation
+time per module, stacked so that it adds up to the whole run. Example 2: the road and its
+grid of conflict probabilities with the three policies' paths, progress, lateral offset and
+speed over time, collision probability per interval (planner, always overtake, never
+overtake), the planner's event timeline, the computation time per module.
 """
 
 from __future__ import annotations
@@ -866,21 +884,25 @@ def _draw_witnesses(ax: Any, report: Mapping[str, Any], variant: str | None, lab
         collision = w.get("type") in ("collision", "road departure")
         colour = palette.WITNESS if collision else palette.FCU_WITNESS
         kind = "collision" if w.get("type") == "collision" else str(w.get("type"))
-        legend = f"{kind}: ego footprint and vehicles at that time"
+        legend = (f"{kind}: ego footprint and vehicles at that time" if collision else
+                  f"{kind}: ego footprint when checked")
         _box(ax, ego["x_m"], ego["y_m"], ego["length_m"], ego["width_m"], ego.get("yaw_rad", 0.0),
              fc=colour if collision else "none", ec=colour, lw=1.6, alpha=0.75, zorder=8,
              label=legend if legend not in seen else None)
         seen.add(legend)
         main = _is_main(report, w)
-        for v in (w.get("vehicles") or []) if main else []:        # the verdict's run: its traffic too
+        conflict = w.get("conflict")
+        # the verdict's run: its traffic too, at the collision, or where the checked plan meets R_h
+        traffic = (conflict.get("vehicles") if isinstance(conflict, Mapping) else w.get("vehicles")) or []
+        for v in traffic if main else []:
             if v.get("length_m") is not None:
                 _box(ax, v["x_m"], v["y_m"], v["length_m"], v["width_m"], fc="none", ec=colour, lw=1.0, ls=":",
                      zorder=7)
-        conflict = w.get("conflict")
         if isinstance(conflict, Mapping) and conflict.get("ego_xy_m"):
             cx, cy = conflict["ego_xy_m"]
+            _box(ax, cx, cy, ego["length_m"], ego["width_m"], fc="none", ec=colour, lw=1.0, ls="--", zorder=8)
             ax.plot([cx], [cy], marker="*", ms=11, color=colour, mec="white", zorder=9, ls="none",
-                    label="FCU: where the plan meets R_h" if "conflict" not in seen else None)
+                    label="FCU: the planned ego where the plan meets R_h" if "conflict" not in seen else None)
             seen.add("conflict")
         if label_all or main:
             when = f"t = {w['time_s']:.2f} s"
@@ -1015,8 +1037,9 @@ def _fig_highway_paths(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str
     return ("Planned and tracked paths with the [10 %, 90 %] band over the runs",
             "Each thin line is one run's tracked path, the band holds 80 % of the runs that reached each "
             "longitudinal position x, and every witness is drawn at its place: the ego's footprint (filled: a "
-            "collision; open: an infeasible FCU check, with a star where its plan meets R_h) and the other vehicles "
-            "at that time (dotted).")
+            "collision or road departure, with the other vehicles at that time dotted; open: an infeasible FCU "
+            "check, with a star and a dashed footprint where its plan meets R_h and the vehicles at that later "
+            "time dotted).")
 
 
 def _fig_highway_compare(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str]:
