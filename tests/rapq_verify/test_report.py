@@ -542,3 +542,25 @@ def test_the_same_run_from_another_directory_writes_the_same_bytes(tmp_path) -> 
     assert "source" not in report["config"]["scenario_file"]
     for path in (str(ROOT), str(tmp_path), "scenarios/highway.toml", "my-highway"):
         assert path not in texts[0]
+
+
+def test_one_palette_for_the_reports_the_recording_and_the_notebooks() -> None:
+    literal = re.compile(r"""["'](#[0-9a-fA-F]{6}|tab:\w+|C\d)["']""")
+    for path in (ROOT / "rapq_verify" / "report.py", ROOT / "rapq_verify" / "campaign" / "html.py",
+                 ROOT / "rapq_verify" / "recording.py"):
+        text = path.read_text(encoding="utf-8")
+        assert "from . import palette" in text or "from .. import palette" in text, path
+        assert literal.findall(text) == [], (path, literal.findall(text))
+    for name in ("highway", "overtaking"):
+        cells = json.loads((ROOT / "notebooks" / f"{name}.ipynb").read_text(encoding="utf-8"))["cells"]
+        code = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
+        assert "from rapq_verify import palette" in code and literal.findall(code) == [], name
+    from rapq_verify.recording import SAFETY_COLOURS
+    from rapq_verify.safety import SafetyState
+
+    for state in SafetyState:
+        assert SAFETY_COLOURS[state][:3] == palette.rgba(palette.SAFETY[state.value])[:3]
+    assert palette.rgba("#0072B2", 7) == (0, 114, 178, 7)
+    for bad in ("0072B2", "#0072B", "blue"):
+        with pytest.raises(ValueError, match="expected '#rrggbb'"):
+            palette.rgba(bad)
