@@ -33,8 +33,10 @@ the same run*.
 Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`): *violated* when the planner's summed
 collision probability (Althoff et al. 2009) exceeds the RAU's high-risk threshold
 ``tau_p`` in some evaluation interval; the witness is the first such interval with the
-ego's state at its start. Example 2 is deterministic (no sampling): its seed is recorded as
-``null``. Its certificates are those of the plan made at each environment update.
+ego's state at its start; or when one of its experiments against realised traffic collides.
+Its statistical qualification counts the experiments (their seeds under ``seeds``; ``null``
+without experiments, when nothing is sampled). Its certificates are those of the plan made
+at each environment update of the run against the prediction alone.
 
 Path independence
 -----------------
@@ -441,21 +443,40 @@ def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
                for name, run in result.runs.items()}
     timings = {"modules": dict(result.timings_s),
                "policies": {name: dict(run.timings_s) for name, run in result.runs.items()}}
+    experiments = [{"seed": e.seed, "hypotheses": list(e.traffic.hypotheses), "collision_s": e.collision_s,
+                    "collided_with": e.collided_with, "overtakes": e.overtakes, "progress_m": e.progress_m,
+                    "time_s": e.times_s, "s_m": e.s_m, "d_m": e.d_m, "speed_mps": e.speed_mps}
+                   for e in result.experiments]
+    if experiments:
+        n, k = len(experiments), sum(e["collision_s"] is not None for e in experiments)
+        low, high = wilson_interval(k, n)
+        qualification = {"confidence": CONFIDENCE,
+                         "method": "Wilson score interval of the collision rate per experiment (the planner "
+                                   "against seeded realised traffic, observed at every update); the collision "
+                                   "probability per interval is computed from the Markov-chain prediction alone",
+                         "variants": {"neutral" if cfg.alpha == 0 else "averse":
+                                      {"runs": n, "collisions": k, "wilson_low": low, "wilson_high": high}}}
+        summary["experiments"] = {"runs": n, "collisions": k, "overtakes": sum(e["overtakes"] for e in experiments),
+                                  "progress_min_m": min(e["progress_m"] for e in experiments),
+                                  "progress_max_m": max(e["progress_m"] for e in experiments)}
+        timings["experiments"] = [dict(e.timings_s) for e in result.experiments]
+    else:
+        qualification = {"method": "deterministic: the probabilities are computed from the Markov-chain "
+                                   "prediction, no run is sampled", "runs": 1}
     return {
         "kind": "overtaking",
         "name": _name(scenario_file, "overtaking"),
-        "verdict": _verdict_entry(judge_overtaking(result),
-                                  {"method": "deterministic: the probabilities are computed from the Markov-chain "
-                                             "prediction, no run is sampled", "runs": 1}),
+        "verdict": _verdict_entry(judge_overtaking(result), qualification),
         "summary": summary,
-        "figures": {"road": road, "paths": paths, "collision_probability": probability, "events": events},
+        "figures": {"road": road, "paths": paths, "collision_probability": probability, "events": events,
+                    "experiments": experiments},
         "certificates": [{"time_s": e.time_s, "solver": e.solver, "status": e.status,
                           "residual": e.certificate.residual, "bound": e.certificate.bound,
                           "relative": e.certificate.relative, "form": e.certificate.form,
                           "lower_bound": e.certificate.lower_bound, "plan_end": e.plan_end}
                          for e in result.events if e.certificate is not None],
         "config": {"overtaking": cfg},
-        "seeds": {"overtaking": None},
+        "seeds": {"overtaking": [e.seed for e in result.experiments] or None},
         "timings": timings,
     }
 
@@ -825,7 +846,10 @@ def draw_figures(report: Mapping[str, Any]) -> list[tuple[str, str, Figure, str,
     out = []
     for key, maker in makers:
         fig = Figure(figsize=(11, 4.2), layout="constrained")
-        title, caption = maker(fig, report)
+        made = maker(fig, report)
+        if made is None:                  # nothing to draw (e.g. Example 2 without experiments)
+            continue
+        title, caption = made
         fig.suptitle(title, fontsize=13)
         axes = "; ".join(f"{ax.get_xlabel()} / {ax.get_ylabel()}" for ax in fig.axes
                          if ax.get_xlabel() and ax.get_ylabel())
@@ -1312,6 +1336,38 @@ def _fig_overtaking_paths(fig: Figure, report: Mapping[str, Any]) -> tuple[str, 
             "out into the oncoming lane (d > 0) and how fast it drives.")
 
 
+def _fig_overtaking_experiments(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str] | None:
+    runs = report["figures"].get("experiments") or []
+    if not runs:
+        return None
+    ax_s, ax_d = fig.subplots(1, 2)
+    style = _policy("planner", report)
+    t = _arr(runs[0]["time_s"])
+    for key, ax in (("s_m", ax_s), ("d_m", ax_d)):
+        values = np.array([_arr(r[key]) for r in runs])
+        for row in values:
+            ax.plot(t, row, color=style["color"], lw=0.6, alpha=0.35)
+        lo, mid, hi = np.quantile(values, [0.1, 0.5, 0.9], axis=0)
+        ax.fill_between(t, lo, hi, color=style["color"], alpha=0.2, lw=0, label="10-90 % of the experiments")
+        ax.plot(t, mid, color=style["color"], lw=1.8, label=f"median, {style['label']}")
+        for r in runs:
+            if r["collision_s"] is not None:
+                k = int(np.argmin(np.abs(t - r["collision_s"])))
+                ax.plot(t[k], _arr(r[key])[k], marker="X", ms=10, color=palette.WITNESS, ls="none",
+                        label=f"collision (seed {r['seed']}, {r['collided_with']})")
+        ax.set_xlabel("time t [s]")
+        ax.grid(alpha=0.3)
+    ax_s.set_ylabel("progress s [m]")
+    ax_d.set_ylabel("lateral offset d [m] (left +)")
+    ax_s.legend(fontsize=8)
+    n = len(runs)
+    overtook = sum(bool(r["overtakes"]) for r in runs)
+    return (f"The planner in {n} experiments against realised traffic: progress and lateral offset",
+            f"Each thin line is one seeded experiment, in which the RAU observes the drawn traffic at every "
+            f"update; the band holds the middle 80 % at each time and the thick line the median; {overtook} of "
+            f"{n} overtake, and a cross marks a collision.")
+
+
 def _fig_overtaking_probability(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str]:
     data = report["figures"]["collision_probability"]
     ax_lin, ax_log = fig.subplots(1, 2)
@@ -1400,13 +1456,13 @@ def _fig_overtaking_timings(fig: Figure, report: Mapping[str, Any]) -> tuple[str
             "whole run; wall-clock times are not reproducible.")
 
 
-_Maker = Callable[[Figure, Mapping[str, Any]], tuple[str, str]]
+_Maker = Callable[[Figure, Mapping[str, Any]], "tuple[str, str] | None"]
 _HIGHWAY_FIGURES: tuple[tuple[str, _Maker], ...] = (
     ("road", _fig_highway_road), ("paths", _fig_highway_paths), ("averse_vs_neutral", _fig_highway_compare),
     ("progress", _fig_highway_progress), ("tracking", _fig_highway_tracking),
     ("collision_probability", _fig_highway_probability), ("events", _fig_highway_events),
     ("timings", _fig_highway_timings))
 _OVERTAKING_FIGURES: tuple[tuple[str, _Maker], ...] = (
-    ("road", _fig_overtaking_road), ("paths", _fig_overtaking_paths),
+    ("road", _fig_overtaking_road), ("paths", _fig_overtaking_paths), ("experiments", _fig_overtaking_experiments),
     ("collision_probability", _fig_overtaking_probability), ("events", _fig_overtaking_events),
     ("timings", _fig_overtaking_timings))

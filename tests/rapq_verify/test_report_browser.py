@@ -138,7 +138,7 @@ return {width: width, scrollWidth: document.documentElement.scrollWidth, images:
 """
 
 
-@pytest.mark.parametrize("name, n_images", [("highway", 8), ("overtaking", 5), ("campaign", 4)])
+@pytest.mark.parametrize("name, n_images", [("highway", 8), ("overtaking", 6), ("campaign", 4)])
 def test_the_report_loads_cleanly_in_chromium(browser, pages, name, n_images) -> None:
     SHOTS.mkdir(parents=True, exist_ok=True)
     for width in WIDTHS_PX:
