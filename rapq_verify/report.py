@@ -295,8 +295,9 @@ def highway_report(scenario_file: Any, result: HighwayResult) -> dict:
                 res, cert = p.result, p.result.certificate
                 certificates.append({"variant": name, "seed": r.seed, "time_s": p.time_s, "solver": res.solver,
                                      "status": res.status, "residual": cert.residual, "bound": cert.bound,
-                                     "relative": cert.relative, "form": cert.form,
-                                     "lower_bound": cert.lower_bound, "iterations": res.iterations,
+                                     "relative": cert.relative, "entry_relative": cert.entry_relative,
+                                     "n_unresolved": cert.n_unresolved, "rounding": cert.rounding,
+                                     "form": cert.form, "lower_bound": cert.lower_bound, "iterations": res.iterations,
                                      "alpha": res.alpha, "gamma": res.gamma, "variant_operator": res.variant,
                                      "model": res.model, "plan_end": p.end,
                                      "fallback_reason": res.fallback_reason})
@@ -472,7 +473,9 @@ def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
                     "experiments": experiments},
         "certificates": [{"time_s": e.time_s, "solver": e.solver, "status": e.status,
                           "residual": e.certificate.residual, "bound": e.certificate.bound,
-                          "relative": e.certificate.relative, "form": e.certificate.form,
+                          "relative": e.certificate.relative, "entry_relative": e.certificate.entry_relative,
+                          "n_unresolved": e.certificate.n_unresolved, "rounding": e.certificate.rounding,
+                          "form": e.certificate.form,
                           "lower_bound": e.certificate.lower_bound, "plan_end": e.plan_end}
                          for e in result.events if e.certificate is not None],
         "config": {"overtaking": cfg},
@@ -566,6 +569,8 @@ LABELS: Mapping[str, str] = {
     # certificates
     "solver": "solver", "status": "status", "residual": "Bellman residual ‖TQ − Q‖∞",
     "bound": "bound on ‖Q − Q*‖∞", "relative": "bound / ‖Q‖∞", "form": "problem form",
+    "entry_relative": "largest bound / |Q(s, a)| (resolved entries)", "n_unresolved": "entries |Q| ≤ bound",
+    "rounding": "operator rounding δ",
     "lower_bound": "lower bound", "iterations": "iterations", "model": "transition model",
     "plan_end": "plan ends at", "fallback_reason": "fallback reason",
     # controller
@@ -790,9 +795,11 @@ def render_html(report: Mapping[str, Any]) -> str:
     certs = report["certificates"]
     if certs:
         parts.append("<p>Per plan: the solver, its status and the a-posteriori Bellman-residual certificate "
-                     "(residual ‖TQ − Q‖∞, bound on ‖Q − Q*‖∞, bound relative to ‖Q‖∞).</p>")
+                     "(residual ‖TQ − Q‖∞, bound on ‖Q − Q*‖∞ including the operator's rounding δ, bound "
+                     "relative to ‖Q‖∞, and per entry: the largest bound / |Q(s, a)| over the entries the bound "
+                     "resolves, and how many it does not, |Q| ≤ bound).</p>")
         columns = [c for c in ("variant", "seed", "time_s", "solver", "status", "residual", "bound", "relative",
-                               "form", "lower_bound", "iterations", "model", "plan_end", "fallback_reason")
+                               "entry_relative", "n_unresolved", "form", "lower_bound", "iterations", "model", "plan_end", "fallback_reason")
                    if any(row.get(c) is not None for row in certs)]
         parts.append(f"<details><summary>{len(certs)} certificates</summary>{_table(certs, columns)}</details>")
     else:
