@@ -98,7 +98,9 @@ figures: ``/road`` and ``/runs`` carry a static transform that mirrors ``y``.
 
 from __future__ import annotations
 
+import errno
 import os
+import subprocess
 import uuid
 import warnings
 from collections.abc import Callable, Mapping
@@ -114,6 +116,7 @@ from rerun.error_utils import RerunWarning
 
 import hybrid
 
+from ._atomic import install_file
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
 from .kinds import HighwayResult, kind_of
@@ -123,7 +126,7 @@ from .pipeline import HighwayRun, RauRecord
 from .safety import SafetyState
 from .scenario_files import ScenarioFile
 
-__all__ = ["EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "RecordingParts", "highway_blueprint",
+__all__ = ["verify_rrd", "RRD_FOOTER_MAGIC", "EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "RecordingParts", "highway_blueprint",
            "highway_recording", "overtaking_blueprint", "overtaking_recording", "run_path", "write_recording"]
 
 EGO_LENGTH_M = hybrid.EGO_LENGTH_M
@@ -163,9 +166,10 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
                     results: object, *, highway: HighwayScenario | None = None) -> None:
     """Write a Rerun recording of Example 1 or Example 2 results to ``path``, atomically.
 
-    The recording goes to a temporary file in ``path``'s directory, which replaces
-    ``path`` (:func:`os.replace`) once complete; on any exception the temporary file is
-    removed and ``path`` is left as it was. See the module docstring for the layout.
+    The recording goes to a temporary file in ``path``'s directory, which is read back and
+    checked (:func:`verify_rrd`: its footer, and ``rerun rrd verify``) and then replaces
+    ``path`` (:func:`os.replace`); on any exception, a failed check included, the
+    temporary file is removed and ``path`` is left as it was. See the module docstring for the layout.
 
     Parameters
     ----------
@@ -219,11 +223,68 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
             parts.log(rec)
             rec.flush()
             rec.disconnect()
-        os.replace(tmp, target)
+        verify_rrd(tmp, target)
+        install_file(target, tmp)
     except BaseException:
         rec.disconnect()
         tmp.unlink(missing_ok=True)
         raise
+
+
+#: A complete ``.rrd`` file ends with its footer: this magic and a 4-byte version.
+RRD_FOOTER_MAGIC = b"RRF2FOOT"
+_FOOTER_TAIL = len(RRD_FOOTER_MAGIC) + 4
+#: How long ``rerun rrd verify`` may take.
+VERIFY_TIMEOUT_S = 120.0
+
+
+def verify_rrd(path: str | os.PathLike, named_as: str | os.PathLike | None = None) -> None:
+    """Check that the recording at ``path`` is complete and loads: its footer is there and
+    ``rerun rrd verify`` (the CLI of the installed Rerun) accepts it.
+
+    Rerun's file sink logs a write error (a full disk) and carries on, leaving a truncated
+    file; this is how such a file is caught before it is installed.
+
+    Raises
+    ------
+    OSError
+        The file is truncated, or Rerun cannot load it (``ENOSPC``-like faults show here);
+        the error names ``named_as`` (default ``path``).
+    """
+    path = Path(os.fspath(path))
+    shown = os.fspath(named_as if named_as is not None else path)
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            fh.seek(max(size - _FOOTER_TAIL, 0))
+            tail = fh.read()
+    except OSError as err:
+        raise OSError(err.errno, f"the recording could not be read back ({err.strerror or err})", shown) from None
+    if tail[:len(RRD_FOOTER_MAGIC)] != RRD_FOOTER_MAGIC or len(tail) != _FOOTER_TAIL:
+        raise OSError(errno.EIO, f"the recording was not written completely ({size} bytes, no RRD footer; "
+                                 "is the disk full?)", shown)
+    binary = _rerun_binary()
+    if binary is None:
+        return
+    try:
+        done = subprocess.run([binary, "rrd", "verify", os.fspath(path)], capture_output=True, text=True,
+                              timeout=VERIFY_TIMEOUT_S, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise OSError(errno.EIO, f"'rerun rrd verify' could not check the recording ({err})", shown) from None
+    if done.returncode != 0:
+        lines = [line.strip() for line in (done.stderr + done.stdout).splitlines() if line.strip()]
+        why = next((line for line in lines if path.name in line), lines[-1] if lines else "rejected")
+        raise OSError(errno.EIO, f"'rerun rrd verify' rejects the recording ({why})", shown)
+
+
+def _rerun_binary() -> str | None:
+    """The ``rerun`` executable shipped with the installed rerun-sdk, if there is one."""
+    try:
+        import rerun_cli
+    except ImportError:  # pragma: no cover - rerun-sdk ships it
+        return None
+    binary = Path(rerun_cli.__file__).parent / "rerun"
+    return str(binary) if binary.is_file() and os.access(binary, os.X_OK) else None
 
 
 @dataclass(frozen=True, slots=True)

@@ -66,6 +66,7 @@ from typing import Any, Callable, Literal, Mapping, NoReturn, Sequence
 
 from ._lite import SHIPPED_SCENARIOS, parse_value
 from .errors import ConfigError
+from .limits import DEFAULT_LIMITS, Limits, check as check_limits
 from .highway import HighwayScenario, Vehicle
 from .mdp import ControllerModel, GridSpec
 from .overtaking import OvertakingConfig
@@ -74,7 +75,7 @@ from .rau import RiskThresholds
 from .rewards import RewardModel
 
 __all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse", "not_a_file",
-           "from_mapping", "shipped", "locate", "parse_value", "template", "OPTIONAL_KEYS"]
+           "from_mapping", "shipped", "locate", "parse_value", "template", "OPTIONAL_KEYS", "RANGES", "range_of"]
 
 Kind = Literal["highway", "overtaking"]
 KINDS: tuple[Kind, ...] = ("highway", "overtaking")
@@ -187,7 +188,8 @@ class ScenarioFile:
         return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
                                    overtaking=dataclasses.replace(self.overtaking, alpha=alpha))
 
-    def with_settings(self, settings: Sequence[tuple[str, Any]], source: str | None = None) -> "ScenarioFile":
+    def with_settings(self, settings: Sequence[tuple[str, Any]], source: str | None = None,
+                      limits: Limits = DEFAULT_LIMITS) -> "ScenarioFile":
         """A new scenario with every ``(dotted key, value)`` of ``settings`` set, as in the file.
 
         A key names a value of the file's layout (:meth:`to_mapping`): ``alpha``,
@@ -200,7 +202,7 @@ class ScenarioFile:
         for key, value in settings:
             container, last = locate(mapping, key, source=source, field=str(key))
             container[last] = copy.deepcopy(value)
-        return from_mapping(mapping, source)
+        return from_mapping(mapping, source, limits)
 
     def __fspath__(self) -> str:
         """The file the scenario was read from (:attr:`source`): a ScenarioFile is an ``os.PathLike``."""
@@ -284,6 +286,80 @@ def locate(mapping: dict[str, Any], key: object, *, source: str, field: str,
     raise AssertionError("unreachable")  # pragma: no cover
 
 
+
+# --- physical ranges ---------------------------------------------------------------------
+
+_LENGTH_M = (0.1, 100.0)          # a body or cell dimension
+_WIDTH_M = (0.1, 20.0)
+_POSITION_M = (-1.0e4, 1.0e4)     # a coordinate on a road of at most 10 km
+_SPEED_MPS = (-100.0, 100.0)
+_PROB = (0.0, 1.0)
+_REWARD = (-1.0e6, 1.0e6)
+_REWARD_STD = (0.0, 1.0e6)
+_DURATION_S = (0.01, 3600.0)
+_REWARD_TABLE = {f"rewards.{name}.{field}": (_REWARD_STD if field == "std" else _REWARD)
+                 for name in ("sa", "un", "tg", "hr", "lr") for field in ("mean", "std", "low", "high")}
+_COMMON = {
+    "seed": (0, 2 ** 63 - 1), "runs": (1, 100_000), "alpha": (0.0, 100.0),
+    **_REWARD_TABLE, "rewards.dominance_ratio": (0.0, 1.0e6),
+    "thresholds.tau_p": _PROB, "thresholds.p_negligible": _PROB,
+    "controller.p_straight_success": _PROB, "controller.p_turn_success": _PROB, "controller.p_turn_short": _PROB,
+    "controller.turn_columns": (1, 100),
+}
+_OVERTAKING = {
+    "preview_s": _DURATION_S, "tau_env_s": (0.01, 60.0), "gamma": (0.0, 1.0), "horizon_s": _DURATION_S,
+    "ego_speed_mps": (0.0, 100.0), "ego_length_m": _LENGTH_M, "ego_width_m": _WIDTH_M,
+    "bicycle_length_m": _LENGTH_M, "bicycle_width_m": _WIDTH_M, "car_length_m": _LENGTH_M, "car_width_m": _WIDTH_M,
+    "p_turn_right": _PROB, "p_turn_left": _PROB, "prediction_dt_s": (0.01, 60.0), "plan_columns": (1, 1000),
+    "control_dt_s": (1.0e-4, 1.0), "check_dt_s": (1.0e-3, 10.0), "lane_change_s": (0.01, 600.0),
+    "overtake_out_m[]": _POSITION_M, "overtake_back_m[]": _POSITION_M, "follow_gap_m": (0.0, 1000.0),
+    "follow_headway_s": (0.0, 60.0), "follow_decel_mps2": (0.0, 50.0), "follow_relax_s": (0.0, 60.0),
+    "p_lead_quantile": _PROB, "n_inputs": (1, 10_000), "grid_ds_m": (0.01, 100.0), "grid_dd_m": (0.01, 100.0),
+}
+#: The physical range ``(low, high)`` (inclusive) of every number of a scenario file, by its
+#: dotted key with ``[]`` for any index. A value outside is refused while the file is read, so
+#: nothing downstream (FCL's collision geometry, the grids' allocations) ever sees 1e300.
+RANGES: dict[str, tuple[float, float]] = {
+    **_COMMON,
+    "grid.rows": (1, 1000), "grid.cols": (1, 10_000), "grid.cell_width_m": _LENGTH_M,
+    "grid.cell_length_m": _LENGTH_M, "grid.y_min_m": _POSITION_M, "grid.x_min_m": _POSITION_M,
+    "ego.x_m": _POSITION_M, "ego.y_m": _POSITION_M, "ego.speed_mps": (0.0, 100.0),
+    "vehicles[].x_m": _POSITION_M, "vehicles[].y_m": _POSITION_M, "vehicles[].speed_mps": _SPEED_MPS,
+    "vehicles[].length_m": _LENGTH_M, "vehicles[].width_m": _WIDTH_M,
+    "mdp.gamma": (0.0, 1.0), "mdp.goal_rows[]": (0, 999), "mdp.edge_rows[]": (0, 999),
+    "settings.horizon_s": _DURATION_S, "settings.tau_env_s": (0.01, 60.0), "settings.n_plan": (1, 10_000),
+    "settings.tau_safe_s": (0.01, 60.0), "settings.dt_s": (1.0e-4, 1.0), "settings.fcu_dt_s": (1.0e-3, 10.0),
+    "settings.fcu_horizon_s": (0.01, 600.0), "settings.p_threshold": _PROB, "settings.tube_initial_m": (0.0, 100.0),
+    "settings.tube_disturbance[]": (0.0, 100.0), "settings.speed_walk_mps": (0.0, 100.0),
+    "settings.lateral_noise": (0.0, 10.0), "settings.accel_fraction": (0.0, 10.0),
+    "settings.success_runs": (1, 1_000_000), "settings.strips_per_row": (1, 100), "settings.n_samples": (1, 1_000_000),
+    **{f"overtaking.{key}": value for key, value in {**_OVERTAKING, **{k: v for k, v in _COMMON.items()
+                                                                      if "." in k}}.items()},
+}
+#: Ranges said in the words of the check behind them.
+_NOUNS = {"mdp.gamma": "a discount factor in (0, 1]", "overtaking.gamma": "a discount factor in (0, 1]"}
+_INDEX = re.compile(r"\[\d+\]")
+_UNITS = (("_mps2", " m/s^2"), ("_mps", " m/s"), ("_m", " m"), ("_s", " s"))
+
+
+def range_of(key: str) -> tuple[float, float] | None:
+    """The physical range of the number at the dotted file ``key`` (``vehicles[2].x_m``), or None."""
+    return RANGES.get(_INDEX.sub("[]", key))
+
+
+def _in_range(key: str, value: float) -> str | None:
+    """None when ``value`` is in the range of ``key``, else what is expected."""
+    bounds = range_of(key)
+    if bounds is None or bounds[0] <= value <= bounds[1]:
+        return None
+    bare = _INDEX.sub("", key)
+    unit = next((u for suffix, u in _UNITS if bare.endswith(suffix)), "")
+    if key in _NOUNS:
+        return _NOUNS[key]
+    what = "a probability" if bounds == _PROB else "a value"
+    return f"{what} in [{bounds[0]:g}, {bounds[1]:g}]{unit} (the physical range of {_INDEX.sub('[]', key)})"
+
+
 @dataclass(frozen=True, slots=True)
 class _Ego:
     """The ``[ego]`` table of a highway file."""
@@ -361,7 +437,7 @@ def not_a_file(path: Path) -> str:
     return f"{path} is not a regular file"
 
 
-def load(scenario: str | os.PathLike[str]) -> ScenarioFile:
+def load(scenario: str | os.PathLike[str], limits: Limits = DEFAULT_LIMITS) -> ScenarioFile:
     """Read and :func:`parse` the scenario file that :func:`resolve` finds."""
     file = resolve(scenario)
     source = str(file)
@@ -374,7 +450,7 @@ def load(scenario: str | os.PathLike[str]) -> ScenarioFile:
     except UnicodeDecodeError as err:
         raise ScenarioFileError(source, "file", data[max(err.start - 10, 0):err.end + 10],
                                 "UTF-8 text (TOML)") from None
-    return parse(text, source)
+    return parse(text, source, limits)
 
 
 def shipped() -> tuple[ScenarioFile, ...]:
@@ -385,8 +461,8 @@ def shipped() -> tuple[ScenarioFile, ...]:
 _AT = re.compile(r"\s*\(at (?:line (\d+), column (\d+)|end of document)\)")
 
 
-def parse(text: str, source: str) -> ScenarioFile:
-    """The scenario described by the TOML ``text`` read from ``source`` (pure)."""
+def parse(text: str, source: str, limits: Limits = DEFAULT_LIMITS) -> ScenarioFile:
+    """The scenario described by the TOML ``text`` read from ``source`` (pure); see :func:`from_mapping`."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -403,11 +479,16 @@ def parse(text: str, source: str) -> ScenarioFile:
     except RecursionError:
         raise ScenarioFileError(source, "(document)", "nested too deeply to parse",
                                 "a scenario file with tables nested a few levels deep") from None
-    return from_mapping(data, source)
+    return from_mapping(data, source, limits)
 
 
-def from_mapping(data: Mapping[str, Any], source: str) -> ScenarioFile:
-    """The scenario described by a parsed TOML document (pure); ``source`` names it in errors."""
+def from_mapping(data: Mapping[str, Any], source: str, limits: Limits = DEFAULT_LIMITS) -> ScenarioFile:
+    """The scenario described by a parsed TOML document (pure); ``source`` names it in errors.
+
+    Every number is checked against its physical range (:data:`RANGES`), then the
+    scenario's memory and run-time estimate against ``limits`` (:mod:`rapq_verify.limits`),
+    before any model is built.
+    """
     r = _Reader(source)
     if not isinstance(data, Mapping):
         r.fail("", data, "a TOML document (a table)")
@@ -431,6 +512,8 @@ def from_mapping(data: Mapping[str, Any], source: str) -> ScenarioFile:
         if head["runs"] != 1:
             r.fail("runs", head["runs"], "1 (Example 2 is deterministic: one prediction, three policies)")
         config = r.dataclass(OvertakingConfig, data["overtaking"], "overtaking", fixed={"alpha": ("alpha", alpha)})
+        r.ranges(data)
+        check_limits(data, source, limits, ScenarioFileError)
         return ScenarioFile(kind=kind, source=source, overtaking=config, **head)
     grid = r.dataclass(GridSpec, data["grid"], "grid")
     ego = r.dataclass(_Ego, data["ego"], "ego")
@@ -451,6 +534,8 @@ def from_mapping(data: Mapping[str, Any], source: str) -> ScenarioFile:
                          ego_y_m=ego.y_m, ego_speed_mps=ego.speed_mps, vehicles=vehicles, rewards=rewards,
                          gamma=mdp.gamma, alpha=alpha, controller=controller, goal_rows=mdp.goal_rows,
                          edge_rows=mdp.edge_rows)
+    r.ranges(data)
+    check_limits(data, source, limits, ScenarioFileError)        # before the MDP below is built
     # the local MDP at t = 0 checks what the dataclasses leave open (gamma, the ego on the road)
     r.attempt(lambda field: keys.get(field, field), scenario.mdp, thresholds)
     return ScenarioFile(kind=kind, source=source, highway=scenario, settings=settings, **head)
@@ -464,6 +549,19 @@ class _Reader:
 
     def fail(self, key: str, value: object, expected: str) -> NoReturn:
         raise ScenarioFileError(self.source, key or "(document)", value, expected)
+
+    def ranges(self, node: Any, path: str = "") -> None:
+        """Every number under ``node`` (a type-checked table) within its physical range (:data:`RANGES`)."""
+        if isinstance(node, Mapping):
+            for key, value in node.items():
+                self.ranges(value, _join(path, str(key)))
+        elif isinstance(node, list):
+            for i, value in enumerate(node):
+                self.ranges(value, f"{path}[{i}]")
+        elif isinstance(node, (int, float)) and not isinstance(node, bool):
+            outside = _in_range(path, node)
+            if outside is not None:
+                self.fail(path, node, outside)
 
     def attempt(self, key_of: Callable[[str], str], fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
         """``fn(*args, **kwargs)``, a :class:`ConfigError` re-raised under the file key ``key_of(field)``."""

@@ -165,9 +165,7 @@ def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int, cl
 
     texts = {"report.json": canonical_json(report), "timings.json": canonical_json(timings),
              "runs.csv": runs_table(spec, records), "report.html": render_campaign_html(report, timings)}
-    for name in OUTPUTS:                       # an interrupted rewrite must not leave an old and a new file
-        (store.out / name).unlink(missing_ok=True)
-    write_texts(store.out, texts)
+    write_texts(store.out, texts)              # all four or none: a failed rewrite keeps the previous ones
     return CampaignOutcome(report, timings, executed, skipped, store.out)
 
 
