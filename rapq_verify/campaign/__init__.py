@@ -33,7 +33,8 @@ from .._json import canonical_json
 from ..errors import ConfigError, VerifyError
 from .aggregate import SCHEMA_VERSION, aggregate, timing_summary, wilson_interval
 from .backends import BACKENDS, Backend, connect, default_workers, run_dask, run_pool, run_serial
-from .runs import SharedArtefacts, execute, prepare_artefacts, task_result
+from ..schemas import SchemaError, check_campaign_report, check_manifest, check_timings, read_json, record_problem
+from .runs import RECORD_VERSION, SharedArtefacts, execute, prepare_artefacts, task_result
 from .spec import CampaignError, CampaignSpec, RunTask, Variant, load_campaign, parse_campaign, spec_from_mapping
 from .store import MANIFEST, RUNS_DIR, RunStore
 
@@ -124,18 +125,19 @@ def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int, cl
          share_artefacts: bool, on_start: Callable[[int, int], None],
          on_record: Callable[[Mapping[str, Any]], None]) -> CampaignOutcome:
     done = store.open()
-    pending = store.pending(done)
+    pending = store.pending(done)             # made lazily: a million runs are never all in memory
+    n_pending = store.n_pending(done)
     skipped = len(done)
-    on_start(len(pending), skipped)
+    on_start(n_pending, skipped)
     t0 = time.perf_counter()
     token = uuid.uuid4().hex
-    artefacts = prepare_artefacts(spec.variants, token) if share_artefacts and pending else None
-    if backend == "serial" or not pending:
+    artefacts = prepare_artefacts(spec.variants, token) if share_artefacts and n_pending else None
+    if backend == "serial" or not n_pending:
         stream = run_serial(pending, artefacts)
     elif backend == "pool":
         stream = run_pool(pending, artefacts, workers)
     else:
-        stream = run_dask(pending, artefacts, client, token)
+        stream = run_dask(tuple(pending), artefacts, client, token)
     executed = 0
     try:
         for record in stream:
@@ -178,19 +180,14 @@ def rerender(out: str | Path) -> Path:
         Either file is missing or unreadable, or ``report.json`` is not a campaign's.
     """
     out = Path(out)
-    data = {}
     for name in ("report.json", "timings.json"):
-        path = out / name
-        try:
-            data[name] = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise ConfigError(str(path), "missing", "the file a finished campaign writes") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-            raise ConfigError(str(path), type(err).__name__, f"readable JSON ({err})") from None
-    report = data["report.json"]
-    if not isinstance(report, dict) or report.get("kind") != "campaign" \
-            or report.get("schema_version") != SCHEMA_VERSION:
-        raise ConfigError(str(out / "report.json"), "kind", f"a campaign report of schema {SCHEMA_VERSION}")
+        if not (out / name).exists():
+            raise ConfigError(str(out / name), "missing", "the file a finished campaign writes")
+    report = check_campaign_report(str(out / "report.json"), read_json(out / "report.json", "a campaign's report.json"))
+    if report.get("schema_version") != SCHEMA_VERSION:
+        raise ConfigError(str(out / "report.json"), "schema_version", f"a campaign report of schema {SCHEMA_VERSION}")
+    timings = check_timings(str(out / "timings.json"), read_json(out / "timings.json", "a campaign's timings.json"))
+    data = {"report.json": report, "timings.json": timings}
     from .html import render_campaign_html
 
     write_texts(out, {"report.html": render_campaign_html(report, data["timings.json"])})
@@ -227,27 +224,24 @@ def replay(out: str | Path, run: str) -> Replay:
     """
     out = Path(out)
     path = out / MANIFEST
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    if not path.exists():
         raise ConfigError(str(out), "campaign", f"a campaign directory (the --out of 'rapq-verify campaign'; "
-                                                f"{path} is missing)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ConfigError(str(path), type(err).__name__, f"a readable campaign manifest ({err})") from None
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("campaign"), dict):
-        raise ConfigError(str(path), "campaign", "a campaign manifest written by 'rapq-verify campaign'")
+                                                f"{path} is missing)")
+    manifest = check_manifest(str(path), read_json(path, "a campaign manifest (campaign.json)"))
     spec = spec_from_mapping(manifest["campaign"], str(path))
-    tasks = spec.tasks()
     text = str(run).strip()
-    found = [t for t in tasks if t.key == text or (text.isdigit() and t.index == int(text))]
-    if not found:
-        raise ConfigError("run", text, f"the key or index of a run of {path} (0..{len(tasks) - 1}, "
-                                       f"e.g. {tasks[0].key}; runs.csv lists them)")
-    task = found[0]
+    task = spec.task(int(text)) if text.isdigit() and len(text) < 19 else spec.task_of_key(text)
+    if task is None:
+        first = spec.task(0)
+        raise ConfigError("run", text, f"the key or index of a run of {path} (0..{spec.n_runs - 1}, "
+                                       f"e.g. {first.key if first else '00000-...'}; runs.csv lists them)")
     stored_path = out / RUNS_DIR / f"{task.key}.json"
     try:
-        stored = json.loads(stored_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        stored = read_json(stored_path, "a run record")
+    except SchemaError:
+        stored = None
+    expected = {"record_version": RECORD_VERSION, **{k: getattr(task, k) for k in ("key", "index", "variant", "seed")}}
+    if record_problem(stored, spec.scenario.kind, expected) is not None:
         stored = None
     result, _built = task_result(task)
     label = spec.variants[task.variant].label

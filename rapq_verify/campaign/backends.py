@@ -13,8 +13,12 @@ The shared artefacts reach the workers once each: through the pool's initializer
 
 from __future__ import annotations
 
+import ctypes
+import ipaddress
 import multiprocessing
 import os
+import re
+import signal
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Iterator, Literal
 
@@ -22,7 +26,8 @@ from ..errors import ConfigError
 from .runs import SharedArtefacts, execute, install
 from .spec import RunTask
 
-__all__ = ["Backend", "BACKENDS", "default_workers", "run_serial", "run_pool", "connect", "run_dask"]
+__all__ = ["Backend", "BACKENDS", "default_workers", "run_serial", "run_pool", "connect", "run_dask", "parse_address",
+           "probe", "die_with_parent"]
 
 Backend = Literal["serial", "pool", "dask"]
 BACKENDS: tuple[Backend, ...] = ("serial", "pool", "dask")
@@ -43,6 +48,39 @@ def run_serial(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None) ->
         yield execute(task, artefacts)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Have the kernel kill this process (SIGKILL) when its parent dies (Linux ``prctl``); if the
+    parent ``parent_pid`` is already gone, exit now. A no-op where ``prctl`` is missing."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        return
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+def _pool_worker_start(coordinator_pid: int, artefacts: SharedArtefacts | None) -> None:
+    """A pool worker's initializer: die with the forkserver (which dies with the coordinator), then install."""
+    die_with_parent(os.getppid())
+    if not _alive(coordinator_pid):
+        os._exit(1)
+    install(artefacts)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover
+        return True
+    return True
+
+
 def run_pool(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, workers: int) -> Iterator[dict]:
     """A local pool of ``workers`` processes; at most ``2 * workers`` tasks are queued at a time.
 
@@ -50,9 +88,10 @@ def run_pool(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, work
     the workers stopped; runs already yielded stay yielded.
     """
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["rapq_verify.campaign.runs"])
-    executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=install,
-                                   initargs=(artefacts,))
+    # the forkserver imports _orphans first: it dies with this process, and its workers with it
+    context.set_forkserver_preload(["rapq_verify.campaign._orphans", "rapq_verify.campaign.runs"])
+    executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pool_worker_start,
+                                   initargs=(os.getpid(), artefacts))
     queue = iter(tasks)
     running: set = set()
     try:
@@ -77,14 +116,91 @@ def run_pool(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, work
     executor.shutdown(wait=True)
 
 
-def connect(scheduler: str, timeout_s: float = 30.0) -> Any:
-    """A ``distributed.Client`` of the scheduler at ``scheduler`` (``tcp://HOST:PORT``).
+_HOST = re.compile(r"(?:[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}"
+                   r"[A-Za-z0-9])?)*")
+_EXPECTED = "a Dask scheduler address tcp://HOST:PORT (HOST a name, an IPv4 or [IPv6] address; PORT 1-65535)"
+
+
+def parse_address(scheduler: object) -> tuple[str, int]:
+    """``(host, port)`` of a scheduler address ``tcp://HOST:PORT``, checked before any connection.
 
     Raises
     ------
     ConfigError
-        No scheduler answers there within ``timeout_s``.
+        Not such an address (another scheme, no port, a port out of range, a malformed host).
     """
+    if not isinstance(scheduler, str) or len(scheduler) > 300 or not scheduler.isprintable():
+        raise ConfigError("--scheduler", scheduler, _EXPECTED)
+    scheme, sep, rest = scheduler.partition("://")
+    if not sep or scheme != "tcp":
+        raise ConfigError("--scheduler", scheduler, _EXPECTED + " (the scheme must be tcp://)")
+    host, colon, port_text = rest.rpartition(":")
+    if not colon or not port_text.isdigit() or not port_text.isascii() or not 1 <= int(port_text) <= 65535:
+        raise ConfigError("--scheduler", scheduler, _EXPECTED + " (a port 1-65535 is required)")
+    if host.startswith("[") and host.endswith("]"):
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            raise ConfigError("--scheduler", scheduler, _EXPECTED + " (a malformed IPv6 address)") from None
+        return host[1:-1], int(port_text)
+    if not host or len(host) > 253 or not _HOST.fullmatch(host):
+        raise ConfigError("--scheduler", scheduler, _EXPECTED + " (a malformed host)")
+    return host, int(port_text)
+
+
+def probe(scheduler: str, timeout_s: float) -> None:
+    """Check within ``timeout_s`` (connection and Dask handshake together) that a Dask scheduler
+    answers at ``scheduler``: its ``identity`` reply says ``Scheduler``. Closes what it opened.
+
+    Raises
+    ------
+    ConfigError
+        Nothing listens there, something else does (an HTTP server, a silent port), or no
+        answer came within ``timeout_s``.
+    """
+    import asyncio
+
+    from distributed.comm import connect as comm_connect
+
+    async def ask() -> Any:
+        comm = await comm_connect(scheduler, timeout=timeout_s)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    async def bounded() -> Any:
+        return await asyncio.wait_for(ask(), timeout_s)
+
+    try:
+        reply = asyncio.run(bounded())
+    except (asyncio.TimeoutError, TimeoutError):
+        raise ConfigError("--scheduler", scheduler, f"a Dask scheduler answering within {timeout_s:g} s "
+                                                    "(no answer: is something else listening there?)") from None
+    except Exception as err:      # noqa: BLE001 - any failure of the probe is an unusable address
+        raise ConfigError("--scheduler", scheduler, f"the address of a running Dask scheduler "
+                                                    f"({type(err).__name__}: {' '.join(str(err).split())[:160]})") \
+            from None
+    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+        raise ConfigError("--scheduler", scheduler, "the address of a Dask scheduler (something else answered)")
+
+
+def connect(scheduler: str, timeout_s: float = 30.0) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``scheduler`` (``tcp://HOST:PORT``).
+
+    The address is parsed first (:func:`parse_address`) and the scheduler probed
+    (:func:`probe`, bounded by ``timeout_s`` with the handshake), so a malformed address or a
+    port where no scheduler answers fails in one line, without a hang or a client left to
+    be collected.
+
+    Raises
+    ------
+    ConfigError
+        A malformed address, or no scheduler answers there within ``timeout_s``.
+    """
+    parse_address(scheduler)
+    probe(scheduler, timeout_s)
     from distributed import Client
 
     try:

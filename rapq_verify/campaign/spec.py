@@ -47,15 +47,18 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 from .._lite import SHIPPED_CAMPAIGNS
+from ..limits import DEFAULT_LIMITS, Limits, campaign_check, estimate
 from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, locate, not_a_file, parse
 
 __all__ = ["SHIPPED_CAMPAIGNS", "CampaignError", "CampaignSpec", "Variant", "RunTask", "load_campaign", "parse_campaign",
            "spec_from_mapping"]
 
 
+#: The most variants a sweep may have (their scenarios are all checked before anything runs).
+MAX_VARIANTS = 10_000
 _KEYS = {"name", "description", "scenario", "first_seed", "seeds", "confidence", "sweep"}
 _UNSWEPT = {"kind", "name", "description", "seed", "runs"}
 
@@ -135,18 +138,40 @@ class CampaignSpec:
         return len(self.variants) * self.seeds
 
     def tasks(self) -> tuple[RunTask, ...]:
-        """Every run, in index order."""
-        out = []
-        for variant in self.variants:
+        """Every run, in index order (:meth:`iter_tasks` materialised)."""
+        return tuple(self.iter_tasks())
+
+    def iter_tasks(self, start: int = 0) -> Iterator[RunTask]:
+        """The runs from index ``start`` on, in index order, made one at a time (a campaign of
+        a million runs never holds them all)."""
+        for variant in self.variants[start // self.seeds:] if self.seeds else ():
             mapping = variant.scenario.to_mapping()
             text = json.dumps(mapping, sort_keys=True, separators=(",", ":"))
-            for i in range(self.seeds):
-                seed = self.first_seed + i
-                index = variant.index * self.seeds + i
-                digest = hashlib.sha256(f"{text}\n{seed}".encode()).hexdigest()[:12]
-                out.append(RunTask(index, f"{index:05d}-{digest}", variant.index, seed, mapping,
-                                   f"{self.source} (variant {variant.label})"))
-        return tuple(out)
+            for i in range(max(start - variant.index * self.seeds, 0), self.seeds):
+                yield self._task(variant, mapping, text, i)
+
+    def task(self, index: int) -> RunTask | None:
+        """The run of index ``index`` (None when there is none)."""
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < self.n_runs:
+            return None
+        variant = self.variants[index // self.seeds]
+        mapping = variant.scenario.to_mapping()
+        return self._task(variant, mapping, json.dumps(mapping, sort_keys=True, separators=(",", ":")),
+                          index % self.seeds)
+
+    def task_of_key(self, key: object) -> RunTask | None:
+        """The run whose key is ``key`` (``00042-1a2b3c4d5e6f``), or None."""
+        if not isinstance(key, str) or not re.fullmatch(r"\d{5,}-[0-9a-f]{12}", key):
+            return None
+        task = self.task(int(key.split("-")[0]))
+        return task if task is not None and task.key == key else None
+
+    def _task(self, variant: Variant, mapping: Mapping[str, Any], text: str, i: int) -> RunTask:
+        seed = self.first_seed + i
+        index = variant.index * self.seeds + i
+        digest = hashlib.sha256(f"{text}\n{seed}".encode()).hexdigest()[:12]
+        return RunTask(index, f"{index:05d}-{digest}", variant.index, seed, mapping,
+                       f"{self.source} (variant {variant.label})")
 
     def to_mapping(self) -> dict[str, Any]:
         """The campaign resolved: its keys, the base scenario and every variant's scenario (JSON-ready)."""
@@ -159,18 +184,20 @@ class CampaignSpec:
 
     def digest(self) -> str:
         """A digest of every run's key: equal digests, equal runs."""
-        keys = "\n".join(t.key for t in self.tasks())
-        return hashlib.sha256(keys.encode()).hexdigest()[:16]
+        digest = hashlib.sha256()
+        for n, task in enumerate(self.iter_tasks()):
+            digest.update(f"{chr(10) if n else ''}{task.key}".encode())
+        return digest.hexdigest()[:16]
 
 
 # ------------------------------------------------------------------------------------------ reading
 
-def load_campaign(path: str | os.PathLike[str]) -> CampaignSpec:
+def load_campaign(path: str | os.PathLike[str], limits: Limits = DEFAULT_LIMITS) -> CampaignSpec:
     """Read and :func:`parse_campaign` a shipped campaign (:data:`SHIPPED_CAMPAIGNS`) or the file at ``path``."""
     text = os.fspath(path)
     if text in SHIPPED_CAMPAIGNS:
         with resources.as_file(resources.files("rapq_verify.campaigns").joinpath(f"{text}.toml")) as shipped_file:
-            return load_campaign(shipped_file)
+            return load_campaign(shipped_file, limits)
     file = Path(text)
     source = str(file)
     if not file.is_file():
@@ -183,11 +210,16 @@ def load_campaign(path: str | os.PathLike[str]) -> CampaignSpec:
         raise CampaignError(source, "file", source, f"a readable file ({err.strerror or err})") from None
     except UnicodeDecodeError:
         raise CampaignError(source, "file", source, "UTF-8 text (TOML)") from None
-    return parse_campaign(text, source, base_dir=file.parent)
+    return parse_campaign(text, source, base_dir=file.parent, limits=limits)
 
 
-def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".") -> CampaignSpec:
-    """The campaign of the TOML ``text`` read from ``source``; scenario paths are relative to ``base_dir``."""
+def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".",
+                   limits: Limits = DEFAULT_LIMITS) -> CampaignSpec:
+    """The campaign of the TOML ``text`` read from ``source``; scenario paths are relative to ``base_dir``.
+
+    Every variant is checked as a scenario file (with ``limits``), and the whole campaign's
+    estimated run time against ``limits.max_campaign_time_s``, before any run is made.
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -211,7 +243,7 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
     if isinstance(confidence, bool) or not isinstance(confidence, (int, float)) or not 0 < confidence < 1:
         raise CampaignError(source, "confidence", confidence, "a confidence level in (0, 1)")
     scenario_name = _string(source, "scenario", data["scenario"])
-    base = _base_scenario(source, scenario_name, Path(base_dir))
+    base = _base_scenario(source, scenario_name, Path(base_dir), limits)
     if base.kind == "overtaking" and seeds != 1:
         raise CampaignError(source, "seeds", seeds,
                             "1 for an overtaking scenario (Example 2 draws no random numbers: every seed gives the "
@@ -233,6 +265,10 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
                 raise CampaignError(source, field, value, "distinct values (this one is repeated)")
             seen.append(text_value)
         sweep.append((key, tuple(values)))
+    n_variants = math.prod(len(values) for _, values in sweep)
+    if n_variants > MAX_VARIANTS:
+        raise CampaignError(source, "sweep", f"{n_variants} variants",
+                            f"at most {MAX_VARIANTS} variants (the product of the sweep's arrays' lengths)")
     variants = []
     for index, combo in enumerate(itertools.product(*(values for _, values in sweep))):
         overrides = tuple((key, value) for (key, _), value in zip(sweep, combo))
@@ -240,8 +276,10 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         for key, value in overrides:
             container, last = _path(source, f"sweep.{_quoted(key)}", key, mapping)
             container[last] = copy.deepcopy(value)
-        scenario = from_mapping(mapping, f"{source} (variant {_label(overrides)})")
+        scenario = from_mapping(mapping, f"{source} (variant {_label(overrides)})", limits)
         variants.append(Variant(index, overrides, scenario))
+    per_run = max(estimate(v.scenario.with_overrides(runs=1).to_mapping()).time_s for v in variants)
+    campaign_check(per_run, n_variants * seeds, seeds, n_variants, source, limits, CampaignError)
     spec = CampaignSpec(name=name, description=description, source=source, scenario=base, first_seed=first_seed,
                         seeds=seeds, confidence=float(confidence), sweep=tuple(sweep), variants=tuple(variants))
     mappings = [json.dumps(v.scenario.to_mapping(), sort_keys=True) for v in spec.variants]
@@ -275,9 +313,9 @@ def spec_from_mapping(data: Mapping[str, Any], source: str) -> CampaignSpec:
                             f"the resolved campaign that 'rapq-verify campaign' writes ({err})") from None
 
 
-def _base_scenario(source: str, name: str, base_dir: Path) -> ScenarioFile:
+def _base_scenario(source: str, name: str, base_dir: Path, limits: Limits) -> ScenarioFile:
     if name in SHIPPED:
-        return load(name)
+        return load(name, limits)
     path = Path(name)
     path = path if path.is_absolute() else base_dir / path
     if not path.is_file():
@@ -285,7 +323,7 @@ def _base_scenario(source: str, name: str, base_dir: Path) -> ScenarioFile:
                             f"a shipped scenario ({', '.join(SHIPPED)}) or a scenario file relative to the campaign "
                             f"file ({path} does not exist)")
     try:
-        return parse(path.read_text(encoding="utf-8"), str(path))
+        return parse(path.read_text(encoding="utf-8"), str(path), limits)
     except UnicodeDecodeError:
         raise CampaignError(str(path), "file", str(path), "UTF-8 text (TOML)") from None
 

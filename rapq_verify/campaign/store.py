@@ -22,15 +22,15 @@ running at the same time is refused rather than mixed in.
 from __future__ import annotations
 
 import fcntl
-import json
 import os
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 from .. import __version__
 from .._atomic import remove_temporaries, write_texts
 from .._json import canonical_json
 from ..errors import ConfigError
+from ..schemas import SchemaError, check_manifest, read_json, record_problem
 from .runs import RECORD_VERSION, package_versions
 from .spec import CampaignSpec, RunTask
 
@@ -45,16 +45,17 @@ LOCK = ".lock"
 class RunStore:
     """The result files of ``spec``'s runs in ``out``: :meth:`open` it (and :meth:`close`, or use ``with``).
 
-    While open, the directory is locked (``out/.lock``, :func:`fcntl.flock`): a second
-    coordinator on the same directory is refused instead of racing the first.
+    While open, the directory itself is locked (:func:`fcntl.flock` on its own descriptor,
+    which no one can unlink or replace by a symbolic link; ``out/.lock`` is only a marker
+    naming the holder, never opened for locking): a second coordinator on the same
+    directory is refused instead of racing the first. A record is trusted only when it passes
+    :func:`rapq_verify.schemas.record_problem`; one that does not is rerun.
     """
 
     def __init__(self, out: str | os.PathLike[str], spec: CampaignSpec) -> None:
         self.out = Path(out)
         self.runs_dir = self.out / RUNS_DIR
         self.spec = spec
-        self.tasks: tuple[RunTask, ...] = spec.tasks()
-        self._by_key = {t.key: t for t in self.tasks}
         self.removed_temporaries = 0
         self.unreadable: list[str] = []
         self._lock_file: Any = None
@@ -107,24 +108,23 @@ class RunStore:
             raise
 
     def _lock(self) -> None:
-        handle = open(self.out / LOCK, "a+")
+        fd = os.open(self.out, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC)
         try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            handle.close()
+            os.close(fd)
             raise ConfigError("--out", str(self.out), "a directory no other campaign is running in "
                                                       "(another rapq-verify campaign holds its lock)") from None
-        self._lock_file = handle
+        self._lock_file = _Fd(fd)
+        # the marker names the holder; written by rename, so a symbolic link there is replaced, never followed
+        write_texts(self.out, {LOCK: f"{os.getpid()}\n"})
 
     def _check_manifest(self, path: Path) -> None:
         mine = self.manifest()
-        if not path.exists():
+        if not path.exists() and not path.is_symlink():
             write_texts(self.out, {MANIFEST: canonical_json(mine)})
             return
-        try:
-            found = json.loads(path.read_text(encoding="utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as err:
-            raise ConfigError(str(path), type(err).__name__, f"a readable campaign manifest ({err})") from None
+        found = check_manifest(str(path), read_json(path, "a campaign manifest (campaign.json)"))
         for field, why in (("manifest_version", "another manifest format"), ("rapq_verify", "another package version"),
                            ("versions", "other versions of the numerical packages"),
                            ("digest", "another sweep, scenario or seeds")):
@@ -138,29 +138,35 @@ class RunStore:
         done: dict[str, dict] = {}
         self.unreadable = []
         for file in sorted(self.runs_dir.glob("*.json")):
-            task = self._by_key.get(file.stem)
+            task = self.spec.task_of_key(file.stem)
             if task is None:
                 continue          # not a run of this campaign (the digest check makes this a stray file)
-            try:
-                record = json.loads(file.read_text(encoding="utf-8"))
-            except (UnicodeDecodeError, json.JSONDecodeError):
+            if file.is_symlink() or not file.is_file():
                 self.unreadable.append(file.name)
                 continue
-            if self._matches(record, task):
+            try:
+                record = read_json(file, "a run record")
+            except SchemaError:
+                self.unreadable.append(file.name)
+                continue
+            if self.problem(record, task) is None:
                 done[task.key] = record
             else:
                 self.unreadable.append(file.name)
         return done
 
-    @staticmethod
-    def _matches(record: Any, task: RunTask) -> bool:
-        return (isinstance(record, dict) and record.get("record_version") == RECORD_VERSION
-                and all(record.get(k) == getattr(task, k) for k in ("key", "index", "variant", "seed"))
-                and record.get("status") in ("verified", "violated", "failed"))
+    def problem(self, record: Any, task: RunTask) -> str | None:
+        """Why ``record`` is not a valid record of ``task`` (:func:`~rapq_verify.schemas.record_problem`), or None."""
+        expected = {"record_version": RECORD_VERSION, **{k: getattr(task, k) for k in ("key", "index", "variant", "seed")}}
+        return record_problem(record, self.spec.scenario.kind, expected)
 
-    def pending(self, done: Mapping[str, dict]) -> tuple[RunTask, ...]:
-        """The tasks without a finished record, in index order."""
-        return tuple(t for t in self.tasks if t.key not in done)
+    def pending(self, done: Mapping[str, dict]) -> Iterator[RunTask]:
+        """The tasks without a finished record, in index order, made as they are consumed."""
+        return (t for t in self.spec.iter_tasks() if t.key not in done)
+
+    def n_pending(self, done: Mapping[str, dict]) -> int:
+        """How many tasks :meth:`pending` yields."""
+        return self.spec.n_runs - len(done)
 
     def put(self, record: Mapping[str, Any]) -> None:
         """Store one finished run's record (atomically).
@@ -171,11 +177,24 @@ class RunStore:
             The record is not one of this campaign's runs, or was computed with other
             package versions than the coordinator's (e.g. a Dask worker's environment).
         """
-        task = self._by_key.get(record.get("key"))
-        if task is None or not self._matches(record, task):
-            raise ConfigError("record.key", record.get("key"), "the record of one of this campaign's runs")
+        task = self.spec.task_of_key(record.get("key"))
+        why = "no run of this campaign has this key" if task is None else self.problem(record, task)
+        if why is not None:
+            raise ConfigError("record.key", record.get("key"), f"the record of one of this campaign's runs ({why})")
         mine = package_versions()
         if record.get("versions") != mine:
             raise ConfigError("worker versions", record.get("versions"),
                               f"the coordinator's {mine} (install the same versions on every Dask worker)")
         write_texts(self.runs_dir, {f"{task.key}.json": canonical_json(record)})
+
+
+class _Fd:
+    """An open descriptor with ``close()`` (the directory's lock)."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+
+    def close(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
