@@ -88,6 +88,39 @@ def _integer(minimum: int, what: str) -> Callable[[str], int]:
     return parse
 
 
+def _positive(what: str) -> Callable[[str], float]:
+    """An argparse type: a finite number > 0 (``what`` names it in the error)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{text} is not {what} > 0")
+        return value
+    return parse
+
+
+def _limit_options(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--max-memory-gib`` and ``--max-time-s``: the limits of :mod:`rapq_verify.limits`, raised explicitly."""
+    parser.add_argument("--max-memory-gib", type=_positive("a memory limit in GiB"), default=None,
+                        help="accept a scenario whose estimated peak memory is up to this many GiB (default: 4)")
+    parser.add_argument("--max-time-s", type=_positive("a time limit in seconds"), default=None,
+                        help=f"accept an estimated run time of {what} up to this many seconds (default: 3600 "
+                             "for a run, a week for a campaign)")
+
+
+def _limits(args: argparse.Namespace, campaign: bool = False) -> Any:
+    from .limits import DEFAULT_LIMITS, Limits
+
+    memory = DEFAULT_LIMITS.max_memory_gib if args.max_memory_gib is None else args.max_memory_gib
+    if args.max_time_s is None:
+        return Limits(memory, DEFAULT_LIMITS.max_time_s, DEFAULT_LIMITS.max_campaign_time_s)
+    if campaign:
+        return Limits(memory, max(args.max_time_s, DEFAULT_LIMITS.max_time_s), args.max_time_s)
+    return Limits(memory, args.max_time_s, DEFAULT_LIMITS.max_campaign_time_s)
+
+
 def _alpha(text: str) -> float:
     try:
         value = float(text)
@@ -162,6 +195,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="DIR", default=None,
                      help="write DIR/report.html and DIR/report.json (default: no report)")
     run.add_argument("--rrd", metavar="PATH", default=None, help="write a Rerun recording to PATH (.rrd)")
+    _limit_options(run, "the scenario's runs")
     campaign = sub.add_parser(
         "campaign", help="run a campaign file: a sweep over scenario variants and seeds, with aggregates",
         description="Run (or resume) a campaign: every variant of the sweep with every seed, on a local process "
@@ -179,6 +213,10 @@ def _parser() -> argparse.ArgumentParser:
                        help="processes of the local pool (default: all cores; 1 runs serially in this process)")
     where.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                        help="run on the workers of this Dask distributed scheduler instead")
+    campaign.add_argument("--connect-timeout-s", type=_positive("a timeout in seconds"), default=None,
+                          help="how long to wait for the Dask scheduler, connection and handshake together "
+                               "(default: 30)")
+    _limit_options(campaign, "all the campaign's runs together")
     again = sub.add_parser(
         "replay", help="run one run of a campaign again, with its report and recording",
         description="Run again one run of the campaign in CAMPAIGN_DIR (the --out of 'rapq-verify campaign'), "
@@ -348,14 +386,19 @@ def _run(args: argparse.Namespace) -> int:
     from .kinds import kind_named
     from .scenario_files import load
 
-    scenario = load(args.scenario)
+    from .limits import check as check_limits
+
+    limits = _limits(args)
+    scenario = load(args.scenario, limits)
     if args.settings:
-        scenario = scenario.with_settings(args.settings)
+        scenario = scenario.with_settings(args.settings, limits=limits)
     try:
         scenario = scenario.with_overrides(runs=args.runs, alpha=args.alpha, seed=args.seed)
     except ConfigError as err:
         raise _BadInput(f"--{err.field} = {err.value!r}: expected {err.expected} ({scenario.source})") from None
-    out, rrd = _outputs(args.out, args.rrd)
+    if args.runs is not None:
+        check_limits(scenario.to_mapping(), f"{scenario.source} (--runs {args.runs})", limits)
+    out, rrd = _outputs(args.out, args.rrd, scenario)
     kind = kind_named(scenario.kind)
     progress = _Progress(kind.steps(scenario), sys.stderr)
     try:
@@ -394,21 +437,82 @@ def _replay(args: argparse.Namespace) -> int:
     return judged.code
 
 
-def _outputs(out_arg: str | None, rrd_arg: str | None) -> tuple[Path | None, Path | None]:
-    """The ``--out`` directory of a run's report (not a campaign's) and the ``--rrd`` file, checked before any work."""
+#: Size estimates of the outputs, checked against the free space before any work [bytes].
+REPORT_BYTES = 2 * 1024 ** 2
+REPORT_BYTES_PER_RUN_S = 8 * 1024
+RRD_BYTES_PER_RUN_S = 256 * 1024
+RRD_BYTES = 1024 ** 2
+CAMPAIGN_BYTES = 4 * 1024 ** 2
+CAMPAIGN_BYTES_PER_RUN = 64 * 1024
+
+
+def _run_seconds(scenario: "ScenarioFile | None") -> float:
+    """Simulated seconds of all of a scenario's runs (both modes of Example 1; the three policies of Example 2)."""
+    if scenario is None:
+        return 0.0
+    if scenario.kind == "highway":
+        return 2.0 * scenario.runs * scenario.settings.horizon_s
+    return 3.0 * scenario.overtaking.horizon_s
+
+
+def _outputs(out_arg: str | None, rrd_arg: str | None,
+             scenario: "ScenarioFile | None" = None) -> tuple[Path | None, Path | None]:
+    """The ``--out`` directory of a run's report (not a campaign's) and the ``--rrd`` file, checked before any
+    work: writable, on a directory that exists or can be made, with free space for their estimated size. The
+    temporaries a killed earlier write left there (``.report.json.*.tmp``, ``.run.rrd.*.tmp``) are removed."""
     out = None if out_arg is None else Path(out_arg)
     rrd = None if rrd_arg is None else Path(rrd_arg)
+    seconds = _run_seconds(scenario)
     if out is not None:
         _check_output_dir("--out", out)
         if (out / "campaign.json").exists():
             raise _BadInput(f"--out {out}: a campaign's directory (it holds campaign.json); write a run's report "
                             "elsewhere")
+        _check_free_space("--out", out, REPORT_BYTES + REPORT_BYTES_PER_RUN_S * seconds)
     if rrd is not None:
+        if rrd.is_symlink() and not rrd.exists():
+            raise _BadInput(f"--rrd {rrd}: expected a file path (it is a dangling symbolic link)")
         if rrd.is_dir() or not rrd.parent.is_dir():
             raise _BadInput(f"--rrd {rrd}: expected a file path in an existing directory")
-        if not os.access(rrd.parent, os.W_OK | os.X_OK):
+        if rrd.exists() and not rrd.is_file():
+            raise _BadInput(f"--rrd {rrd}: expected a regular file path (it is a special file)")
+        if not os.access(rrd.parent, os.W_OK | os.X_OK) or _read_only(rrd.parent):
             raise _BadInput(f"--rrd {rrd}: its directory {rrd.parent} is not writable")
+        _check_free_space("--rrd", rrd.parent, RRD_BYTES + RRD_BYTES_PER_RUN_S * seconds)
+    _remove_stale(out, rrd)
     return out, rrd
+
+
+def _remove_stale(out: Path | None, rrd: Path | None) -> None:
+    """Remove the temporaries of this command's outputs that a killed earlier write left behind."""
+    patterns = []
+    if out is not None and out.is_dir():
+        patterns += [(out, ".report.json.*.tmp"), (out, ".report.html.*.tmp")]
+    if rrd is not None:
+        patterns.append((rrd.parent, f".{rrd.name}.*.tmp"))
+    for directory, pattern in patterns:
+        for stale in directory.glob(pattern):
+            if stale.is_file() and not stale.is_symlink():
+                stale.unlink(missing_ok=True)
+
+
+def _read_only(directory: Path) -> bool:
+    """Whether ``directory`` (or its nearest existing parent) is on a read-only file system (root ignores modes)."""
+    while not directory.exists() and directory != directory.parent:
+        directory = directory.parent
+    try:
+        return bool(os.statvfs(directory).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
+
+
+def _check_free_space(option: str, where: Path, needed_bytes: float) -> None:
+    from ._atomic import free_bytes
+
+    free = free_bytes(where)
+    if free is not None and free < needed_bytes:
+        raise _BadInput(f"{option} {where}: not enough free space ({free / 1024 ** 2:.3g} MiB free, about "
+                        f"{needed_bytes / 1024 ** 2:.3g} MiB needed for the outputs)")
 
 
 def _write_outputs(out: Path | None, rrd: Path | None, scenario: "ScenarioFile", results: object) -> None:
@@ -433,7 +537,7 @@ def _check_output_dir(option: str, out: Path) -> None:
     if out.exists():
         if not out.is_dir():
             raise _BadInput(f"{option} {out}: expected a directory (it is a file)")
-        if not os.access(out, os.W_OK | os.X_OK):
+        if not os.access(out, os.W_OK | os.X_OK) or _read_only(out):
             raise _BadInput(f"{option} {out}: the directory is not writable")
         return
     parent = out.parent
@@ -443,7 +547,7 @@ def _check_output_dir(option: str, out: Path) -> None:
         parent = parent.parent
     if not parent.is_dir():
         raise _BadInput(f"{option} {out}: cannot be made, {parent} is a file")
-    if not os.access(parent, os.W_OK | os.X_OK):
+    if not os.access(parent, os.W_OK | os.X_OK) or _read_only(parent):
         raise _BadInput(f"{option} {out}: cannot be made, {parent} is not writable")
 
 
@@ -452,9 +556,14 @@ def _campaign(args: argparse.Namespace) -> int:
     from .campaign.aggregate import RATES
     from .campaign.backends import default_workers
 
-    spec = load_campaign(args.campaign)
+    from .campaign.backends import parse_address
+
+    if args.scheduler is not None:
+        parse_address(args.scheduler)                   # before anything is read or made
+    spec = load_campaign(args.campaign, _limits(args, campaign=True))
     out = Path(args.out)
     _check_output_dir("--out", out)
+    _check_free_space("--out", out, CAMPAIGN_BYTES + CAMPAIGN_BYTES_PER_RUN * spec.n_runs)
     if args.scheduler is not None:
         backend, where = "dask", f"Dask scheduler {args.scheduler}"
     elif args.workers == 1:
@@ -482,7 +591,7 @@ def _campaign(args: argparse.Namespace) -> int:
 
     try:
         outcome = run_campaign(spec, out, backend=backend, workers=args.workers, scheduler=args.scheduler,
-                               on_start=on_start, on_record=on_record)
+                               on_start=on_start, on_record=on_record, connect_timeout_s=args.connect_timeout_s)
     except KeyboardInterrupt:
         _WRITTEN.append(f"{state['done']} of {state['total']} runs in {out / 'runs'} (rerun the same command to "
                         "resume)")
@@ -501,17 +610,33 @@ def _campaign(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .report import load_report, write_report
+    from .schemas import check_run_report, read_json
 
     out = Path(args.dir)
     if (out / "campaign.json").is_file():
         from .campaign import rerender
 
-        print(f"report: {rerender(out)}")
+        print(f"report: {_rendering(out, lambda: rerender(out))}")
         return 0
-    write_report(out, load_report(out))
+    from .report import load_report, write_report
+
+    if (out / "report.json").exists():        # the schema first: nothing crafted reaches the renderer
+        check_run_report(str(out / "report.json"), read_json(out / "report.json", "a run's report.json"))
+    report = load_report(out)
+    _rendering(out, lambda: write_report(out, report))
     print(f"report: {out / 'report.html'}")
     return 0
+
+
+def _rendering(out: Path, render: Callable[[], Any]) -> Any:
+    """``render()``; a report.json that passed its schema and still cannot be drawn is bad input, named."""
+    try:
+        return render()
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError) as err:
+        if isinstance(err, VerifyError):
+            raise
+        raise _BadInput(f"{out / 'report.json'}: not a report this version can draw ({type(err).__name__}: "
+                        f"{' '.join(str(err).split())[:160]})") from err
 
 
 _COMMANDS = {"plan": _plan, "init": _init, "scenarios": _scenarios, "run": _run, "campaign": _campaign,

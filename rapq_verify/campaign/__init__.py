@@ -75,7 +75,8 @@ class CampaignOutcome:
 def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "pool", workers: int | None = None,
                  scheduler: str | None = None, share_artefacts: bool = True,
                  on_start: Callable[[int, int], None] = lambda pending, skipped: None,
-                 on_record: Callable[[Mapping[str, Any]], None] = lambda record: None) -> CampaignOutcome:
+                 on_record: Callable[[Mapping[str, Any]], None] = lambda record: None,
+                 connect_timeout_s: float | None = None) -> CampaignOutcome:
     """Run (or resume) ``spec`` in the directory ``out``; see the module docstring.
 
     Parameters
@@ -90,6 +91,9 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
         every worker build its own (for comparison).
     on_start(pending, skipped), on_record(record)
         Called once before the runs and after each run is stored.
+    connect_timeout_s : float or None
+        How long the Dask scheduler may take to answer, handshake included (default
+        :data:`CONNECT_TIMEOUT_S`).
 
     Raises
     ------
@@ -108,7 +112,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
         workers = default_workers()
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError("workers", workers, "an integer number of processes >= 1")
-    client = connect(scheduler, CONNECT_TIMEOUT_S) if backend == "dask" else None     # before anything is written
+    timeout_s = CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
+    client = connect(scheduler, timeout_s) if backend == "dask" else None     # before anything is written
     try:
         with RunStore(out, spec) as store:
             return _run(spec, store, backend, workers, client, scheduler, share_artefacts, on_start, on_record)
