@@ -99,6 +99,12 @@ def estimate(mapping: Mapping[str, Any]) -> Estimate:
     return _highway(mapping)
 
 
+def _term(what: str, amount: float, *factors: tuple[str, float, float]) -> tuple[str, str, float]:
+    """A term of an estimate, named by the factor furthest above its shipped value (``(key, value, shipped)``)."""
+    key = max(factors, key=lambda f: f[1] / f[2] if f[2] > 0 else math.inf)[0]
+    return key, what, amount
+
+
 def _highway(m: Mapping[str, Any]) -> Estimate:
     runs = _num(m, "runs")
     rows, cols = _num(m, "grid", "rows"), _num(m, "grid", "cols")
@@ -114,28 +120,46 @@ def _highway(m: Mapping[str, Any]) -> Estimate:
     fcu_steps = _steps(_num(s, "fcu_horizon_s"), _num(s, "fcu_dt_s"))
     success = _num(s, "success_runs") if s.get("controller") == "measured" else 0.0
     modes = 2.0                                       # the file's alpha and risk neutral
+    # each factor with its value in the shipped highway scenario, to name the one that grew
+    f_cells = ("grid.rows x grid.cols", cells, 429.0)
+    f_runs = ("runs", runs, 10.0)
+    f_samples = ("settings.n_samples", samples, 1.0)
+    f_strips = ("settings.strips_per_row", strips, 4.0)
+    f_plan = ("settings.n_plan", n_plan, 39.0)
+    f_horizon = ("settings.horizon_s", horizon, 12.0)
+    f_steps = ("settings.dt_s", steps / max(horizon, 1e-9), 50.0)
+    f_updates = ("settings.tau_env_s", updates / max(horizon, 1e-9), 5.0)
+    f_fcu = ("settings.fcu_dt_s", fcu_steps, 156.0)
+    f_vehicles = ("vehicles", vehicles, 4.0)
     memory = (
-        ("grid.rows x grid.cols", f"{cells:.3g} cells of the local MDP", cells * 3 * 64 * _F8),
-        ("settings.n_samples", f"{samples:.3g} preview samples per (cell, action)", cells * 3 * samples * 2 * _F8),
-        ("settings.strips_per_row", f"{strips:.3g} strips per row of {cells:.3g} cells over {n_plan:.3g} columns",
-         cells * strips * max(n_plan, 1.0) * 2 * _F8),
-        ("settings.dt_s", f"{steps:.3g} integration steps of {runs:.3g} runs", runs * modes * steps * 64 * _F8),
-        ("settings.tau_env_s", f"{updates:.3g} risk assessments of {cells:.3g} cells recorded per run",
-         runs * modes * updates * cells * strips * 4 * _F8),
-        ("settings.fcu_dt_s", f"{fcu_steps:.3g} FCU check steps of {cells:.3g} cells", fcu_steps * cells * 8 * _F8),
-        ("vehicles", f"{vehicles:.3g} vehicles over {steps:.3g} steps",
-         runs * modes * vehicles * (steps + updates * fcu_steps) * 8 * _F8),
+        _term(f"{cells:.3g} cells of the local MDP", cells * 3 * 64 * _F8, f_cells),
+        _term(f"{samples:.3g} preview samples per (cell, action) of {cells:.3g} cells",
+              cells * 3 * samples * 2 * _F8, f_samples, f_cells),
+        _term(f"{strips:.3g} strips per row of {cells:.3g} cells over {n_plan:.3g} columns",
+              cells * strips * max(n_plan, 1.0) * 2 * _F8, f_strips, f_cells, f_plan),
+        _term(f"{steps:.3g} integration steps of {runs:.3g} runs", runs * modes * steps * 64 * _F8,
+              f_steps, f_horizon, f_runs),
+        _term(f"{updates:.3g} risk assessments of {cells:.3g} cells recorded in each of {runs:.3g} runs",
+              runs * modes * updates * cells * strips * 4 * _F8, f_cells, f_updates, f_horizon, f_runs, f_strips),
+        _term(f"{fcu_steps:.3g} FCU check steps of {cells:.3g} cells", fcu_steps * cells * 8 * _F8, f_fcu, f_cells),
+        _term(f"{vehicles:.3g} vehicles over {steps:.3g} steps and {updates * fcu_steps:.3g} check steps",
+              runs * modes * vehicles * (steps + updates * fcu_steps) * 8 * _F8,
+              f_vehicles, f_steps, f_fcu, f_updates, f_horizon, f_runs),
     )
     time = (
-        ("settings.dt_s", f"{steps:.3g} integration steps of {runs:.3g} runs", runs * modes * steps * 3e-4),
-        ("grid.rows x grid.cols", f"{updates:.3g} risk assessments and plans of {cells:.3g} cells",
-         runs * modes * updates * cells * strips * (vehicles + 1) * 2e-6),
-        ("settings.n_samples", f"{samples:.3g} preview samples per (cell, action)",
-         runs * modes * updates * cells * 3 * samples * 2e-7),
-        ("settings.fcu_dt_s", f"{fcu_steps:.3g} FCU check steps per assessment",
-         runs * modes * updates * fcu_steps * (vehicles + 1) * 1e-5),
-        ("vehicles", f"{vehicles:.3g} vehicles over {steps:.3g} steps", runs * modes * vehicles * steps * 2e-5),
-        ("settings.success_runs", f"{success:.3g} closed-loop runs per action", success * 3 * 3e-3),
+        _term(f"{steps:.3g} integration steps of {runs:.3g} runs", runs * modes * steps * 3e-4,
+              f_steps, f_horizon, f_runs),
+        _term(f"{updates:.3g} risk assessments and plans of {cells:.3g} cells in each of {runs:.3g} runs",
+              runs * modes * updates * cells * strips * (vehicles + 1) * 2e-6,
+              f_cells, f_updates, f_horizon, f_runs, f_vehicles, f_strips),
+        _term(f"{samples:.3g} preview samples per (cell, action)", runs * modes * updates * cells * 3 * samples * 2e-7,
+              f_samples, f_cells, f_updates, f_horizon, f_runs),
+        _term(f"{fcu_steps:.3g} FCU check steps per assessment",
+              runs * modes * updates * fcu_steps * (vehicles + 1) * 1e-5,
+              f_fcu, f_updates, f_horizon, f_runs, f_vehicles),
+        _term(f"{vehicles:.3g} vehicles over {steps:.3g} steps", runs * modes * vehicles * steps * 2e-5,
+              f_vehicles, f_steps, f_horizon, f_runs),
+        _term(f"{success:.3g} closed-loop runs per action", success * 3 * 3e-3, ("settings.success_runs", success, 400.0)),
     )
     return Estimate(memory, time)
 
@@ -151,22 +175,27 @@ def _overtaking(o: Any) -> Estimate:
     checks = _steps(horizon, _num(o, "check_dt_s"))
     updates = _steps(horizon, _num(o, "tau_env_s"))
     columns = _num(o, "plan_columns")
+    f_cells = ("overtaking.grid_ds_m x overtaking.grid_dd_m", cells, 5600.0)
+    f_inputs = ("overtaking.n_inputs", inputs, 41.0)
+    f_prediction = ("overtaking.prediction_dt_s", prediction, 26.0)
+    f_control = ("overtaking.control_dt_s", control, 200.0)
+    f_checks = ("overtaking.check_dt_s", checks, 100.0)
+    f_updates = ("overtaking.tau_env_s", updates, 22.2)
+    f_columns = ("overtaking.plan_columns", columns, 6.0)
     memory = (
-        ("overtaking.grid_ds_m x overtaking.grid_dd_m", f"{cells:.3g} reach cells x {inputs:.3g} inputs",
-         cells * inputs * 10 * 12.0 * 3),
-        ("overtaking.prediction_dt_s", f"{prediction:.3g} prediction steps of {cells:.3g} cells",
-         prediction * cells * 4 * _F8),
-        ("overtaking.control_dt_s", f"{control:.3g} control steps", control * 3 * 64 * _F8),
-        ("overtaking.check_dt_s", f"{checks:.3g} check steps", checks * 3 * 64 * _F8),
+        _term(f"{cells:.3g} reach cells x {inputs:.3g} inputs", cells * inputs * 10 * 12.0 * 3, f_cells, f_inputs),
+        _term(f"{prediction:.3g} prediction steps of {cells:.3g} cells", prediction * cells * 4 * _F8,
+              f_prediction, f_cells),
+        _term(f"{control:.3g} control steps", control * 3 * 64 * _F8, f_control),
+        _term(f"{checks:.3g} check steps", checks * 3 * 64 * _F8, f_checks),
     )
     time = (
-        ("overtaking.grid_ds_m x overtaking.grid_dd_m", f"{cells:.3g} reach cells x {inputs:.3g} inputs",
-         cells * inputs * 3 * 2e-6),
-        ("overtaking.prediction_dt_s", f"{prediction:.3g} prediction steps of {cells:.3g} cells",
-         prediction * cells * 3 * 5e-8 * 10),
-        ("overtaking.control_dt_s", f"{control:.3g} control steps", control * 3 * 2e-4),
-        ("overtaking.check_dt_s", f"{checks:.3g} check steps", checks * 3 * 2e-4),
-        ("overtaking.tau_env_s", f"{updates:.3g} plans of {columns:.3g} columns", updates * columns * 3e-3),
+        _term(f"{cells:.3g} reach cells x {inputs:.3g} inputs", cells * inputs * 3 * 2e-6, f_cells, f_inputs),
+        _term(f"{prediction:.3g} prediction steps of {cells:.3g} cells", prediction * cells * 3 * 5e-7,
+              f_prediction, f_cells),
+        _term(f"{control:.3g} control steps", control * 3 * 2e-4, f_control),
+        _term(f"{checks:.3g} check steps", checks * 3 * 2e-4, f_checks),
+        _term(f"{updates:.3g} plans of {columns:.3g} columns", updates * columns * 3e-3, f_updates, f_columns),
     )
     return Estimate(memory, time)
 
@@ -225,7 +254,7 @@ def campaign_check(per_run_s: float, n_runs: int, seeds: int, n_variants: int, s
 
 def _refuse(error: type[ConfigError] | None, source: str, key: str, what: str, expected: str) -> None:
     if error is None:
-        raise LimitError(f"{source}: {key}", what, expected)
+        raise LimitError(f"{source}: {key}", _Text(what), expected)
     raise error(source, key, _Text(what), expected)
 
 

@@ -116,7 +116,7 @@ from rerun.error_utils import RerunWarning
 
 import hybrid
 
-from ._atomic import install_file
+from ._atomic import free_bytes, install_file
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
 from .kinds import HighwayResult, kind_of
@@ -221,8 +221,11 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
             rec.log("/road", _MIRROR_Y, static=True)
             rec.log("/runs", _MIRROR_Y, static=True)
             parts.log(rec)
-            rec.flush()
-            rec.disconnect()
+            try:
+                rec.flush()
+                rec.disconnect()
+            except RuntimeError as err:          # the file sink failed (its thread stopped on a write error)
+                raise _sink_error(err, target) from None
         verify_rrd(tmp, target)
         install_file(target, tmp)
     except BaseException:
@@ -275,6 +278,19 @@ def verify_rrd(path: str | os.PathLike, named_as: str | os.PathLike | None = Non
         lines = [line.strip() for line in (done.stderr + done.stdout).splitlines() if line.strip()]
         why = next((line for line in lines if path.name in line), lines[-1] if lines else "rejected")
         raise OSError(errno.EIO, f"'rerun rrd verify' rejects the recording ({why})", shown)
+
+
+def _sink_error(err: RuntimeError, target: Path) -> OSError:
+    """The OSError of a failed Rerun file sink: ``ENOSPC`` when the disk is (nearly) full, else ``EIO``."""
+    free = free_bytes(target.parent)
+    full = free is not None and free < _FULL_BYTES
+    code = errno.ENOSPC if full else errno.EIO
+    reason = os.strerror(code) + f" (Rerun's file sink: {' '.join(str(err).split())[:120]})"
+    return OSError(code, reason, str(target))
+
+
+#: Less free space than this after a failed sink counts as a full disk.
+_FULL_BYTES = 4 * 1024 ** 2
 
 
 def _rerun_binary() -> str | None:

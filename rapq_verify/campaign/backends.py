@@ -19,6 +19,8 @@ import multiprocessing
 import os
 import re
 import signal
+import socket
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Iterator, Literal
 
@@ -149,41 +151,53 @@ def parse_address(scheduler: object) -> tuple[str, int]:
 
 
 def probe(scheduler: str, timeout_s: float) -> None:
-    """Check within ``timeout_s`` (connection and Dask handshake together) that a Dask scheduler
-    answers at ``scheduler``: its ``identity`` reply says ``Scheduler``. Closes what it opened.
+    """Check within ``timeout_s`` (connection and handshake together) that a Dask scheduler listens at
+    ``scheduler``: a Dask server speaks first, sending its handshake (a length-prefixed frame of its
+    ``compression`` and ``pickle-protocol``); an HTTP server or a silent port sends nothing. The socket is
+    closed before returning, and no Dask client exists yet, so nothing is left to collect.
 
     Raises
     ------
     ConfigError
-        Nothing listens there, something else does (an HTTP server, a silent port), or no
-        answer came within ``timeout_s``.
+        Nothing listens there, something else does, or no handshake came within ``timeout_s``.
     """
-    import asyncio
+    host, port = parse_address(scheduler)
+    deadline = time.monotonic() + timeout_s
 
-    from distributed.comm import connect as comm_connect
+    def remaining() -> float:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError
+        return left
 
-    async def ask() -> Any:
-        comm = await comm_connect(scheduler, timeout=timeout_s)
-        try:
-            await comm.write({"op": "identity", "reply": True})
-            return await comm.read()
-        finally:
-            comm.abort()
-
-    async def bounded() -> Any:
-        return await asyncio.wait_for(ask(), timeout_s)
+    def read(sock: socket.socket, n: int) -> bytes:
+        data = b""
+        while len(data) < n:
+            sock.settimeout(remaining())
+            chunk = sock.recv(n - len(data))
+            if not chunk:
+                raise ConnectionError("the connection was closed before a Dask handshake")
+            data += chunk
+        return data
 
     try:
-        reply = asyncio.run(bounded())
-    except (asyncio.TimeoutError, TimeoutError):
-        raise ConfigError("--scheduler", scheduler, f"a Dask scheduler answering within {timeout_s:g} s "
-                                                    "(no answer: is something else listening there?)") from None
-    except Exception as err:      # noqa: BLE001 - any failure of the probe is an unusable address
+        with socket.create_connection((host, port), timeout=timeout_s) as sock:
+            total = int.from_bytes(read(sock, 8), "little")
+            if not 16 <= total <= _MAX_HANDSHAKE:
+                raise ConnectionError(f"the server's first message is not a Dask handshake (length {total})")
+            payload = read(sock, total)
+    except (TimeoutError, socket.timeout):
+        raise ConfigError("--scheduler", scheduler, f"a Dask scheduler answering within {timeout_s:g} s (no "
+                                                    "handshake came: is something else listening there?)") from None
+    except OSError as err:
         raise ConfigError("--scheduler", scheduler, f"the address of a running Dask scheduler "
-                                                    f"({type(err).__name__}: {' '.join(str(err).split())[:160]})") \
-            from None
-    if not isinstance(reply, dict) or reply.get("type") != "Scheduler":
+                                                    f"({err.strerror or ' '.join(str(err).split())[:160]})") from None
+    n_frames = int.from_bytes(payload[:8], "little")
+    if not 1 <= n_frames <= 16 or b"compression" not in payload:
         raise ConfigError("--scheduler", scheduler, "the address of a Dask scheduler (something else answered)")
+
+
+_MAX_HANDSHAKE = 1 << 20
 
 
 def connect(scheduler: str, timeout_s: float = 30.0) -> Any:

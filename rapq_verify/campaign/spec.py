@@ -267,7 +267,7 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         sweep.append((key, tuple(values)))
     n_variants = math.prod(len(values) for _, values in sweep)
     if n_variants > MAX_VARIANTS:
-        raise CampaignError(source, "sweep", f"{n_variants} variants",
+        raise CampaignError(source, "sweep", _Shown(f"{n_variants} variants"),
                             f"at most {MAX_VARIANTS} variants (the product of the sweep's arrays' lengths)")
     variants = []
     for index, combo in enumerate(itertools.product(*(values for _, values in sweep))):
@@ -346,6 +346,13 @@ def _integer(source: str, key: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise CampaignError(source, key, value, f"an integer >= {minimum}")
     return value
+
+
+class _Shown(str):
+    """A value shown as its text (not quoted) in an error."""
+
+    def __repr__(self) -> str:
+        return str(self)
 
 
 def _quoted(key: Any) -> str:

@@ -97,6 +97,7 @@ class RunStore:
             self.out.mkdir(parents=True, exist_ok=True)
             self._lock()
             self._check_manifest(path)
+            self._mark()
             self.runs_dir.mkdir(parents=True, exist_ok=True)
             self.removed_temporaries = remove_temporaries(self.out) + remove_temporaries(self.runs_dir)
             return self._finished()
@@ -116,7 +117,9 @@ class RunStore:
             raise ConfigError("--out", str(self.out), "a directory no other campaign is running in "
                                                       "(another rapq-verify campaign holds its lock)") from None
         self._lock_file = _Fd(fd)
-        # the marker names the holder; written by rename, so a symbolic link there is replaced, never followed
+
+    def _mark(self) -> None:
+        """The marker names the holder; written by rename, so a symbolic link there is replaced, never followed."""
         write_texts(self.out, {LOCK: f"{os.getpid()}\n"})
 
     def _check_manifest(self, path: Path) -> None:
