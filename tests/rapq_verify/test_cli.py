@@ -331,33 +331,57 @@ def test_run_writes_the_recording(tmp_path: Path, capsys) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
 
 
+_GATED = """
+import sys, time
+import rapq_verify.cli as cli
+
+real = cli.run_scenario
+
+
+def gated(scenario, on_step, on_done):
+    steps = []
+
+    def step(label):
+        on_step(label)
+        steps.append(label)
+        if len(steps) == 2:                    # the first run is done: inside the runs, deterministically
+            print("READY", flush=True)
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:  # the signal arrives here, in Python code
+                time.sleep(0.01)
+            print("NO SIGNAL", flush=True)
+
+    return real(scenario, step, on_done)
+
+
+cli.run_scenario = gated
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
 @pytest.mark.parametrize("sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")])
 def test_an_interrupted_real_run_leaves_no_partial_report(tmp_path: Path, sig, code, name) -> None:
-    import os
-    import pty
-
+    # The run is held at a known point inside its runs (after the first run, before the second) until the
+    # signal comes, so the test cannot race the run's end, its start-up or a busy machine.
     out = tmp_path / "out"
-    master, slave = pty.openpty()      # stderr on a terminal: the progress bar shows the runs have started
-    proc = subprocess.Popen([sys.executable, "-m", "rapq_verify", "run", "highway", "--runs", "10", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=slave, text=True)
-    os.close(slave)
-    seen = b""
-    deadline = time.monotonic() + 120
-    while b"risk averse" not in seen and time.monotonic() < deadline:
-        seen += os.read(master, 4096)
-    time.sleep(1.0)                    # inside the runs (20 runs take several seconds)
-    assert proc.poll() is None
-    proc.send_signal(sig)
-    proc.communicate(timeout=60)
+    proc = subprocess.Popen([sys.executable, "-c", _GATED, "run", "highway", "--runs", "3", "--set",
+                             "settings.horizon_s=0.4", "--set", "settings.controller=constant", "--out", str(out),
+                             "--rrd", str(tmp_path / "run.rrd")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        while chunk := os.read(master, 4096):
-            seen += chunk
-    except OSError:                    # the terminal closes with the process
-        pass
-    os.close(master)
-    assert proc.returncode == code
-    assert f"rapq-verify: interrupted ({name}): no partial report or recording was left" in seen.decode()
+        assert proc.stdout.readline().strip() == "READY"
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "NO SIGNAL" not in stdout
+    assert proc.returncode == code, stderr
+    assert stderr.strip().splitlines()[-1] == f"rapq-verify: interrupted ({name}): no partial report or recording " \
+                                               "was left"
     assert not out.exists() or not any(out.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 # ------------------------------------------------------------------------------- the exit-code contract

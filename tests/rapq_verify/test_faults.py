@@ -882,3 +882,61 @@ def test_a_read_only_file_system_is_refused_before_any_work(tmp_path: Path, caps
                                                                                 r"writable")
     finally:
         subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+# ---------------------------------------------------------------------------------------- the pool's processes
+
+def _descendants(pid: int) -> set[int]:
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            children.setdefault(int(fields[1]), []).append(int(entry.name))
+    found, todo = set(), [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_the_pool_dies_with_a_killed_coordinator(tmp_path: Path) -> None:
+    import signal
+    import sys
+    import time
+
+    source = _write(tmp_path, "c.toml", CAMPAIGN.replace("seeds = 2", "seeds = 40").replace("[0.4]", "[2.0]"))
+    out = tmp_path / "c"
+    proc = subprocess.Popen([sys.executable, "-m", "rapq_verify", "campaign", str(source), "--out", str(out),
+                             "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            cwd=Path(__file__).resolve().parents[2])
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and not list((out / "runs").glob("*.json")):
+            time.sleep(0.1)                           # the pool is running: a run has finished
+        assert list((out / "runs").glob("*.json")) and proc.poll() is None
+        pool = _descendants(proc.pid)
+        assert len(pool) >= 3                         # the forkserver and two workers (and the resource tracker)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and any(_alive(p) for p in pool):
+            time.sleep(0.1)
+        assert not [p for p in pool if _alive(p)]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
