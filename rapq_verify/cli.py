@@ -384,9 +384,8 @@ def _scenarios(_args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from .kinds import kind_named
-    from .scenario_files import load
-
     from .limits import check as check_limits
+    from .scenario_files import load
 
     limits = _limits(args)
     scenario = load(args.scenario, limits)

@@ -128,3 +128,72 @@ def test_every_package_error_is_a_verify_error() -> None:
     for name in errors.__all__:
         assert issubclass(getattr(errors, name), VerifyError)
 
+
+
+# ------------------------------------------------------------------ scenario files, records and files read back
+
+_KEYS = sorted(k for k in __import__("rapq_verify.scenario_files", fromlist=["RANGES"]).RANGES if "[]" not in k
+               and k.count(".") <= 2)
+
+
+@FUZZ
+@given(key=st.sampled_from(_KEYS), value=st.one_of(st.floats(allow_nan=True, allow_infinity=True),
+                                                   st.integers(-10**30, 10**30), st.just(1e300), st.just(-1e300)))
+def test_a_number_in_a_scenario_file_is_in_its_range_or_refused(key, value) -> None:
+    """Any number at any key of a scenario file: the scenario builds with it inside its physical range, or
+    the file is refused with a ScenarioFileError naming the key (never an exception from numpy or FCL)."""
+    from rapq_verify.scenario_files import ScenarioFileError, load, range_of
+
+    kind = "overtaking" if key.startswith("overtaking.") else "highway"
+    try:
+        scenario = load(kind).with_settings([(key, value)])
+    except ScenarioFileError:
+        return
+    lo, hi = range_of(key)
+    container = scenario.to_mapping()
+    for step in key.split("."):
+        if not isinstance(container, dict) or step not in container:
+            return                           # a key the config stores elsewhere (alpha, seed)
+        container = container[step]
+    assert lo <= container <= hi
+
+
+_RECORD = {"record_version": 3, "index": 0, "key": "00000-0123456789ab", "variant": 0, "seed": 0,
+           "versions": {"numpy": "2"}, "status": "verified", "summary": "verified", "witness": None,
+           "programs_built": 0, "timings_s": {"wall": 1.0}, "collided": False, "first_collision_s": None,
+           "first_off_road_s": None, "min_clearance_m": 5.0, "n_plans": 1, "n_replans": 1, "n_fcu_checks": 2,
+           "n_infeasible": 1, "first_infeasible_s": 0.2, "max_certificate_relative": 1e-12,
+           "solvers": {"value-iteration": 1}, "fallbacks": 0, "progress_m": 10.0, "final_speed_mps": 16.75,
+           "n_infeasible_at_creation": 0, "n_clear_of_high_risk": 1, "plan_s": [0.1], "lane_change_columns": [11],
+           "tracking_deviation_m": [0.0, 0.1], "time_s": [0.0, 0.02], "y_m": [1.0, 0.9]}
+_IDENT = {k: _RECORD[k] for k in ("record_version", "key", "index", "variant", "seed")}
+json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5),
+                           lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=4), inner,
+                                                                                         max_size=3), max_leaves=8)
+
+
+@FUZZ
+@given(field=st.sampled_from(sorted(_RECORD)), value=json_values)
+def test_a_mutated_record_is_judged_never_crashes(field, value) -> None:
+    """The record schema answers (None or why) for any value in any field; it accepts the true record."""
+    from rapq_verify.schemas import record_problem
+
+    assert record_problem(_RECORD, "highway", _IDENT) is None
+    why = record_problem({**_RECORD, field: value}, "highway", _IDENT)
+    assert why is None or isinstance(why, str)
+    dropped = record_problem({k: v for k, v in _RECORD.items() if k != field}, "highway", _IDENT)
+    assert isinstance(dropped, str)
+
+
+@FUZZ
+@given(data=st.binary(max_size=64) | st.text(max_size=64).map(str.encode))
+def test_any_bytes_read_back_are_json_or_one_schema_error(tmp_path_factory, data) -> None:
+    from rapq_verify.schemas import SchemaError, check_campaign_report, check_manifest, check_run_report, read_json
+
+    path = tmp_path_factory.mktemp("bytes") / "f.json"
+    path.write_bytes(data)
+    for check in (check_manifest, check_run_report, check_campaign_report):
+        try:
+            check(str(path), read_json(path, "a document"))
+        except SchemaError as err:
+            assert str(path) in str(err) and "\n" not in str(err)
