@@ -12,6 +12,7 @@ __all__ = [
     "ConfigError",
     "SolverError",
     "RangeError",
+    "Text",
 ]
 
 
@@ -68,6 +69,13 @@ class RangeError(SolverError):
     def __init__(self, message: str, *, solver: str, log_range: float) -> None:
         self.log_range = log_range
         super().__init__(message, solver=solver, status="range")
+
+
+class Text(str):
+    """A value that an error shows as its text, unquoted (``sweep = 30600 variants``), not as a repr."""
+
+    def __repr__(self) -> str:
+        return str(self)
 
 
 def _short(value: object) -> str:

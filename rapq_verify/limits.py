@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from .errors import ConfigError
+from .errors import ConfigError, Text
 
 __all__ = ["Limits", "DEFAULT_LIMITS", "Estimate", "estimate", "check", "campaign_check", "LimitError"]
 
@@ -254,12 +254,5 @@ def campaign_check(per_run_s: float, n_runs: int, seeds: int, n_variants: int, s
 
 def _refuse(error: type[ConfigError] | None, source: str, key: str, what: str, expected: str) -> None:
     if error is None:
-        raise LimitError(f"{source}: {key}", _Text(what), expected)
-    raise error(source, key, _Text(what), expected)
-
-
-class _Text(str):
-    """A value shown as its text (not quoted) in an error."""
-
-    def __repr__(self) -> str:
-        return str(self)
+        raise LimitError(f"{source}: {key}", Text(what), expected)
+    raise error(source, key, Text(what), expected)

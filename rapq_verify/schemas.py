@@ -23,7 +23,7 @@ import os
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from .errors import ConfigError
+from .errors import ConfigError, Text
 
 __all__ = ["SchemaError", "read_json", "record_problem", "check_manifest", "check_run_report",
            "check_campaign_report", "check_timings", "MAX_DEPTH", "MAX_ITEMS", "MAX_STRING", "MAX_FILE_BYTES"]
@@ -62,20 +62,20 @@ def read_json(path: str | os.PathLike, what: str) -> Any:
     try:
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
-            raise SchemaError(str(path), "file", _Shown(f"{size} bytes"), f"{what} of at most {MAX_FILE_BYTES} bytes")
+            raise SchemaError(str(path), "file", Text(f"{size} bytes"), f"{what} of at most {MAX_FILE_BYTES} bytes")
         text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
-        raise SchemaError(str(path), "file", _Shown("(missing)"), what) from None
+        raise SchemaError(str(path), "file", Text("(missing)"), what) from None
     except UnicodeDecodeError:
-        raise SchemaError(str(path), "file", _Shown("not UTF-8"), f"{what} (UTF-8 JSON)") from None
+        raise SchemaError(str(path), "file", Text("not UTF-8"), f"{what} (UTF-8 JSON)") from None
     except OSError as err:
-        raise SchemaError(str(path), "file", _Shown(err.strerror or type(err).__name__), f"a readable {what}") from None
+        raise SchemaError(str(path), "file", Text(err.strerror or type(err).__name__), f"a readable {what}") from None
     try:
         data = json.loads(text, parse_constant=_reject_constant)
     except RecursionError:
-        raise SchemaError(str(path), "(document)", _Shown("nested too deeply to parse"), what) from None
+        raise SchemaError(str(path), "(document)", Text("nested too deeply to parse"), what) from None
     except ValueError as err:      # json.JSONDecodeError included
-        raise SchemaError(str(path), "(document)", _Shown(" ".join(str(err).split())[:120]), f"{what} (JSON)") from None
+        raise SchemaError(str(path), "(document)", Text(" ".join(str(err).split())[:120]), f"{what} (JSON)") from None
     _bounded(str(path), data, "", 0)
     return data
 
@@ -86,17 +86,17 @@ def _bounded(file: str, node: Any, key: str, depth: int) -> None:
     while stack:
         node, key, depth = stack.pop()
         if depth > MAX_DEPTH:
-            raise SchemaError(file, key or "(document)", _Shown("nested deeper"), f"at most {MAX_DEPTH} levels of nesting")
+            raise SchemaError(file, key or "(document)", Text("nested deeper"), f"at most {MAX_DEPTH} levels of nesting")
         if isinstance(node, dict):
             if len(node) > MAX_ITEMS:
-                raise SchemaError(file, key or "(document)", _Shown(f"{len(node)} keys"), f"at most {MAX_ITEMS} keys")
+                raise SchemaError(file, key or "(document)", Text(f"{len(node)} keys"), f"at most {MAX_ITEMS} keys")
             stack.extend((v, f"{key}.{k}" if key else str(k), depth + 1) for k, v in node.items())
         elif isinstance(node, list):
             if len(node) > MAX_ITEMS:
-                raise SchemaError(file, key or "(document)", _Shown(f"{len(node)} items"), f"at most {MAX_ITEMS} items")
+                raise SchemaError(file, key or "(document)", Text(f"{len(node)} items"), f"at most {MAX_ITEMS} items")
             stack.extend((v, f"{key}[{i}]", depth + 1) for i, v in enumerate(node))
         elif isinstance(node, str) and len(node) > MAX_STRING:
-            raise SchemaError(file, key, _Shown(f"{len(node)} characters"), f"a string of at most {MAX_STRING} characters")
+            raise SchemaError(file, key, Text(f"{len(node)} characters"), f"a string of at most {MAX_STRING} characters")
 
 
 # --- value checks -------------------------------------------------------------------------
@@ -208,7 +208,7 @@ class _Doc:
         self.file, self.data = file, data
 
     def fail(self, key: str, value: Any, expected: str) -> None:
-        raise SchemaError(self.file, key or "(document)", _Shown(_short(value)), expected)
+        raise SchemaError(self.file, key or "(document)", Text(_short(value)), expected)
 
     def get(self, key: str) -> Any:
         node = self.data
@@ -229,11 +229,6 @@ class _Doc:
         return value
 
 
-class _Shown(str):
-    def __repr__(self) -> str:
-        return str(self)
-
-
 def _object(v: Any) -> bool:
     return isinstance(v, dict)
 
@@ -246,7 +241,7 @@ def check_manifest(file: str, data: Any) -> dict:
     """``campaign.json`` (the manifest :class:`~rapq_verify.campaign.store.RunStore` writes)."""
     doc = _Doc(file, data)
     if not isinstance(data, dict):
-        doc.fail("", _Shown(type(data).__name__), "a JSON object (a campaign manifest)")
+        doc.fail("", Text(type(data).__name__), "a JSON object (a campaign manifest)")
     doc.need("manifest_version", lambda v: _is_int(v, 1, 1000), "an integer manifest version")
     doc.need("rapq_verify", _text, "the package version (a string)")
     doc.need("versions", lambda v: isinstance(v, dict) and all(isinstance(x, (str, type(None))) for x in v.values()),
@@ -284,7 +279,7 @@ def check_run_report(file: str, data: Any) -> dict:
     """
     doc = _Doc(file, data)
     if not isinstance(data, dict):
-        doc.fail("", _Shown(type(data).__name__), "a JSON object (a run's report)")
+        doc.fail("", Text(type(data).__name__), "a JSON object (a run's report)")
     kind = doc.need("kind", lambda v: v in _RUN_KINDS, f"one of {list(_RUN_KINDS)}")
     doc.need("name", _text, "the scenario's name (a string)")
     doc.need("python", _text, "a string")
@@ -313,7 +308,7 @@ def _highway_figures(doc: _Doc) -> None:
     rows = doc.need("figures.road.grid.rows", lambda v: _is_int(v, 1, 1000), "an integer in [1, 1000]")
     cols = doc.need("figures.road.grid.cols", lambda v: _is_int(v, 1, 10_000), "an integer in [1, 10000]")
     if rows * cols > MAX_GRID_CELLS:
-        doc.fail("figures.road.grid", _Shown(f"{rows} x {cols}"), f"at most {MAX_GRID_CELLS} cells")
+        doc.fail("figures.road.grid", Text(f"{rows} x {cols}"), f"at most {MAX_GRID_CELLS} cells")
     for key in ("cell_length_m", "cell_width_m"):
         doc.need(f"figures.road.grid.{key}", lambda v: _is_number(v, False) and 0.1 <= v <= 100.0,
                  "a cell size in [0.1, 100] m")
@@ -331,7 +326,7 @@ def check_campaign_report(file: str, data: Any) -> dict:
     """A campaign's ``report.json`` (:func:`rapq_verify.campaign.aggregate.aggregate`) before re-rendering."""
     doc = _Doc(file, data)
     if not isinstance(data, dict):
-        doc.fail("", _Shown(type(data).__name__), "a JSON object (a campaign's report)")
+        doc.fail("", Text(type(data).__name__), "a JSON object (a campaign's report)")
     doc.need("kind", lambda v: v == "campaign", "'campaign'")
     doc.need("scenario_kind", lambda v: v in _RUN_KINDS, f"one of {list(_RUN_KINDS)}")
     doc.need("digest", _text, "a string")
@@ -363,7 +358,7 @@ def check_timings(file: str, data: Any) -> dict:
     """A campaign's ``timings.json`` (:func:`rapq_verify.campaign.aggregate.timing_summary`)."""
     doc = _Doc(file, data)
     if not isinstance(data, dict):
-        doc.fail("", _Shown(type(data).__name__), "a JSON object (a campaign's timings)")
+        doc.fail("", Text(type(data).__name__), "a JSON object (a campaign's timings)")
     doc.need("backend", lambda v: v in ("serial", "pool", "dask"), "'serial', 'pool' or 'dask'")
     doc.need("wall_s", lambda v: _is_number(v, False) and v >= 0, "a duration >= 0 s")
     for key in ("runs_executed", "runs_skipped", "workers"):

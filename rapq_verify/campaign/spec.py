@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 from .._lite import SHIPPED_CAMPAIGNS
+from ..errors import Text
 from ..limits import DEFAULT_LIMITS, Limits, campaign_check, estimate
 from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, locate, not_a_file, parse
 
@@ -267,7 +268,7 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         sweep.append((key, tuple(values)))
     n_variants = math.prod(len(values) for _, values in sweep)
     if n_variants > MAX_VARIANTS:
-        raise CampaignError(source, "sweep", _Shown(f"{n_variants} variants"),
+        raise CampaignError(source, "sweep", Text(f"{n_variants} variants"),
                             f"at most {MAX_VARIANTS} variants (the product of the sweep's arrays' lengths)")
     variants = []
     for index, combo in enumerate(itertools.product(*(values for _, values in sweep))):
@@ -346,13 +347,6 @@ def _integer(source: str, key: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise CampaignError(source, key, value, f"an integer >= {minimum}")
     return value
-
-
-class _Shown(str):
-    """A value shown as its text (not quoted) in an error."""
-
-    def __repr__(self) -> str:
-        return str(self)
 
 
 def _quoted(key: Any) -> str:
