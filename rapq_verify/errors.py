@@ -12,7 +12,6 @@ __all__ = [
     "ConfigError",
     "SolverError",
     "RangeError",
-    "Text",
 ]
 
 
@@ -72,7 +71,10 @@ class RangeError(SolverError):
 
 
 class Text(str):
-    """A value that an error shows as its text, unquoted (``sweep = 30600 variants``), not as a repr."""
+    """A value that an error shows as its text, unquoted (``sweep = 30600 variants``), not as a repr.
+
+    (A helper of the errors' messages, not an error: left out of ``__all__``.)
+    """
 
     def __repr__(self) -> str:
         return str(self)

@@ -29,9 +29,12 @@ A scenario file holds what a run needs and nothing else; every key is checked:
                   # [overtaking.controller] and [overtaking.rewards.*] as above
 
 Every field is required except those whose type admits ``None`` (``settings.n_samples``:
-omitted means the exact model, TOML having no null). An unknown key, a missing field, a
-value of the wrong type, NaN or infinity, an out-of-range value or unparsable TOML raise
-:class:`ScenarioFileError`, whose one-line message names the file and the dotted key::
+omitted means the exact model, TOML having no null). Every number has a physical range
+(:data:`RANGES`, e.g. ``grid.cell_length_m`` in [0.1, 100] m), and the scenario's memory
+and run-time estimate must be within the limits (:mod:`rapq_verify.limits`), both checked
+before any model is built. An unknown key, a missing field, a value of the wrong type,
+NaN or infinity, an out-of-range value, a scenario above the limits or unparsable TOML
+raise :class:`ScenarioFileError`, whose one-line message names the file and the dotted key::
 
     highway.toml: vehicles[2].speed_mps = 'fast': expected a number
 
