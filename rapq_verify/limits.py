@@ -95,7 +95,7 @@ def _steps(span_s: float, dt_s: float) -> float:
 def estimate(mapping: Mapping[str, Any]) -> Estimate:
     """The estimate of the scenario in the file's layout (a parsed file, before any model is built)."""
     if mapping.get("kind") == "overtaking":
-        return _overtaking(mapping.get("overtaking", {}))
+        return _overtaking(mapping.get("overtaking", {}), _num(mapping, "runs"))
     return _highway(mapping)
 
 
@@ -164,7 +164,7 @@ def _highway(m: Mapping[str, Any]) -> Estimate:
     return Estimate(memory, time)
 
 
-def _overtaking(o: Any) -> Estimate:
+def _overtaking(o: Any, runs: float = 1.0) -> Estimate:
     o = o if isinstance(o, Mapping) else {}
     horizon = _num(o, "horizon_s")
     preview = _num(o, "preview_s")
@@ -196,6 +196,9 @@ def _overtaking(o: Any) -> Estimate:
         _term(f"{control:.3g} control steps", control * 3 * 2e-4, f_control),
         _term(f"{checks:.3g} check steps", checks * 3 * 2e-4, f_checks),
         _term(f"{updates:.3g} plans of {columns:.3g} columns", updates * columns * 3e-3, f_updates, f_columns),
+        _term(f"{runs:.3g} experiments of {updates:.3g} predictions of {prediction:.3g} steps",
+              runs * updates * (prediction * cells * 3 * 5e-7 / 2 + columns * 3e-3 + control * 2e-4),
+              ("runs", runs, 10.0), f_updates, f_prediction, f_cells),
     )
     return Estimate(memory, time)
 

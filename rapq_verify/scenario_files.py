@@ -8,7 +8,7 @@ A scenario file holds what a run needs and nothing else; every key is checked:
     name = "highway"
     description = "one line shown by `rapq-verify scenarios`"
     seed = 0                    # integer >= 0: first seed of the runs
-    runs = 10                   # integer >= 1 (overtaking: 1, it is deterministic)
+    runs = 10                   # integer >= 1 (overtaking: experiments against realised traffic)
     alpha = 0.2                 # risk factor >= 0 of the planner
 
     # kind = "highway": Example 1 (HighwayScenario + HighwaySettings)
@@ -124,10 +124,11 @@ class ScenarioFile:
     kind : {"highway", "overtaking"}
     name, description : str
     seed : int
-        First seed of the runs (``seed, seed + 1, ...``); recorded for Example 2, which
-        draws no random numbers.
+        First seed of the runs (``seed, seed + 1, ...``): Example 1's runs, Example 2's
+        experiments.
     runs : int
-        Independent runs (Example 1); 1 for Example 2 (one prediction, three policies).
+        Independent runs (Example 1); experiments against realised traffic (Example 2, beside
+        its one run of the three policies against the prediction).
     alpha : float
         Risk factor of the planner; equal to the ``alpha`` of the configs below.
     source : str
@@ -168,8 +169,6 @@ class ScenarioFile:
         else:
             if not (isinstance(self.overtaking, OvertakingConfig) and self.highway is None and self.settings is None):
                 raise ConfigError("overtaking", self.overtaking, "an OvertakingConfig (and no highway)")
-            if self.runs != 1:
-                raise ConfigError("runs", self.runs, "1 (Example 2 is deterministic: one prediction, three policies)")
             alphas = (self.overtaking.alpha,)
         if any(a != self.alpha for a in alphas):
             raise ConfigError("alpha", alphas, f"the scenario's alpha = {self.alpha:g} in every config")
@@ -315,7 +314,8 @@ _OVERTAKING = {
     "bicycle_length_m": _LENGTH_M, "bicycle_width_m": _WIDTH_M, "car_length_m": _LENGTH_M, "car_width_m": _WIDTH_M,
     "p_turn_right": _PROB, "p_turn_left": _PROB, "prediction_dt_s": (0.01, 60.0), "plan_columns": (1, 1000),
     "control_dt_s": (1.0e-4, 1.0), "check_dt_s": (1.0e-3, 10.0), "lane_change_s": (0.01, 600.0),
-    "overtake_out_m[]": _POSITION_M, "overtake_back_m[]": _POSITION_M, "follow_gap_m": (0.0, 1000.0),
+    "overtake_out_m[]": _POSITION_M, "overtake_back_m[]": _POSITION_M, "side_car_initial_s_m[]": _POSITION_M,
+    "follow_gap_m": (0.0, 1000.0),
     "follow_headway_s": (0.0, 60.0), "follow_decel_mps2": (0.0, 50.0), "follow_relax_s": (0.0, 60.0),
     "p_lead_quantile": _PROB, "n_inputs": (1, 10_000), "grid_ds_m": (0.01, 100.0), "grid_dd_m": (0.01, 100.0),
 }
@@ -512,8 +512,6 @@ def from_mapping(data: Mapping[str, Any], source: str, limits: Limits = DEFAULT_
     if alpha < 0:
         r.fail("alpha", alpha, "a risk factor >= 0")
     if kind == "overtaking":
-        if head["runs"] != 1:
-            r.fail("runs", head["runs"], "1 (Example 2 is deterministic: one prediction, three policies)")
         config = r.dataclass(OvertakingConfig, data["overtaking"], "overtaking", fixed={"alpha": ("alpha", alpha)})
         r.ranges(data)
         check_limits(data, source, limits, ScenarioFileError)

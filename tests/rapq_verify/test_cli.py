@@ -122,7 +122,7 @@ def test_malformed_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: P
     (["run", "highway", "--alpha", "-1"], "rapq-verify: error: argument --alpha: -1 is not a finite risk factor"),
     (["run", "highway", "--alpha", "nan"], "rapq-verify: error: argument --alpha: nan is not a finite risk factor"),
     (["run", "highway", "--seed", "-3"], "rapq-verify: error: argument --seed: -3 is not a seed >= 0"),
-    (["run", "overtaking", "--runs", "2"], "rapq-verify: error: --runs = 2: expected 1 (Example 2 is deterministic"),
+    (["run", "overtaking", "--runs", "0"], "rapq-verify: error: argument --runs: 0 is not a number of runs >= 1"),
     (["run"], "rapq-verify: error: the following arguments are required: SCENARIO|FILE"),
     (["launch"], "rapq-verify: error: argument command: invalid choice: 'launch'"),
 ])

@@ -136,7 +136,7 @@ SCENARIO_CASES = [
     _file_case("missing-kind", _shipped_text().replace('kind = "highway"', ""), r"case\.toml: kind"),
     _file_case("bad-kind", _shipped_text().replace('kind = "highway"', 'kind = "city"'), r"case\.toml: kind = 'city'"),
     _file_case("vehicles-5000", _vehicles(5000), r"case\.toml: vehicles = 5e\+03 vehicles.*raise the limit with --max-"),
-    _file_case("overtaking-runs-2", _shipped_text("overtaking").replace("runs = 1 ", "runs = 2 "), r"runs = 2"),
+    _file_case("overtaking-runs-0", _shipped_text("overtaking").replace("runs = 10 ", "runs = 0 "), r"runs = 0"),
     Case("scenario-is-a-directory", lambda tmp: ["run", str(tmp)], 2, r"is a directory"),
     Case("scenario-missing", lambda tmp: ["run", str(tmp / "nope.toml")], 2, r"no file .*nope\.toml was found"),
     Case("scenario-dangling-link",

@@ -108,7 +108,7 @@ def test_shipped_files_are_the_papers_defaults() -> None:
     assert highway.highway == paper_highway()
     assert highway.settings == HighwaySettings()
     assert highway.overtaking is None
-    assert (overtaking.kind, overtaking.name, overtaking.runs, overtaking.alpha) == ("overtaking", "overtaking", 1, 0.25)
+    assert (overtaking.kind, overtaking.name, overtaking.runs, overtaking.alpha) == ("overtaking", "overtaking", 10, 0.25)
     assert overtaking.overtaking == OvertakingConfig()
     assert overtaking.highway is None and overtaking.settings is None
     assert all(f.description for f in (highway, overtaking))
@@ -150,8 +150,9 @@ def test_overrides_reach_every_config_and_round_trip(alpha: float, seed: int, ru
 def test_override_errors_name_the_field() -> None:
     with pytest.raises(ConfigError, match=r"^alpha = -1: expected a finite risk factor >= 0"):
         load("highway").with_overrides(alpha=-1)
-    with pytest.raises(ConfigError, match=r"^runs = 3: expected 1 \(Example 2 is deterministic"):
-        load("overtaking").with_overrides(runs=3)
+    with pytest.raises(ConfigError, match=r"^runs = 0: expected an integer number of runs >= 1"):
+        load("overtaking").with_overrides(runs=0)
+    assert load("overtaking").with_overrides(runs=3).runs == 3       # Example 2's experiments
 
 
 # --- every malformed key is named -----------------------------------------------------------
@@ -249,7 +250,7 @@ def test_highway_values_out_of_range_name_the_key(path: tuple, value: Any, key: 
 
 
 @pytest.mark.parametrize(("path", "value", "key", "expected"), [
-    (("runs",), 2, "runs", "1 (Example 2 is deterministic: one prediction, three policies)"),
+    (("runs",), 0, "runs", "an integer number of runs >= 1"),
     (("overtaking", "method"), "lp", "overtaking.method", "'vi' or 'convex'"),
     (("overtaking", "p_turn_left"), 0.6, "overtaking.p_turn_left", "1 - p_turn_right = 0.5 (weights sum to 1)"),
     (("overtaking", "overtake_out_m"), [60.0, 20.0], "overtaking.overtake_out_m", "an interval 0 <= lo < hi"),
