@@ -270,7 +270,10 @@ def _plan(args: argparse.Namespace) -> int:
           f"variant {result.variant}, form {result.form}, model {result.model}"
           + (f" (seed {result.seed})" if result.seed is not None else ""))
     print(f"certificate: ||TQ - Q||_inf = {cert.residual:.3e}, ||Q - Q*||_inf <= {cert.bound:.3e} "
-          f"({cert.relative:.3e} relative), Bellman lower bound Q <= TQ: {cert.lower_bound}")
+          f"({cert.relative:.3e} relative; operator rounding {cert.rounding:.1e} included), "
+          f"Bellman lower bound Q <= TQ: {cert.lower_bound}")
+    print(f"per entry: |Q(s, a) - Q*(s, a)| <= {cert.entry_relative:.3e} |Q(s, a)| where |Q| exceeds the bound; "
+          f"{cert.n_unresolved} entries are zero to within it")
     print("timings: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in result.timings_s.items()))
     if not np.isfinite(cert.bound):
         return 2

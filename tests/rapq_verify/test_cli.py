@@ -30,8 +30,10 @@ def test_plan_prints_the_plan_and_its_certificate(capsys) -> None:
     assert main(["plan"]) == 0
     out = capsys.readouterr().out
     assert "11 x 39 grid" in out and "ends: goal" in out
-    bound = float(re.search(r"\(([0-9.e+-]+) relative\)", out).group(1))
+    bound = float(re.search(r"\(([0-9.e+-]+) relative; operator rounding [0-9.e+-]+ included\)", out).group(1))
     assert bound <= 1e-8
+    per_entry, unresolved = re.search(r"per entry: .* <= ([0-9.e+-]+) \|Q\(s, a\)\| .*; (\d+) entries", out).groups()
+    assert bound <= float(per_entry) < 1.0 and int(unresolved) >= 0
 
 
 def test_convex_at_paper_magnitudes_exits_2_with_the_range(capsys) -> None:
