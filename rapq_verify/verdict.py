@@ -156,8 +156,9 @@ def judge_overtaking(result: OvertakingResult) -> Judgement:
                                      f"t = {e.collision_s:.2f} s ({len(crashed)}/{len(result.experiments)} "
                                      "experiments collide)", prop, witness)
     if not over.size:
-        tail = (f"; none of {len(result.experiments)} experiments against realised traffic collides"
-                if result.experiments else "")
+        n = len(result.experiments)
+        tail = ("" if not n else "; its experiment against realised traffic does not collide" if n == 1
+                else f"; none of its {n} experiments against realised traffic collides")
         return Judgement("verified", f"verified: the planner's collision probability stays <= tau_p = {tau:g} "
                                      f"(largest {float(p.max()):.3g}) in all {p.size} intervals{tail}", prop, None)
     k = int(over[0])

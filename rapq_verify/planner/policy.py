@@ -192,6 +192,26 @@ def plan_path(mdp: LocalMDP, result: QResult, start: tuple[int, int], max_steps:
 
     With ``shield`` (:func:`shield_of`), in every state the shield calls safe the path takes
     the allowed action of least Q instead of the policy's; elsewhere the policy's.
+
+    Parameters
+    ----------
+    mdp : LocalMDP
+        A grid-world MDP (:meth:`LocalMDP.on_grid`), the one ``result`` solves.
+    result : QResult
+        Its solution (:func:`~rapq_verify.planner.solve`).
+    start : (int, int)
+        ``(row, column)`` of the ego's cell.
+    max_steps : int, optional
+        Most moves taken (default: the number of states; every plan ends before).
+    rng : numpy.random.Generator, optional
+        Draw each move's outcome (a sampled run) instead of taking the intended one.
+    shield : Shield, optional
+        Keep the path clear of high risk where the shield can (see above).
+
+    Returns
+    -------
+    Plan
+        The cells, actions, moves, waypoints [m], how the plan ends and its expected cost.
     """
     if rng is not None and not isinstance(rng, np.random.Generator):
         raise ConfigError("rng", rng, "a numpy.random.Generator or None")
