@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import subprocess
 import sys
@@ -10,6 +9,8 @@ import sys
 import pytest
 
 import rapq_verify
+
+from ..package_checks import undocumented_parameters
 
 CALLABLES = [name for name in rapq_verify.__all__ if name != "__version__"]
 
@@ -28,15 +29,10 @@ def test_the_top_level_lists_the_curated_api() -> None:
 @pytest.mark.parametrize("name", CALLABLES)
 def test_public_names_document_their_parameters(name: str) -> None:
     obj = getattr(rapq_verify, name)
-    doc = inspect.getdoc(obj) or ""
-    assert doc.strip(), f"{name} has no docstring"
-    if inspect.isclass(obj):
-        return                                   # the error types: a docstring is enough
-    parameters = [f.name for f in dataclasses.fields(obj)] if dataclasses.is_dataclass(obj) else \
-        list(inspect.signature(obj).parameters)
-    assert "Parameters" in doc, f"{name}: no Parameters section"
-    missing = [p for p in parameters if p not in doc]
+    missing = undocumented_parameters(obj, name)
     assert not missing, f"{name}: undocumented parameters {missing}"
+    if inspect.isfunction(obj):
+        assert "Parameters" in (inspect.getdoc(obj) or ""), f"{name}: no Parameters section"
 
 
 def test_importing_the_package_loads_no_numerical_package() -> None:
