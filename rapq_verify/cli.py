@@ -568,11 +568,11 @@ def _campaign(args: argparse.Namespace) -> int:
     _check_free_space("--out", out, CAMPAIGN_BYTES + CAMPAIGN_BYTES_PER_RUN * spec.n_runs)
     if args.scheduler is not None:
         backend, where = "dask", f"Dask scheduler {args.scheduler}"
-    elif args.workers == 1:
+    elif (args.workers or default_workers(spec.n_runs)) == 1:
         backend, where = "serial", "this process"
     else:
         backend = "pool"
-        where = f"a pool of {args.workers or default_workers()} processes"
+        where = f"a pool of {args.workers or default_workers(spec.n_runs)} processes"
     print(f"rapq-verify {__version__}: campaign {spec.name} from {spec.source}: {spec.n_runs} runs "
           f"({len(spec.variants)} variants x {spec.seeds} seeds) on {where}")
     state = {"done": 0, "total": spec.n_runs}

@@ -83,7 +83,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
     ----------
     backend : {"serial", "pool", "dask"}
     workers : int or None
-        Processes of the pool (default: all cores); ignored otherwise.
+        Processes of the pool (default :func:`default_workers` of the pending runs: serial for
+        a campaign too small to repay a pool's start, up to all cores); ignored otherwise.
     scheduler : str or None
         The Dask scheduler's address (``tcp://HOST:PORT``), required for ``"dask"``.
     share_artefacts : bool
@@ -108,9 +109,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
         raise ConfigError("backend", backend, f"one of {list(BACKENDS)}")
     if backend == "dask" and not scheduler:
         raise ConfigError("scheduler", scheduler, "a Dask scheduler address tcp://HOST:PORT for backend 'dask'")
-    if workers is None:
-        workers = default_workers()
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError("workers", workers, "an integer number of processes >= 1")
     timeout_s = CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
     client = connect(scheduler, timeout_s) if backend == "dask" else None     # before anything is written
@@ -126,13 +125,17 @@ class WorkerError(VerifyError, RuntimeError):
     """A backend lost a run (a worker process died, a Dask worker was lost, ...): rerun to resume."""
 
 
-def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int, client: Any, scheduler: str | None,
+def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int | None, client: Any, scheduler: str | None,
          share_artefacts: bool, on_start: Callable[[int, int], None],
          on_record: Callable[[Mapping[str, Any]], None]) -> CampaignOutcome:
     done = store.open()
     pending = store.pending(done)             # made lazily: a million runs are never all in memory
     n_pending = store.n_pending(done)
     skipped = len(done)
+    if workers is None:
+        workers = default_workers(n_pending)
+    if backend == "pool" and workers == 1:
+        backend = "serial"                     # a pool of one only adds its start-up
     on_start(n_pending, skipped)
     t0 = time.perf_counter()
     token = uuid.uuid4().hex

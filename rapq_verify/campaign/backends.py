@@ -35,12 +35,25 @@ Backend = Literal["serial", "pool", "dask"]
 BACKENDS: tuple[Backend, ...] = ("serial", "pool", "dask")
 
 
-def default_workers() -> int:
-    """All cores this process may use."""
+#: Pending runs per pool worker below which one more worker does not pay: a worker's
+#: start (imports, FCL and LQR set-up, its first run: 3-4 s measured here) costs about as
+#: much as 8 runs of Example 1 (0.4-0.5 s each), so a second worker gains only from about
+#: twice that; 16 leaves a margin (measured: 8 runs, pool of 2 against serial 11.0 / 12.3 s
+#: against 13.3 / 11.9 s; 100 runs 43.9 s against 52.8 s).
+RUNS_PER_WORKER = 16
+
+
+def default_workers(pending_runs: int | None = None) -> int:
+    """The pool's size: all cores this process may use, or for ``pending_runs`` as many as
+    keep at least :data:`RUNS_PER_WORKER` runs each (1, i.e. serial, for a small campaign),
+    so that the pool is never slower than running serially."""
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        cores = max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
+        cores = max(1, os.cpu_count() or 1)
+    if pending_runs is None:
+        return cores
+    return min(cores, max(1, int(pending_runs) // RUNS_PER_WORKER))
 
 
 def run_serial(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None) -> Iterator[dict]:
