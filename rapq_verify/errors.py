@@ -70,6 +70,16 @@ class RangeError(SolverError):
         super().__init__(message, solver=solver, status="range")
 
 
+class Text(str):
+    """A value that an error shows as its text, unquoted (``sweep = 30600 variants``), not as a repr.
+
+    (A helper of the errors' messages, not an error: left out of ``__all__``.)
+    """
+
+    def __repr__(self) -> str:
+        return str(self)
+
+
 def _short(value: object) -> str:
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."

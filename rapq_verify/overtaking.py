@@ -1,4 +1,4 @@
-"""The paper's Example 2: overtaking a bicycle before a T-intersection (NOTES §4).
+"""The paper's Example 2: overtaking a bicycle before a T-intersection (docs/scenarios.md).
 
 The ego drives north along its lane; a bicycle rides ahead of it at the right edge of the
 lane; a car comes from a side road at ``y = 150 m`` and either turns right into the
@@ -59,20 +59,30 @@ Local MDP (planner)
 Two rows (row 0 the ego lane, row 1 the overtaking lane; the road edges act as walls,
 :class:`rapq_verify.mdp.ControllerModel`) and ``plan_columns`` columns; column ``c`` is
 the time interval ``[t + c dt_c, t + (c + 1) dt_c]``, ``dt_c = preview_s / plan_columns``,
-and the place the ego reaches during it when driving freely (full throttle), as in the
-highway's space-time grid. The probability of cell ``(row, c)`` is the largest combined
-conflict probability (:func:`rapq_verify.rau.combine` over the participants) of the fine
-cells at the lane's centre over that stretch and the prediction intervals meeting that
-time interval; :func:`rapq_verify.rau.categorise` gives its safety state. The overtaking
-lane is the oncoming lane: its cells are at least low risk. The last column of the ego
-lane is the goal (unless it is high risk or unsafe); column 0 holds the ego (``cp``).
-The greedy plan's first move gives the wanted lane.
+and in each lane the place the ego would reach during it there: in the overtaking lane
+driving freely (full throttle), in the ego lane under its closed loop (the following law
+behind the bicycle), so a lane blocked by the bicycle shows as ground lost. The
+probability of cell ``(row, c)`` is the largest combined conflict probability
+(:func:`rapq_verify.rau.combine` over the participants) of the fine cells at the lane's
+centre over that stretch and the prediction intervals meeting that time interval;
+:func:`rapq_verify.rau.categorise` gives its safety state. The goal (``tg``) is the last
+column of the lane that gets furthest along the road (the ego lane on a tie within one
+cell), unless it is high risk or unsafe (then the other lane's); column 0 holds the ego
+(``cp``). A lane change is the manoeuvre of the manoeuvre MDP
+(:func:`rapq_verify.mdp.grid_transitions`): it spans
+``lane_change_columns = ceil(lane_change_s / dt_c)`` columns (5 by default), pays every
+hazard cell it sweeps and the centre cell of each column, and its successor is
+discounted by :math:`\\gamma^k`; so no plan defers a change for free. The greedy plan's
+first move gives the wanted lane.
 
-A lane change is one column step of the MDP, but takes ``lane_change_s`` on the road, so
-the plan's manoeuvre is checked (the FCU's role, on this grid instead of FCL boxes): the
-ego's closed loop (lateral manoeuvre, following law, ego model) is simulated over the
-preview and the conflict probability read every ``check_dt_s``; when its maximum
-reaches ``tau_p`` (the manoeuvre meets the high-risk set :math:`R_h`) and the other lane's
+The plan's manoeuvre is checked (the FCU's role, on this grid instead of FCL boxes): the
+ego's closed loop (lateral manoeuvre, following law, ego model) is simulated and the
+conflict probability read every ``check_dt_s``. Keeping a lane or returning to the ego
+lane is checked over the preview. A change out of the ego lane commits the ego to an
+overtaking, so the whole of it is checked: out, then the overtaking lane at full throttle
+until the ego's rear is past the bicycle's conservative front (its ``1 - p_lead_quantile``
+quantile), then back, to the end of the prediction at most. When the maximum reaches
+``tau_p`` (the manoeuvre meets the high-risk set :math:`R_h`) and the other lane's
 manoeuvre scores lower, the update replans to the other lane (event ``"rpl"``, with the
 witness: time, place and probability of the worst instant).
 
@@ -89,11 +99,29 @@ With 0.5 m rows the cell of an ego at its lane centre reaches to ``d = 0.25 m``,
 curvature term) make its body region touch (by 7 mm) the region of the car coming down
 the overtaking lane, although the bodies are 0.25 m apart even at the cell's edge.
 
-The prediction has no observation model (no realised traffic is revealed during the
-run), so the RAU's Markov-chain prediction over ``horizon_s + preview_s`` is propagated
-once at the start of the run (one sparse mat-vec per step) and every environment update
-reads its preview window from it; the categorisation, MDP and plan are redone at every
-update.
+Two ways to run the planner
+---------------------------
+**Against the prediction alone** (:func:`run_overtaking`'s three policies, Althoff's
+comparison). No realised traffic is revealed during the run, so the RAU's Markov-chain
+prediction from the initial sets over ``horizon_s + preview_s`` is propagated once at the
+start (one sparse mat-vec per step), and every environment update reads its preview window
+from it. The categorisation, the MDP and the plan are redone at every update. This is the
+setting of the oracle of ``docs/overtaking-oracle.md``: a manoeuvre judged against the
+traffic's distribution.
+
+**Experiments** (:func:`run_experiment`, ``seeds`` of :func:`run_overtaking`; the paper's
+figure has ten). Each seed draws the traffic from the participants' own continuous models
+(:func:`realise_traffic`: path by weight, initial state in its box, inputs as the driver
+model chooses them). The planner runs the same loop, but at every environment update the
+RAU observes each road user:
+
+- its position and speed along its path, which the chain represents by that state cell;
+- its path, once the hypotheses have parted (:func:`_divergence_m`).
+
+The RAU then predicts from there with the same chains (:func:`_observed_prediction`), as
+Example 1's RAU reads the actual traffic. The outcome is judged on the realised traffic by
+exact geometry: the ego's body against each road user's (separating axes at every control
+instant). Any collision makes the verdict *violated*.
 
 The paper's ``N_k = 1000`` imagined samples (Algorithm 1) are not drawn: the local MDP's
 transition probabilities and cost distributions are known, so it is solved exactly
@@ -111,8 +139,9 @@ Usage
 ::
 
     model = build_overtaking(OvertakingConfig())   # offline: chains (cached matrices), maps, MDP
-    result = run_overtaking(model)                 # online: RAU, plans, baselines, evaluation
+    result = run_overtaking(model, range(10))      # online: RAU, plans, baselines, evaluation, 10 experiments
     result.p_collision_sum("planner"), result.progress_m("never_overtake"), result.events
+    [(e.seed, e.collision_s, e.overtakes, e.progress_m) for e in result.experiments]
 
 The result keeps its config; its timings are wall-clock seconds per module (RAU, plan,
 the planner's closed loop, baselines, evaluation, total). Nothing is printed or written.
@@ -152,6 +181,11 @@ __all__ = [
     "PolicyRun",
     "OvertakingResult",
     "run_overtaking",
+    "RealisedTraffic",
+    "realise_traffic",
+    "ExperimentRun",
+    "run_experiment",
+    "run_experiments",
 ]
 
 Policy = Literal["planner", "always_overtake", "never_overtake"]
@@ -187,7 +221,7 @@ def _multiple(field_name: str, value: float, step_name: str, step: float) -> int
 
 @dataclass(frozen=True, slots=True)
 class OvertakingConfig:
-    """Settings of Example 2 (the paper's parameters by default, NOTES §4).
+    """Settings of Example 2 (the paper's parameters by default, docs/scenarios.md).
 
     Parameters
     ----------
@@ -212,6 +246,10 @@ class OvertakingConfig:
     p_turn_right, p_turn_left : float
         Weights of the side-road car's hypotheses (into the overtaking lane / ahead of the
         ego); they sum to 1.
+    side_car_initial_s_m : (float, float)
+        The side-road car's initial position interval along its paths [m] (Althoff:
+        30-40, i.e. on the side road 30 m before its turn). A car further along
+        (above about 65 m) is already in the overtaking lane or the ego's lane.
     prediction_dt_s : float
         Step of the Markov chains and the evaluation intervals [s] (Althoff: 0.5).
     plan_columns : int
@@ -242,7 +280,9 @@ class OvertakingConfig:
     thresholds : RiskThresholds
         Safety-state thresholds of the RAU (default ``tau_p = 0.01``, module docstring).
     controller : ControllerModel
-        Success probabilities of the MDP's moves.
+        Success probabilities of the MDP's moves. Its ``turn_columns`` is derived
+        (:attr:`lane_change_columns`): 1 (the class default) stands for that value, any
+        other must equal it.
     rewards : RewardModel
         Cost distributions per safety state (the paper gives none for Example 2: its
         Example 1 costs, :func:`rapq_verify.rewards.paper_reward_model`).
@@ -264,6 +304,7 @@ class OvertakingConfig:
     car_width_m: float = 2.0
     p_turn_right: float = 0.5
     p_turn_left: float = 0.5
+    side_car_initial_s_m: tuple[float, float] = (30.0, 40.0)
     prediction_dt_s: float = 0.5
     plan_columns: int = 6
     control_dt_s: float = 0.05
@@ -337,9 +378,21 @@ class OvertakingConfig:
                               f"an interval after overtake_out_m = {out} and before {ROAD_LENGTH_M:g} m")
         object.__setattr__(self, "overtake_out_m", out)
         object.__setattr__(self, "overtake_back_m", back)
+        side = _interval("side_car_initial_s_m", self.side_car_initial_s_m)
+        if side[1] > ROAD_LENGTH_M:
+            raise ConfigError("side_car_initial_s_m", self.side_car_initial_s_m,
+                              f"an interval along the side car's paths within their first {ROAD_LENGTH_M:g} m")
+        object.__setattr__(self, "side_car_initial_s_m", side)
         for name, cls in (("thresholds", RiskThresholds), ("controller", ControllerModel), ("rewards", RewardModel)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(name, getattr(self, name), f"a {cls.__name__}")
+        if self.controller.turn_columns not in (1, self.lane_change_columns):
+            raise ConfigError("controller.turn_columns", self.controller.turn_columns,
+                              f"{self.lane_change_columns} (Example 2 derives it: ceil(lane_change_s / (preview_s / "
+                              "plan_columns)) columns)")
+        if self.controller.turn_columns != self.lane_change_columns:     # 1: the class default, unset
+            object.__setattr__(self, "controller", dataclasses.replace(
+                self.controller, turn_columns=self.lane_change_columns, turn_sweep=None))
         if self.method not in ("vi", "convex"):
             raise ConfigError("method", self.method, "'vi' or 'convex'")
         if abs(round(LANE_WIDTH_M / 2.0 / self.grid_dd_m) * self.grid_dd_m - LANE_WIDTH_M / 2.0) > 1e-9:
@@ -372,7 +425,7 @@ class OvertakingConfig:
                 kwargs[name] = kind(**sub)
         if isinstance(kwargs.get("rewards"), Mapping):
             kwargs["rewards"] = RewardModel.from_mapping(kwargs["rewards"])  # type: ignore[arg-type]
-        for name in ("overtake_out_m", "overtake_back_m"):
+        for name in ("overtake_out_m", "overtake_back_m", "side_car_initial_s_m"):
             if isinstance(kwargs.get(name), list):
                 kwargs[name] = tuple(kwargs[name])  # type: ignore[arg-type]
         return cls(**kwargs)  # type: ignore[arg-type]
@@ -391,6 +444,12 @@ class OvertakingConfig:
     def n_prediction_steps(self) -> int:
         """Steps of the prediction: the run plus one preview."""
         return math.ceil((self.horizon_s + self.preview_s) / self.prediction_dt_s - _EPS)
+
+    @property
+    def lane_change_columns(self) -> int:
+        """Columns of the local MDP that a lane change spans: ``ceil(lane_change_s / dt_c)``,
+        ``dt_c = preview_s / plan_columns`` (5 with the defaults: 2.5 s over 0.5 s columns)."""
+        return max(1, math.ceil(self.lane_change_s / (self.preview_s / self.plan_columns) - 1e-9))
 
     @property
     def n_control_steps(self) -> int:
@@ -475,7 +534,8 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
                           f"the {ROAD_LENGTH_M:g} m road (it would reach {furthest:.1f} m)")
     base = reach.t_intersection(p_turn_right=config.p_turn_right, p_turn_left=config.p_turn_left)
     bicycle = dataclasses.replace(base.bicycle, body=reach.Body(config.bicycle_length_m, config.bicycle_width_m))
-    side_car = dataclasses.replace(base.side_car, body=reach.Body(config.car_length_m, config.car_width_m))
+    side_car = dataclasses.replace(base.side_car, body=reach.Body(config.car_length_m, config.car_width_m),
+                                   initial_s_m=config.side_car_initial_s_m)
     ego_body = reach.Body(config.ego_length_m, config.ego_width_m)
     scenario = dataclasses.replace(base, ego_body=ego_body, bicycle=bicycle, side_car=side_car)
     settings = reach.PredictionSettings(dt_s=config.prediction_dt_s, n_steps=config.n_prediction_steps)
@@ -666,7 +726,11 @@ class OvertakingResult:
     timings_s : Mapping[str, float]
         ``"rau"`` (prediction, conflict maps, categorisation), ``"plan"`` (MDPs, solves,
         plans, feasibility checks), ``"planner_total"`` (the planner's whole closed loop incl. the ego's
-        motion), ``"baselines"``, ``"evaluate"`` and ``"total"``.
+        motion), ``"baselines"``, ``"evaluate"`` and ``"total"`` (of those; each experiment
+        keeps its own, :attr:`ExperimentRun.timings_s`).
+    experiments : tuple of ExperimentRun
+        The planner against seeded realised traffic, observed at every update
+        (:func:`run_experiment`; the paper's figure has ten); empty when none were run.
     """
 
     config: OvertakingConfig
@@ -678,8 +742,10 @@ class OvertakingResult:
     grid: reach.PathGrid
     conflict: np.ndarray
     timings_s: Mapping[str, float]
+    experiments: tuple[ExperimentRun, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "experiments", tuple(self.experiments))
         for name in ("interval_start_s", "interval_end_s", "conflict"):
             arr = np.array(getattr(self, name), dtype=float, copy=True)
             arr.setflags(write=False)
@@ -705,31 +771,48 @@ class OvertakingResult:
 class _Prediction:
     """The RAU's view of the traffic for one run (from one Markov-chain propagation)."""
 
-    predictions: tuple[reach.Prediction, ...]
+    predictions: tuple[reach.Prediction | None, ...]   # None: the participant has gone
     conflict: np.ndarray      # (n_steps, n_d, n_s): combined conflict probability per ego-centre cell
-    lead_time_s: np.ndarray   # (n_steps + 1,)
+    lead_time_s: np.ndarray   # (n_steps + 1,): absolute times [s], from the prediction's start t0_s
     lead_rear_m: np.ndarray   # conservative rear of the bicycle at the time points (lower quantile)
+    lead_front_m: np.ndarray  # conservative front of the bicycle at the time points (upper quantile)
+    t0_s: float = 0.0         # start of the prediction: conflict[k] is the interval [t0 + k T, t0 + (k + 1) T]
 
 
 def _rau_predict(model: OvertakingModel) -> _Prediction:
-    """Markov-chain prediction, conflict per cell and interval, and the bicycle's conservative position."""
-    sc, st, grid = model.scenario, model.settings, model.grid
-    preds = tuple(reach.predict(p, st, c) for p, c in zip(sc.participants, model.chains))
-    conflict = combine(*(m.apply(p) for m, p in zip(model.conflict_maps, preds))).reshape((-1,) + grid.shape)
+    """Markov-chain prediction from the scenario's initial sets, for the whole run."""
+    return _predict(model, model.scenario.participants, model.settings, 0.0)
+
+
+def _predict(model: OvertakingModel, participants: tuple[reach.Participant | None, ...],
+             settings: reach.PredictionSettings, t0_s: float) -> _Prediction:
+    """Markov-chain prediction of ``participants`` from ``t0_s``: conflict per cell and interval,
+    and the bicycle's conservative rear and front. ``None`` stands for a participant that is
+    gone (it contributes nothing)."""
+    grid = model.grid
+    preds = tuple(None if p is None else reach.predict(p, settings, c) for p, c in zip(participants, model.chains))
+    parts = [m.apply(p) for m, p in zip(model.conflict_maps, preds) if p is not None]
+    conflict = (combine(*parts) if parts else np.zeros((settings.n_steps, grid.n_d * grid.n_s))
+                ).reshape((-1,) + grid.shape)
     conflict.setflags(write=False)
-    part = st.partition
+    times = t0_s + settings.dt_s * np.arange(settings.n_steps + 1)
+    half = 0.5 * model.scenario.bicycle.body.length_m
+    if preds[0] is None:                  # the bicycle has gone: nothing to follow or to pass
+        far = np.full(times.size, ROAD_LENGTH_M + 1e3)
+        return _Prediction(preds, conflict, times, far, far, t0_s)
+    part = settings.partition
     pos = sum(h.p_weight * part.position_marginal(h.p_state_time) for h in preds[0].hypotheses)
     cdf = np.concatenate([np.zeros((pos.shape[0], 1)), np.cumsum(pos, axis=1)], axis=1)
     q, edges = model.config.p_lead_quantile, part.s_edges_m
     lower = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
-    times = st.dt_s * np.arange(st.n_steps + 1)
-    return _Prediction(preds, conflict, times, lower - 0.5 * sc.bicycle.body.length_m)
+    upper = np.array([np.interp(1.0 - q, c, edges) if c[-1] > 1.0 - q else edges[-1] for c in cdf])
+    return _Prediction(preds, conflict, times, lower - half, upper + half, t0_s)
 
 
 def _lead(rau: _Prediction, t: float) -> tuple[float, float]:
     """Conservative rear position [m] and speed [m/s] of the bicycle at time ``t``."""
     times, rear = rau.lead_time_s, rau.lead_rear_m
-    k = min(int(t / times[1]), times.size - 2)
+    k = min(max(int((t - times[0]) / (times[1] - times[0])), 0), times.size - 2)
     return float(np.interp(t, times, rear)), max((rear[k + 1] - rear[k]) / (times[k + 1] - times[k]), 0.0)
 
 
@@ -821,6 +904,25 @@ def _drive(model: OvertakingModel, rau: _Prediction, ego: _Ego, i0: int, n: int,
         ego.step(i, a_w, a_n, d_next)
 
 
+def _drive_overtaking(model: OvertakingModel, rau: _Prediction, ego: _Ego, out: _Manoeuvre) -> int:
+    """The committed overtaking from instant 0 of ``ego``: the lane change ``out``, then the
+    overtaking lane until the ego's rear is past the bicycle's conservative front, then the
+    lane change back. Stops once back in lane or at ``ego``'s last instant; returns the
+    instants simulated."""
+    cfg = model.config
+    n = ego.t.size - 1
+    man, back_end = out, math.inf
+    for i in range(n):
+        t = float(ego.t[i])
+        if (man.lane == 1 and t - out.start_s >= cfg.lane_change_s - _EPS
+                and ego.s[i] - 0.5 * cfg.ego_length_m >= float(np.interp(t, rau.lead_time_s, rau.lead_front_m))):
+            man, back_end = _Manoeuvre(0, t, float(ego.d[i])), t + cfg.lane_change_s
+        _drive(model, rau, ego, i, 1, man)
+        if ego.t[i + 1] >= back_end - _EPS:
+            return i + 1
+    return n
+
+
 def _free_positions(model: OvertakingModel, s: float, v: float, dt_ahead: np.ndarray) -> np.ndarray:
     """Nominal (free-driving, full-throttle, straight) positions ``dt_ahead`` seconds ahead of state (s, v)."""
     return _free_ahead(model.free_time_s, model.free_s_m, model.free_speed_mps, s, v, dt_ahead)
@@ -860,43 +962,87 @@ class _Planner:
         self.t_rau = 0.0
         self.t_plan = 0.0
 
-    def lane_map(self, t: float, s: float, v: float, lane: int) -> tuple[np.ndarray, np.ndarray]:
-        """Conflict probability and safety codes of the (2, plan_columns) lane grid at one update."""
+    def observe(self, rau: _Prediction, seconds: float) -> None:
+        """Plan from now on with the prediction ``rau`` (an update's observation), made in ``seconds``."""
+        self.rau = rau
+        self.flat = rau.conflict.reshape(rau.conflict.shape[0], -1)
+        self.t_rau += seconds
+
+    def lane_positions(self, ego: _Ego, i: int, man: _Manoeuvre, edges_t: np.ndarray) -> np.ndarray:
+        """Where the ego would be at the column edges ``edges_t`` in each lane, shape (2, n + 1).
+
+        The overtaking lane: free driving (full throttle). The ego lane: the closed loop of
+        keeping (or returning to) it, the following law behind the bicycle included, so a lane
+        blocked by the bicycle shows as ground lost.
+        """
+        cfg = self.cfg
+        pos = np.empty((2, edges_t.size))
+        t, s_now, v_now = float(ego.t[i]), float(ego.s[i]), float(ego.v[i])
+        pos[1] = _free_positions(self.model, s_now, v_now, edges_t - t)
+        keep = man if man.lane == 0 else _Manoeuvre(0, t, float(ego.d[i]))
+        trial = _Ego(self.model, self.n_check, t, s_now, v_now, float(ego.d[i]), dt_s=cfg.check_dt_s)
+        _drive(self.model, self.rau, trial, 0, self.n_check, keep)
+        pos[0] = np.interp(edges_t, trial.t, trial.s)
+        return pos
+
+    def lane_map(self, ego: _Ego, i: int, man: _Manoeuvre) -> tuple[np.ndarray, np.ndarray]:
+        """Conflict probability and safety codes of the (2, plan_columns) lane grid at one update.
+
+        Column ``c`` of lane ``r`` is where the ego would be in that lane during the column's
+        time interval (:meth:`lane_positions`). The goal (``tg``) is the last column of the lane
+        that gets furthest along the road (the ego lane on a tie, within one cell), unless it
+        is high risk or unsafe (then the other lane's, under the same rule).
+        """
         cfg, grid, conflict = self.cfg, self.model.grid, self.rau.conflict
         n = cfg.plan_columns
+        t = float(ego.t[i])
         edges_t = t + self.dt_c * np.arange(n + 1)
-        pos = _free_positions(self.model, s, v, edges_t - t)
+        pos = self.lane_positions(ego, i, man, edges_t)
         n_steps, _, n_s = conflict.shape
-        k0 = np.minimum(np.floor(edges_t[:-1] / cfg.prediction_dt_s + _EPS).astype(int), n_steps - 1)
-        k1 = np.minimum(np.maximum(np.ceil(edges_t[1:] / cfg.prediction_dt_s - _EPS).astype(int), k0 + 1), n_steps)
-        j0 = np.clip(np.floor((pos[:-1] - grid.s_range_m[0]) / grid.ds_m).astype(int), 0, n_s - 1)
-        j1 = np.clip(np.floor((pos[1:] - grid.s_range_m[0]) / grid.ds_m).astype(int) + 1, j0 + 1, n_s)
+        rel = (edges_t - self.rau.t0_s) / cfg.prediction_dt_s       # in steps of the prediction
+        k0 = np.clip(np.floor(rel[:-1] + _EPS).astype(int), 0, n_steps - 1)
+        k1 = np.minimum(np.maximum(np.ceil(rel[1:] - _EPS).astype(int), k0 + 1), n_steps)
+        j0 = np.clip(np.floor((pos[:, :-1] - grid.s_range_m[0]) / grid.ds_m).astype(int), 0, n_s - 1)
+        j1 = np.clip(np.floor((pos[:, 1:] - grid.s_range_m[0]) / grid.ds_m).astype(int) + 1, j0 + 1, n_s)
         p = np.empty((2, n))
-        for c in range(n):
-            p[:, c] = conflict[k0[c]:k1[c], self.rows, j0[c]:j1[c]].max(axis=(0, 2))
+        for r in range(2):
+            for c in range(n):
+                p[r, c] = conflict[k0[c]:k1[c], self.rows[r], j0[r, c]:j1[r, c]].max()
         z = categorise(p, cfg.thresholds)
-        over = z[1]
-        over[over == SafetyState.SA.code] = SafetyState.LR.code
-        if z[0, -1] in (SafetyState.SA.code, SafetyState.LR.code):
-            z[0, -1] = SafetyState.TG.code
-        z[lane, 0] = SafetyState.CP.code
+        order = (1, 0) if pos[1, -1] > pos[0, -1] + grid.ds_m else (0, 1)
+        for r in order:
+            if z[r, -1] in (SafetyState.SA.code, SafetyState.LR.code):
+                z[r, -1] = SafetyState.TG.code
+                break
+        z[man.lane, 0] = SafetyState.CP.code
         return p, z
 
     def check(self, ego: _Ego, i: int, man: _Manoeuvre) -> CheckWitness:
-        """Feasibility of a manoeuvre: the largest conflict on the ego's closed-loop path over the preview.
+        """Feasibility of a manoeuvre: the largest conflict on the ego's closed-loop path.
 
-        The closed loop is simulated every ``check_dt_s``; the conflict probability of the
-        cell and prediction interval of every sample is read from the RAU's grid.
+        The closed loop is simulated every ``check_dt_s`` and the conflict probability of
+        the cell and prediction interval of every sample is read from the RAU's grid. A
+        manoeuvre that stays in (or returns to) a lane is checked over the preview. A lane
+        change out of the ego lane commits the ego to an overtaking, so the whole of it is
+        checked: out, then in the overtaking lane at full throttle until its rear is past the
+        bicycle's conservative front, then back, until back in lane (or the prediction ends).
 
         Returns the worst sample (the witness).
         """
         cfg, grid = self.cfg, self.model.grid
-        trial = _Ego(self.model, self.n_check, float(ego.t[i]), float(ego.s[i]), float(ego.v[i]), float(ego.d[i]),
-                     dt_s=cfg.check_dt_s)
-        _drive(self.model, self.rau, trial, 0, self.n_check, man)
+        t = float(ego.t[i])
+        overtaking = man.lane == 1 and abs(float(ego.d[i])) < LANE_WIDTH_M / 2.0
+        end = self.rau.lead_time_s[-1] if overtaking else t + cfg.preview_s
+        n = max(1, int(math.floor((end - t) / cfg.check_dt_s + _EPS)))
+        trial = _Ego(self.model, n, t, float(ego.s[i]), float(ego.v[i]), float(ego.d[i]), dt_s=cfg.check_dt_s)
+        if overtaking:
+            n = _drive_overtaking(self.model, self.rau, trial, man)
+        else:
+            _drive(self.model, self.rau, trial, 0, n, man)
         n_steps = self.flat.shape[0]
-        k = np.minimum(np.floor(trial.t[1:] / cfg.prediction_dt_s - _EPS).astype(int), n_steps - 1)
-        cells = grid.cell_of(trial.s[1:], trial.d[1:])
+        rel = (trial.t[1:n + 1] - self.rau.t0_s) / cfg.prediction_dt_s
+        k = np.clip(np.floor(rel - _EPS).astype(int), 0, n_steps - 1)
+        cells = grid.cell_of(trial.s[1:n + 1], trial.d[1:n + 1])
         p = np.where(cells >= 0, self.flat[k, np.maximum(cells, 0)], 0.0)
         j = int(np.argmax(p))
         return CheckWitness(man.lane, float(p[j]), float(trial.t[j + 1]), float(trial.s[j + 1]), float(trial.d[j + 1]))
@@ -906,7 +1052,7 @@ class _Planner:
         cfg = self.cfg
         t, lane = float(ego.t[i]), man.lane
         t0 = time.perf_counter()
-        p, z = self.lane_map(t, float(ego.s[i]), float(ego.v[i]), lane)
+        p, z = self.lane_map(ego, i, man)
         t1 = time.perf_counter()
         mdp = self.model.mdp.with_safety(z)
         result = solve(mdp, cfg.alpha, method=cfg.method)
@@ -935,8 +1081,14 @@ class _Planner:
         return _Decision(wanted, kind, cause, plan.end, plan.expected_cost, chosen, rejected, result)
 
 
-def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[Event, ...], float, float]:
-    """The receding-horizon loop: a decision at every environment update, lane changes committed."""
+def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraffic | None = None,
+                 ) -> tuple[_Ego, tuple[Event, ...], float, float]:
+    """The receding-horizon loop: a decision at every environment update, lane changes committed.
+
+    With ``traffic`` (an experiment), the RAU observes it at every update and predicts
+    from there (:func:`_observed_prediction`); otherwise the one prediction ``rau`` from the
+    initial sets serves the whole run.
+    """
     cfg = model.config
     ego = _Ego(model, cfg.n_control_steps)
     planner = _Planner(model, rau)
@@ -945,6 +1097,10 @@ def _run_planner(model: OvertakingModel, rau: _Prediction) -> tuple[_Ego, tuple[
     man = _Manoeuvre(0, -math.inf, 0.0)
     for i in range(0, cfg.n_control_steps, per_update):
         t = float(ego.t[i])
+        if traffic is not None:
+            t_obs = time.perf_counter()
+            rau = _observed_prediction(model, traffic, i)
+            planner.observe(rau, time.perf_counter() - t_obs)
         if t - man.start_s < cfg.lane_change_s - _EPS:
             events.append(Event(t, "env", f"lane change to lane {man.lane} in progress", man.lane))
         else:
@@ -987,13 +1143,256 @@ def _evaluate(model: OvertakingModel, rau: _Prediction, ego: _Ego) -> reach.Coll
     return reach.collision_probability(model.ego_regions, p_ego, rau.predictions, maps=model.conflict_maps)
 
 
-def run_overtaking(model: OvertakingModel) -> OvertakingResult:
-    """Run Example 2: the planner's receding-horizon loop and both baselines on one prediction.
+@dataclass(frozen=True, slots=True, eq=False)
+class RealisedTraffic:
+    """One seeded draw of the road users from their own continuous models: the traffic an
+    experiment meets (arrays read-only).
 
-    Deterministic in ``model``; returns data only (timings are wall-clock measurements).
+    Each participant follows one of its path hypotheses, drawn by weight, from an initial
+    state drawn uniformly in its initial box; its input is drawn uniformly in an input cell
+    and held for ``prediction_dt_s``, and the next input cell is drawn from the driver's
+    ``Gamma`` column at the continuous state (curve speed restriction included), as the
+    Markov chains abstract it; its lateral offset is drawn once, by strip weight.
+
+    Attributes
+    ----------
+    seed : int
+    names, hypotheses : tuple of str
+        Participant names and the path hypothesis each follows.
+    times_s : ndarray, shape (n_t,)
+        The control instants of the run.
+    s_m, v_mps : ndarray, shape (n_participants, n_t)
+        Position along its path [m] and speed [m/s].
+    x_m, y_m, heading_rad : ndarray, shape (n_participants, n_t)
+        Body centre [m] and heading [rad] in the world frame.
+    present : ndarray of bool, shape (n_participants, n_t)
+        False once the participant has left the partition's position range (gone).
+    half_length_m, half_width_m : ndarray, shape (n_participants,)
+    """
+
+    seed: int
+    names: tuple[str, ...]
+    hypotheses: tuple[str, ...]
+    times_s: np.ndarray
+    s_m: np.ndarray
+    v_mps: np.ndarray
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    present: np.ndarray
+    half_length_m: np.ndarray
+    half_width_m: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("times_s", "s_m", "v_mps", "x_m", "y_m", "heading_rad", "present", "half_length_m",
+                     "half_width_m"):
+            arr = np.array(getattr(self, name), copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+
+def realise_traffic(model: OvertakingModel, seed: int) -> RealisedTraffic:
+    """Draw the traffic of one experiment (:class:`RealisedTraffic`) from ``seed``."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError("seed", seed, "an integer seed >= 0")
+    cfg, st = model.config, model.settings
+    per = round(cfg.prediction_dt_s / cfg.control_dt_s)
+    n_steps = cfg.n_intervals
+    sub = cfg.prediction_dt_s * np.arange(per + 1) / per
+    inputs, edges = st.inputs, st.inputs.edges
+    lo, hi = st.partition.s_range_m
+    rows: dict[str, list[np.ndarray]] = {k: [] for k in ("s", "v", "x", "y", "heading", "present")}
+    names, hyps, half_l, half_w = [], [], [], []
+    for index, p in enumerate(model.scenario.participants):
+        rng = np.random.default_rng([seed, index])
+        h = int(rng.choice(len(p.hypotheses), p=[hyp.p_weight for hyp in p.hypotheses]))
+        path = p.hypotheses[h].path
+        free, restricted = p.driver.free_and_restricted(inputs)
+        s_all, v_all = np.empty(n_steps * per + 1), np.empty(n_steps * per + 1)
+        s, v = rng.uniform(*p.initial_s_m), rng.uniform(*p.initial_v_mps)
+        cell = int(rng.choice(inputs.n_u, p=p.input_distribution()))
+        d_lo, d_hi = p.strips.bounds_m()
+        strip = int(rng.choice(p.strips.n_strips, p=np.asarray(p.strips.p_strip)))
+        d = rng.uniform(d_lo[strip], d_hi[strip])
+        s_all[0], v_all[0] = s, v
+        for k in range(n_steps):
+            u = rng.uniform(edges[cell], edges[cell + 1])
+            s_t, v_t = p.model.trajectory(s, v, u, sub)
+            s_all[k * per + 1:(k + 1) * per + 1], v_all[k * per + 1:(k + 1) * per + 1] = s_t[1:], v_t[1:]
+            s, v = float(s_t[-1]), float(v_t[-1])
+            p_r = float(p.driver.p_restricted(path, np.array([s]), np.array([v]))[0])
+            column = (1.0 - p_r) * free[:, cell] + p_r * restricted[:, cell]
+            cell = int(rng.choice(inputs.n_u, p=column / column.sum()))
+        xy, heading = path.pose(s_all)
+        rows["s"].append(s_all)
+        rows["v"].append(v_all)
+        rows["x"].append(xy[:, 0] - d * np.sin(heading))
+        rows["y"].append(xy[:, 1] + d * np.cos(heading))
+        rows["heading"].append(heading)
+        rows["present"].append(np.logical_and.accumulate((s_all >= lo) & (s_all < hi)))
+        names.append(p.name)
+        hyps.append(p.hypotheses[h].name)
+        half_l.append(0.5 * p.body.length_m)
+        half_w.append(0.5 * p.body.width_m)
+    times = cfg.control_dt_s * np.arange(n_steps * per + 1)
+    return RealisedTraffic(seed, tuple(names), tuple(hyps), times, np.array(rows["s"]), np.array(rows["v"]),
+                           np.array(rows["x"]), np.array(rows["y"]), np.array(rows["heading"]),
+                           np.array(rows["present"]), np.array(half_l), np.array(half_w))
+
+
+def _divergence_m(participant: reach.Participant) -> float:
+    """Arc length from which the participant's path hypotheses part (``inf`` for one path):
+    an observation beyond it reveals the path."""
+    if len(participant.hypotheses) < 2:
+        return math.inf
+    s = np.arange(0.0, ROAD_LENGTH_M, 0.25)
+    points = np.stack([h.path.pose(s)[0] for h in participant.hypotheses])
+    apart = np.nonzero(np.ptp(points, axis=0).max(axis=1) > 0.05)[0]
+    return float(s[apart[0]]) if apart.size else math.inf
+
+
+def _observed_prediction(model: OvertakingModel, traffic: RealisedTraffic, i: int) -> _Prediction:
+    """The RAU at control instant ``i`` of an experiment: every present participant observed
+    (position and speed along its path: the chain's initial set is its state cell; its path
+    once the hypotheses have parted), and predicted from there to the end of the run's
+    prediction window by the same Markov chains; a participant gone contributes nothing."""
+    cfg = model.config
+    t = float(traffic.times_s[i])
+    n_steps = max(1, math.ceil((cfg.horizon_s + cfg.preview_s - t) / cfg.prediction_dt_s - _EPS))
+    settings = dataclasses.replace(model.settings, n_steps=n_steps)
+    (s_lo, s_hi), (v_lo, v_hi) = settings.partition.s_range_m, settings.partition.v_range_mps
+    observed: list[reach.Participant | None] = []
+    for j, p in enumerate(model.scenario.participants):
+        if not traffic.present[j, i]:
+            observed.append(None)
+            continue
+        s = min(max(float(traffic.s_m[j, i]), s_lo + 1e-6), s_hi - 1e-6)
+        v = min(max(float(traffic.v_mps[j, i]), v_lo + 1e-6), v_hi - 1e-6)
+        hyps = p.hypotheses
+        if s >= _divergence_m(p):
+            hyps = tuple(dataclasses.replace(h, p_weight=float(h.name == traffic.hypotheses[j])) for h in hyps)
+        observed.append(dataclasses.replace(p, hypotheses=hyps, initial_s_m=(s - 1e-6, s + 1e-6),
+                                            initial_v_mps=(v - 1e-6, v + 1e-6)))
+    return _predict(model, tuple(observed), settings, t)
+
+
+def _rectangles_overlap(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Whether oriented rectangles ``(x, y, heading, half_length, half_width)`` overlap with
+    positive area (separating-axis test, elementwise over broadcast arrays)."""
+    centre = np.stack([b[0] - a[0], b[1] - a[1]], axis=-1)
+    apart = np.zeros(np.broadcast(a[0], b[0]).shape, dtype=bool)
+    axes = []
+    for heading in (a[2], b[2]):
+        c, s_ = np.cos(heading), np.sin(heading)
+        axes += [np.stack([c, s_], axis=-1), np.stack([-s_, c], axis=-1)]
+
+    def radius(rect: tuple[np.ndarray, ...], axis: np.ndarray) -> np.ndarray:
+        c, s_ = np.cos(rect[2]), np.sin(rect[2])
+        along = np.abs(axis[..., 0] * c + axis[..., 1] * s_)
+        across = np.abs(-axis[..., 0] * s_ + axis[..., 1] * c)
+        return rect[3] * along + rect[4] * across
+
+    for axis in axes:
+        gap = np.abs((centre * axis).sum(axis=-1))
+        apart |= gap >= radius(a, axis) + radius(b, axis)
+    return ~apart
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ExperimentRun:
+    """The planner in one experiment: the realised traffic, observed at every update (arrays read-only).
+
+    Attributes
+    ----------
+    seed : int
+    traffic : RealisedTraffic
+    times_s, s_m, d_m, speed_mps : ndarray, shape (n_control_steps + 1,)
+        The ego's run: time, progress along its lane, lateral offset (left positive), speed.
+    events : tuple of Event
+        The planner's updates.
+    collision_s : float or None
+        First control instant at which the ego's body overlaps a road user's (None: none).
+    collided_with : str or None
+        That road user.
+    overtakes : bool
+        Left its lane, back in it (centre within 0.1 m of the lane's centre line) at
+        ``horizon_s``, and its rear then ahead of the realised bicycle's front.
+    progress_m : float
+        ``s`` at ``horizon_s``.
+    timings_s : Mapping[str, float]
+        ``"rau"`` (observation and prediction), ``"plan"``, ``"total"``.
+    """
+
+    seed: int
+    traffic: RealisedTraffic
+    times_s: np.ndarray
+    s_m: np.ndarray
+    d_m: np.ndarray
+    speed_mps: np.ndarray
+    events: tuple[Event, ...]
+    collision_s: float | None
+    collided_with: str | None
+    overtakes: bool
+    progress_m: float
+    timings_s: Mapping[str, float]
+
+    def __post_init__(self) -> None:
+        for name in ("times_s", "s_m", "d_m", "speed_mps"):
+            arr = np.array(getattr(self, name), dtype=float, copy=True)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "timings_s", MappingProxyType(dict(self.timings_s)))
+
+
+def run_experiment(model: OvertakingModel, seed: int) -> ExperimentRun:
+    """One experiment: the planner's closed loop against the traffic :func:`realise_traffic`
+    draws from ``seed``, which the RAU observes at every environment update."""
+    if not isinstance(model, OvertakingModel):
+        raise ConfigError("model", model, "an OvertakingModel from build_overtaking")
+    cfg = model.config
+    t0 = time.perf_counter()
+    traffic = realise_traffic(model, seed)
+    ego, events, t_rau, t_plan = _run_planner(model, _rau_predict(model), traffic)
+    rate = np.gradient(ego.d, ego.t)
+    me = (EGO_LANE_X_M - ego.d, ego.s, np.pi / 2.0 + np.arctan2(rate, np.maximum(ego.v, 1e-9)),
+          np.full(ego.t.size, 0.5 * cfg.ego_length_m), np.full(ego.t.size, 0.5 * cfg.ego_width_m))
+    hit = np.zeros((len(traffic.names), ego.t.size), dtype=bool)
+    for j in range(len(traffic.names)):
+        other = (traffic.x_m[j], traffic.y_m[j], traffic.heading_rad[j],
+                 np.full(ego.t.size, traffic.half_length_m[j]), np.full(ego.t.size, traffic.half_width_m[j]))
+        hit[j] = _rectangles_overlap(me, other) & traffic.present[j]
+    first = np.nonzero(hit.any(axis=0))[0]
+    collision_s = float(ego.t[first[0]]) if first.size else None
+    with_whom = traffic.names[int(np.argmax(hit[:, first[0]]))] if first.size else None
+    bicycle = traffic.names.index(model.scenario.bicycle.name)
+    front = float(traffic.s_m[bicycle, -1]) + float(traffic.half_length_m[bicycle])
+    overtakes = bool(np.any(ego.d > LANE_WIDTH_M / 2.0) and abs(float(ego.d[-1])) <= 0.1
+                     and float(ego.s[-1]) - 0.5 * cfg.ego_length_m >= front)
+    return ExperimentRun(seed=seed, traffic=traffic, times_s=ego.t, s_m=ego.s, d_m=ego.d, speed_mps=ego.v,
+                         events=events, collision_s=collision_s, collided_with=with_whom, overtakes=overtakes,
+                         progress_m=float(ego.s[-1]),
+                         timings_s={"rau": t_rau, "plan": t_plan, "total": time.perf_counter() - t0})
+
+
+def run_experiments(model: OvertakingModel, seeds: range | tuple[int, ...]) -> tuple[ExperimentRun, ...]:
+    """:func:`run_experiment` for every seed (the paper's figure has ten)."""
+    return tuple(run_experiment(model, int(seed)) for seed in seeds)
+
+
+def run_overtaking(model: OvertakingModel, seeds: range | tuple[int, ...] = ()) -> OvertakingResult:
+    """Run Example 2: the planner's receding-horizon loop and both baselines on one prediction
+    from the initial sets (Althoff's comparison), then the planner's experiments against the
+    realised traffic of each of ``seeds`` (:func:`run_experiment`).
+
+    Deterministic in ``model`` and ``seeds``; returns data only (timings are wall-clock
+    measurements).
     """
     if not isinstance(model, OvertakingModel):
         raise ConfigError("model", model, "an OvertakingModel from build_overtaking")
+    seeds = tuple(seeds)
+    for seed in seeds:
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ConfigError("seeds", seeds, "integer seeds >= 0")
     cfg = model.config
     n_int = cfg.n_intervals
     t_start = time.perf_counter()
@@ -1020,9 +1419,11 @@ def run_overtaking(model: OvertakingModel) -> OvertakingResult:
                                p_collision=col.p_collision[:, :n_int], p_collision_sum=col.p_collision_sum[:n_int],
                                progress_m=float(ego.s[-1]), timings_s={"simulate": t_sim, "evaluate": t_eval})
     total = time.perf_counter() - t_start
+    experiments = run_experiments(model, seeds)
     starts = cfg.prediction_dt_s * np.arange(n_int)
     timings = {"rau": t_predict + t_rau, "plan": t_plan, "planner_total": t_predict + t_planner,
                "baselines": t_baselines, "evaluate": t_eval_all, "total": total}
     return OvertakingResult(config=cfg, interval_start_s=starts, interval_end_s=starts + cfg.prediction_dt_s,
                             participants=tuple(p.name for p in model.scenario.participants), runs=runs,
-                            events=events, grid=model.grid, conflict=rau.conflict, timings_s=timings)
+                            events=events, grid=model.grid, conflict=rau.conflict, timings_s=timings,
+                            experiments=experiments)

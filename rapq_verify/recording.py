@@ -98,7 +98,9 @@ figures: ``/road`` and ``/runs`` carry a static transform that mirrors ``y``.
 
 from __future__ import annotations
 
+import errno
 import os
+import subprocess
 import uuid
 import warnings
 from collections.abc import Callable, Mapping
@@ -114,6 +116,8 @@ from rerun.error_utils import RerunWarning
 
 import hybrid
 
+from . import palette
+from ._atomic import free_bytes, install_file
 from .errors import ConfigError
 from .highway import HighwayScenario, paper_highway
 from .kinds import HighwayResult, kind_of
@@ -123,7 +127,7 @@ from .pipeline import HighwayRun, RauRecord
 from .safety import SafetyState
 from .scenario_files import ScenarioFile
 
-__all__ = ["EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "RecordingParts", "highway_blueprint",
+__all__ = ["verify_rrd", "RRD_FOOTER_MAGIC", "EGO_LENGTH_M", "EGO_WIDTH_M", "SAFETY_COLOURS", "RecordingParts", "highway_blueprint",
            "highway_recording", "overtaking_blueprint", "overtaking_recording", "run_path", "write_recording"]
 
 EGO_LENGTH_M = hybrid.EGO_LENGTH_M
@@ -131,25 +135,20 @@ EGO_LENGTH_M = hybrid.EGO_LENGTH_M
 EGO_WIDTH_M = hybrid.EGO_WIDTH_M
 """Ego body width [m] (the pipeline's default)."""
 
+_ALPHA = {SafetyState.UN: 200, SafetyState.SA: 90, SafetyState.HR: 180, SafetyState.LR: 150, SafetyState.TG: 170,
+          SafetyState.CP: 200}
 SAFETY_COLOURS: Mapping[SafetyState, tuple[int, int, int, int]] = MappingProxyType({
-    SafetyState.UN: (170, 20, 20, 200),
-    SafetyState.SA: (215, 235, 215, 90),
-    SafetyState.HR: (240, 120, 0, 180),
-    SafetyState.LR: (245, 215, 80, 150),
-    SafetyState.TG: (50, 110, 230, 170),
-    SafetyState.CP: (120, 40, 160, 200),
-})
-"""RGBA colour of each safety state in ``grid/safety``."""
+    s: palette.rgba(palette.SAFETY[s.value], _ALPHA[s]) for s in SafetyState})
+"""RGBA colour of each safety state in ``grid/safety`` (:mod:`rapq_verify.palette`, as in the reports)."""
 
-_EGO_COLOUR = (30, 90, 220, 255)
-_TRAFFIC_COLOUR = (60, 60, 60, 255)
-_PLAN_COLOUR = (0, 170, 90, 255)
-_TRACKED_COLOUR = (30, 90, 220, 255)
-_WITNESS_COLOUR = (220, 0, 140, 255)
-_TUBE_COLOUR = (90, 90, 220, 160)
-_POLICY_COLOURS = {"planner": (30, 90, 220, 255), "always_overtake": (220, 60, 30, 255),
-                   "never_overtake": (40, 150, 60, 255)}
-_MODE_COLOURS = {"averse": (30, 90, 220, 255), "neutral": (220, 120, 20, 255)}
+_EGO_COLOUR = palette.rgba(palette.EGO)
+_TRAFFIC_COLOUR = palette.rgba(palette.TRAFFIC)
+_PLAN_COLOUR = palette.rgba(palette.PLAN)
+_TRACKED_COLOUR = palette.rgba(palette.EGO)
+_WITNESS_COLOUR = palette.rgba(palette.FCU_WITNESS)
+_TUBE_COLOUR = palette.rgba(palette.MODULE["rau"], 160)
+_POLICY_COLOURS = {name: palette.rgba(colour) for name, colour in palette.POLICY.items()}
+_MODE_COLOURS = {name: palette.rgba(colour) for name, colour in palette.VARIANT.items()}
 _LEVEL = {"env": "DEBUG", "pl": "INFO", "rpl": "WARN"}
 _MIRROR_Y = rr.Transform3D(scale=[1.0, -1.0, 1.0])
 
@@ -163,9 +162,10 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
                     results: object, *, highway: HighwayScenario | None = None) -> None:
     """Write a Rerun recording of Example 1 or Example 2 results to ``path``, atomically.
 
-    The recording goes to a temporary file in ``path``'s directory, which replaces
-    ``path`` (:func:`os.replace`) once complete; on any exception the temporary file is
-    removed and ``path`` is left as it was. See the module docstring for the layout.
+    The recording goes to a temporary file in ``path``'s directory, which is read back and
+    checked (:func:`verify_rrd`: its footer, and ``rerun rrd verify``) and then replaces
+    ``path`` (:func:`os.replace`); on any exception, a failed check included, the
+    temporary file is removed and ``path`` is left as it was. See the module docstring for the layout.
 
     Parameters
     ----------
@@ -217,13 +217,86 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
             rec.log("/road", _MIRROR_Y, static=True)
             rec.log("/runs", _MIRROR_Y, static=True)
             parts.log(rec)
-            rec.flush()
-            rec.disconnect()
-        os.replace(tmp, target)
+            try:
+                rec.flush()
+                rec.disconnect()
+            except RuntimeError as err:          # the file sink failed (its thread stopped on a write error)
+                raise _sink_error(err, target) from None
+        verify_rrd(tmp, target)
+        install_file(target, tmp)
     except BaseException:
         rec.disconnect()
         tmp.unlink(missing_ok=True)
         raise
+
+
+#: A complete ``.rrd`` file ends with its footer: this magic and a 4-byte version.
+RRD_FOOTER_MAGIC = b"RRF2FOOT"
+_FOOTER_TAIL = len(RRD_FOOTER_MAGIC) + 4
+#: How long ``rerun rrd verify`` may take.
+VERIFY_TIMEOUT_S = 120.0
+
+
+def verify_rrd(path: str | os.PathLike, named_as: str | os.PathLike | None = None) -> None:
+    """Check that the recording at ``path`` is complete and loads: its footer is there and
+    ``rerun rrd verify`` (the CLI of the installed Rerun) accepts it.
+
+    Rerun's file sink logs a write error (a full disk) and carries on, leaving a truncated
+    file; this is how such a file is caught before it is installed.
+
+    Raises
+    ------
+    OSError
+        The file is truncated, or Rerun cannot load it (``ENOSPC``-like faults show here);
+        the error names ``named_as`` (default ``path``).
+    """
+    path = Path(os.fspath(path))
+    shown = os.fspath(named_as if named_as is not None else path)
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            fh.seek(max(size - _FOOTER_TAIL, 0))
+            tail = fh.read()
+    except OSError as err:
+        raise OSError(err.errno, f"the recording could not be read back ({err.strerror or err})", shown) from None
+    if tail[:len(RRD_FOOTER_MAGIC)] != RRD_FOOTER_MAGIC or len(tail) != _FOOTER_TAIL:
+        raise OSError(errno.EIO, f"the recording was not written completely ({size} bytes, no RRD footer; "
+                                 "is the disk full?)", shown)
+    binary = _rerun_binary()
+    if binary is None:
+        return
+    try:
+        done = subprocess.run([binary, "rrd", "verify", os.fspath(path)], capture_output=True, text=True,
+                              timeout=VERIFY_TIMEOUT_S, env={**os.environ, "RERUN_ANALYTICS": "0"})
+    except (OSError, subprocess.TimeoutExpired) as err:
+        raise OSError(errno.EIO, f"'rerun rrd verify' could not check the recording ({err})", shown) from None
+    if done.returncode != 0:
+        lines = [line.strip() for line in (done.stderr + done.stdout).splitlines() if line.strip()]
+        why = next((line for line in lines if path.name in line), lines[-1] if lines else "rejected")
+        raise OSError(errno.EIO, f"'rerun rrd verify' rejects the recording ({why})", shown)
+
+
+def _sink_error(err: RuntimeError, target: Path) -> OSError:
+    """The OSError of a failed Rerun file sink: ``ENOSPC`` when the disk is (nearly) full, else ``EIO``."""
+    free = free_bytes(target.parent)
+    full = free is not None and free < _FULL_BYTES
+    code = errno.ENOSPC if full else errno.EIO
+    reason = os.strerror(code) + f" (Rerun's file sink: {' '.join(str(err).split())[:120]})"
+    return OSError(code, reason, str(target))
+
+
+#: Less free space than this after a failed sink counts as a full disk.
+_FULL_BYTES = 4 * 1024 ** 2
+
+
+def _rerun_binary() -> str | None:
+    """The ``rerun`` executable shipped with the installed rerun-sdk, if there is one."""
+    try:
+        import rerun_cli
+    except ImportError:  # pragma: no cover - rerun-sdk ships it
+        return None
+    binary = Path(rerun_cli.__file__).parent / "rerun"
+    return str(binary) if binary.is_file() and os.access(binary, os.X_OK) else None
 
 
 @dataclass(frozen=True, slots=True)

@@ -9,7 +9,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from importlib import resources
 from pathlib import Path
 
@@ -31,8 +30,10 @@ def test_plan_prints_the_plan_and_its_certificate(capsys) -> None:
     assert main(["plan"]) == 0
     out = capsys.readouterr().out
     assert "11 x 39 grid" in out and "ends: goal" in out
-    bound = float(re.search(r"\(([0-9.e+-]+) relative\)", out).group(1))
+    bound = float(re.search(r"\(([0-9.e+-]+) relative; operator rounding [0-9.e+-]+ included\)", out).group(1))
     assert bound <= 1e-8
+    per_entry, unresolved = re.search(r"per entry: .* <= ([0-9.e+-]+) \|Q\(s, a\)\| .*; (\d+) entries", out).groups()
+    assert bound <= float(per_entry) < 1.0 and int(unresolved) >= 0
 
 
 def test_convex_at_paper_magnitudes_exits_2_with_the_range(capsys) -> None:
@@ -123,7 +124,7 @@ def test_malformed_scenario_exits_2_with_one_line_and_writes_nothing(tmp_path: P
     (["run", "highway", "--alpha", "-1"], "rapq-verify: error: argument --alpha: -1 is not a finite risk factor"),
     (["run", "highway", "--alpha", "nan"], "rapq-verify: error: argument --alpha: nan is not a finite risk factor"),
     (["run", "highway", "--seed", "-3"], "rapq-verify: error: argument --seed: -3 is not a seed >= 0"),
-    (["run", "overtaking", "--runs", "2"], "rapq-verify: error: --runs = 2: expected 1 (Example 2 is deterministic"),
+    (["run", "overtaking", "--runs", "0"], "rapq-verify: error: argument --runs: 0 is not a number of runs >= 1"),
     (["run"], "rapq-verify: error: the following arguments are required: SCENARIO|FILE"),
     (["launch"], "rapq-verify: error: argument command: invalid choice: 'launch'"),
 ])
@@ -331,33 +332,57 @@ def test_run_writes_the_recording(tmp_path: Path, capsys) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
 
 
+_GATED = """
+import sys, time
+import rapq_verify.cli as cli
+
+real = cli.run_scenario
+
+
+def gated(scenario, on_step, on_done):
+    steps = []
+
+    def step(label):
+        on_step(label)
+        steps.append(label)
+        if len(steps) == 2:                    # the first run is done: inside the runs, deterministically
+            print("READY", flush=True)
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:  # the signal arrives here, in Python code
+                time.sleep(0.01)
+            print("NO SIGNAL", flush=True)
+
+    return real(scenario, step, on_done)
+
+
+cli.run_scenario = gated
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
 @pytest.mark.parametrize("sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")])
 def test_an_interrupted_real_run_leaves_no_partial_report(tmp_path: Path, sig, code, name) -> None:
-    import os
-    import pty
-
+    # The run is held at a known point inside its runs (after the first run, before the second) until the
+    # signal comes, so the test cannot race the run's end, its start-up or a busy machine.
     out = tmp_path / "out"
-    master, slave = pty.openpty()      # stderr on a terminal: the progress bar shows the runs have started
-    proc = subprocess.Popen([sys.executable, "-m", "rapq_verify", "run", "highway", "--runs", "10", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=slave, text=True)
-    os.close(slave)
-    seen = b""
-    deadline = time.monotonic() + 120
-    while b"risk averse" not in seen and time.monotonic() < deadline:
-        seen += os.read(master, 4096)
-    time.sleep(1.0)                    # inside the runs (20 runs take several seconds)
-    assert proc.poll() is None
-    proc.send_signal(sig)
-    proc.communicate(timeout=60)
+    proc = subprocess.Popen([sys.executable, "-c", _GATED, "run", "highway", "--runs", "3", "--set",
+                             "settings.horizon_s=0.4", "--set", "settings.controller=constant", "--out", str(out),
+                             "--rrd", str(tmp_path / "run.rrd")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     try:
-        while chunk := os.read(master, 4096):
-            seen += chunk
-    except OSError:                    # the terminal closes with the process
-        pass
-    os.close(master)
-    assert proc.returncode == code
-    assert f"rapq-verify: interrupted ({name}): no partial report or recording was left" in seen.decode()
+        assert proc.stdout.readline().strip() == "READY"
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert "NO SIGNAL" not in stdout
+    assert proc.returncode == code, stderr
+    assert stderr.strip().splitlines()[-1] == f"rapq-verify: interrupted ({name}): no partial report or recording " \
+                                               "was left"
     assert not out.exists() or not any(out.iterdir())
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 # ------------------------------------------------------------------------------- the exit-code contract
