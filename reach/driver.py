@@ -1,7 +1,7 @@
 """Driver model: the input Markov chain ``Gamma`` with priorities and curve speed limits.
 
 The input cell of a road user evolves as a Markov chain whose transition matrix depends
-on the state cell (Althoff et al. 2009; NOTES.md section 4).
+on the state cell (Althoff et al. 2009; docs/scenarios.md).
 """
 
 from __future__ import annotations

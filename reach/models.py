@@ -102,7 +102,7 @@ class AlthoffLongitudinalModel:
 
     @classmethod
     def car(cls) -> "AlthoffLongitudinalModel":
-        """Car: 7 m/s^2, switching speed 7.32 m/s, cap 20 m/s (NOTES.md section 4)."""
+        """Car: 7 m/s^2, switching speed 7.32 m/s, cap 20 m/s (docs/scenarios.md)."""
         return cls(accel_max_mps2=7.0, v_switch_mps=7.32, v_max_mps=20.0)
 
     @classmethod

@@ -82,7 +82,7 @@ class StatePartition:
 
     Notes
     -----
-    The default is the abstraction of NOTES.md section 4: [0, 200] m x [0, 20] m/s in
+    The default is the abstraction of Althoff et al. (docs/scenarios.md): [0, 200] m x [0, 20] m/s in
     40 x 10 cells of 5 m x 2 m.
     """
 
@@ -266,7 +266,7 @@ class LateralStrips:
 
     @classmethod
     def car(cls) -> "LateralStrips":
-        """Car: 4 strips of 0.5 m with weights [1, 2, 2, 1] / 6 (NOTES.md section 4)."""
+        """Car: 4 strips of 0.5 m with weights [1, 2, 2, 1] / 6 (docs/scenarios.md)."""
         return cls(0.5, tuple(np.array([1, 2, 2, 1]) / 6))
 
     @classmethod

@@ -82,9 +82,9 @@ class PredictionSettings:
     Parameters
     ----------
     dt_s : float
-        Time step ``T`` [s], > 0 (NOTES.md: 0.5 s).
+        Time step ``T`` [s], > 0 (Althoff: 0.5 s, docs/scenarios.md).
     n_steps : int
-        Number of steps (NOTES.md: 18).
+        Number of steps (Althoff: 18).
     partition : StatePartition
         (s, v) cells (default 40 x 10 cells of 5 m x 2 m).
     inputs : InputPartition
