@@ -731,6 +731,9 @@ class OvertakingResult:
     experiments : tuple of ExperimentRun
         The planner against seeded realised traffic, observed at every update
         (:func:`run_experiment`; the paper's figure has ten); empty when none were run.
+    matrices : tuple of (str, reach.CacheRecord or None)
+        Per participant, where its transition matrices came from: built, loaded from the
+        cache (verified) or rebuilt, with their input and content digests.
     """
 
     config: OvertakingConfig
@@ -743,9 +746,11 @@ class OvertakingResult:
     conflict: np.ndarray
     timings_s: Mapping[str, float]
     experiments: tuple[ExperimentRun, ...] = ()
+    matrices: tuple[tuple[str, "reach.CacheRecord | None"], ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "experiments", tuple(self.experiments))
+        object.__setattr__(self, "matrices", tuple(self.matrices))
         for name in ("interval_start_s", "interval_end_s", "conflict"):
             arr = np.array(getattr(self, name), dtype=float, copy=True)
             arr.setflags(write=False)
@@ -1426,4 +1431,6 @@ def run_overtaking(model: OvertakingModel, seeds: range | tuple[int, ...] = ()) 
     return OvertakingResult(config=cfg, interval_start_s=starts, interval_end_s=starts + cfg.prediction_dt_s,
                             participants=tuple(p.name for p in model.scenario.participants), runs=runs,
                             events=events, grid=model.grid, conflict=rau.conflict, timings_s=timings,
-                            experiments=experiments)
+                            experiments=experiments,
+                            matrices=tuple((p.name, chains[0].matrices.provenance)
+                                           for p, chains in zip(model.scenario.participants, model.chains)))

@@ -34,7 +34,7 @@ Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`): *violated* when t
 collision probability (Althoff et al. 2009) exceeds the RAU's high-risk threshold
 ``tau_p`` in some evaluation interval; the witness is the first such interval with the
 ego's state at its start; or when one of its experiments against realised traffic collides.
-Its statistical qualification counts the experiments (their seeds under ``seeds``; ``null``
+Its statistical qualification counts the experiments (their seeds under ``seeds``; none
 without experiments, when nothing is sampled). Its certificates are those of the plan made
 at each environment update of the run against the prediction alone.
 
@@ -464,6 +464,9 @@ def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
     else:
         qualification = {"method": "deterministic: the probabilities are computed from the Markov-chain "
                                    "prediction, no run is sampled", "runs": 1}
+    # built, loaded or rebuilt depends on this machine's cache, not on the run: with the timings
+    timings["reach_matrices"] = [{"participant": name, "status": None if rec is None else rec.status,
+                                  "rejected": None if rec is None else rec.rejected} for name, rec in result.matrices]
     return {
         "kind": "overtaking",
         "name": _name(scenario_file, "overtaking"),
@@ -479,7 +482,10 @@ def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
                           "lower_bound": e.certificate.lower_bound, "plan_end": e.plan_end}
                          for e in result.events if e.certificate is not None],
         "config": {"overtaking": cfg},
-        "seeds": {"overtaking": [e.seed for e in result.experiments] or None},
+        "reach_matrices": [{"participant": name, "input_digest": None if rec is None else rec.input_digest,
+                            "content_digest": None if rec is None else rec.content_digest}
+                           for name, rec in result.matrices],
+        "seeds": {"overtaking": [e.seed for e in result.experiments]},
         "timings": timings,
     }
 
@@ -812,6 +818,14 @@ def render_html(report: Mapping[str, Any]) -> str:
                  f"{_esc(json.dumps(_timings_brief(report), indent=1, ensure_ascii=False))}</pre></details>")
     parts.append("<h2>Configuration, seeds, versions</h2>")
     parts.append("<p>Seeds: " + _esc(json.dumps(report["seeds"], sort_keys=True, ensure_ascii=False)) + "</p>")
+    status = {m.get("participant"): m for m in (report.get("timings") or {}).get("reach_matrices") or []
+              if isinstance(m, Mapping)}
+    matrices = [{**m, **{k: v for k, v in status.get(m.get("participant"), {}).items() if k != "participant"}}
+                for m in report.get("reach_matrices") or [] if isinstance(m, Mapping)]
+    if matrices:
+        parts.append("<p>The Markov chains' transition matrices, per participant: built, loaded from the cache "
+                     "(verified against both digests) or rebuilt, with the SHA-256 of their inputs and content.</p>")
+        parts.append(_table(matrices, ["participant", "status", "input_digest", "content_digest", "rejected"]))
     parts.append(_kv({**report["packages"], "python": report["python"]}))
     parts.append("<details><summary>fully resolved configuration</summary><pre>"
                  f"{_esc(json.dumps(report['config'], sort_keys=True, indent=1, ensure_ascii=False))}</pre></details>")
