@@ -34,15 +34,6 @@ from tests.rapq_verify.overtaking_oracle import (  # noqa: E402
 )
 
 
-def variant_config(base: OvertakingConfig, side_car_s_m: float, weight: float, spread_m: float) -> OvertakingConfig:
-    """``base`` with the side car's initial interval centred on ``side_car_s_m`` and right-turn ``weight``."""
-    import dataclasses
-
-    half = 0.5 * spread_m
-    return dataclasses.replace(base, side_car_initial_s_m=(side_car_s_m - half, side_car_s_m + half),
-                               p_turn_right=weight, p_turn_left=1.0 - weight)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=4000, help="oracle trajectories per set and hypothesis")
@@ -59,7 +50,7 @@ def main() -> None:
         verdicts = oracle.verdicts(s0, GRID_TURN_WEIGHTS)
         for verdict in verdicts:
             w = verdict.turn_weight
-            cfg = variant_config(base, s0, w, settings.side_car_spread_m)
+            cfg = oracle.variant_config(s0, w)
             t1 = time.perf_counter()
             result = run_overtaking(build_overtaking(cfg), range(args.experiments))
             run_s.append(time.perf_counter() - t1)

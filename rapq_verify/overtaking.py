@@ -121,7 +121,7 @@ RAU observes each road user:
 The RAU then predicts from there with the same chains (:func:`_observed_prediction`), as
 Example 1's RAU reads the actual traffic. The outcome is judged on the realised traffic by
 exact geometry: the ego's body against each road user's (separating axes at every control
-instant). Any collision makes the verdict *violated*.
+instant, :func:`reach.rectangles_overlap`). Any collision makes the verdict *violated*.
 
 The paper's ``N_k = 1000`` imagined samples (Algorithm 1) are not drawn: the local MDP's
 transition probabilities and cost distributions are known, so it is solved exactly
@@ -488,6 +488,9 @@ class OvertakingModel:
     free_time_s, free_s_m, free_speed_mps : ndarray
         Free-driving (full throttle, straight) profile of the ego model from standstill,
         the planner's nominal longitudinal motion.
+    divergence_m : tuple of float
+        Per participant, the arc length from which its path hypotheses part
+        (:func:`_divergence_m`): an experiment's RAU knows the path once it is observed there.
     """
 
     config: OvertakingConfig
@@ -504,6 +507,7 @@ class OvertakingModel:
     free_time_s: np.ndarray = field(repr=False)
     free_s_m: np.ndarray = field(repr=False)
     free_speed_mps: np.ndarray = field(repr=False)
+    divergence_m: tuple[float, ...] = ()
 
 
 def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
@@ -561,7 +565,8 @@ def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
     return OvertakingModel(config=config, scenario=scenario, settings=settings, chains=chains, grid=grid,
                            ego_regions=ego_regions, conflict_maps=maps, lane_rows=rows, overtaking_path=path,
                            mdp=mdp, ego_model=ego_model, free_time_s=t_free, free_s_m=s_free,
-                           free_speed_mps=v_free)
+                           free_speed_mps=v_free,
+                           divergence_m=tuple(_divergence_m(p) for p in scenario.participants))
 
 
 def transition_matrices(model: OvertakingModel) -> dict[str, reach.TransitionMatrices]:
@@ -1274,33 +1279,11 @@ def _observed_prediction(model: OvertakingModel, traffic: RealisedTraffic, i: in
         s = min(max(float(traffic.s_m[j, i]), s_lo + 1e-6), s_hi - 1e-6)
         v = min(max(float(traffic.v_mps[j, i]), v_lo + 1e-6), v_hi - 1e-6)
         hyps = p.hypotheses
-        if s >= _divergence_m(p):
+        if s >= model.divergence_m[j]:
             hyps = tuple(dataclasses.replace(h, p_weight=float(h.name == traffic.hypotheses[j])) for h in hyps)
         observed.append(dataclasses.replace(p, hypotheses=hyps, initial_s_m=(s - 1e-6, s + 1e-6),
                                             initial_v_mps=(v - 1e-6, v + 1e-6)))
     return _predict(model, tuple(observed), settings, t)
-
-
-def _rectangles_overlap(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...]) -> np.ndarray:
-    """Whether oriented rectangles ``(x, y, heading, half_length, half_width)`` overlap with
-    positive area (separating-axis test, elementwise over broadcast arrays)."""
-    centre = np.stack([b[0] - a[0], b[1] - a[1]], axis=-1)
-    apart = np.zeros(np.broadcast(a[0], b[0]).shape, dtype=bool)
-    axes = []
-    for heading in (a[2], b[2]):
-        c, s_ = np.cos(heading), np.sin(heading)
-        axes += [np.stack([c, s_], axis=-1), np.stack([-s_, c], axis=-1)]
-
-    def radius(rect: tuple[np.ndarray, ...], axis: np.ndarray) -> np.ndarray:
-        c, s_ = np.cos(rect[2]), np.sin(rect[2])
-        along = np.abs(axis[..., 0] * c + axis[..., 1] * s_)
-        across = np.abs(-axis[..., 0] * s_ + axis[..., 1] * c)
-        return rect[3] * along + rect[4] * across
-
-    for axis in axes:
-        gap = np.abs((centre * axis).sum(axis=-1))
-        apart |= gap >= radius(a, axis) + radius(b, axis)
-    return ~apart
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -1358,14 +1341,12 @@ def run_experiment(model: OvertakingModel, seed: int) -> ExperimentRun:
     t0 = time.perf_counter()
     traffic = realise_traffic(model, seed)
     ego, events, t_rau, t_plan = _run_planner(model, _rau_predict(model), traffic)
-    rate = np.gradient(ego.d, ego.t)
-    me = (EGO_LANE_X_M - ego.d, ego.s, np.pi / 2.0 + np.arctan2(rate, np.maximum(ego.v, 1e-9)),
-          np.full(ego.t.size, 0.5 * cfg.ego_length_m), np.full(ego.t.size, 0.5 * cfg.ego_width_m))
-    hit = np.zeros((len(traffic.names), ego.t.size), dtype=bool)
-    for j in range(len(traffic.names)):
-        other = (traffic.x_m[j], traffic.y_m[j], traffic.heading_rad[j],
-                 np.full(ego.t.size, traffic.half_length_m[j]), np.full(ego.t.size, traffic.half_width_m[j]))
-        hit[j] = _rectangles_overlap(me, other) & traffic.present[j]
+    heading = np.pi / 2.0 + np.arctan2(np.gradient(ego.d, ego.t), np.maximum(ego.v, 1e-9))
+    half = (0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m)
+    hit = np.array([reach.rectangles_overlap(EGO_LANE_X_M - ego.d, ego.s, heading, half, traffic.x_m[j],
+                                             traffic.y_m[j], traffic.heading_rad[j],
+                                             (traffic.half_length_m[j], traffic.half_width_m[j]))
+                    & traffic.present[j] for j in range(len(traffic.names))])
     first = np.nonzero(hit.any(axis=0))[0]
     collision_s = float(ego.t[first[0]]) if first.size else None
     with_whom = traffic.names[int(np.argmax(hit[:, first[0]]))] if first.size else None

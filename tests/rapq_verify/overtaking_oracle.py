@@ -772,6 +772,13 @@ class OvertakingOracle:
                                        self.side_car_initial_v_mps)
         return car
 
+    def variant_config(self, side_car_s_m: float, turn_weight: float) -> OvertakingConfig:
+        """The oracle's config with the variant's side car (the interval :meth:`side_car` uses) and
+        right-turn weight: the scenario the planner runs on the same variant."""
+        half = 0.5 * self.settings.side_car_spread_m
+        return dataclasses.replace(self.config, side_car_initial_s_m=(side_car_s_m - half, side_car_s_m + half),
+                                   p_turn_right=turn_weight, p_turn_left=1.0 - turn_weight)
+
     def side_car_samples(self, side_car_s_m: float, hypothesis: str, set_index: int) -> ParticipantSamples:
         """Monte Carlo trajectories of the side car on ``hypothesis`` (``"turn_right"``/``"turn_left"``)."""
         car = self.side_car(side_car_s_m)

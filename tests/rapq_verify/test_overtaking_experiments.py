@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+import reach
 from rapq_verify.overtaking import (OvertakingConfig, OvertakingModel, _divergence_m, _observed_prediction,
-                                    _rectangles_overlap, build_overtaking, realise_traffic, run_experiment,
-                                    run_overtaking)
+                                    build_overtaking, realise_traffic, run_experiment, run_overtaking)
 from rapq_verify.verdict import judge_overtaking
 
 from .overtaking_oracle import sample_participant
@@ -85,6 +85,11 @@ def test_the_rau_predicts_from_what_it_observes(model) -> None:
 
 
 rect = st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-math.pi, math.pi), st.floats(0.2, 3), st.floats(0.2, 2))
+
+
+def _rectangles_overlap(a, b):
+    """reach.rectangles_overlap on (x, y, heading, half_length, half_width) tuples, as the experiments call it."""
+    return reach.rectangles_overlap(a[0], a[1], a[2], (a[3], a[4]), b[0], b[1], b[2], (b[3], b[4]))
 
 
 @settings(derandomize=True, deadline=None, max_examples=300)

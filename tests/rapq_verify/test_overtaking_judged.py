@@ -10,8 +10,6 @@ bound at or below ``tau_p``. Stub policies in the planner's place must fail them
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 
 from rapq_verify.overtaking import OvertakingConfig, OvertakingResult, PolicyRun, build_overtaking, run_overtaking
@@ -36,10 +34,7 @@ def variants(oracle: OvertakingOracle) -> dict[tuple[float, float], tuple[Oracle
     out = {}
     for s0, w in EXISTS + NONE:
         verdict = oracle.verdicts(s0, (w,))[0]
-        half = 0.5 * oracle.settings.side_car_spread_m
-        cfg = dataclasses.replace(OvertakingConfig(), side_car_initial_s_m=(s0 - half, s0 + half),
-                                  p_turn_right=w, p_turn_left=1.0 - w)
-        out[(s0, w)] = verdict, run_overtaking(build_overtaking(cfg))
+        out[(s0, w)] = verdict, run_overtaking(build_overtaking(oracle.variant_config(s0, w)))
     return out
 
 
