@@ -19,7 +19,8 @@ Modules
 :mod:`hybrid.simulate`
     :func:`simulate_tracking` (and :func:`simulate_tracking_batch`): the LQR-tracked
     closed loop on the saturated plant (steering lock, friction circles), exact
-    discretisation of the linear loop wherever no limit is active.
+    discretisation of the linear loop wherever no limit is active; at constant speed, braking,
+    or along a plan's :class:`LongitudinalProfile`.
 :mod:`hybrid.manoeuvre`
     :func:`lane_change_reference` (the lane-change profile), :func:`lane_change_columns`
     (its length in grid columns) and :func:`measure_outcomes` (measured end-row
@@ -78,7 +79,9 @@ from hybrid.manoeuvre import (
 )
 from hybrid.reference import LateralReference, reference_from_waypoints
 from hybrid.safety import HoldLaneAndBrake, SafetyManoeuvre
-from hybrid.simulate import TrackingBatch, TrackingTrajectory, simulate_tracking, simulate_tracking_batch
+from hybrid.simulate import (
+    LongitudinalProfile, TrackingBatch, TrackingTrajectory, simulate_tracking, simulate_tracking_batch,
+)
 from hybrid.tube import ReachTube, reach_tube
 from hybrid.vehicle import (
     EGO_LENGTH_M,
@@ -99,7 +102,7 @@ __all__ = [
     "LateralTracker", "LQRWeights", "lqr_gain",
     "LateralReference", "reference_from_waypoints",
     "HoldLaneAndBrake", "SafetyManoeuvre",
-    "TrackingTrajectory", "TrackingBatch", "simulate_tracking", "simulate_tracking_batch",
+    "LongitudinalProfile", "TrackingTrajectory", "TrackingBatch", "simulate_tracking", "simulate_tracking_batch",
     "body_offset_m", "lane_change_reference", "lane_change_columns", "lane_change_sweep", "ManoeuvreSpec", "ActionOutcome", "ManoeuvreOutcomes",
     "measure_outcomes",
     "ReachTube", "reach_tube",

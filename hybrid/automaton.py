@@ -24,7 +24,8 @@ Discrete transitions (:func:`transition_table`; guards and resets are data):
 At one instant enabled transitions fire in table order (env, rpl, pl after safety mode,
 periodic pl) until none is enabled, each separated by a zero-duration trajectory. Between
 transitions the vehicle flows (eq. (7)) under the LQR tracker of :mod:`hybrid.simulate`:
-along the plan's reference at constant speed (Example 1: :math:`X = X_0 + v t`), or along
+along the plan's reference at constant speed (Example 1: :math:`X = X_0 + v t`) or along the
+plan's speed profile (Example 2), or along
 the safety manoeuvre while braking. All times are whole numbers of the integration step
 ``dt_s``, so clocks are exact integers. :meth:`HybridAutomaton.simulate` returns a closed
 execution fragment (Definition 1): :math:`\xi_0 \ell_1 \xi_1 \ldots \xi_n`, each transition
@@ -32,12 +33,14 @@ with its time, label, cause, pre- and post-state.
 
 Interface for the consumer (the end-to-end pipeline plugs in plain callables):
 
-``planner(env_state, vehicle) -> waypoints | (waypoints, reference)``
+``planner(env_state, vehicle) -> waypoints | (waypoints, reference) | (waypoints, reference, profile)``
     :math:`pl(S_k)`: array (N, 2) of waypoints :math:`(x_m, y_m)` covering the plan horizon,
     ``x`` strictly increasing (e.g. the centres of the planned grid cells). Waypoints alone
     are turned into a smooth reference by :func:`~hybrid.reference.reference_from_waypoints`;
     a planner whose plan already is a followable :class:`~hybrid.reference.LateralReference`
-    returns it with the waypoints, and the vehicle tracks exactly that.
+    returns it with the waypoints, and the vehicle tracks exactly that. A plan that changes
+    speed adds its :class:`~hybrid.simulate.LongitudinalProfile` (Example 2), which the flow
+    follows while the LQR tracks the reference.
 ``feasibility(env_state, vehicle, plan) -> bool | FeasibilityVerdict``
     The FCU: ``True`` / ``FeasibilityVerdict(True)`` means :math:`\Delta = \neg`. Called at
     every env transition while tracking and for every new plan (our reading of "the FCU
@@ -64,7 +67,7 @@ from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import LateralReference, check_accel_fraction, reference_from_waypoints
 from hybrid.safety import HoldLaneAndBrake, SafetyManoeuvre, SafetyMode
-from hybrid.simulate import TrackingTrajectory, simulate_tracking
+from hybrid.simulate import LongitudinalProfile, TrackingTrajectory, simulate_tracking
 from hybrid.vehicle import VehicleState
 
 __all__ = [
@@ -157,11 +160,15 @@ class Plan:
         :math:`Y_p(x)` built from them (:func:`~hybrid.reference.reference_from_waypoints`).
     created_s : float
         Time [s] of the pl transition (0 for the initial plan).
+    longitudinal : LongitudinalProfile or None
+        The plan's speed profile on the absolute clock, which the flow follows while the LQR
+        tracks ``reference``; ``None``: constant speed (Example 1).
     """
 
     waypoints_m: np.ndarray
     reference: LateralReference
     created_s: float
+    longitudinal: LongitudinalProfile | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -463,6 +470,9 @@ class HybridAutomaton:
     # -- the pieces of a transition -------------------------------------------------------
     def _plan(self, env: Any, vehicle: VehicleState, time_s: float) -> Plan:
         out = self.planner(env, vehicle)
+        if (isinstance(out, tuple) and len(out) == 3 and isinstance(out[1], LateralReference)
+                and isinstance(out[2], LongitudinalProfile)):
+            return Plan(np.array(out[0], dtype=float), out[1], time_s, out[2])   # reference and speed profile
         if isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], LateralReference):
             waypoints, reference = np.array(out[0], dtype=float), out[1]     # the plan is the reference
         else:
@@ -515,7 +525,10 @@ class HybridAutomaton:
         dt = self.timing.dt_s
         w = None if self.flow_disturbance is None else self.flow_disturbance(q.step * dt, steps)
         if q.mode is Mode.TRACK:
-            run = simulate_tracking(self.tracker, q.plan.reference, q.vehicle, steps * dt, dt, disturbance=w)
+            profile = (None if q.plan.longitudinal is None
+                       else q.plan.longitudinal.sample(q.step * dt, dt, steps))
+            run = simulate_tracking(self.tracker, q.plan.reference, q.vehicle, steps * dt, dt, disturbance=w,
+                                    profile=profile)
         else:
             run = simulate_tracking(self.tracker, q.safety.reference, q.vehicle, steps * dt, dt, disturbance=w,
                                     decel_mps2=q.safety.decel_mps2, floor_mps=q.safety.floor_mps)

@@ -68,10 +68,16 @@ __all__ = [
     "simulate_tracking",
     "simulate_tracking_batch",
     "speed_profile",
+    "ACCEL_QUANTUM_MPS2",
+    "LongitudinalProfile",
 ]
 
 SPEED_QUANTUM_MPS = 0.5
 """Grid [m/s] of the gain table used while the speed changes (gain scheduling)."""
+
+ACCEL_QUANTUM_MPS2 = 0.25
+"""Along a given speed profile, a step's longitudinal acceleration magnitude is rounded *up* to
+this grid [m/s^2] for the friction budget (conservative: the lateral force limit only shrinks)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -222,6 +228,60 @@ class TrackingBatch:
                                   self.steering_rad[i], self.lateral_accel_mps2[i], self.saturated[i])
 
 
+@dataclass(frozen=True, slots=True)
+class LongitudinalProfile:
+    """A planned longitudinal motion: position and speed at increasing times (absolute clock).
+
+    A plan that changes speed (Example 2's following law and full-throttle overtaking) carries
+    one; the flow follows it exactly while the LQR tracks the lateral reference. Between
+    samples position and speed are interpolated linearly; after the last sample the speed
+    stays constant (the position grows at it).
+
+    Parameters
+    ----------
+    time_s : ndarray, shape (M,)
+        Strictly increasing sample times [s], M >= 2.
+    x_m : ndarray, shape (M,)
+        Longitudinal position [m], non-decreasing.
+    speed_mps : ndarray, shape (M,)
+        Speed [m/s], > 0.
+    """
+
+    time_s: np.ndarray
+    x_m: np.ndarray
+    speed_mps: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = array_of("time_s", self.time_s, (None,))
+        if t.size < 2 or np.any(np.diff(t) <= 0.0):
+            raise HybridConfigError("time_s", self.time_s, "at least 2 strictly increasing times")
+        x = array_of("x_m", self.x_m, (t.size,))
+        if np.any(np.diff(x) < 0.0):
+            raise HybridConfigError("x_m", self.x_m, "non-decreasing positions")
+        v = array_of("speed_mps", self.speed_mps, (t.size,))
+        if np.any(v <= 0.0):
+            raise HybridConfigError("speed_mps", self.speed_mps, "speeds > 0")
+        for name, arr in (("time_s", t), ("x_m", x), ("speed_mps", v)):
+            arr = arr.copy()
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def end_s(self) -> float:
+        """Time [s] of the last sample."""
+        return float(self.time_s[-1])
+
+    def sample(self, t0_s: float, dt_s: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and speed [m/s] at ``t0_s + k dt_s``, k = 0..n_steps (``t0_s`` >= the first time)."""
+        t0 = finite("t0_s", t0_s)
+        if t0 < self.time_s[0] - 1e-9:
+            raise HybridConfigError("t0_s", t0_s, f">= the profile's first time {self.time_s[0]:g} s")
+        t = t0 + positive("dt_s", dt_s) * np.arange(int(n_steps) + 1)
+        inside = np.minimum(t, self.time_s[-1])
+        x = np.interp(inside, self.time_s, self.x_m) + self.speed_mps[-1] * (t - inside)
+        return x, np.interp(inside, self.time_s, self.speed_mps)
+
+
 def speed_profile(
     x0_m: float, speed_mps: float, dt_s: float, n_steps: int, decel_mps2: float = 0.0, floor_mps: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -249,6 +309,7 @@ def simulate_tracking(
     decel_mps2: float = 0.0,
     floor_mps: float | None = None,
     saturate: bool = True,
+    profile: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TrackingTrajectory:
     """Simulate the LQR-tracked vehicle along ``reference``: the saturated plant (see module doc).
 
@@ -278,6 +339,13 @@ def simulate_tracking(
         ``True`` (default): the physical, saturated plant. ``False``: the linear loop of
         eq. (46) everywhere (the LQR design model, as :func:`reach_tube` assumes), with
         :attr:`TrackingTrajectory.saturated` marking where it violates a limit.
+    profile : (ndarray, ndarray), optional
+        A given longitudinal motion instead of ``decel_mps2``: position [m] and speed [m/s]
+        at the N + 1 samples (e.g. :meth:`LongitudinalProfile.sample`), starting at
+        ``initial.x_m`` and inside the model's speed range. Each step's lateral plant and
+        gain are frozen at the gain table's speed nearest the step's start speed
+        (:data:`SPEED_QUANTUM_MPS`), and its friction budget is shrunk by its mean
+        acceleration magnitude rounded up to :data:`ACCEL_QUANTUM_MPS2`.
 
     Returns
     -------
@@ -286,9 +354,28 @@ def simulate_tracking(
     dt = positive("dt_s", dt_s)
     n = steps_of("horizon_s", horizon_s, dt)
     w = None if disturbance is None else array_of("disturbance", disturbance, (n, 4))[None]
+    if profile is not None:
+        profile = _checked_profile(tracker.params, profile, n, initial.x_m)
     batch = _simulate(tracker, reference, initial.x_m, initial.speed_mps, initial.lateral[None], n, dt, w,
-                      decel_mps2, floor_mps, saturate, "initial.speed_mps")
+                      decel_mps2, floor_mps, saturate, "initial.speed_mps", profile)
     return batch.run(0)
+
+
+def _checked_profile(params: SingleTrackParams, profile: object, n: int, x0_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``profile`` as (x_m, speed_mps) arrays of n + 1 samples starting at ``x0_m``, or raise."""
+    if not (isinstance(profile, tuple) and len(profile) == 2):
+        raise HybridConfigError("profile", type(profile).__name__, "a tuple (x_m, speed_mps) of arrays")
+    x = array_of("profile.x_m", profile[0], (n + 1,))
+    v = array_of("profile.speed_mps", profile[1], (n + 1,))
+    if abs(x[0] - x0_m) > 1e-6 * max(1.0, abs(x0_m)):
+        raise HybridConfigError("profile.x_m[0]", float(x[0]), f"the initial position {x0_m} m")
+    if np.any(np.diff(x) < 0.0):
+        raise HybridConfigError("profile.x_m", "decreasing positions", "non-decreasing positions")
+    low, high = float(v.min()), float(v.max())
+    if low < params.min_speed_mps or high > params.max_speed_mps:
+        raise HybridConfigError("profile.speed_mps", (low, high),
+                                f"speeds in the model's range [{params.min_speed_mps}, {params.max_speed_mps}] m/s")
+    return x, v
 
 
 def simulate_tracking_batch(
@@ -361,14 +448,25 @@ def _simulate(
     floor_mps: float | None,
     saturate: bool,
     speed_field: str,
+    profile: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> TrackingBatch:
     params = tracker.params
     v0 = params.check_speed(speed_mps, speed_field)
     decel = non_negative("decel_mps2", decel_mps2)
     floor = params.min_speed_mps if floor_mps is None else params.check_speed(floor_mps, "floor_mps")
-    x_m, speed = speed_profile(x0_m, v0, dt, n, decel, floor)
+    x_m, speed = speed_profile(x0_m, v0, dt, n, decel, floor) if profile is None else profile
     r = reference.y_m(x_m)
-    if decel == 0.0 or v0 <= floor:
+    if profile is not None:
+        accel = np.ceil(np.abs(np.diff(speed)) / dt / ACCEL_QUANTUM_MPS2 - 1e-9) * ACCEL_QUANTUM_MPS2
+        accel = np.append(accel, accel[-1] if n else 0.0)
+        models = [_step_model(tracker, v, v, dt, float(a))
+                  for v, a in zip((_scheduled(params, v) for v in speed), accel)]
+        if all(m is models[0] for m in models):           # one model throughout: the vectorised path
+            steps = samples = _Stack.of(models[:1], [0])
+        else:
+            steps = _Stack.of(models[:-1], range(n))
+            samples = _Stack.of(models, range(n + 1))
+    elif decel == 0.0 or v0 <= floor:
         steps = _Stack.of([_step_model(tracker, v0, v0, dt, 0.0)], [0])
         samples = steps
     else:
@@ -453,6 +551,21 @@ class _StepModel:
 def _step_model(tracker: LateralTracker, speed_mps: float, scheduled_mps: float, dt_s: float,
                 decel_mps2: float) -> _StepModel:
     params = tracker.params
+    disc, half, rows, ref, sub_steps, doublings = _step_core(tracker, speed_mps, scheduled_mps, dt_s)
+    kc, a, b, v = params.cornering_stiffness_npr, params.front_axle_m, params.rear_axle_m, speed_mps
+    limits = np.array([params.max_steering_rad, *params.lateral_force_limits_n(decel_mps2)])
+    limits.setflags(write=False)
+    plant = (v, params.mass_kg * v, params.inertia_kgm2, kc, a, b, float(limits[0]), float(limits[1]), float(limits[2]))
+    return _StepModel(disc, half, rows, ref, limits, v, a / v, b / v, sub_steps, plant,
+                      tuple(float(g) for g in disc.gain[0]), (tracker, speed_mps, scheduled_mps, dt_s, decel_mps2),
+                      doublings)
+
+
+@lru_cache(maxsize=4096)
+def _step_core(tracker: LateralTracker, speed_mps: float, scheduled_mps: float, dt_s: float) -> tuple:
+    """What a step model needs that does not depend on its deceleration (the exponentials): shared
+    by the friction budgets of every deceleration at one speed and step."""
+    params = tracker.params
     if scheduled_mps == speed_mps:
         disc = _discretise_cached(tracker, speed_mps, dt_s)
     else:
@@ -463,15 +576,11 @@ def _step_model(tracker: LateralTracker, speed_mps: float, scheduled_mps: float,
     kc, a, b, v = params.cornering_stiffness_npr, params.front_axle_m, params.rear_axle_m, speed_mps
     rows = np.array([-gain, kc * (-gain - np.array([0.0, 0.0, 1.0, a / v])), kc * np.array([0.0, 0.0, -1.0, b / v])])
     ref = np.array([gain[0], kc * gain[0], 0.0])
-    limits = np.array([params.max_steering_rad, *params.lateral_force_limits_n(decel_mps2)])
     rho = max(np.abs(np.linalg.eigvals(A - B @ disc.gain)).max(), np.abs(np.linalg.eigvals(A)).max())
     sub_steps = max(2, int(np.ceil(dt_s * rho / _RK4_STEP_SCALE)))
-    for array in (*half, rows, ref, limits):
+    for array in (*half, rows, ref):
         array.setflags(write=False)
-    plant = (v, params.mass_kg * v, params.inertia_kgm2, kc, a, b, float(limits[0]), float(limits[1]), float(limits[2]))
-    return _StepModel(disc, half, rows, ref, limits, v, a / v, b / v, sub_steps, plant,
-                      tuple(float(g) for g in gain), (tracker, speed_mps, scheduled_mps, dt_s, decel_mps2),
-                      _doublings(disc.phi))
+    return disc, half, rows, ref, sub_steps, _doublings(disc.phi)
 
 
 _RK4_STEP_SCALE = 0.1

@@ -8,12 +8,12 @@ hypotheses). The road users come from :func:`reach.t_intersection` and are predi
 same prediction and compared Althoff style (collision probability per interval):
 
 ``planner``
-    The risk-averse preview planner in a receding-horizon loop: at every environment
-    update (every ``tau_env_s``) the RAU categorises the predicted conflict probability of
-    the next ``preview_s`` seconds on a two-lane grid, a local MDP is built and solved
+    The risk-averse preview planner in the hybrid automaton: at every environment update
+    (every ``tau_env_s``) the RAU categorises the predicted conflict probability of the
+    next ``preview_s`` seconds on a two-lane grid, a local MDP is built and solved
     (:func:`rapq_verify.planner.solve`), the first move of the greedy plan chooses the
-    lane, and a feasibility check of that manoeuvre replans when it meets the high-risk
-    set.
+    lane, and the FCU checks the LQR-tracked trajectory of that plan against the
+    high-risk set with FCL (replanning, or the safety mode, when it meets it).
 ``always_overtake``
     Althoff's fixed manoeuvre: a lane change left over ``s = 20..60 m`` and back over
     ``s = 85..125 m`` (:func:`reach.ego_overtaking_path`), full throttle.
@@ -43,11 +43,15 @@ two-second headway by default) behind a conservative bicycle position (the
 largest of ``n_inputs`` levels in ``[-1, 1]`` whose acceleration does not exceed the
 wanted one. An ego that is heading for the overtaking lane does not follow.
 
-Lateral (planner): a lane change is a cosine blend of one lane width over
-``lane_change_s`` seconds, committed once begun (updates during it make no new plan).
-Its peak lateral acceleration :math:`\\pi^2 w / (2 T^2)` must stay inside the friction
-circle. The always-overtake baseline follows Althoff's path geometrically (its curvature
-gives :math:`a_N = v^2 / \\rho(s)`).
+Lateral (planner): the speed profile is planned with a lane change that blends one lane
+width over ``lane_change_s`` seconds (a cosine in time, whose peak lateral acceleration
+:math:`\\pi^2 w / (2 T^2)` enters the friction circle); the vehicle is then asked to follow
+the same move as a smoothstep in ``s`` over the distance the profile covers meanwhile, and
+the LQR tracks it on the single-track model (the tracked ego lags and overshoots the lane's
+centre line by centimetres). An ego is back in its lane when its body is inside it
+(:func:`back_in_lane`). The baselines are geometric, not tracked: always-overtake follows
+Althoff's path (its curvature gives :math:`a_N = v^2 / \\rho(s)`), never-overtake its lane's
+centre line.
 
 Ego speed: the paper's ``v(0) = 5 m/s`` is the default (it belongs to the ego model the
 paper gives for this example, with its 10 s horizon); Althoff's scenario drives the ego
@@ -75,16 +79,35 @@ hazard cell it sweeps and the centre cell of each column, and its successor is
 discounted by :math:`\\gamma^k`; so no plan defers a change for free. The greedy plan's
 first move gives the wanted lane.
 
-The plan's manoeuvre is checked (the FCU's role, on this grid instead of FCL boxes): the
-ego's closed loop (lateral manoeuvre, following law, ego model) is simulated and the
-conflict probability read every ``check_dt_s``. Keeping a lane or returning to the ego
-lane is checked over the preview. A change out of the ego lane commits the ego to an
-overtaking, so the whole of it is checked: out, then the overtaking lane at full throttle
-until the ego's rear is past the bicycle's conservative front (its ``1 - p_lead_quantile``
-quantile), then back, to the end of the prediction at most. When the maximum reaches
-``tau_p`` (the manoeuvre meets the high-risk set :math:`R_h`) and the other lane's
-manoeuvre scores lower, the update replans to the other lane (event ``"rpl"``, with the
-witness: time, place and probability of the worst instant).
+**One loop with Example 1: the hybrid automaton.** The planner runs inside
+:class:`hybrid.HybridAutomaton` with Example 1's transitions: every ``tau_env_s`` the env
+transition updates the RAU and the FCU checks the current plan; an infeasible plan fires
+rpl, and the safety mode (:class:`hybrid.HoldLaneAndBrake`: the nearest lane's centre,
+braking at ``follow_decel_mps2`` to the lateral model's lowest speed) flies for
+``tau_env_s``; otherwise pl (every ``tau_env_s``) makes the next plan. A lane change, once
+begun, is committed: the updates during it keep its plan.
+
+A plan is the trajectory the ego is asked to follow: its speed profile
+(:class:`hybrid.LongitudinalProfile`, the planned closed loop of the ego model above at its
+input period) and its lane change(s) as a lateral reference in ``s`` (a quintic smoothstep
+over the distance the profile covers in ``lane_change_s``). The vehicle flies the profile
+while the LQR (:class:`hybrid.LateralTracker`, the single-track model of Table II) tracks
+the reference on the saturated plant. Keeping a lane or returning to the ego lane is
+planned over the preview. A change out of the ego lane commits the ego to an overtaking,
+so its plan is the whole of it: out, then the overtaking lane at full throttle until the
+ego's rear is past the bicycle's conservative front (its ``1 - p_lead_quantile``
+quantile), then back, to the end of the prediction at most.
+
+The FCU is Example 1's (:class:`rapq_verify.fcu.FeasibilityChecker`, FCL collision queries
+in space-time): the LQR-tracked ego, simulated every ``check_dt_s`` along the plan to its
+end, against the high-risk set R_h. The RAU's grid holds, per cell, the probability that a
+road user meets the ego's body *with the ego's centre in the cell*; so R_h is the
+space-time boxes of the cells whose conflict probability in a prediction interval is at
+least ``tau_p`` (merged along ``s``), and the FCU checks the path of the tracked centre
+(a box of half a sample step either side of each sample). When the planned lane's
+trajectory meets R_h and the other lane's is clear of it (or meets it later), the update
+replans to the other lane (event ``"rpl"``, with the witness: time, place and probability
+of the first entry into R_h).
 
 **Thresholds.** The default ``tau_p = 0.01``: the Markov-chain prediction is diffuse
 (from 2 s on, more than half of the lane-centre cells the bicycle can reach have a
@@ -159,8 +182,10 @@ from typing import Literal, Mapping
 
 import numpy as np
 
+import hybrid
 import reach
 
+from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec, LocalMDP
@@ -186,6 +211,7 @@ __all__ = [
     "ExperimentRun",
     "run_experiment",
     "run_experiments",
+    "back_in_lane",
 ]
 
 Policy = Literal["planner", "always_overtake", "never_overtake"]
@@ -199,6 +225,12 @@ ROAD_LENGTH_M = 200.0
 """Length of the ego's grid along the lane [m] (the participants' partition)."""
 
 _EPS = 1e-9
+
+_PLANT = hybrid.SingleTrackParams()
+"""The ego's lateral single-track model (Table II), tracked by the LQR in the hybrid automaton."""
+_TRACKER = hybrid.LateralTracker(_PLANT)
+_CENTRE_WIDTH_M = 0.01
+"""Width [m] of the FCU's box around the ego centre's path (R_h holds ego-centre cells)."""
 
 
 def _interval(field_name: str, value: object, *, low: float = 0.0) -> tuple[float, float]:
@@ -340,8 +372,10 @@ class OvertakingConfig:
             raise ConfigError("alpha", self.alpha, "a risk factor >= 0")
         object.__setattr__(self, "alpha", alpha)
         speed = real("ego_speed_mps", self.ego_speed_mps)
-        if not 0.0 <= speed <= 20.0:
-            raise ConfigError("ego_speed_mps", self.ego_speed_mps, "an initial speed in [0, 20] m/s (the model's v_ref)")
+        if not _PLANT.min_speed_mps <= speed <= 20.0:
+            raise ConfigError("ego_speed_mps", self.ego_speed_mps,
+                              f"an initial speed in [{_PLANT.min_speed_mps:g}, 20] m/s (the lateral model's lowest "
+                              "speed and the longitudinal model's v_ref)")
         object.__setattr__(self, "ego_speed_mps", speed)
         p_r = probability("p_turn_right", self.p_turn_right)
         p_l = probability("p_turn_left", self.p_turn_left)
@@ -587,13 +621,28 @@ def _free_profile(model: reach.Example2EgoModel, config: OvertakingConfig) -> tu
     return np.array(t), np.array(s), np.array(v)
 
 
+def _accel(model: reach.Example2EgoModel, v: float, u: float, radius: float) -> float:
+    """:meth:`reach.Example2EgoModel.accel_mps2` for one scalar state (the same formula, without
+    numpy's per-call cost: the closed loops call it for every control step)."""
+    a = model.accel_max_mps2
+    if v <= 0.0 and u <= 0.0:
+        raw = 0.0
+    elif u > 0.0:
+        raw = a * (1.0 - (v / model.v_ref_mps) ** 2) * u
+    else:
+        raw = a * u
+    a_n = v * v / radius
+    limit = math.sqrt(max(a * a - a_n * a_n, 0.0))
+    return min(max(raw, -limit), limit)
+
+
 def _heun(model: reach.Example2EgoModel, s: float, v: float, u: float, radius: float, dt: float,
           a1: float | None = None) -> tuple[float, float]:
     """One step of Heun's method for the ego model with constant input ``u`` and radius (``a1``: known slope)."""
     if a1 is None:
-        a1 = float(model.accel_mps2(v, u, radius))
+        a1 = _accel(model, v, u, radius)
     v_pred = max(v + a1 * dt, 0.0)
-    a2 = float(model.accel_mps2(v_pred, u, radius))
+    a2 = _accel(model, v_pred, u, radius)
     v_new = max(v + 0.5 * (a1 + a2) * dt, 0.0)
     return s + 0.5 * (v + v_new) * dt, v_new
 
@@ -865,14 +914,27 @@ class _Ego:
 
     def step(self, i: int, a_wanted: float, a_normal: float, d_next: float) -> None:
         """Advance from instant ``i`` with the largest input level whose acceleration is <= ``a_wanted``."""
-        s, v = self.s[i], self.v[i]
+        s, v = float(self.s[i]), float(self.v[i])
         radius = v * v / a_normal if a_normal > 1e-12 else math.inf
         u, a1 = 1.0, None
         if a_wanted != math.inf:
-            acc = self.model.accel_mps2(v, self.levels, radius)
-            ok = np.nonzero(acc <= a_wanted)[0]
-            j = int(ok[-1]) if ok.size else 0
-            u, a1 = float(self.levels[j]), float(acc[j])
+            if v <= self.model.v_ref_mps:       # acceleration non-decreasing in u: bisect the levels
+                levels = self.levels
+                lo, hi = 0, levels.size        # the answer is the last index whose acceleration is <= a_wanted
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if _accel(self.model, v, float(levels[mid]), radius) <= a_wanted:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                j = max(lo - 1, 0)
+                u = float(levels[j])
+                a1 = _accel(self.model, v, u, radius)
+            else:
+                acc = self.model.accel_mps2(v, self.levels, radius)
+                ok = np.nonzero(acc <= a_wanted)[0]
+                j = int(ok[-1]) if ok.size else 0
+                u, a1 = float(self.levels[j]), float(acc[j])
         self.s[i + 1], self.v[i + 1] = _heun(self.model, s, v, u, radius, self.dt, a1)
         self.d[i + 1] = d_next
 
@@ -914,23 +976,88 @@ def _drive(model: OvertakingModel, rau: _Prediction, ego: _Ego, i0: int, n: int,
         ego.step(i, a_w, a_n, d_next)
 
 
-def _drive_overtaking(model: OvertakingModel, rau: _Prediction, ego: _Ego, out: _Manoeuvre) -> int:
+def _drive_overtaking(model: OvertakingModel, rau: _Prediction, ego: _Ego, out: _Manoeuvre) -> tuple[int, float | None]:
     """The committed overtaking from instant 0 of ``ego``: the lane change ``out``, then the
     overtaking lane until the ego's rear is past the bicycle's conservative front, then the
     lane change back. Stops once back in lane or at ``ego``'s last instant; returns the
-    instants simulated."""
+    instants simulated and when the change back began (None: not within them)."""
     cfg = model.config
     n = ego.t.size - 1
-    man, back_end = out, math.inf
+    man, back_end, back_s = out, math.inf, None
     for i in range(n):
         t = float(ego.t[i])
         if (man.lane == 1 and t - out.start_s >= cfg.lane_change_s - _EPS
                 and ego.s[i] - 0.5 * cfg.ego_length_m >= float(np.interp(t, rau.lead_time_s, rau.lead_front_m))):
-            man, back_end = _Manoeuvre(0, t, float(ego.d[i])), t + cfg.lane_change_s
+            man, back_end, back_s = _Manoeuvre(0, t, float(ego.d[i])), t + cfg.lane_change_s, t
         _drive(model, rau, ego, i, 1, man)
         if ego.t[i + 1] >= back_end - _EPS:
-            return i + 1
-    return n
+            return i + 1, back_s
+    return n, back_s
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """A plan of the planner: its manoeuvre, the lateral reference and speed profile the ego
+    is asked to follow (what the hybrid automaton flies and the FCU checks), and its planned
+    samples ``(s, d)`` (the automaton's waypoints)."""
+
+    manoeuvre: _Manoeuvre
+    reference: hybrid.LateralReference
+    profile: hybrid.LongitudinalProfile
+    waypoints_m: np.ndarray
+
+
+def _lane_reference(man: _Manoeuvre, moves: list[float], profile: hybrid.LongitudinalProfile,
+                    duration_s: float) -> hybrid.LateralReference:
+    """The lateral reference in ``s`` of a plan: the lane change(s) starting at the times
+    ``moves`` (the first towards ``man.lane``, a second back to the ego lane), each a
+    smoothstep over the distance the speed profile covers in ``duration_s``; no move:
+    the lane's centre line."""
+    target = LANE_WIDTH_M * man.lane
+    if not moves:
+        return hybrid.LateralReference.constant(target)
+    x_of = lambda t: float(profile.sample(t, 1.0, 0)[0][0])        # noqa: E731 (position on the profile)
+    starts = np.array([x_of(t) for t in moves])
+    ends = np.array([x_of(t + duration_s) for t in moves])
+    deltas = np.array([target - man.d_from_m] + [-target] * (len(moves) - 1))
+    return hybrid.LateralReference(man.d_from_m, starts, np.maximum(ends - starts, 1e-3), deltas, np.zeros(len(moves)))
+
+
+def _fcu_check(checker: FeasibilityChecker, reference: hybrid.LateralReference, profile: hybrid.LongitudinalProfile,
+               vehicle: hybrid.VehicleState, t_s: float, dt_s: float, risk: RiskSet) -> FeasibilityResult:
+    """The tracked ego centre along a plan (``reference``, ``profile``) from ``vehicle`` at time ``t_s``
+    to the plan's end, every ``dt_s``, against ``risk``: each sample's box covers the centre's path
+    half a step either side."""
+    n = max(1, int(math.floor((profile.end_s - t_s) / dt_s + _EPS)))
+    x, v = profile.sample(t_s, dt_s, n)
+    x = x - x[0] + vehicle.x_m
+    run = hybrid.simulate_tracking(_TRACKER, reference, vehicle, n * dt_s, dt_s,
+                                   profile=(x, np.clip(v, _PLANT.min_speed_mps, _PLANT.max_speed_mps)))
+    footprints = Footprints(t_s=t_s + run.time_s, x_m=run.x_m, y_m=run.lateral[:, 0], yaw_rad=run.lateral[:, 1],
+                            length_m=np.maximum(run.speed_mps * dt_s, _CENTRE_WIDTH_M), width_m=_CENTRE_WIDTH_M)
+    return checker.check(footprints, risk)
+
+
+def _risk_set(model: OvertakingModel, rau: _Prediction) -> RiskSet:
+    """The high-risk set R_h of one prediction in ego-centre space-time ``(s, d, t)``: the grid
+    cells whose combined conflict probability in a prediction interval is at least ``tau_p``
+    (a centre there meets a road user's body with that probability), merged along ``s`` into
+    runs of such cells; a run's probability is its largest cell's."""
+    grid, cfg = model.grid, model.config
+    mask = rau.conflict >= cfg.thresholds.tau_p
+    n_steps, n_d, n_s = mask.shape
+    edges = np.diff(np.pad(mask, ((0, 0), (0, 0), (1, 1))).astype(np.int8), axis=2)
+    k, r, j0 = np.nonzero(edges == 1)
+    j1 = np.nonzero(edges == -1)[2]                 # same (k, r) order: every run starts before it ends
+    flat = np.append(rau.conflict.ravel(), 0.0)
+    base = (k * n_d + r) * n_s
+    bounds = np.stack([base + j0, base + j1], axis=1).ravel()
+    p = np.maximum.reduceat(flat, bounds)[::2] if bounds.size else np.zeros(0)
+    s0, d0 = grid.s_range_m[0], grid.d_range_m[0]
+    t_start = rau.t0_s + cfg.prediction_dt_s * k
+    return RiskSet(t_start_s=t_start, t_end_s=t_start + cfg.prediction_dt_s, x_min_m=s0 + grid.ds_m * j0,
+                   x_max_m=s0 + grid.ds_m * j1, y_min_m=d0 + grid.dd_m * r, y_max_m=d0 + grid.dd_m * (r + 1),
+                   p_collision=p, cells=np.stack([r, j0], axis=1))
 
 
 def _free_positions(model: OvertakingModel, s: float, v: float, dt_ahead: np.ndarray) -> np.ndarray:
@@ -957,6 +1084,7 @@ class _Decision:
     check: CheckWitness
     rejected: CheckWitness | None
     result: QResult
+    plan: _Plan
 
 
 class _Planner:
@@ -969,14 +1097,18 @@ class _Planner:
         self.n_check = round(cfg.preview_s / cfg.check_dt_s)
         self.rows = np.array(model.lane_rows)
         self.flat = rau.conflict.reshape(rau.conflict.shape[0], -1)
+        self.checker = FeasibilityChecker(p_threshold=0.0)      # R_h holds the cells at or above tau_p only
+        self.risk = _risk_set(model, rau)
         self.t_rau = 0.0
         self.t_plan = 0.0
 
     def observe(self, rau: _Prediction, seconds: float) -> None:
         """Plan from now on with the prediction ``rau`` (an update's observation), made in ``seconds``."""
+        t0 = time.perf_counter()
         self.rau = rau
         self.flat = rau.conflict.reshape(rau.conflict.shape[0], -1)
-        self.t_rau += seconds
+        self.risk = _risk_set(self.model, rau)
+        self.t_rau += seconds + time.perf_counter() - t0
 
     def lane_positions(self, ego: _Ego, i: int, man: _Manoeuvre, edges_t: np.ndarray) -> np.ndarray:
         """Where the ego would be at the column edges ``edges_t`` in each lane, shape (2, n + 1).
@@ -1027,38 +1159,64 @@ class _Planner:
         z[man.lane, 0] = SafetyState.CP.code
         return p, z
 
-    def check(self, ego: _Ego, i: int, man: _Manoeuvre) -> CheckWitness:
-        """Feasibility of a manoeuvre: the largest conflict on the ego's closed-loop path.
+    def plan(self, ego: _Ego, i: int, man: _Manoeuvre) -> _Plan:
+        """The trajectory the ego is asked to follow under a manoeuvre, from instant ``i``.
 
-        The closed loop is simulated every ``check_dt_s`` and the conflict probability of
-        the cell and prediction interval of every sample is read from the RAU's grid. A
-        manoeuvre that stays in (or returns to) a lane is checked over the preview. A lane
-        change out of the ego lane commits the ego to an overtaking, so the whole of it is
-        checked: out, then in the overtaking lane at full throttle until its rear is past the
-        bicycle's conservative front, then back, until back in lane (or the prediction ends).
-
-        Returns the worst sample (the witness).
+        The ego's planned closed loop (lateral manoeuvre, following law, ego model) is
+        simulated every ``control_dt_s`` (the input period). A manoeuvre that stays in (or returns to) a lane covers
+        the preview. A lane change out of the ego lane commits the ego to an overtaking, so
+        its plan is the whole of it: out, then the overtaking lane at full throttle until
+        its rear is past the bicycle's conservative front, then back, until back in lane (or
+        the prediction ends). The plan is its speed profile and the lane change(s) as a
+        lateral reference in ``s`` over the distance the profile covers during each.
         """
-        cfg, grid = self.cfg, self.model.grid
+        cfg = self.cfg
         t = float(ego.t[i])
         overtaking = man.lane == 1 and abs(float(ego.d[i])) < LANE_WIDTH_M / 2.0
         end = self.rau.lead_time_s[-1] if overtaking else t + cfg.preview_s
-        n = max(1, int(math.floor((end - t) / cfg.check_dt_s + _EPS)))
-        trial = _Ego(self.model, n, t, float(ego.s[i]), float(ego.v[i]), float(ego.d[i]), dt_s=cfg.check_dt_s)
+        n = max(1, int(math.floor((end - t) / cfg.control_dt_s + _EPS)))
+        trial = _Ego(self.model, n, t, float(ego.s[i]), float(ego.v[i]), float(ego.d[i]))   # the input period
+        moves = [] if t - man.start_s >= cfg.lane_change_s - _EPS else [man.start_s]
         if overtaking:
-            n = _drive_overtaking(self.model, self.rau, trial, man)
+            n, back = _drive_overtaking(self.model, self.rau, trial, man)
+            moves += [] if back is None else [back]
         else:
             _drive(self.model, self.rau, trial, 0, n, man)
-        n_steps = self.flat.shape[0]
-        rel = (trial.t[1:n + 1] - self.rau.t0_s) / cfg.prediction_dt_s
-        k = np.clip(np.floor(rel - _EPS).astype(int), 0, n_steps - 1)
-        cells = grid.cell_of(trial.s[1:n + 1], trial.d[1:n + 1])
-        p = np.where(cells >= 0, self.flat[k, np.maximum(cells, 0)], 0.0)
-        j = int(np.argmax(p))
-        return CheckWitness(man.lane, float(p[j]), float(trial.t[j + 1]), float(trial.s[j + 1]), float(trial.d[j + 1]))
+        times, s_m, v = trial.t[:n + 1], trial.s[:n + 1], trial.v[:n + 1]
+        v_floor = np.maximum(v, _PLANT.min_speed_mps)        # the lateral model's lowest speed (docs/paper-departures.md)
+        if np.any(v_floor != v):
+            s_m = s_m[0] + np.concatenate([[0.0], np.cumsum(0.5 * (v_floor[1:] + v_floor[:-1]) * np.diff(times))])
+        profile = hybrid.LongitudinalProfile(times, s_m, v_floor)
+        return _Plan(man, _lane_reference(man, moves, profile, cfg.lane_change_s), profile,
+                     np.stack([s_m, trial.d[:n + 1]], axis=1))
 
-    def decide(self, ego: _Ego, i: int, man: _Manoeuvre) -> _Decision:
-        """RAU, MDP and plan; a plan whose manoeuvre meets R_h is replanned to the other lane if that is safer."""
+    def check(self, ego: _Ego, i: int, plan: _Plan, vehicle: hybrid.VehicleState | None = None,
+              risk: RiskSet | None = None) -> tuple[CheckWitness, FeasibilityResult]:
+        """The FCU: the LQR-tracked ego along ``plan`` against the high-risk set, with FCL.
+
+        From ``vehicle`` (default: the planned state at instant ``i``, on its lane centre
+        line) the single-track vehicle tracks the plan's lateral reference along its speed
+        profile (:func:`hybrid.simulate_tracking`), sampled every ``check_dt_s`` to the plan's
+        end; the path of its centre is checked against :func:`_risk_set`
+        (:class:`rapq_verify.fcu.FeasibilityChecker`, the FCU of Example 1). Returns the
+        witness (the first entry into R_h, or the time of the plan's start without one) and
+        the FCU's result.
+        """
+        cfg = self.cfg
+        t = float(ego.t[i])
+        if vehicle is None:
+            vehicle = hybrid.VehicleState(float(ego.s[i]), float(ego.d[i]), 0.0, 0.0, 0.0,
+                                          max(float(ego.v[i]), _PLANT.min_speed_mps))
+        result = _fcu_check(self.checker, plan.reference, plan.profile, vehicle, t, cfg.check_dt_s,
+                            self.risk if risk is None else risk)
+        w = result.witness
+        if w is None:
+            return CheckWitness(plan.manoeuvre.lane, result.p_violation, t, float(vehicle.x_m), float(vehicle.y_m)), result
+        return CheckWitness(plan.manoeuvre.lane, w.p_collision, w.time_s, w.ego_xy_m[0], w.ego_xy_m[1]), result
+
+    def decide(self, ego: _Ego, i: int, man: _Manoeuvre, vehicle: hybrid.VehicleState | None = None) -> _Decision:
+        """RAU, MDP and plan; a plan whose tracked trajectory meets R_h is replanned to the other
+        lane if that one is clear of it, or meets it later."""
         cfg = self.cfg
         t, lane = float(ego.t[i]), man.lane
         t0 = time.perf_counter()
@@ -1074,52 +1232,116 @@ class _Planner:
             kind = "pl"
             cause = f"change to lane {wanted}: next-column conflict {p[wanted, 1]:.3g} against {p[lane, 1]:.3g}"
 
-        def candidate(to: int) -> _Manoeuvre:
-            return man if to == lane else _Manoeuvre(to, t, float(ego.d[i]))
+        def candidate(to: int) -> _Plan:
+            return self.plan(ego, i, man if to == lane else _Manoeuvre(to, t, float(ego.d[i])))
 
-        chosen, rejected = self.check(ego, i, candidate(wanted)), None
-        if chosen.p_conflict >= cfg.thresholds.tau_p:
-            alternative = self.check(ego, i, candidate(1 - wanted))
-            if alternative.p_conflict < chosen.p_conflict:
+        chosen_plan = candidate(wanted)
+        (chosen, fcu), rejected = self.check(ego, i, chosen_plan, vehicle), None
+        if not fcu.feasible:
+            other = candidate(1 - wanted)
+            alternative, fcu_other = self.check(ego, i, other, vehicle)
+            if fcu_other.feasible or alternative.time_s > chosen.time_s:      # clear, or meets R_h later
                 kind, rejected = "rpl", chosen
                 cause = (f"lane {wanted} meets R_h (p = {chosen.p_conflict:.3g} at t = {chosen.time_s:.2f} s, "
                          f"s = {chosen.s_m:.1f} m, d = {chosen.d_m:.2f} m); replanned to lane "
-                         f"{alternative.lane} (p = {alternative.p_conflict:.3g})")
-                wanted, chosen = alternative.lane, alternative
+                         f"{alternative.lane} ({'clear' if fcu_other.feasible else f'meets R_h at t = {alternative.time_s:.2f} s'})")
+                wanted, chosen, chosen_plan = alternative.lane, alternative, other
         self.t_rau += t1 - t0
         self.t_plan += time.perf_counter() - t1
-        return _Decision(wanted, kind, cause, plan.end, plan.expected_cost, chosen, rejected, result)
+        return _Decision(wanted, kind, cause, plan.end, plan.expected_cost, chosen, rejected, result, chosen_plan)
+
+
+@dataclass(frozen=True, slots=True)
+class _Env:
+    """:math:`S_k` of Example 2's hybrid automaton: the time of the last environment update and the RAU's prediction."""
+
+    time_s: float
+    rau: _Prediction
 
 
 def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraffic | None = None,
                  ) -> tuple[_Ego, tuple[Event, ...], float, float]:
-    """The receding-horizon loop: a decision at every environment update, lane changes committed.
+    """The planner's closed loop in the hybrid automaton (:class:`hybrid.HybridAutomaton`).
 
-    With ``traffic`` (an experiment), the RAU observes it at every update and predicts
-    from there (:func:`_observed_prediction`); otherwise the one prediction ``rau`` from the
-    initial sets serves the whole run.
+    Every ``tau_env_s`` the env transition updates the RAU; with ``traffic`` (an
+    experiment) it observes the traffic and predicts from there
+    (:func:`_observed_prediction`), otherwise the one prediction ``rau`` from the initial
+    sets serves the whole run. The FCU then checks the current plan (LQR-tracked, FCL
+    against R_h); an infeasible plan fires rpl: the safety mode holds the nearest lane and
+    brakes at ``follow_decel_mps2`` for ``tau_env_s``. Otherwise pl (every ``tau_env_s``)
+    makes a new plan (:meth:`_Planner.decide`); a lane change, once begun, is committed:
+    the updates during it keep its plan. The vehicle flies each plan's speed profile
+    while the LQR tracks its lateral reference.
     """
     cfg = model.config
-    ego = _Ego(model, cfg.n_control_steps)
     planner = _Planner(model, rau)
-    per_update = round(cfg.tau_env_s / cfg.control_dt_s)
     events: list[Event] = []
-    man = _Manoeuvre(0, -math.inf, 0.0)
-    for i in range(0, cfg.n_control_steps, per_update):
-        t = float(ego.t[i])
-        if traffic is not None:
-            t_obs = time.perf_counter()
-            rau = _observed_prediction(model, traffic, i)
-            planner.observe(rau, time.perf_counter() - t_obs)
-        if t - man.start_s < cfg.lane_change_s - _EPS:
+    held: dict[str, object] = {"man": _Manoeuvre(0, -math.inf, 0.0), "plan": None}
+    hold = hybrid.HoldLaneAndBrake(lane_centres_m=(0.0, LANE_WIDTH_M), decel_mps2=cfg.follow_decel_mps2,
+                                   params=_PLANT)
+
+    def environment_update(env: _Env, time_s: float) -> _Env:
+        if traffic is None:
+            return _Env(time_s, env.rau)
+        t_obs = time.perf_counter()
+        new = _observed_prediction(model, traffic, round(time_s / cfg.control_dt_s))
+        planner.observe(new, time.perf_counter() - t_obs)
+        return _Env(time_s, new)
+
+    def plan(env: _Env, vehicle: hybrid.VehicleState) -> tuple[np.ndarray, hybrid.LateralReference,
+                                                               hybrid.LongitudinalProfile]:
+        t, man, current = env.time_s, held["man"], held["plan"]
+        assert isinstance(man, _Manoeuvre)
+        if isinstance(current, _Plan) and t >= cfg.horizon_s - _EPS:
+            chosen = current                        # the transitions due at the run's end: no decision
+        elif isinstance(current, _Plan) and t - man.start_s < cfg.lane_change_s - _EPS:
             events.append(Event(t, "env", f"lane change to lane {man.lane} in progress", man.lane))
+            chosen = current
         else:
-            dec = planner.decide(ego, i, man)
-            if dec.lane != man.lane:
-                man = _Manoeuvre(dec.lane, t, float(ego.d[i]))
-            events.append(Event(t, dec.kind, dec.cause, man.lane, dec.plan_end, dec.expected_cost, dec.check,
-                                dec.rejected, dec.result.solver, dec.result.status, dec.result.certificate))
-        _drive(model, rau, ego, i, min(per_update, cfg.n_control_steps - i), man)
+            ego = _Ego(model, 0, t, vehicle.x_m, vehicle.speed_mps, vehicle.y_m)
+            dec = planner.decide(ego, 0, man, vehicle)
+            chosen = dec.plan
+            held["man"] = chosen.manoeuvre
+            events.append(Event(t, dec.kind, dec.cause, chosen.manoeuvre.lane, dec.plan_end, dec.expected_cost,
+                                dec.check, dec.rejected, dec.result.solver, dec.result.status,
+                                dec.result.certificate))
+        held["plan"] = chosen
+        return chosen.waypoints_m, chosen.reference, chosen.profile
+
+    def feasibility(env: _Env, vehicle: hybrid.VehicleState, plan_h: hybrid.Plan) -> hybrid.FeasibilityVerdict:
+        t0 = time.perf_counter()
+        assert plan_h.longitudinal is not None
+        result = _fcu_check(planner.checker, plan_h.reference, plan_h.longitudinal, vehicle, env.time_s,
+                            cfg.check_dt_s, planner.risk)
+        planner.t_plan += time.perf_counter() - t0
+        w = result.witness
+        if w is None:
+            return hybrid.FeasibilityVerdict(True)
+        return hybrid.FeasibilityVerdict(False, f"centre path meets R_h at t = {w.time_s:.2f} s, s = {w.ego_xy_m[0]:.1f} m, "
+                                                f"d = {w.ego_xy_m[1]:.2f} m (p = {w.p_collision:.3g})")
+
+    def safety_mode(env: _Env, vehicle: hybrid.VehicleState) -> hybrid.SafetyManoeuvre:
+        manoeuvre = hold(env, vehicle)
+        lane = int(vehicle.y_m >= LANE_WIDTH_M / 2.0)
+        held["man"], held["plan"] = _Manoeuvre(lane, -math.inf, LANE_WIDTH_M * lane), None
+        events.append(Event(env.time_s, "rpl", f"FCU: the plan meets R_h; safety mode: {manoeuvre.description}", lane))
+        return manoeuvre
+
+    automaton = hybrid.HybridAutomaton(
+        planner=plan, feasibility=feasibility,
+        timing=hybrid.AutomatonTiming(cfg.tau_env_s, cfg.tau_env_s, cfg.tau_env_s, cfg.control_dt_s),
+        environment_update=environment_update, safety_mode=safety_mode, tracker=_TRACKER)
+    if traffic is not None:
+        t_obs = time.perf_counter()
+        rau = _observed_prediction(model, traffic, 0)
+        planner.observe(rau, time.perf_counter() - t_obs)
+    fragment = automaton.simulate(_Env(0.0, rau), hybrid.VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, cfg.ego_speed_mps),
+                                  cfg.horizon_s)
+    run = fragment.samples()
+    ego = _Ego(model, cfg.n_control_steps)
+    ego.s[:] = np.interp(ego.t, run.time_s, run.x_m)
+    ego.d[:] = np.interp(ego.t, run.time_s, run.lateral[:, 0])
+    ego.v[:] = np.interp(ego.t, run.time_s, run.speed_mps)
     return ego, tuple(events), planner.t_rau, planner.t_plan
 
 
@@ -1303,8 +1525,9 @@ class ExperimentRun:
     collided_with : str or None
         That road user.
     overtakes : bool
-        Left its lane, back in it (centre within 0.1 m of the lane's centre line) at
-        ``horizon_s``, and its rear then ahead of the realised bicycle's front.
+        Left its lane (centre past the lane boundary), back in it at ``horizon_s``
+        (:func:`back_in_lane`: its body inside the ego lane), and its rear then ahead of the
+        realised bicycle's front.
     progress_m : float
         ``s`` at ``horizon_s``.
     timings_s : Mapping[str, float]
@@ -1332,6 +1555,14 @@ class ExperimentRun:
         object.__setattr__(self, "timings_s", MappingProxyType(dict(self.timings_s)))
 
 
+def back_in_lane(d_m: float, config: OvertakingConfig) -> bool:
+    """Whether an ego at lateral offset ``d_m`` [m] has its body inside the ego lane,
+    ``|d| <= (lane width - ego width) / 2`` (0.75 m by default): the end of an overtaking.
+    The LQR-tracked ego settles onto the centre line asymptotically, so "back" is a body
+    inside its lane, not a centre on the line."""
+    return abs(float(d_m)) <= 0.5 * (LANE_WIDTH_M - config.ego_width_m) + _EPS
+
+
 def run_experiment(model: OvertakingModel, seed: int) -> ExperimentRun:
     """One experiment: the planner's closed loop against the traffic :func:`realise_traffic`
     draws from ``seed``, which the RAU observes at every environment update."""
@@ -1352,7 +1583,7 @@ def run_experiment(model: OvertakingModel, seed: int) -> ExperimentRun:
     with_whom = traffic.names[int(np.argmax(hit[:, first[0]]))] if first.size else None
     bicycle = traffic.names.index(model.scenario.bicycle.name)
     front = float(traffic.s_m[bicycle, -1]) + float(traffic.half_length_m[bicycle])
-    overtakes = bool(np.any(ego.d > LANE_WIDTH_M / 2.0) and abs(float(ego.d[-1])) <= 0.1
+    overtakes = bool(np.any(ego.d > LANE_WIDTH_M / 2.0) and back_in_lane(float(ego.d[-1]), cfg)
                      and float(ego.s[-1]) - 0.5 * cfg.ego_length_m >= front)
     return ExperimentRun(seed=seed, traffic=traffic, times_s=ego.t, s_m=ego.s, d_m=ego.d, speed_mps=ego.v,
                          events=events, collision_s=collision_s, collided_with=with_whom, overtakes=overtakes,
@@ -1366,7 +1597,7 @@ def run_experiments(model: OvertakingModel, seeds: range | tuple[int, ...]) -> t
 
 
 def run_overtaking(model: OvertakingModel, seeds: range | tuple[int, ...] = ()) -> OvertakingResult:
-    """Run Example 2: the planner's receding-horizon loop and both baselines on one prediction
+    """Run Example 2: the planner in the hybrid automaton and both baselines on one prediction
     from the initial sets (Althoff's comparison), then the planner's experiments against the
     realised traffic of each of ``seeds`` (:func:`run_experiment`).
 

@@ -107,7 +107,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import reach
-from rapq_verify.overtaking import EGO_LANE_X_M, LANE_WIDTH_M, OvertakingConfig
+from rapq_verify.overtaking import EGO_LANE_X_M, LANE_WIDTH_M, OvertakingConfig, back_in_lane
 
 __all__ = [
     "Decision",
@@ -851,7 +851,7 @@ class OvertakingOracle:
         bicycle = self.bicycle_samples[0]
         front = float(np.quantile(bicycle.s_m[-1], 1.0 - cfg.p_lead_quantile)) + bicycle.half_length_m
         left = bool(np.any(d[0] > LANE_WIDTH_M / 2.0))
-        back = abs(float(d[0, -1])) <= 0.1
+        back = back_in_lane(float(d[0, -1]), cfg)
         ahead = float(s[0, -1]) - 0.5 * cfg.ego_length_m >= front
         return RunJudgement(left and back and ahead, float(p.max()), float(up.max()))
 
@@ -863,9 +863,9 @@ class RunJudgement:
     Attributes
     ----------
     overtakes : bool
-        Left its lane (centre past the lane boundary), is back in it (centre within 0.1 m of
-        the lane's centre line) at ``horizon_s``, and its rear is then ahead of the bicycle's
-        conservative (99%) front.
+        Left its lane (centre past the lane boundary), is back in it at ``horizon_s``
+        (:func:`rapq_verify.overtaking.back_in_lane`), and its rear is then ahead of the
+        bicycle's conservative (99%) front.
     p_max, p_upper : float
         Largest per-interval Monte Carlo collision probability of the run and its Wilson
         upper bound (set B, at the variant's turn weight).

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import reach
 from rapq_verify.errors import ConfigError
@@ -78,7 +81,8 @@ def test_judged_properties_with_the_papers_parameters(paper_run: OvertakingResul
 
 def test_planner_overtakes_when_the_overtaking_lane_stays_clear(clear_run: OvertakingResult) -> None:
     planner = clear_run.runs["planner"]
-    assert planner.d_m.max() == pytest.approx(3.5)
+    # the LQR-tracked ego overshoots the overtaking lane's centre line by centimetres only
+    assert 3.5 <= planner.d_m.max() <= 3.5 + 0.15
     assert any(e.kind in ("pl", "rpl") and e.lane == 1 for e in clear_run.events)
     assert clear_run.progress_m("planner") > clear_run.progress_m("never_overtake") + 20.0
     assert planner.max_p_collision < clear_run.runs["always_overtake"].max_p_collision
@@ -86,7 +90,7 @@ def test_planner_overtakes_when_the_overtaking_lane_stays_clear(clear_run: Overt
     cfg = clear_run.config
     start = next(e.time_s for e in clear_run.events if e.lane == 1)
     i = round((start + cfg.lane_change_s) / cfg.control_dt_s)
-    assert planner.d_m[i] == pytest.approx(3.5) and planner.d_m[round(start / cfg.control_dt_s)] == 0.0
+    assert planner.d_m[i] == pytest.approx(3.5, abs=0.15) and planner.d_m[round(start / cfg.control_dt_s)] == 0.0
 
 
 @pytest.mark.parametrize("policy", POLICIES)
@@ -226,36 +230,60 @@ def test_thresholds_are_the_documented_ones() -> None:
     assert OvertakingConfig().thresholds == RiskThresholds(tau_p=0.01, p_negligible=1e-3)
 
 
-def test_feasibility_witnesses_match_the_conflict_grid(fast_model: OvertakingModel) -> None:
-    """Every check's witness is the conflict probability of its instant's cell, recomputed from reach."""
+def test_feasibility_witnesses_are_entries_into_the_high_risk_set(fast_model: OvertakingModel) -> None:
+    """Every FCU witness is the tracked ego centre entering a cell whose conflict probability,
+    recomputed from reach, is at least tau_p in that interval; a clear plan has none."""
     result = run_overtaking(fast_model)
     cfg, grid = fast_model.config, fast_model.grid
     preds = [reach.predict(p, fast_model.settings, c) for p, c in zip(fast_model.scenario.participants,
                                                                      fast_model.chains)]
     regions = grid.body_regions(fast_model.scenario.ego_body)
     conflict = combine(*(reach.occupancy_map(p, fast_model.settings, regions).apply(pr)
-                         for p, pr in zip(fast_model.scenario.participants, preds)))
-    replans = [e for e in result.events if e.kind == "rpl"]
+                         for p, pr in zip(fast_model.scenario.participants, preds))).reshape((-1,) + grid.shape)
+    replans = [e for e in result.events if e.kind == "rpl" and e.rejected is not None]
     assert replans, "the 16 m/s run exercises the replan"
     planned = [e for e in result.events if e.check is not None]
-    assert len(planned) >= len(replans)
+    reach_m = 0.5 * 20.0 * cfg.check_dt_s + grid.ds_m      # a sample's box: half a step at <= 20 m/s, and a cell
     for event in planned:
         for witness in (event.check, event.rejected):
-            if witness is None:
+            if witness is None or witness.p_conflict == 0.0:
                 continue
-            k = int(np.floor(witness.time_s / cfg.prediction_dt_s - 1e-9))
-            cell = int(grid.cell_of(witness.s_m, witness.d_m))
-            assert witness.p_conflict == pytest.approx(conflict[k, cell], rel=1e-12, abs=1e-15)
-            # a change out of the ego lane is checked as the whole overtaking (to the
-            # prediction's end at most); staying or returning over the preview
+            # a sample on an interval's boundary belongs to both intervals (closed in time)
+            ks = sorted({int(np.floor(witness.time_s / cfg.prediction_dt_s + e)) for e in (-1e-9, 1e-9)})
+            row = int(np.floor((witness.d_m - grid.d_range_m[0]) / grid.dd_m))
+            j0 = max(int(np.floor((witness.s_m - reach_m) / grid.ds_m)), 0)
+            j1 = min(int(np.ceil((witness.s_m + reach_m) / grid.ds_m)), grid.n_s)
+            near = conflict[ks[0]:ks[-1] + 1, max(row - 1, 0):row + 2, j0:j1]
+            assert near.max() >= cfg.thresholds.tau_p
+            assert witness.p_conflict >= cfg.thresholds.tau_p
             window = (cfg.n_prediction_steps * cfg.prediction_dt_s if witness.lane == 1
                       else event.time_s + cfg.preview_s)
-            assert event.time_s < witness.time_s <= window + 1e-9
+            assert event.time_s <= witness.time_s <= window + 1e-9
         assert event.check.lane == event.lane
     for event in replans:
         assert event.rejected.lane != event.lane
         assert event.rejected.p_conflict >= cfg.thresholds.tau_p > 0.0
-        assert event.check.p_conflict < event.rejected.p_conflict
+        # replanned to a lane that is clear of R_h, or meets it later
+        assert event.check.p_conflict == 0.0 or event.check.time_s > event.rejected.time_s
+
+
+def test_fcu_high_risk_set_is_the_cells_at_or_above_tau_p(fast_model: OvertakingModel) -> None:
+    """R_h's merged boxes cover exactly the grid cells whose conflict probability is >= tau_p."""
+    from rapq_verify.overtaking import _risk_set, _rau_predict
+    rau = _rau_predict(fast_model)
+    risk = _risk_set(fast_model, rau)
+    grid, cfg = fast_model.grid, fast_model.config
+    covered = np.zeros(rau.conflict.shape, dtype=bool)
+    for b in range(len(risk)):
+        k = round(risk.t_start_s[b] / cfg.prediction_dt_s)
+        r = round((risk.y_min_m[b] - grid.d_range_m[0]) / grid.dd_m)
+        j0 = round((risk.x_min_m[b] - grid.s_range_m[0]) / grid.ds_m)
+        j1 = round((risk.x_max_m[b] - grid.s_range_m[0]) / grid.ds_m)
+        assert not covered[k, r, j0:j1].any(), "boxes do not overlap"
+        covered[k, r, j0:j1] = True
+        assert risk.p_collision[b] == rau.conflict[k, r, j0:j1].max()
+    np.testing.assert_array_equal(covered, rau.conflict >= cfg.thresholds.tau_p)
+    assert len(risk) > 0
 
 
 def test_config_from_mapping_rejects_unknown_keys() -> None:
@@ -269,3 +297,30 @@ def test_config_from_mapping_rejects_unknown_keys() -> None:
         OvertakingConfig.from_mapping({"thresholds": {"tau": 0.1}})
     with pytest.raises(ConfigError, match=r"gamma = 2\.0"):
         OvertakingConfig.from_mapping({"gamma": 2.0})
+
+
+@settings(max_examples=300, deadline=None)
+@given(v=st.floats(0.0, 25.0), u=st.floats(-1.0, 1.0), radius=st.one_of(st.just(math.inf), st.floats(1.0, 1e4)))
+def test_scalar_acceleration_is_the_ego_models(v: float, u: float, radius: float) -> None:
+    """The closed loops' scalar acceleration equals reach's vectorised ego model."""
+    from rapq_verify.overtaking import _accel
+    model = reach.Example2EgoModel()
+    assert _accel(model, v, u, radius) == pytest.approx(float(model.accel_mps2(v, u, radius)), rel=1e-12, abs=1e-12)
+
+
+@settings(max_examples=200, deadline=None)
+@given(v=st.floats(0.5, 20.0), wanted=st.floats(-8.0, 8.0), a_normal=st.floats(0.0, 4.9))
+def test_input_level_is_the_largest_within_the_wanted_acceleration(v: float, wanted: float, a_normal: float) -> None:
+    """The bisection over input levels picks what a search over all levels picks."""
+    from rapq_verify.overtaking import _Ego, _heun
+    ego_model = reach.Example2EgoModel()
+    levels = np.linspace(-1.0, 1.0, 41)
+    radius = v * v / a_normal if a_normal > 1e-12 else math.inf
+    acc = ego_model.accel_mps2(v, levels, radius)
+    ok = np.nonzero(acc <= wanted)[0]
+    expected = float(levels[int(ok[-1]) if ok.size else 0])
+    ego = _Ego.__new__(_Ego)
+    ego.model, ego.dt, ego.levels = ego_model, 0.05, levels
+    ego.t, ego.s, ego.v, ego.d = np.zeros(2), np.zeros(2), np.array([v, 0.0]), np.zeros(2)
+    ego.step(0, wanted, a_normal, 0.0)
+    assert (ego.s[1], ego.v[1]) == _heun(ego_model, 0.0, v, expected, radius, 0.05)
