@@ -82,7 +82,7 @@ from hybrid.safety import HoldLaneAndBrake, SafetyManoeuvre
 from hybrid.simulate import (
     LongitudinalProfile, TrackingBatch, TrackingTrajectory, simulate_tracking, simulate_tracking_batch,
 )
-from hybrid.tube import ReachTube, reach_tube
+from hybrid.tube import ReachTube, TubeHull, reach_tube, reach_tube_hull
 from hybrid.vehicle import (
     EGO_LENGTH_M,
     EGO_WIDTH_M,
@@ -105,7 +105,7 @@ __all__ = [
     "LongitudinalProfile", "TrackingTrajectory", "TrackingBatch", "simulate_tracking", "simulate_tracking_batch",
     "body_offset_m", "lane_change_reference", "lane_change_columns", "lane_change_sweep", "ManoeuvreSpec", "ActionOutcome", "ManoeuvreOutcomes",
     "measure_outcomes",
-    "ReachTube", "reach_tube",
+    "ReachTube", "reach_tube", "TubeHull", "reach_tube_hull",
     "EGO_LENGTH_M", "EGO_WIDTH_M", "TABLE_II_INITIAL_STATE", "ConstantSpeedLongitudinal", "Example2Longitudinal", "SingleTrackParams",
     "VehicleState", "single_track_matrices", "single_track_forces",
     "Zonotope",

@@ -70,6 +70,7 @@ __all__ = [
     "speed_profile",
     "ACCEL_QUANTUM_MPS2",
     "LongitudinalProfile",
+    "scheduled_speed",
 ]
 
 SPEED_QUANTUM_MPS = 0.5
@@ -460,7 +461,7 @@ def _simulate(
         accel = np.ceil(np.abs(np.diff(speed)) / dt / ACCEL_QUANTUM_MPS2 - 1e-9) * ACCEL_QUANTUM_MPS2
         accel = np.append(accel, accel[-1] if n else 0.0)
         models = [_step_model(tracker, v, v, dt, float(a))
-                  for v, a in zip((_scheduled(params, v) for v in speed), accel)]
+                  for v, a in zip((scheduled_speed(params, v) for v in speed), accel)]
         if all(m is models[0] for m in models):           # one model throughout: the vectorised path
             steps = samples = _Stack.of(models[:1], [0])
         else:
@@ -471,8 +472,8 @@ def _simulate(
         samples = steps
     else:
         step_decel = (speed[:-1] - speed[1:]) / dt
-        models = [_step_model(tracker, float(v), _scheduled(params, v), dt, float(d)) for v, d in zip(speed[:-1], step_decel)]
-        models.append(_step_model(tracker, float(speed[-1]), _scheduled(params, speed[-1]), dt, float(step_decel[-1])))
+        models = [_step_model(tracker, float(v), scheduled_speed(params, v), dt, float(d)) for v, d in zip(speed[:-1], step_decel)]
+        models.append(_step_model(tracker, float(speed[-1]), scheduled_speed(params, speed[-1]), dt, float(step_decel[-1])))
         steps = _Stack.of(models[:-1], range(n))
         samples = _Stack.of(models, range(n + 1))
     lateral = np.empty((x0.shape[0], n + 1, 4))
@@ -1005,6 +1006,10 @@ def _rk4_batch(model: _StepModel, x: np.ndarray, r0: float, r1: float, w: np.nda
     return x, active
 
 
-def _scheduled(params: SingleTrackParams, speed_mps: float) -> float:
+def scheduled_speed(params: SingleTrackParams, speed_mps: float) -> float:
+    """The gain table's speed [m/s] for ``speed_mps``: the nearest multiple of
+    :data:`SPEED_QUANTUM_MPS` inside the model's speed range."""
     v = round(float(speed_mps) / SPEED_QUANTUM_MPS) * SPEED_QUANTUM_MPS
     return float(min(max(v, params.min_speed_mps), params.max_speed_mps))
+
+

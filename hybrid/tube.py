@@ -40,11 +40,11 @@ from hybrid._checks import array_of, positive
 from hybrid.errors import HybridConfigError
 from hybrid.lqr import LateralTracker
 from hybrid.reference import LateralReference
-from hybrid.simulate import TrackingTrajectory, discretise, simulate_tracking
+from hybrid.simulate import TrackingTrajectory, discretise, scheduled_speed, simulate_tracking
 from hybrid.vehicle import VehicleState
 from hybrid.zonotope import Zonotope
 
-__all__ = ["ReachTube", "reach_tube"]
+__all__ = ["ReachTube", "reach_tube", "TubeHull", "reach_tube_hull"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,3 +204,95 @@ def reach_tube(
     w_gens = d.gamma_w[:, w_bar > 0.0] * w_bar[w_bar > 0.0]
     return ReachTube(nominal.time_s, nominal.x_m, nominal.lateral, powers @ initial.generators, powers[:n] @ w_gens,
                      initial, w_bar, float(speed_mps), dt, bool(nominal.saturated.any()))
+
+
+@dataclass(frozen=True, slots=True)
+class TubeHull:
+    """Interval hull of the reach tube along a speed profile, at N + 1 samples.
+
+    Parameters
+    ----------
+    time_s, x_m : ndarray, shape (N+1,)
+        Sample times [s] (from 0) and longitudinal positions [m].
+    low, high : ndarray, shape (N+1, 4)
+        Bounds on :math:`[Y, \\Psi, \\alpha_T, \\dot\\Psi]` at every sample.
+    saturated : bool
+        Whether the nominal run reaches a limit of the saturated plant (then the hull, exact
+        for the linear loop, is not sound for the simulated vehicle).
+    """
+
+    time_s: np.ndarray
+    x_m: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    saturated: bool
+
+
+def reach_tube_hull(
+    tracker: LateralTracker,
+    reference: LateralReference,
+    initial: Zonotope,
+    profile: tuple[np.ndarray, np.ndarray],
+    dt_s: float,
+    disturbance_bound: np.ndarray,
+    plant: TrackingTrajectory | None = None,
+) -> TubeHull:
+    """Interval hull of the exact reach tube of the tracked vehicle along a given speed profile.
+
+    The linear loop along a speed profile is time-varying: step k has the exact matrices
+    :math:`\\Phi_k, \\Gamma_{w,k}` of the plant frozen at the gain table's speed of the step's
+    start (as :func:`~hybrid.simulate.simulate_tracking` with ``profile`` flies it). The
+    reachable lateral states at sample k are the zonotope :math:`\\bar x_k \\oplus G_k [-1, 1]^p`
+    with :math:`G_0` the generators of :math:`\\mathcal X_0` and
+    :math:`G_{k+1} = [\\Phi_k G_k,\\; \\Gamma_{w,k} \\operatorname{diag}(\\bar w)]` (no order
+    reduction, so the hull is the tube's exact interval hull); the centres are the linear
+    nominal run from the centre of :math:`\\mathcal X_0`.
+
+    Parameters
+    ----------
+    tracker : LateralTracker
+        Vehicle model and LQR weights.
+    reference : LateralReference
+        :math:`Y_p(x)` of the plan.
+    initial : Zonotope
+        Initial lateral states :math:`\\mathcal X_0 \\subset \\mathbb R^4`.
+    profile : (ndarray, ndarray)
+        Position [m] and speed [m/s] at the N + 1 samples (N >= 1), as for ``simulate_tracking``.
+    dt_s : float
+        Step [s], > 0.
+    disturbance_bound : array_like, shape (4,)
+        :math:`\\bar w \\ge 0`, the bound on the additive disturbance of each state derivative.
+    plant : TrackingTrajectory, optional
+        The saturated plant's run from the centre of :math:`\\mathcal X_0` along the same
+        reference and profile, if already simulated (for :attr:`TubeHull.saturated`; where it
+        reaches no limit it is the linear run, which is then not simulated again).
+    """
+    if initial.dim != 4:
+        raise HybridConfigError("initial", f"zonotope of dimension {initial.dim}", "a zonotope in R^4")
+    w_bar = array_of("disturbance_bound", disturbance_bound, (4,))
+    if np.any(w_bar < 0.0):
+        raise HybridConfigError("disturbance_bound", disturbance_bound, "bounds >= 0")
+    dt = positive("dt_s", dt_s)
+    x_m = array_of("profile.x_m", profile[0], (None,))
+    n = x_m.size - 1
+    if n < 1:
+        raise HybridConfigError("profile", f"{x_m.size} samples", "at least 2 samples")
+    start = VehicleState.from_lateral(float(x_m[0]), initial.center, float(np.asarray(profile[1])[0]))
+    if plant is None:
+        plant = simulate_tracking(tracker, reference, start, n * dt, dt, profile=profile)
+    elif not (isinstance(plant, TrackingTrajectory) and plant.time_s.size == n + 1
+              and np.array_equal(plant.x_m, x_m) and np.array_equal(plant.lateral[0], initial.center)):
+        raise HybridConfigError("plant", type(plant).__name__,
+                                f"the run of {n} steps along the profile from the initial set's centre")
+    linear = plant if not plant.saturated.any() else simulate_tracking(tracker, reference, start, n * dt, dt,
+                                                                       saturate=False, profile=profile)
+    radius = np.empty((n + 1, 4))
+    gens = initial.generators
+    radius[0] = np.abs(gens).sum(axis=1)
+    cols = w_bar > 0.0
+    for k in range(n):
+        d = discretise(tracker, scheduled_speed(tracker.params, float(linear.speed_mps[k])), dt)
+        gens = np.concatenate([d.phi @ gens, d.gamma_w[:, cols] * w_bar[cols]], axis=1)
+        radius[k + 1] = np.abs(gens).sum(axis=1)
+    return TubeHull(linear.time_s, linear.x_m, linear.lateral - radius, linear.lateral + radius,
+                    bool(plant.saturated.any()))

@@ -186,6 +186,7 @@ import hybrid
 import reach
 
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
+from .pipeline import FcuRecord, HighwaySettings
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .mdp import ControllerModel, GridSpec, LocalMDP
@@ -229,6 +230,8 @@ _EPS = 1e-9
 _PLANT = hybrid.SingleTrackParams()
 """The ego's lateral single-track model (Table II), tracked by the LQR in the hybrid automaton."""
 _TRACKER = hybrid.LateralTracker(_PLANT)
+_TUBE = HighwaySettings()
+"""Example 1's reach-tube margins (``tube_initial_m``, ``tube_disturbance``), which Example 2's FCU uses too."""
 _CENTRE_WIDTH_M = 0.01
 """Width [m] of the FCU's box around the ego centre's path (R_h holds ego-centre cells)."""
 
@@ -732,6 +735,10 @@ class PolicyRun:
     timings_s : Mapping[str, float]
         Wall-clock seconds: ``"simulate"`` (incl. RAU and plans for the planner),
         ``"evaluate"``.
+    fcu : tuple of rapq_verify.pipeline.FcuRecord
+        The planner's feasibility checks in the hybrid automaton (every env and pl
+        transition: the tracked centre and its reach tube against R_h); empty for the
+        baselines, which the automaton does not fly.
     """
 
     policy: Policy
@@ -743,8 +750,10 @@ class PolicyRun:
     p_collision_sum: np.ndarray
     progress_m: float
     timings_s: Mapping[str, float]
+    fcu: tuple[FcuRecord, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "fcu", tuple(self.fcu))
         for name in ("times_s", "s_m", "d_m", "speed_mps", "p_collision", "p_collision_sum"):
             arr = np.array(getattr(self, name), dtype=float, copy=True)
             arr.setflags(write=False)
@@ -1024,18 +1033,35 @@ def _lane_reference(man: _Manoeuvre, moves: list[float], profile: hybrid.Longitu
 
 
 def _fcu_check(checker: FeasibilityChecker, reference: hybrid.LateralReference, profile: hybrid.LongitudinalProfile,
-               vehicle: hybrid.VehicleState, t_s: float, dt_s: float, risk: RiskSet) -> FeasibilityResult:
-    """The tracked ego centre along a plan (``reference``, ``profile``) from ``vehicle`` at time ``t_s``
-    to the plan's end, every ``dt_s``, against ``risk``: each sample's box covers the centre's path
-    half a step either side."""
+               vehicle: hybrid.VehicleState, t_s: float, dt_s: float, risk: RiskSet) -> FcuRecord:
+    """The FCU on a plan (``reference``, ``profile``) from ``vehicle`` at time ``t_s`` to the plan's end,
+    every ``dt_s``: the tracked ego centre and its reach tube against ``risk``.
+
+    The nominal run is the saturated plant's; the tube is the exact interval hull of the
+    linear loop from Example 1's initial-state box and disturbance bound
+    (:func:`hybrid.reach_tube_hull`). Each sample's box covers the centre's path half a
+    step either side, the tube's also its lateral bounds.
+    """
+    t0 = time.perf_counter()
     n = max(1, int(math.floor((profile.end_s - t_s) / dt_s + _EPS)))
     x, v = profile.sample(t_s, dt_s, n)
-    x = x - x[0] + vehicle.x_m
-    run = hybrid.simulate_tracking(_TRACKER, reference, vehicle, n * dt_s, dt_s,
-                                   profile=(x, np.clip(v, _PLANT.min_speed_mps, _PLANT.max_speed_mps)))
-    footprints = Footprints(t_s=t_s + run.time_s, x_m=run.x_m, y_m=run.lateral[:, 0], yaw_rad=run.lateral[:, 1],
-                            length_m=np.maximum(run.speed_mps * dt_s, _CENTRE_WIDTH_M), width_m=_CENTRE_WIDTH_M)
-    return checker.check(footprints, risk)
+    motion = (x - x[0] + vehicle.x_m, np.clip(v, _PLANT.min_speed_mps, _PLANT.max_speed_mps))
+    run = hybrid.simulate_tracking(_TRACKER, reference, vehicle, n * dt_s, dt_s, profile=motion)
+    step_m = np.maximum(run.speed_mps * dt_s, _CENTRE_WIDTH_M)
+    nominal = checker.check(Footprints(t_s=t_s + run.time_s, x_m=run.x_m, y_m=run.lateral[:, 0],
+                                       yaw_rad=run.lateral[:, 1], length_m=step_m, width_m=_CENTRE_WIDTH_M), risk)
+    start = hybrid.Zonotope.box(vehicle.lateral, np.array([_TUBE.tube_initial_m, 0.0, 0.0, 0.0]))
+    hull = hybrid.reach_tube_hull(_TRACKER, reference, start, motion, dt_s, np.array(_TUBE.tube_disturbance), run)
+    tube_fp = Footprints(t_s=t_s + hull.time_s, x_m=hull.x_m, y_m=0.5 * (hull.low[:, 0] + hull.high[:, 0]),
+                         yaw_rad=np.zeros(n + 1), length_m=step_m,
+                         width_m=hull.high[:, 0] - hull.low[:, 0] + _CENTRE_WIDTH_M)
+    tube = checker.check(tube_fp, risk)
+    return FcuRecord(t_s, t_s, nominal, tube, len(risk), time.perf_counter() - t0, tube_fp)
+
+
+def _first_violation(record: FcuRecord) -> FeasibilityResult:
+    """The FCU result that decides a record: the nominal run's if it meets R_h, else the tube's."""
+    return record.nominal if not record.nominal.feasible or record.tube is None else record.tube
 
 
 def _risk_set(model: OvertakingModel, rau: _Prediction) -> RiskSet:
@@ -1191,28 +1217,28 @@ class _Planner:
                      np.stack([s_m, trial.d[:n + 1]], axis=1))
 
     def check(self, ego: _Ego, i: int, plan: _Plan, vehicle: hybrid.VehicleState | None = None,
-              risk: RiskSet | None = None) -> tuple[CheckWitness, FeasibilityResult]:
-        """The FCU: the LQR-tracked ego along ``plan`` against the high-risk set, with FCL.
+              risk: RiskSet | None = None) -> tuple[CheckWitness, FcuRecord]:
+        """The FCU: the LQR-tracked ego along ``plan`` and its reach tube against the high-risk set, with FCL.
 
         From ``vehicle`` (default: the planned state at instant ``i``, on its lane centre
         line) the single-track vehicle tracks the plan's lateral reference along its speed
         profile (:func:`hybrid.simulate_tracking`), sampled every ``check_dt_s`` to the plan's
         end; the path of its centre is checked against :func:`_risk_set`
-        (:class:`rapq_verify.fcu.FeasibilityChecker`, the FCU of Example 1). Returns the
-        witness (the first entry into R_h, or the time of the plan's start without one) and
-        the FCU's result.
+        (:class:`rapq_verify.fcu.FeasibilityChecker`, the FCU of Example 1), and so is its
+        reach tube (:func:`_fcu_check`). Returns the witness (the first entry into R_h of the
+        nominal run, else of the tube; the plan's start without one) and the FCU's record.
         """
         cfg = self.cfg
         t = float(ego.t[i])
         if vehicle is None:
             vehicle = hybrid.VehicleState(float(ego.s[i]), float(ego.d[i]), 0.0, 0.0, 0.0,
                                           max(float(ego.v[i]), _PLANT.min_speed_mps))
-        result = _fcu_check(self.checker, plan.reference, plan.profile, vehicle, t, cfg.check_dt_s,
+        record = _fcu_check(self.checker, plan.reference, plan.profile, vehicle, t, cfg.check_dt_s,
                             self.risk if risk is None else risk)
-        w = result.witness
+        w = _first_violation(record).witness
         if w is None:
-            return CheckWitness(plan.manoeuvre.lane, result.p_violation, t, float(vehicle.x_m), float(vehicle.y_m)), result
-        return CheckWitness(plan.manoeuvre.lane, w.p_collision, w.time_s, w.ego_xy_m[0], w.ego_xy_m[1]), result
+            return CheckWitness(plan.manoeuvre.lane, 0.0, t, float(vehicle.x_m), float(vehicle.y_m)), record
+        return CheckWitness(plan.manoeuvre.lane, w.p_collision, w.time_s, w.ego_xy_m[0], w.ego_xy_m[1]), record
 
     def decide(self, ego: _Ego, i: int, man: _Manoeuvre, vehicle: hybrid.VehicleState | None = None) -> _Decision:
         """RAU, MDP and plan; a plan whose tracked trajectory meets R_h is replanned to the other
@@ -1260,7 +1286,7 @@ class _Env:
 
 
 def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraffic | None = None,
-                 ) -> tuple[_Ego, tuple[Event, ...], float, float]:
+                 ) -> tuple[_Ego, tuple[Event, ...], tuple[FcuRecord, ...], float, float]:
     """The planner's closed loop in the hybrid automaton (:class:`hybrid.HybridAutomaton`).
 
     Every ``tau_env_s`` the env transition updates the RAU; with ``traffic`` (an
@@ -1276,6 +1302,7 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
     cfg = model.config
     planner = _Planner(model, rau)
     events: list[Event] = []
+    checks: list[FcuRecord] = []
     held: dict[str, object] = {"man": _Manoeuvre(0, -math.inf, 0.0), "plan": None}
     hold = hybrid.HoldLaneAndBrake(lane_centres_m=(0.0, LANE_WIDTH_M), decel_mps2=cfg.follow_decel_mps2,
                                    params=_PLANT)
@@ -1309,15 +1336,17 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
         return chosen.waypoints_m, chosen.reference, chosen.profile
 
     def feasibility(env: _Env, vehicle: hybrid.VehicleState, plan_h: hybrid.Plan) -> hybrid.FeasibilityVerdict:
-        t0 = time.perf_counter()
         assert plan_h.longitudinal is not None
-        result = _fcu_check(planner.checker, plan_h.reference, plan_h.longitudinal, vehicle, env.time_s,
-                            cfg.check_dt_s, planner.risk)
-        planner.t_plan += time.perf_counter() - t0
-        w = result.witness
-        if w is None:
+        record = dataclasses.replace(_fcu_check(planner.checker, plan_h.reference, plan_h.longitudinal, vehicle,
+                                                env.time_s, cfg.check_dt_s, planner.risk), plan_created_s=plan_h.created_s)
+        planner.t_plan += record.check_s
+        checks.append(record)
+        if record.feasible:
             return hybrid.FeasibilityVerdict(True)
-        return hybrid.FeasibilityVerdict(False, f"centre path meets R_h at t = {w.time_s:.2f} s, s = {w.ego_xy_m[0]:.1f} m, "
+        bad = _first_violation(record)
+        w = bad.witness
+        which = "tracked centre" if bad is record.nominal else "reach tube"
+        return hybrid.FeasibilityVerdict(False, f"{which} meets R_h at t = {w.time_s:.2f} s, s = {w.ego_xy_m[0]:.1f} m, "
                                                 f"d = {w.ego_xy_m[1]:.2f} m (p = {w.p_collision:.3g})")
 
     def safety_mode(env: _Env, vehicle: hybrid.VehicleState) -> hybrid.SafetyManoeuvre:
@@ -1342,7 +1371,7 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
     ego.s[:] = np.interp(ego.t, run.time_s, run.x_m)
     ego.d[:] = np.interp(ego.t, run.time_s, run.lateral[:, 0])
     ego.v[:] = np.interp(ego.t, run.time_s, run.speed_mps)
-    return ego, tuple(events), planner.t_rau, planner.t_plan
+    return ego, tuple(events), tuple(checks), planner.t_rau, planner.t_plan
 
 
 def _run_never(model: OvertakingModel, rau: _Prediction) -> _Ego:
@@ -1532,6 +1561,8 @@ class ExperimentRun:
         ``s`` at ``horizon_s``.
     timings_s : Mapping[str, float]
         ``"rau"`` (observation and prediction), ``"plan"``, ``"total"``.
+    fcu : tuple of rapq_verify.pipeline.FcuRecord
+        The feasibility checks of the hybrid automaton's env and pl transitions.
     """
 
     seed: int
@@ -1546,8 +1577,10 @@ class ExperimentRun:
     overtakes: bool
     progress_m: float
     timings_s: Mapping[str, float]
+    fcu: tuple[FcuRecord, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "fcu", tuple(self.fcu))
         for name in ("times_s", "s_m", "d_m", "speed_mps"):
             arr = np.array(getattr(self, name), dtype=float, copy=True)
             arr.setflags(write=False)
@@ -1571,7 +1604,7 @@ def run_experiment(model: OvertakingModel, seed: int) -> ExperimentRun:
     cfg = model.config
     t0 = time.perf_counter()
     traffic = realise_traffic(model, seed)
-    ego, events, t_rau, t_plan = _run_planner(model, _rau_predict(model), traffic)
+    ego, events, checks, t_rau, t_plan = _run_planner(model, _rau_predict(model), traffic)
     heading = np.pi / 2.0 + np.arctan2(np.gradient(ego.d, ego.t), np.maximum(ego.v, 1e-9))
     half = (0.5 * cfg.ego_length_m, 0.5 * cfg.ego_width_m)
     hit = np.array([reach.rectangles_overlap(EGO_LANE_X_M - ego.d, ego.s, heading, half, traffic.x_m[j],
@@ -1587,7 +1620,7 @@ def run_experiment(model: OvertakingModel, seed: int) -> ExperimentRun:
                      and float(ego.s[-1]) - 0.5 * cfg.ego_length_m >= front)
     return ExperimentRun(seed=seed, traffic=traffic, times_s=ego.t, s_m=ego.s, d_m=ego.d, speed_mps=ego.v,
                          events=events, collision_s=collision_s, collided_with=with_whom, overtakes=overtakes,
-                         progress_m=float(ego.s[-1]),
+                         progress_m=float(ego.s[-1]), fcu=checks,
                          timings_s={"rau": t_rau, "plan": t_plan, "total": time.perf_counter() - t0})
 
 
@@ -1616,7 +1649,7 @@ def run_overtaking(model: OvertakingModel, seeds: range | tuple[int, ...] = ()) 
     rau = _rau_predict(model)
     t_predict = time.perf_counter() - t_start
     t0 = time.perf_counter()
-    planner, events, t_rau, t_plan = _run_planner(model, rau)
+    planner, events, checks, t_rau, t_plan = _run_planner(model, rau)
     t_planner = time.perf_counter() - t0
     egos: dict[str, tuple[_Ego, float]] = {"planner": (planner, t_planner)}
     t1 = time.perf_counter()
@@ -1634,7 +1667,8 @@ def run_overtaking(model: OvertakingModel, seeds: range | tuple[int, ...] = ()) 
         t_eval_all += t_eval
         runs[name] = PolicyRun(policy=name, times_s=ego.t, s_m=ego.s, d_m=ego.d, speed_mps=ego.v,
                                p_collision=col.p_collision[:, :n_int], p_collision_sum=col.p_collision_sum[:n_int],
-                               progress_m=float(ego.s[-1]), timings_s={"simulate": t_sim, "evaluate": t_eval})
+                               progress_m=float(ego.s[-1]), timings_s={"simulate": t_sim, "evaluate": t_eval},
+                               fcu=checks if name == "planner" else ())
     total = time.perf_counter() - t_start
     experiments = run_experiments(model, seeds)
     starts = cfg.prediction_dt_s * np.arange(n_int)

@@ -124,3 +124,60 @@ def test_automaton_flies_the_plans_speed_profile() -> None:
     assert len(fragment.times_s(Label.PL)) == 6
     assert all(p.istate.plan.longitudinal is profile for p in fragment.pieces)
     assert SingleTrackParams().min_speed_mps <= run.speed_mps.min()
+
+
+def _ramp(v0: float, accel: float, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    t = dt * np.arange(n + 1)
+    v = np.clip(v0 + accel * t, 3.0, 20.0)
+    return np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)]), v
+
+
+@settings(max_examples=15, deadline=None)
+@given(v0=st.floats(4.0, 16.0), accel=st.floats(-2.0, 3.0), seed=st.integers(0, 2**16))
+def test_tube_hull_along_a_profile_is_exact(v0: float, accel: float, seed: int) -> None:
+    """Random members stay inside the hull, and the extreme disturbance sequence reaches its bound."""
+    from hybrid.simulate import discretise, scheduled_speed
+    from hybrid.tube import reach_tube_hull
+    from hybrid.zonotope import Zonotope
+    n, dt = 40, 0.05
+    x, v = _ramp(v0, accel, n, dt)
+    ref = lane_change_reference(float(x[5]), 0.0, 3.5, float(x[35] - x[5]))
+    w_bar = np.array([0.0, 0.0, 0.0, 0.02])
+    x0 = Zonotope.box(np.zeros(4), np.array([0.05, 0.0, 0.0, 0.0]))
+    hull = reach_tube_hull(TRACKER, ref, x0, (x, v), dt, w_bar)
+    rng = np.random.default_rng(seed)
+    for _ in range(5):
+        lateral0 = np.array([rng.uniform(-0.05, 0.05), 0.0, 0.0, 0.0])
+        w = rng.uniform(-1.0, 1.0, (n, 4)) * w_bar
+        run = simulate_tracking(TRACKER, ref, VehicleState.from_lateral(0.0, lateral0, float(v[0])), n * dt, dt,
+                                disturbance=w, saturate=False, profile=(x, v))
+        assert np.all(run.lateral >= hull.low - 1e-9) and np.all(run.lateral <= hull.high + 1e-9)
+    # the largest Y at the last sample: initial offset and every step's disturbance at their extreme signs
+    phis = [discretise(TRACKER, scheduled_speed(TRACKER.params, float(s)), dt) for s in v[:-1]]
+    to_end = np.eye(4)
+    w = np.zeros((n, 4))
+    for k in range(n - 1, -1, -1):
+        w[k, 3] = w_bar[3] * np.sign((to_end @ phis[k].gamma_w)[0, 3])
+        to_end = to_end @ phis[k].phi
+    lateral0 = np.array([0.05 * np.sign(to_end[0, 0]), 0.0, 0.0, 0.0])
+    extreme = simulate_tracking(TRACKER, ref, VehicleState.from_lateral(0.0, lateral0, float(v[0])), n * dt, dt,
+                                disturbance=w, saturate=False, profile=(x, v))
+    assert extreme.lateral[-1, 0] == pytest.approx(hull.high[-1, 0], abs=1e-9)
+
+
+def test_tube_hull_reuses_the_plants_run() -> None:
+    """Given the plant's run, the hull is the same; a run of another motion is refused."""
+    from hybrid.tube import reach_tube_hull
+    from hybrid.zonotope import Zonotope
+    x, v = _ramp(8.0, 1.0, 30, 0.1)
+    x0 = Zonotope.box(np.zeros(4), np.array([0.05, 0.0, 0.0, 0.0]))
+    w_bar = np.array([0.0, 0.0, 0.0, 0.02])
+    plant = simulate_tracking(TRACKER, MOVE, _start(8.0), 3.0, 0.1, profile=(x, v))
+    fresh = reach_tube_hull(TRACKER, MOVE, x0, (x, v), 0.1, w_bar)
+    reused = reach_tube_hull(TRACKER, MOVE, x0, (x, v), 0.1, w_bar, plant)
+    np.testing.assert_array_equal(fresh.low, reused.low)
+    np.testing.assert_array_equal(fresh.high, reused.high)
+    assert fresh.saturated == reused.saturated
+    other = simulate_tracking(TRACKER, MOVE, _start(8.0), 3.0, 0.1)
+    with pytest.raises(HybridConfigError, match="plant"):
+        reach_tube_hull(TRACKER, MOVE, x0, (x, v), 0.1, w_bar, other)

@@ -324,3 +324,19 @@ def test_input_level_is_the_largest_within_the_wanted_acceleration(v: float, wan
     ego.t, ego.s, ego.v, ego.d = np.zeros(2), np.zeros(2), np.array([v, 0.0]), np.zeros(2)
     ego.step(0, wanted, a_normal, 0.0)
     assert (ego.s[1], ego.v[1]) == _heun(ego_model, 0.0, v, expected, radius, 0.05)
+
+
+def test_every_automaton_check_is_recorded_with_its_tube(paper_run: OvertakingResult) -> None:
+    """The planner's FCU records: one per env and pl transition, each with the nominal and the tube
+    verdict; the tube (around the linear run, which the unsaturated nominal run is) meets R_h
+    whenever the nominal run does."""
+    run = paper_run.runs["planner"]
+    cfg = paper_run.config
+    assert len(run.fcu) >= 2 * (cfg.n_updates - 1)          # env + pl at every update after the first
+    for record in run.fcu:
+        assert record.tube is not None and record.tube_footprints is not None
+        if not record.nominal.feasible:
+            assert not record.tube.feasible
+        fp = record.tube_footprints
+        assert np.all(fp.width_m >= 0.01) and np.all(np.diff(fp.t_s) > 0)
+    assert all(len(p.fcu) == 0 for name, p in paper_run.runs.items() if name != "planner")
