@@ -1345,6 +1345,7 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
             return hybrid.FeasibilityVerdict(True)
         bad = _first_violation(record)
         w = bad.witness
+        assert w is not None                     # an infeasible result has its witness
         which = "tracked centre" if bad is record.nominal else "reach tube"
         return hybrid.FeasibilityVerdict(False, f"{which} meets R_h at t = {w.time_s:.2f} s, s = {w.ego_xy_m[0]:.1f} m, "
                                                 f"d = {w.ego_xy_m[1]:.2f} m (p = {w.p_collision:.3g})")
