@@ -528,6 +528,9 @@ class OvertakingModel:
     divergence_m : tuple of float
         Per participant, the arc length from which its path hypotheses part
         (:func:`_divergence_m`): an experiment's RAU knows the path once it is observed there.
+    memo : dict
+        Predictions already propagated, by what they depend on (:func:`_participant_prediction`);
+        an optimisation only: every entry is a pure function of its key.
     """
 
     config: OvertakingConfig
@@ -545,6 +548,7 @@ class OvertakingModel:
     free_s_m: np.ndarray = field(repr=False)
     free_speed_mps: np.ndarray = field(repr=False)
     divergence_m: tuple[float, ...] = ()
+    memo: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 def build_overtaking(config: OvertakingConfig = OvertakingConfig(), *,
@@ -858,8 +862,9 @@ def _predict(model: OvertakingModel, participants: tuple[reach.Participant | Non
     and the bicycle's conservative rear and front. ``None`` stands for a participant that is
     gone (it contributes nothing)."""
     grid = model.grid
-    preds = tuple(None if p is None else reach.predict(p, settings, c) for p, c in zip(participants, model.chains))
-    parts = [m.apply(p) for m, p in zip(model.conflict_maps, preds) if p is not None]
+    both = [None if p is None else _participant_prediction(model, j, p, settings) for j, p in enumerate(participants)]
+    preds = tuple(None if b is None else b[0] for b in both)
+    parts = [b[1] for b in both if b is not None]
     conflict = (combine(*parts) if parts else np.zeros((settings.n_steps, grid.n_d * grid.n_s))
                 ).reshape((-1,) + grid.shape)
     conflict.setflags(write=False)
@@ -875,6 +880,34 @@ def _predict(model: OvertakingModel, participants: tuple[reach.Participant | Non
     lower = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
     upper = np.array([np.interp(1.0 - q, c, edges) if c[-1] > 1.0 - q else edges[-1] for c in cdf])
     return _Prediction(preds, conflict, times, lower - half, upper + half, t0_s)
+
+
+def _participant_prediction(model: OvertakingModel, j: int, participant: reach.Participant,
+                            settings: reach.PredictionSettings) -> tuple[reach.Prediction, np.ndarray]:
+    """:func:`reach.predict` of participant ``j`` over ``settings.n_steps`` and its conflict per
+    ego-centre cell and interval (``model.conflict_maps[j]``), memoised in ``model.memo``.
+
+    A prediction depends on the participant only through its initial distribution (the state
+    cell an observation falls in), its hypotheses' weights and the number of steps, and the
+    first ``n`` steps of a propagation are the propagation over ``n`` steps (the same chain
+    from the same start, pruned the same way). So one propagation over the model's whole window
+    serves every later observation in the same cell, sliced: bit for bit what a fresh
+    propagation gives (tested).
+    """
+    if settings.n_steps > model.settings.n_steps or dataclasses.replace(settings, n_steps=model.settings.n_steps) != model.settings:
+        prediction = reach.predict(participant, settings, model.chains[j])
+        return prediction, model.conflict_maps[j].apply(prediction)
+    p0 = participant.initial_distribution(settings)
+    key = (j, tuple(h.p_weight for h in participant.hypotheses), p0.tobytes())
+    full = model.memo.get(key)
+    if full is None:
+        prediction = reach.predict(participant, model.settings, model.chains[j])
+        full = (prediction, model.conflict_maps[j].apply(prediction))
+        model.memo[key] = full
+    n = settings.n_steps
+    hyps = tuple(dataclasses.replace(h, p_state_time=h.p_state_time[:n + 1], p_state_interval=h.p_state_interval[:n],
+                                     pruned_mass=h.pruned_mass[:n]) for h in full[0].hypotheses)
+    return reach.Prediction(participant, settings, hyps), full[1][:n]
 
 
 def _lead(rau: _Prediction, t: float) -> tuple[float, float]:

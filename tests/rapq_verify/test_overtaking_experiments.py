@@ -132,3 +132,27 @@ def test_a_colliding_experiment_is_a_violation_with_its_witness(model) -> None:
     assert judged.witness["experiment_seed"] == 0 and judged.witness["time_s"] == 4.0
     with pytest.raises(Exception, match="seeds"):
         run_overtaking(model, seeds=(-1,))
+
+
+def test_memoised_predictions_are_fresh_propagations_bit_for_bit(model) -> None:
+    """An observed participant's prediction from the memo (a slice of one propagation over the
+    whole window) is what reach.predict and the conflict map give afresh; a second observation
+    in the same cell is served from the memo."""
+    import dataclasses as dc
+
+    from rapq_verify.overtaking import _participant_prediction
+    bicycle = model.scenario.participants[0]
+    for s_m, n_steps in ((47.3, 7), (47.3, 3), (61.0, 12)):
+        observed = dc.replace(bicycle, initial_s_m=(s_m - 1e-6, s_m + 1e-6), initial_v_mps=(6.1 - 1e-6, 6.1 + 1e-6))
+        settings = dc.replace(model.settings, n_steps=n_steps)
+        got, conflict = _participant_prediction(model, 0, observed, settings)
+        fresh = reach.predict(observed, settings, model.chains[0])
+        for a, b in zip(got.hypotheses, fresh.hypotheses):
+            np.testing.assert_array_equal(a.p_state_time, b.p_state_time)
+            np.testing.assert_array_equal(a.p_state_interval, b.p_state_interval)
+            np.testing.assert_array_equal(a.pruned_mass, b.pruned_mass)
+        np.testing.assert_array_equal(conflict, model.conflict_maps[0].apply(fresh))
+    size = len(model.memo)
+    nearby = dc.replace(bicycle, initial_s_m=(47.4 - 1e-6, 47.4 + 1e-6), initial_v_mps=(6.2 - 1e-6, 6.2 + 1e-6))
+    _participant_prediction(model, 0, nearby, dc.replace(model.settings, n_steps=5))
+    assert len(model.memo) == size          # the same state cell: no new propagation
