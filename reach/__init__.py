@@ -66,6 +66,7 @@ occupancy    position_regions, OccupancyMap / occupancy_map, occupancy, collisio
 montecarlo   simulate_monte_carlo (the independent reference), simulated_trajectories, l1_disagreement
 bound        ReachTube / reach_tube: sound weighted boxes (upper bounds of occupancy and collision)
 footprint    EgoTrajectory (the ego's own rectangle over time), collision estimate and upper bound, Monte Carlo reference
+quantities   CollisionQuantities / collision_quantities: the named estimate and sound upper bound per interval, with their kind
 scenarios    t_intersection (bicycle ahead, side-road car with two weighted path hypotheses)
 """
 
@@ -90,6 +91,14 @@ from reach.montecarlo import l1_disagreement, simulate_monte_carlo, simulated_tr
 from reach.models import AlthoffLongitudinalModel, Body, Example2EgoModel, LongitudinalModel
 from reach.partition import InputPartition, LateralStrips, StatePartition
 from reach.path import Arc, Line, Path
+from reach.quantities import (
+    ESTIMATE_KIND,
+    ESTIMATE_TOLERANCE,
+    UPPER_BOUND_KIND,
+    CollisionQuantities,
+    IntervalQuantity,
+    collision_quantities,
+)
 from reach.occupancy import (
     CollisionProbability,
     Occupancy,
@@ -133,13 +142,17 @@ __all__ = [
     "Body",
     "CacheRecord",
     "CollisionProbability",
+    "CollisionQuantities",
     "DriverModel",
+    "ESTIMATE_KIND",
+    "ESTIMATE_TOLERANCE",
     "EgoTrajectory",
     "Example2EgoModel",
     "FootprintCollision",
     "HypothesisPrediction",
     "HypothesisTube",
     "InputPartition",
+    "IntervalQuantity",
     "LateralStrips",
     "Line",
     "LongitudinalModel",
@@ -165,6 +178,7 @@ __all__ = [
     "TransitionMatrices",
     "TransitionSpec",
     "TubeSettings",
+    "UPPER_BOUND_KIND",
     "as_column_stochastic",
     "build_instant_matrices",
     "build_participant_chains",
@@ -174,6 +188,7 @@ __all__ = [
     "cached_transition_matrices_with_record",
     "collision_estimate",
     "collision_probability",
+    "collision_quantities",
     "collision_upper_bound",
     "combined_chain",
     "contact_table",

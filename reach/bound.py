@@ -77,6 +77,12 @@ class TubeSettings:
         Boxes lighter than this are dropped (their weight is added to the bound).
     bin_m : float
         Width of the position bins [m] on which the weights are stored per instant.
+    lateral_splits : int
+        Sub-strips per lateral strip in the contact test. The lateral offset is uniform in
+        its strip and independent of ``(s, v)``, so each sub-strip has the exact probability
+        ``p_strip / lateral_splits``; narrower sub-strips shrink the contact margin
+        (docs/reach.md: 1 sub-strip 1.51x, 4 sub-strips 1.29x the Monte Carlo probability
+        with exact positions).
     """
 
     n_input_splits: int = 4
@@ -85,9 +91,11 @@ class TubeSettings:
     v_quantum_mps: float = 0.25
     prune_below: float = 1e-8
     bin_m: float = 0.25
+    lateral_splits: int = 4
 
     def __post_init__(self) -> None:
         check_count("n_input_splits", self.n_input_splits)
+        check_count("lateral_splits", self.lateral_splits)
         if len(self.initial_splits) != 2:
             raise ReachConfigError("initial_splits", self.initial_splits, "two counts (position, speed)")
         for k, n in enumerate(self.initial_splits):
@@ -170,11 +178,31 @@ class ReachTube:
         n = int(np.ceil((hi - lo) / self.tube_settings.bin_m - 1e-9))
         return lo + self.tube_settings.bin_m * np.arange(n + 1)
 
+    def lateral_cells(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Sub-strips of the contact test: lower and upper lateral bounds [m] and exact probabilities.
+
+        Strip ``k`` is split into ``lateral_splits`` equal sub-strips (index
+        ``k * lateral_splits + j``), each of probability ``p_strip[k] / lateral_splits``
+        (the offset is uniform in its strip).
+        """
+        n = self.tube_settings.lateral_splits
+        d_lo, d_hi = self.participant.strips.bounds_m()
+        frac = np.arange(n + 1) / n
+        edges = d_hi[:, None] - (d_hi - d_lo)[:, None] * frac[None, :]  # left to right, as the strips
+        p = np.repeat(np.asarray(self.participant.strips.p_strip) / n, n)
+        return edges[:, 1:].ravel(), edges[:, :-1].ravel(), p
+
     def bound(self, hits: tuple[NDArray[np.bool_], ...]) -> NDArray[np.float64]:
-        """Upper bound per instant of the probability of a target given per hypothesis (:meth:`HypothesisTube.bound`)."""
+        """Upper bound per instant of the probability of a target given per hypothesis (:meth:`HypothesisTube.bound`).
+
+        Parameters
+        ----------
+        hits : tuple of ndarray of bool, shape (n_instants, n_bins, n_sub_strips) each
+            One contact table per hypothesis, over the sub-strips of :meth:`lateral_cells`.
+        """
         if len(hits) != len(self.hypotheses):
             raise ReachConfigError("hits", len(hits), f"{len(self.hypotheses)} tables (one per hypothesis)")
-        p_strip = np.asarray(self.participant.strips.p_strip)
+        p_strip = self.lateral_cells()[2]
         total = sum(h.p_weight * t.bound(table, p_strip)
                     for h, t, table in zip(self.participant.hypotheses, self.hypotheses, hits))
         return np.clip(np.asarray(total, dtype=float), 0.0, 1.0)

@@ -188,9 +188,10 @@ def _hits(
 
 
 def contact_table(tube: ReachTube, path: Path, ego: EgoTrajectory) -> NDArray[np.bool_]:
-    """Conservative contact table of one path: ``hits[i, b, k]`` at instant ``i``, position bin ``b``, strip ``k``.
+    """Conservative contact table of one path: ``hits[i, b, k]`` at instant ``i``, position bin ``b``, sub-strip ``k``.
 
-    The body at the centre ``(s_c, d_c)`` of the bin and strip, heading along the path,
+    The sub-strips are those of :meth:`reach.ReachTube.lateral_cells`. The body at the
+    centre ``(s_c, d_c)`` of the bin and sub-strip, heading along the path,
     enlarged on every side by
 
     .. math:: e = \\tfrac{h_s}{2}\\,(1 + (|d|_{max} + r_{body})\\, \\kappa_{max}) + \\tfrac{h_d}{2},
@@ -211,7 +212,7 @@ def contact_table(tube: ReachTube, path: Path, ego: EgoTrajectory) -> NDArray[np
     """
     edges = tube.bin_edges_m
     h_s = float(edges[1] - edges[0])
-    d_lo, d_hi = tube.participant.strips.bounds_m()
+    d_lo, d_hi, _ = tube.lateral_cells()
     h_d = d_hi - d_lo
     d_max = np.maximum(np.abs(d_lo), np.abs(d_hi))
     kappa = path.max_heading_rate_1pm

@@ -143,7 +143,8 @@ def test_contact_table_is_conservative_for_random_bodies_in_each_bin() -> None:
     ego = EgoTrajectory.along_path(scene.ego_path, t, 16.0 * t, scene.ego_body)
     rng = np.random.default_rng(2)
     edges = tube.bin_edges_m
-    d_lo, d_hi = car.strips.bounds_m()
+    d_lo, d_hi, p_sub = tube.lateral_cells()
+    assert d_lo.size == car.strips.n_strips * tube.tube_settings.lateral_splits and np.isclose(p_sub.sum(), 1.0)
     from reach.footprint import _hits, prediction_instants_s
 
     n_collisions = 0
@@ -153,7 +154,7 @@ def test_contact_table_is_conservative_for_random_bodies_in_each_bin() -> None:
             continue
         flagged = np.flatnonzero(table.any(axis=(0, 2)))
         b = rng.integers(max(flagged.min() - 8, 0), min(flagged.max() + 9, edges.size - 1), 4000)  # near the conflict
-        k = rng.integers(0, car.strips.n_strips, 4000)
+        k = rng.integers(0, d_lo.size, 4000)
         s = rng.uniform(edges[b], edges[b + 1])
         d = rng.uniform(d_lo[k], d_hi[k])
         exact = _hits(car, h.path, ego, prediction_instants_s(settings), s, d, 0.0)  # (n_instants, 4000)
@@ -165,6 +166,24 @@ def test_contact_table_is_conservative_for_random_bodies_in_each_bin() -> None:
 def _participant(path: Path, v0: float, car: Participant) -> Participant:
     return dataclasses.replace(car, hypotheses=(PathHypothesis("h", path, 1.0),), initial_s_m=(10.0, 16.0),
                                initial_v_mps=(v0, v0 + 2.0))
+
+
+def _crossing_case(
+    curved: bool, straight_m: float, radius_m: float, turn: str, v0: float, ego_speed: float, crossing_s: float,
+    ego_angle: float,
+) -> tuple[Participant, PredictionSettings, EgoTrajectory]:
+    """A car on a straight or curved path; the ego crosses it at ``crossing_s`` after 2.5 s (10 steps)."""
+    path = (_curved_path(straight_m, radius_m, np.pi / 2, turn) if curved
+            else Path.from_pieces((0.0, 0.0), 0.0, [Line(221.0)]))
+    participant = _participant(path, v0, t_intersection().side_car)
+    settings = PredictionSettings(n_steps=10)
+    xy, heading = path.pose(crossing_s)
+    direction = float(heading) + ego_angle
+    t = np.linspace(0.0, settings.n_steps * settings.dt_s, 51)
+    along = ego_speed * (t - 2.5)
+    ego = EgoTrajectory(t, xy[0] + along * np.cos(direction), xy[1] + along * np.sin(direction),
+                        np.full(t.shape, direction), Body(4.0, 2.0))
+    return participant, settings, ego
 
 
 @hyp_settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow],
@@ -215,6 +234,18 @@ def test_upper_bound_is_above_the_monte_carlo_confidence_limit(
     assert errors[1] <= errors[0] + noise and errors[2] <= errors[1] + noise, errors
     assert errors[2] <= 0.6 * errors[0] + noise, errors
     assert errors[2] <= 0.1 + 0.15 * float(mc.interval.sum()), errors
+
+
+def test_the_coverage_check_rejects_an_unsound_time_interval_treatment() -> None:
+    """The check of the Hypothesis test can fail: taking each interval's start instant for the
+    whole interval (a time-point set instead of the interval's sweep) falls below the Monte
+    Carlo 99.9% limit on a crossing where the sound bound stays above it."""
+    participant, settings, ego = _crossing_case(False, 40.0, 10.0, "left", 8.0, 12.0, 50.0, 1.57)
+    tube = reach_tube(participant, settings, COARSE)
+    ub_time, ub_interval = collision_upper_bound(tube, ego)
+    ucl = monte_carlo_collision(participant, settings, ego, 4000, 17).interval_upper_confidence(0.999)
+    assert np.all(ub_interval >= ucl - 1e-12)
+    assert np.any(ub_time[:-1] < ucl - 1e-12), "the start-instant variant should miss part of some interval"
 
 
 @pytest.fixture(scope="module")
