@@ -13,7 +13,9 @@ Per participant and resolution (the T-intersection, 18 steps of 0.5 s):
   least as close to the reference (mean over ``N_SEEDS`` seeds), and its time;
 - the footprint collision probability (ego at 16 m/s on its path): the interval sum of the
   estimate, of the sound upper bound (``reach.reach_tube``) and of Monte Carlo, the bound's
-  coverage (share of intervals with ``upper_bound >= `` the Monte Carlo 99.9% limit) and time.
+  coverage (share of intervals with ``upper_bound >= `` the Monte Carlo 99.9% limit) and time;
+- the side car's bound with exact positions (Monte Carlo samples against the contact table):
+  the excess of the spatial enclosure alone, apart from the tube's widths.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from reach import (  # noqa: E402
     build_transition_matrices,
     collision_estimate,
     collision_upper_bound,
+    contact_table,
     l1_disagreement,
     load_transition_matrices,
     monte_carlo_collision,
@@ -49,8 +52,45 @@ N_MC_COLLISION = 100_000
 RESOLUTIONS = ((5.0, 2.0), (2.5, 1.0), (1.25, 0.5), (1.25, 0.25))
 TUBES = {
     "fast": TubeSettings(n_input_splits=4, initial_splits=(10, 4), s_quantum_m=1.0, v_quantum_mps=0.25, prune_below=1e-8),
+    "fast, 1 sub-strip": TubeSettings(n_input_splits=4, initial_splits=(10, 4), s_quantum_m=1.0, v_quantum_mps=0.25,
+                                      prune_below=1e-8, lateral_splits=1),
     "default": TubeSettings(),
 }
+
+
+def contact_table_only(participant, settings, ego, tube_settings, n_samples: int, seed: int) -> float:
+    """Interval sum of the bound with exact positions: Monte Carlo samples tested against the contact table.
+
+    Each sample counts at an instant when the table flags its position bin and lateral sub-strip,
+    so the ratio to Monte Carlo is the excess of the spatial enclosure alone (bins, strips,
+    contact margin), without the tube's widths.
+    """
+    import dataclasses
+
+    from reach.montecarlo import simulated_trajectories
+
+    sub = dataclasses.replace(settings, n_steps=1)
+    tube = dataclasses.replace(reach_tube(participant, sub, tube_settings), settings=settings)
+    tables = {h.name: contact_table(tube, h.path, ego) for h in participant.hypotheses}
+    edges = tube.bin_edges_m
+    d_lo, d_hi, p_sub = tube.lateral_cells()
+    rng = np.random.default_rng([seed, 1])
+    n_sub = settings.n_substeps
+    n_inst = settings.n_steps * n_sub + 1
+    hit = np.zeros((n_samples, n_inst), dtype=bool)
+    row = 0
+    for h, k, s_t, _, gone in simulated_trajectories(participant, settings, n_samples, seed):
+        if k < 0:
+            continue
+        if k == 0:
+            strip = rng.choice(p_sub.size, size=s_t.shape[1], p=p_sub)
+            rows = slice(row, row + s_t.shape[1])
+            row += s_t.shape[1]
+        b = np.clip(np.searchsorted(edges, s_t, side="right") - 1, 0, edges.size - 2)
+        for j in range(n_sub + 1):
+            hit[rows, k * n_sub + j] |= tables[h.name][k * n_sub + j, b[j], strip] & ~gone[j]
+    idx = np.arange(settings.n_steps)[:, None] * n_sub + np.arange(n_sub + 1)[None, :]
+    return float(hit[:, idx].mean(axis=2).mean(axis=0).sum())
 
 
 def main() -> None:
@@ -101,6 +141,15 @@ def main() -> None:
             ratio = ub.sum() / mc.interval.sum() if mc.interval.sum() > 0 else np.inf
             print(f"| {part.name:<11} | {name:<8} | {ub.sum():>7.3f} | {mc.interval.sum():>7.4f} | {ratio:>7.1f} | "
                   f"{cover:>8.2f} | {t_tube:>7.1f} | {max(h.n_boxes.max() for h in tube.hypotheses):>7} |")
+
+    print("\nwhere the side car's bound comes from: the contact table alone (exact Monte Carlo positions, "
+          f"{N_MC_COLLISION:,} samples, tested against the flagged bins and sub-strips)\n")
+    car, mc_sum = scenario.side_car, mc_collision["side_car"].interval.sum()
+    for n_lat in (1, 4):
+        for bin_m in (0.25, 0.1):
+            ts = TubeSettings(bin_m=bin_m, lateral_splits=n_lat)
+            alone = contact_table_only(car, base, ego, ts, N_MC_COLLISION, 2026)
+            print(f"  bins {bin_m:g} m, {n_lat} sub-strip(s): {alone:.4f} = {alone / mc_sum:.2f} x Monte Carlo")
 
     print("\nconventions: L1 per step of the chain's interval distributions vs Monte Carlo of the same conventions "
           f"({N_REF:,} samples), default 5 m x 2 m/s cells\n")
