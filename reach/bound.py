@@ -19,15 +19,29 @@ the participant's stochastic model at the state and the input level:
   continuous end state: the accepted lateral acceleration level is drawn afresh (exact
   probabilities), and given the level the whole end box is free, restricted or both (exact
   extremes of the speed limit over the box's positions,
-  :meth:`reach.DriverModel.speed_limit_range_mps`). Drawing the next cell by inverse CDF
-  with one uniform ``Q`` (:class:`_InputSplits`), every piece of ``Q`` gets an exact
-  probability and the range of input cells the quantile can take for any input cell of
-  the box's range and any admissible status; a box
-  then holds an input-cell range ``[a_lo, a_hi]`` and its input is ``u = edges[alpha] +
-  w U`` with ``U`` uniform and independent of ``alpha``, so splitting ``U`` stays exact.
-  No weight is ever duplicated: the weights sum to at most 1.
-- **Merging and pruning.** Boxes with the same input-cell range whose lower corners fall in
-  the same quantum (``s_quantum_m`` x ``v_quantum_mps``) are replaced by their hull with the
+  :meth:`reach.DriverModel.speed_limit_range_mps`). The input is
+  ``u = edges[alpha] + w U`` with ``U`` uniform and independent of the past, so splitting
+  ``U`` stays exact. Two couplings (:attr:`TubeSettings.coupling`):
+
+  - ``"per_cell"`` (default): a box holds one weight ``m[alpha]`` per input cell. The
+    children of ``(box, alpha, piece of U)`` get the next cells' weights
+    ``m[alpha] / n_input_splits * sum_k p_k column_k[b, alpha]`` with ``column_k`` the free
+    or the restricted column when the level's status is certain and their elementwise
+    maximum when the box straddles the level's speed limit. That maximum duplicates
+    weight, so the weights may sum to more than 1, but no input-cell range widens a box.
+  - ``"quantile"``: drawing the next cell by inverse CDF with one uniform ``Q``
+    (:class:`_InputSplits`), every piece of ``Q`` gets an exact probability and the range
+    of input cells the quantile can take for any input cell of the box's range and any
+    admissible status; a box then holds an input-cell range ``[a_lo, a_hi]``. No weight
+    is ever duplicated (the weights sum to at most 1), but the ranges widen the boxes.
+
+- **Rounding.** The exact solution is evaluated in floating point, so box corners are off
+  by rounding (about 1e-13 m and m/s after 18 steps). Decisions absorb it with a slack of
+  :data:`ROUNDING_SLACK` (1e-9): a level's restriction status counts a box as "both" when a
+  corner is within the slack of the speed limit, and the contact test enlarges bodies by the
+  slack in metres (:func:`reach.contact_table`).
+- **Merging and pruning.** Boxes with the same input cell (``"per_cell"``: any) or
+  input-cell range (``"quantile"``) whose lower corners fall in the same quantum (``s_quantum_m`` x ``v_quantum_mps``) are replaced by their hull with the
   summed weight; boxes lighter than ``prune_below`` are dropped and their weight is added
   to every later bound (it may be anywhere). Boxes entirely past the partition's position
   range have left (positions never decrease) and are dropped.
@@ -46,6 +60,7 @@ so one tube serves every ego plan.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -56,13 +71,20 @@ from reach.prediction import Participant, PredictionSettings
 
 __all__ = ["TubeSettings", "HypothesisTube", "ReachTube", "reach_tube"]
 
+ROUNDING_SLACK = 1e-9
+"""Slack [m, m/s] that covers the floating-point rounding of box corners in the tube's decisions."""
+
+Coupling = Literal["per_cell", "quantile"]
+"""How a tube carries the input cell (:class:`TubeSettings`): one weight per input cell on a
+shared box (``"per_cell"``), or one input-cell range per box coupled by quantiles (``"quantile"``)."""
+
 
 @dataclass(frozen=True, slots=True)
 class TubeSettings:
     """Resolution of the weighted-box over-approximation.
 
-    The defaults take about 2 s (bicycle) and 20 s (side car, two paths) for the
-    T-intersection's 18 steps; finer settings tighten the bound slowly at a much higher
+    The defaults take a few seconds (bicycle) and about 10 s (side car, two paths) for
+    the T-intersection's 18 steps; finer quanta tighten the bound slowly at a much higher
     cost (docs/reach.md).
 
     Parameters
@@ -77,6 +99,14 @@ class TubeSettings:
         Boxes lighter than this are dropped (their weight is added to the bound).
     bin_m : float
         Width of the position bins [m] on which the weights are stored per instant.
+    coupling : {"per_cell", "quantile"}
+        ``"per_cell"`` (default): a box holds one weight per input cell and its children
+        share the box of the states; the next cell's weights are exact where every state
+        of the box is free or every state restricted for a level, and the elementwise
+        maximum of the free and restricted columns where the box straddles the level's
+        speed limit (weights may then sum to more than 1). ``"quantile"``: one input-cell
+        range per box, the next cell coupled by quantiles (no weight duplicated, but the
+        ranges widen the boxes near the speed limit). docs/reach.md compares them.
     lateral_splits : int
         Sub-strips per lateral strip in the contact test. The lateral offset is uniform in
         its strip and independent of ``(s, v)``, so each sub-strip has the exact probability
@@ -92,10 +122,13 @@ class TubeSettings:
     prune_below: float = 1e-8
     bin_m: float = 0.25
     lateral_splits: int = 4
+    coupling: Coupling = "per_cell"
 
     def __post_init__(self) -> None:
         check_count("n_input_splits", self.n_input_splits)
         check_count("lateral_splits", self.lateral_splits)
+        if self.coupling not in ("per_cell", "quantile"):
+            raise ReachConfigError("coupling", self.coupling, "'per_cell' or 'quantile'")
         if len(self.initial_splits) != 2:
             raise ReachConfigError("initial_splits", self.initial_splits, "two counts (position, speed)")
         for k, n in enumerate(self.initial_splits):
@@ -308,8 +341,8 @@ class _InputSplits:
     def statuses(cls, driver, path, s_lo, s_hi, v_lo, v_hi) -> NDArray[np.int64]:
         """Restriction status of every level over each box: shape (n_levels, n_boxes)."""
         v_min, v_max = driver.speed_limit_range_mps(path, s_lo, s_hi)
-        some = v_hi[None] > v_min  # some state of the box too fast for the level
-        every = v_lo[None] > v_max  # every state too fast
+        some = v_hi[None] + ROUNDING_SLACK > v_min  # some state of the box too fast for the level
+        every = v_lo[None] - ROUNDING_SLACK > v_max  # every state too fast
         return np.where(every, cls.RESTRICTED, np.where(some, cls.BOTH, cls.FREE))
 
 
@@ -357,7 +390,7 @@ def _hypothesis_tube(participant: Participant, path, settings: PredictionSetting
         for j in range(1, times.size):
             record(sl[j], sh[j], w)
         # next input cell: quantile pieces over the whole end box and input range
-        inside = sl[-1] < s_end  # boxes entirely past the range have left for good
+        inside = sl[-1] < s_end + ROUNDING_SLACK  # boxes entirely past the range have left for good
         e_sl, e_sh, e_vl, e_vh = sl[-1][inside], sh[-1][inside], vl[-1][inside], np.minimum(vh[-1][inside], v_top)
         status = _InputSplits.statuses(driver, path, e_sl, e_sh, e_vl, e_vh)  # (n_levels, n_inside)
         combo = _InputSplits.combo(ca_lo[inside][None], ca_hi[inside][None], status, n_u)
@@ -376,6 +409,81 @@ def _hypothesis_tube(participant: Participant, path, settings: PredictionSetting
                 + np.floor(cv_lo / qv).astype(np.int64))
         a_lo, a_hi, s_lo, s_hi, v_lo, v_hi, m = _merge(keys, nb_lo, nb_hi, cs_lo, cs_hi, cv_lo, cv_hi, wb)
         n_boxes.append(a_lo.size)
+    freeze = lambda xs: tuple(x.copy() for x in xs)  # noqa: E731
+    return HypothesisTube(freeze(los), freeze(his), freeze(ws), np.array(pruned_at), np.array(n_boxes))
+
+
+
+def _hypothesis_tube_per_cell(
+    participant: Participant, path, settings: PredictionSettings, tube: TubeSettings
+) -> HypothesisTube:
+    """Boxes with one weight per input cell (``coupling="per_cell"``, module docstring)."""
+    model, driver, inputs, part = participant.model, participant.driver, settings.inputs, settings.partition
+    free, restricted = driver.free_and_restricted(inputs)
+    # columns by restriction status of a level over the box: free, restricted, or either (elementwise max)
+    by_status = np.stack([free, restricted, np.maximum(free, restricted)])  # (status, b, a)
+    n_u = inputs.n_u
+    p_level = np.asarray(driver.p_lat_accel)
+    u_edges = inputs.edges
+    u_width = float(u_edges[1] - u_edges[0])
+    n_split = tube.n_input_splits
+    times = settings.dt_s * np.arange(settings.n_substeps + 1) / settings.n_substeps
+    s0, s_end = part.s_range_m
+    v_top = part.v_range_mps[1]
+    n_s, n_v = tube.initial_splits
+    s_edges = np.linspace(*participant.initial_s_m, n_s + 1)
+    v_edges = np.linspace(*participant.initial_v_mps, n_v + 1)
+    i_s, i_v = np.divmod(np.arange(n_s * n_v), n_v)
+    s_lo, s_hi, v_lo, v_hi = s_edges[i_s], s_edges[i_s + 1], v_edges[i_v], v_edges[i_v + 1]
+    weights = np.tile(participant.input_distribution() / (n_s * n_v), (n_s * n_v, 1))  # (n_boxes, n_u)
+    los: list[NDArray] = []
+    his: list[NDArray] = []
+    ws: list[NDArray] = []
+    pruned_at: list[float] = []
+    n_boxes = [s_lo.size]
+    pruned = 0.0
+
+    def record(lo_s: NDArray, hi_s: NDArray, w: NDArray) -> None:
+        lo_b, hi_b, w_b = _aggregate(_bins(lo_s, s0, tube.bin_m), _bins(hi_s, s0, tube.bin_m), w)
+        los.append(lo_b)
+        his.append(hi_b)
+        ws.append(w_b)
+        pruned_at.append(pruned)
+
+    record(s_lo, s_hi, weights.sum(axis=1))
+    qs, qv = tube.s_quantum_m, tube.v_quantum_mps
+    n_qs = int(np.ceil((s_end - s0) / qs)) + 2
+    n_qv = int(np.ceil(v_top / qv)) + 2
+    for _ in range(settings.n_steps):
+        box, a = np.nonzero(weights > 0.0)  # one child group per (box, input cell) with weight
+        q = np.tile(np.arange(n_split), box.size)
+        box, a = np.repeat(box, n_split), np.repeat(a, n_split)
+        w = weights[box, a] / n_split  # u = edges[a] + width U, U split into n_split exact pieces
+        sl, vl = model.trajectory(s_lo[box], v_lo[box], u_edges[a] + u_width * q / n_split, times)
+        sh, vh = model.trajectory(s_hi[box], v_hi[box], u_edges[a] + u_width * (q + 1) / n_split, times)
+        for j in range(1, times.size):
+            record(sl[j], sh[j], w)
+        inside = sl[-1] < s_end + ROUNDING_SLACK  # boxes entirely past the range have left for good
+        a, w = a[inside], w[inside]
+        e_sl, e_sh, e_vl, e_vh = sl[-1][inside], sh[-1][inside], vl[-1][inside], np.minimum(vh[-1][inside], v_top)
+        status = _InputSplits.statuses(driver, path, e_sl, e_sh, e_vl, e_vh)  # (n_levels, n)
+        # next input cell b: at most w sum_k p_k column[status_k][b, a] (exact unless a level is "both")
+        nxt = w[:, None] * np.einsum("k,knb->nb", p_level, by_status[status, :, a[None, :]])
+        light = nxt.sum(axis=1) < tube.prune_below
+        pruned += float(nxt[light].sum())
+        keep = ~light
+        q_s = lambda x: np.clip(np.floor((x - s0) / qs), 0, n_qs - 1).astype(np.int64)  # noqa: E731
+        q_v = lambda x: np.clip(np.floor(x / qv), 0, n_qv - 1).astype(np.int64)  # noqa: E731
+        keys = q_s(e_sl[keep]) * n_qv + q_v(e_vl[keep])
+        order = np.argsort(keys, kind="stable")
+        k_sorted = keys[order]
+        start = np.flatnonzero(np.concatenate([[True], k_sorted[1:] != k_sorted[:-1]]))
+        s_lo = np.minimum.reduceat(e_sl[keep][order], start)
+        s_hi = np.maximum.reduceat(e_sh[keep][order], start)
+        v_lo = np.minimum.reduceat(e_vl[keep][order], start)
+        v_hi = np.maximum.reduceat(e_vh[keep][order], start)
+        weights = np.add.reduceat(nxt[keep][order], start, axis=0)
+        n_boxes.append(s_lo.size)
     freeze = lambda xs: tuple(x.copy() for x in xs)  # noqa: E731
     return HypothesisTube(freeze(los), freeze(his), freeze(ws), np.array(pruned_at), np.array(n_boxes))
 
@@ -405,5 +513,6 @@ def reach_tube(participant: Participant, settings: PredictionSettings, tube: Tub
     participant.check_against(settings)
     if not participant.model.exact_monotone:
         raise ReachConfigError("participant.model", participant.model, "a model with an exact monotone solution")
-    tubes = tuple(_hypothesis_tube(participant, h.path, settings, tube) for h in participant.hypotheses)
+    build = _hypothesis_tube_per_cell if tube.coupling == "per_cell" else _hypothesis_tube
+    tubes = tuple(build(participant, h.path, settings, tube) for h in participant.hypotheses)
     return ReachTube(participant, settings, tube, tubes)

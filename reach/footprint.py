@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from reach._validate import check_count
-from reach.bound import ReachTube
+from reach.bound import ROUNDING_SLACK, ReachTube
 from reach.errors import ReachConfigError
 from reach.models import Body
 from reach.montecarlo import simulated_trajectories
@@ -196,6 +196,7 @@ def contact_table(tube: ReachTube, path: Path, ego: EgoTrajectory) -> NDArray[np
 
     .. math:: e = \\tfrac{h_s}{2}\\,(1 + (|d|_{max} + r_{body})\\, \\kappa_{max}) + \\tfrac{h_d}{2},
 
+    (plus :data:`reach.bound.ROUNDING_SLACK` metres for the rounding of the tube's positions)
     contains the body at every ``(s, d)`` of the bin and strip: the centre moves at most
     ``|s - s_c| (1 + |d| kappa) + |d - d_c|`` and the heading turns at most
     ``kappa |s - s_c|`` (``kappa`` the path's largest heading rate, ``r_body`` its half
@@ -216,7 +217,7 @@ def contact_table(tube: ReachTube, path: Path, ego: EgoTrajectory) -> NDArray[np
     h_d = d_hi - d_lo
     d_max = np.maximum(np.abs(d_lo), np.abs(d_hi))
     kappa = path.max_heading_rate_1pm
-    margin = 0.5 * h_s * (1.0 + (d_max + tube.participant.body.half_diagonal_m) * kappa) + 0.5 * h_d
+    margin = 0.5 * h_s * (1.0 + (d_max + tube.participant.body.half_diagonal_m) * kappa) + 0.5 * h_d + ROUNDING_SLACK
     s_c = 0.5 * (edges[:-1] + edges[1:])
     times = prediction_instants_s(tube.settings)
     return _hits(tube.participant, path, ego, times, s_c[:, None], (0.5 * (d_lo + d_hi))[None, :], margin[None, :])

@@ -248,6 +248,30 @@ def test_the_coverage_check_rejects_an_unsound_time_interval_treatment() -> None
     assert np.any(ub_time[:-1] < ucl - 1e-12), "the start-instant variant should miss part of some interval"
 
 
+def test_both_couplings_cover_monte_carlo_on_a_curve_and_only_per_cell_duplicates_weight() -> None:
+    """A car that brakes for a curve straddles the speed limit: ``per_cell`` takes the elementwise
+    maximum of the free and restricted columns there (weights above 1), ``quantile`` never
+    duplicates weight; both stay above the Monte Carlo 99.9% limit in every interval."""
+    participant, settings, ego = _crossing_case(True, 30.0, 12.0, "right", 10.0, 10.0, 40.0, 1.2)
+    mc = monte_carlo_collision(participant, settings, ego, 4000, 17)
+    assert mc.interval.sum() > 0.1  # a real conflict
+    ucl = mc.interval_upper_confidence(0.999)
+    heaviest = {}
+    for coupling in ("per_cell", "quantile"):
+        tube = reach_tube(participant, settings, dataclasses.replace(COARSE, coupling=coupling))
+        ub = collision_upper_bound(tube, ego)[1]
+        assert np.all(ub >= ucl - 1e-12), (coupling, ub, mc.interval)
+        heaviest[coupling] = max(float(w.sum()) for w in tube.hypotheses[0].weight)
+    assert heaviest["quantile"] <= 1.0 + 1e-9 < heaviest["per_cell"], heaviest
+
+
+def test_tube_settings_reject_an_unknown_coupling() -> None:
+    with pytest.raises(ReachConfigError, match="coupling"):
+        TubeSettings(coupling="centre")
+    with pytest.raises(ReachConfigError, match="lateral_splits"):
+        TubeSettings(lateral_splits=0)
+
+
 @pytest.fixture(scope="module")
 def side_car_at_16_mps():
     scene = t_intersection()
