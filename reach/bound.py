@@ -40,9 +40,10 @@ the participant's stochastic model at the state and the input level:
   :data:`ROUNDING_SLACK` (1e-9): a level's restriction status counts a box as "both" when a
   corner is within the slack of the speed limit, and the contact test enlarges bodies by the
   slack in metres (:func:`reach.contact_table`).
-- **Merging and pruning.** Boxes with the same input cell (``"per_cell"``: any) or
-  input-cell range (``"quantile"``) whose lower corners fall in the same quantum (``s_quantum_m`` x ``v_quantum_mps``) are replaced by their hull with the
-  summed weight; boxes lighter than ``prune_below`` are dropped and their weight is added
+- **Merging and pruning.** Boxes whose lower corners fall in the same quantum
+  (``s_quantum_m`` x ``v_quantum_mps``), and for ``"quantile"`` have the same input-cell
+  range, are replaced by their hull with the summed weights (per input cell for
+  ``"per_cell"``); boxes lighter than ``prune_below`` are dropped and their weight is added
   to every later bound (it may be anywhere). Boxes entirely past the partition's position
   range have left (positions never decrease) and are dropped.
 
@@ -111,8 +112,8 @@ class TubeSettings:
         Sub-strips per lateral strip in the contact test. The lateral offset is uniform in
         its strip and independent of ``(s, v)``, so each sub-strip has the exact probability
         ``p_strip / lateral_splits``; narrower sub-strips shrink the contact margin
-        (docs/reach.md: 1 sub-strip 1.51x, 4 sub-strips 1.29x the Monte Carlo probability
-        with exact positions).
+        (docs/reach.md: with exact positions, 1 sub-strip gives 1.43 times the side car's
+        Monte Carlo probability, 4 sub-strips 1.23 times).
     """
 
     n_input_splits: int = 4
@@ -413,7 +414,6 @@ def _hypothesis_tube(participant: Participant, path, settings: PredictionSetting
     return HypothesisTube(freeze(los), freeze(his), freeze(ws), np.array(pruned_at), np.array(n_boxes))
 
 
-
 def _hypothesis_tube_per_cell(
     participant: Participant, path, settings: PredictionSettings, tube: TubeSettings
 ) -> HypothesisTube:
@@ -454,6 +454,9 @@ def _hypothesis_tube_per_cell(
     qs, qv = tube.s_quantum_m, tube.v_quantum_mps
     n_qs = int(np.ceil((s_end - s0) / qs)) + 2
     n_qv = int(np.ceil(v_top / qv)) + 2
+    # any grouping is sound (a hull holds its boxes); the quanta bound what a hull adds
+    q_s = lambda x: np.clip(np.floor((x - s0) / qs), 0, n_qs - 1).astype(np.int64)  # noqa: E731
+    q_v = lambda x: np.clip(np.floor(x / qv), 0, n_qv - 1).astype(np.int64)  # noqa: E731
     for _ in range(settings.n_steps):
         box, a = np.nonzero(weights > 0.0)  # one child group per (box, input cell) with weight
         q = np.tile(np.arange(n_split), box.size)
@@ -472,8 +475,6 @@ def _hypothesis_tube_per_cell(
         light = nxt.sum(axis=1) < tube.prune_below
         pruned += float(nxt[light].sum())
         keep = ~light
-        q_s = lambda x: np.clip(np.floor((x - s0) / qs), 0, n_qs - 1).astype(np.int64)  # noqa: E731
-        q_v = lambda x: np.clip(np.floor(x / qv), 0, n_qv - 1).astype(np.int64)  # noqa: E731
         keys = q_s(e_sl[keep]) * n_qv + q_v(e_vl[keep])
         order = np.argsort(keys, kind="stable")
         k_sorted = keys[order]
