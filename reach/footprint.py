@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from reach._validate import check_count
-from reach.bound import ReachTube
+from reach.bound import ROUNDING_SLACK, ReachTube
 from reach.errors import ReachConfigError
 from reach.models import Body
 from reach.montecarlo import simulated_trajectories
@@ -188,13 +188,15 @@ def _hits(
 
 
 def contact_table(tube: ReachTube, path: Path, ego: EgoTrajectory) -> NDArray[np.bool_]:
-    """Conservative contact table of one path: ``hits[i, b, k]`` at instant ``i``, position bin ``b``, strip ``k``.
+    """Conservative contact table of one path: ``hits[i, b, k]`` at instant ``i``, position bin ``b``, sub-strip ``k``.
 
-    The body at the centre ``(s_c, d_c)`` of the bin and strip, heading along the path,
+    The sub-strips are those of :meth:`reach.ReachTube.lateral_cells`. The body at the
+    centre ``(s_c, d_c)`` of the bin and sub-strip, heading along the path,
     enlarged on every side by
 
     .. math:: e = \\tfrac{h_s}{2}\\,(1 + (|d|_{max} + r_{body})\\, \\kappa_{max}) + \\tfrac{h_d}{2},
 
+    (plus :data:`reach.bound.ROUNDING_SLACK` metres for the rounding of the tube's positions)
     contains the body at every ``(s, d)`` of the bin and strip: the centre moves at most
     ``|s - s_c| (1 + |d| kappa) + |d - d_c|`` and the heading turns at most
     ``kappa |s - s_c|`` (``kappa`` the path's largest heading rate, ``r_body`` its half
@@ -211,11 +213,11 @@ def contact_table(tube: ReachTube, path: Path, ego: EgoTrajectory) -> NDArray[np
     """
     edges = tube.bin_edges_m
     h_s = float(edges[1] - edges[0])
-    d_lo, d_hi = tube.participant.strips.bounds_m()
+    d_lo, d_hi, _ = tube.lateral_cells()
     h_d = d_hi - d_lo
     d_max = np.maximum(np.abs(d_lo), np.abs(d_hi))
     kappa = path.max_heading_rate_1pm
-    margin = 0.5 * h_s * (1.0 + (d_max + tube.participant.body.half_diagonal_m) * kappa) + 0.5 * h_d
+    margin = 0.5 * h_s * (1.0 + (d_max + tube.participant.body.half_diagonal_m) * kappa) + 0.5 * h_d + ROUNDING_SLACK
     s_c = 0.5 * (edges[:-1] + edges[1:])
     times = prediction_instants_s(tube.settings)
     return _hits(tube.participant, path, ego, times, s_c[:, None], (0.5 * (d_lo + d_hi))[None, :], margin[None, :])
