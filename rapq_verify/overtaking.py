@@ -99,8 +99,11 @@ ego's rear is past the bicycle's conservative front (its ``1 - p_lead_quantile``
 quantile), then back, to the end of the prediction at most.
 
 The FCU is Example 1's (:class:`rapq_verify.fcu.FeasibilityChecker`, FCL collision queries
-in space-time): the LQR-tracked ego, simulated every ``check_dt_s`` along the plan to its
-end, against the high-risk set R_h. The RAU's grid holds, per cell, the probability that a
+in space-time): the LQR-tracked ego and its reach tube, simulated every ``check_dt_s``
+along the plan, against the high-risk set R_h. A plan decided at this update is checked to
+its end (so a change out, the whole overtaking); at the other checks (every env
+transition, and the pl of an update that keeps a lane change in progress) the FCU monitors
+the plan being flown over the next ``preview_s`` (the paper's :math:`n\\tau_{env}`). The RAU's grid holds, per cell, the probability that a
 road user meets the ego's body *with the ego's centre in the cell*; so R_h is the
 space-time boxes of the cells whose conflict probability in a prediction interval is at
 least ``tau_p`` (merged along ``s``), and the FCU checks the path of the tracked centre
@@ -1066,9 +1069,10 @@ def _lane_reference(man: _Manoeuvre, moves: list[float], profile: hybrid.Longitu
 
 
 def _fcu_check(checker: FeasibilityChecker, reference: hybrid.LateralReference, profile: hybrid.LongitudinalProfile,
-               vehicle: hybrid.VehicleState, t_s: float, dt_s: float, risk: RiskSet) -> FcuRecord:
-    """The FCU on a plan (``reference``, ``profile``) from ``vehicle`` at time ``t_s`` to the plan's end,
-    every ``dt_s``: the tracked ego centre and its reach tube against ``risk``.
+               vehicle: hybrid.VehicleState, t_s: float, dt_s: float, risk: RiskSet,
+               end_s: float | None = None) -> FcuRecord:
+    """The FCU on a plan (``reference``, ``profile``) from ``vehicle`` at time ``t_s`` to ``end_s``
+    (default: the plan's end), every ``dt_s``: the tracked ego centre and its reach tube against ``risk``.
 
     The nominal run is the saturated plant's; the tube is the exact interval hull of the
     linear loop from Example 1's initial-state box and disturbance bound
@@ -1076,7 +1080,8 @@ def _fcu_check(checker: FeasibilityChecker, reference: hybrid.LateralReference, 
     step either side, the tube's also its lateral bounds.
     """
     t0 = time.perf_counter()
-    n = max(1, int(math.floor((profile.end_s - t_s) / dt_s + _EPS)))
+    end = profile.end_s if end_s is None else min(end_s, profile.end_s)
+    n = max(1, int(math.floor((end - t_s) / dt_s + _EPS)))
     x, v = profile.sample(t_s, dt_s, n)
     motion = (x - x[0] + vehicle.x_m, np.clip(v, _PLANT.min_speed_mps, _PLANT.max_speed_mps))
     run = hybrid.simulate_tracking(_TRACKER, reference, vehicle, n * dt_s, dt_s, profile=motion)
@@ -1336,7 +1341,7 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
     planner = _Planner(model, rau)
     events: list[Event] = []
     checks: list[FcuRecord] = []
-    held: dict[str, object] = {"man": _Manoeuvre(0, -math.inf, 0.0), "plan": None}
+    held: dict[str, object] = {"man": _Manoeuvre(0, -math.inf, 0.0), "plan": None, "decided_s": None}
     hold = hybrid.HoldLaneAndBrake(lane_centres_m=(0.0, LANE_WIDTH_M), decel_mps2=cfg.follow_decel_mps2,
                                    params=_PLANT)
 
@@ -1361,7 +1366,7 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
             ego = _Ego(model, 0, t, vehicle.x_m, vehicle.speed_mps, vehicle.y_m)
             dec = planner.decide(ego, 0, man, vehicle)
             chosen = dec.plan
-            held["man"] = chosen.manoeuvre
+            held["man"], held["decided_s"] = chosen.manoeuvre, t
             events.append(Event(t, dec.kind, dec.cause, chosen.manoeuvre.lane, dec.plan_end, dec.expected_cost,
                                 dec.check, dec.rejected, dec.result.solver, dec.result.status,
                                 dec.result.certificate))
@@ -1370,8 +1375,13 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
 
     def feasibility(env: _Env, vehicle: hybrid.VehicleState, plan_h: hybrid.Plan) -> hybrid.FeasibilityVerdict:
         assert plan_h.longitudinal is not None
+        # a plan decided now is checked to its end (a change out: the whole overtaking); at the other
+        # checks the FCU monitors the plan being flown over the preview (the paper's n tau_env)
+        decided_now = held["decided_s"] == env.time_s and plan_h.created_s == env.time_s
+        end = None if decided_now else env.time_s + cfg.preview_s
         record = dataclasses.replace(_fcu_check(planner.checker, plan_h.reference, plan_h.longitudinal, vehicle,
-                                                env.time_s, cfg.check_dt_s, planner.risk), plan_created_s=plan_h.created_s)
+                                                env.time_s, cfg.check_dt_s, planner.risk, end),
+                                     plan_created_s=plan_h.created_s)
         planner.t_plan += record.check_s
         checks.append(record)
         if record.feasible:
