@@ -1,8 +1,9 @@
 """Shared by the benchmark scripts: their import-path fix and their timer.
 
-Importing this module takes the ``bench/`` folder off ``sys.path``: the scripts
-``bench/hybrid.py`` and ``bench/reach.py`` would otherwise shadow the packages of the
-same names. Import it before any project package.
+Importing this module takes the ``bench/`` folder off ``sys.path``, so that no script
+here can shadow a package of the same name (the scripts are named ``*_bench.py`` where
+they would: ``bench/reach_bench.py``, ``bench/hybrid_bench.py``). Import it before any
+project package.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Benchmark of the reach package: accuracy and speed of the chain, the sound bound, the cache, Monte Carlo.
 
-Run: ``.venv/bin/python bench/reach.py``. Prints medians of repeated runs and ratios against
+Run: ``.venv/bin/python bench/reach_bench.py``. Prints medians of repeated runs and ratios against
 baselines measured in the same run; nothing is asserted. The cache timings use a temporary
 directory that is removed afterwards.
 

@@ -1,6 +1,6 @@
 """Benchmark of the hybrid package: medians of repeated runs, with a side-by-side baseline.
 
-Run: ``.venv/bin/python bench/hybrid.py``. Cases:
+Run: ``.venv/bin/python bench/hybrid_bench.py``. Cases:
 
 - closed loop: Example 1's 12 s horizon at dt = 0.01 s from Table II's initial state along a
   lane change (exact discretisation); baseline: scipy's ``solve_ivp`` (DOP853) on the same
