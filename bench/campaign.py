@@ -24,7 +24,7 @@ try:
 except ModuleNotFoundError:     # a pool worker re-importing this script: sys.path is already fixed
     pass
 
-from rapq_verify.campaign import parse_campaign, run_campaign  # noqa: E402
+from rapq_verify.campaign import parse_campaign, run_campaign
 
 _SCALED_REWARDS = ("rewards = [{dominance_ratio = 10.0, sa = {mean = 0.0, std = 1e-4}, un = {mean = 10.0, std = 1e-4}, "
                    "hr = {mean = 1.0, std = 1e-3, low = 0.0, high = 10.0}, "

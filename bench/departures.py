@@ -20,18 +20,18 @@ try:
 except ModuleNotFoundError:
     pass
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from rapq_verify.highway import Vehicle, paper_highway  # noqa: E402
-from rapq_verify.pipeline import HighwaySettings, run_many  # noqa: E402
-from rapq_verify.rau import RiskThresholds  # noqa: E402
-from rapq_verify.rewards import TruncatedNormal, paper_reward_model  # noqa: E402
+from rapq_verify.highway import Vehicle, paper_highway
+from rapq_verify.pipeline import HighwayRuns, HighwaySettings, run_many
+from rapq_verify.rau import RiskThresholds
+from rapq_verify.rewards import TruncatedNormal, paper_reward_model
 
 
-def _figures(runs) -> dict:
+def _figures(runs: HighwayRuns) -> dict[str, str]:
     plans = sum(len(r.plans) for r in runs.runs)
     made = sum(not f.feasible for r in runs.runs for f in r.fcu if f.time_s == f.plan_created_s)
-    first = [r.first_infeasible().time_s for r in runs.runs if r.first_infeasible() is not None]
+    first = [bad.time_s for r in runs.runs if (bad := r.first_infeasible()) is not None]
     dev = np.concatenate([r.plan_deviation_m for r in runs.runs])
     return {"collisions": f"{runs.collisions}/{len(runs.runs)}",
             "infeasible when made": f"{made}/{plans}",

@@ -28,14 +28,14 @@ import time
 from pathlib import Path
 
 try:
-    import _bench  # noqa: F401  first: keeps bench/ off sys.path
+    import _bench
 except ModuleNotFoundError:     # a pool worker re-importing this script: sys.path is already fixed
     pass
 
-import numpy as np  # noqa: E402
-from scipy.stats import binomtest  # noqa: E402
+import numpy as np
+from scipy.stats import binomtest
 
-from rapq_verify.campaign import parse_campaign, run_campaign  # noqa: E402
+from rapq_verify.campaign import parse_campaign, run_campaign
 
 PAPER_FIRST_DETECTION_S = 4.0
 """The paper's Example 1 text: the FCU flags an infeasible plan at about t = 4 s."""

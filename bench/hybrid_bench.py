@@ -16,23 +16,23 @@ from typing import Callable
 
 from _bench import median_s  # first: keeps bench/ off sys.path, so `hybrid` is the package
 
-import numpy as np  # noqa: E402
-from scipy.integrate import solve_ivp  # noqa: E402
+import numpy as np
+from scipy.integrate import solve_ivp
 
-from hybrid.automaton import AutomatonTiming, FeasibilityVerdict, HybridAutomaton  # noqa: E402
-from hybrid.lqr import LateralTracker  # noqa: E402
-from hybrid.reference import reference_from_waypoints  # noqa: E402
-from hybrid.simulate import discretise, simulate_tracking  # noqa: E402
-from hybrid.tube import reach_tube  # noqa: E402
-from hybrid.vehicle import TABLE_II_INITIAL_STATE, SingleTrackParams, single_track_matrices  # noqa: E402
-from hybrid.zonotope import Zonotope  # noqa: E402
+from hybrid.automaton import AutomatonTiming, FeasibilityVerdict, HybridAutomaton
+from hybrid.lqr import LateralTracker
+from hybrid.reference import reference_from_waypoints
+from hybrid.simulate import discretise, simulate_tracking
+from hybrid.tube import ReachTube, reach_tube
+from hybrid.vehicle import TABLE_II_INITIAL_STATE, SingleTrackParams, single_track_matrices
+from hybrid.zonotope import Zonotope
 
 V0 = 16.75
 TRACKER = LateralTracker()
 REFERENCE = reference_from_waypoints(
     np.column_stack([3.5 * np.arange(60), [1.0] * 3 + [3.0, 5.0] + [6.0] * 55]), V0, SingleTrackParams()
 )
-X0 = Zonotope.box(TABLE_II_INITIAL_STATE.lateral, [0.3, 0.02, 0.05, 0.1])
+X0 = Zonotope.box(TABLE_II_INITIAL_STATE.lateral, np.array([0.3, 0.02, 0.05, 0.1]))
 W_BAR = np.array([0.0, 0.0, 0.05, 0.1])
 
 
@@ -58,7 +58,7 @@ def closed_loop_solve_ivp(dt: float = 0.01, n: int = 1200) -> np.ndarray:
     return x
 
 
-def tube() -> object:
+def tube() -> ReachTube:
     return reach_tube(TRACKER, REFERENCE, X0, 0.0, V0, 0.2, 39, W_BAR)
 
 

@@ -25,8 +25,8 @@ import _bench  # noqa: F401  first: keeps bench/ off sys.path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository: tests.rapq_verify.overtaking_oracle
 
-from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking  # noqa: E402
-from tests.rapq_verify.overtaking_oracle import (  # noqa: E402
+from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking
+from tests.rapq_verify.overtaking_oracle import (
     GRID_POSITIONS_M,
     GRID_TURN_WEIGHTS,
     OracleSettings,
@@ -45,7 +45,8 @@ def main() -> None:
     settings = OracleSettings(n_samples=args.samples, start_step_s=args.start_step, seed=args.seed)
     t0 = time.perf_counter()
     oracle = OvertakingOracle(base, settings)
-    rows, confusion, run_s = [], {}, []
+    rows, run_s = [], []
+    confusion: dict[tuple[str, bool], int] = {}
     for s0 in GRID_POSITIONS_M:
         verdicts = oracle.verdicts(s0, GRID_TURN_WEIGHTS)
         for verdict in verdicts:
@@ -84,15 +85,15 @@ def main() -> None:
           f"{unsafe}/{len(rows)}")
     print(f"one Example 2 build + run (planner, both baselines, {args.experiments} experiments): median "
           f"{statistics.median(run_s):.3f} s; whole bench {total:.1f} s")
-    experiments = [e for row in rows for e in row[5]]
-    if experiments:
+    every = [e for row in rows for e in row[5]]
+    if every:
         for decision in ("exists", "none", "undecided"):
             mine = [e for row in rows if row[2] == decision for e in row[5]]
             if mine:
                 print(f"experiments where the oracle says {decision}: {sum(e.overtakes for e in mine)}/{len(mine)} "
                       f"overtake, {sum(e.collision_s is not None for e in mine)}/{len(mine)} collide")
-        print(f"one experiment: median {statistics.median(e.timings_s['total'] for e in experiments):.3f} s "
-              f"(RAU {statistics.median(e.timings_s['rau'] for e in experiments):.3f} s)")
+        print(f"one experiment: median {statistics.median(e.timings_s['total'] for e in every):.3f} s "
+              f"(RAU {statistics.median(e.timings_s['rau'] for e in every):.3f} s)")
 
 
 if __name__ == "__main__":

@@ -23,8 +23,8 @@ import _bench  # noqa: F401  first: keeps bench/ off sys.path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository: tests.rapq_verify.overtaking_oracle
 
-from rapq_verify.overtaking import OvertakingConfig  # noqa: E402
-from tests.rapq_verify.overtaking_oracle import (  # noqa: E402
+from rapq_verify.overtaking import OvertakingConfig
+from tests.rapq_verify.overtaking_oracle import (
     GRID_POSITIONS_M as POSITIONS_M,
     GRID_TURN_WEIGHTS as TURN_WEIGHTS,
     OracleSettings,
@@ -78,7 +78,7 @@ def main() -> None:
           f"z = {settings.z:g}, seed {settings.seed}")
     floor = settings.z ** 2 / (settings.n_samples + settings.z ** 2)
     print(f"smallest upper bound possible (no collision in a set): {floor:.4f}"
-          + ("" if floor <= oracle.tau_p else f" > tau_p: 'exists' is out of reach, raise --samples"))
+          + ("" if floor <= oracle.tau_p else " > tau_p: 'exists' is out of reach, raise --samples"))
     print(f"candidates: {every.n} = {every.n // len(settings.return_gaps_m)} start times (every "
           f"{settings.start_step_s:g} s) x {len(settings.return_gaps_m)} return gaps "
           f"({min(settings.return_gaps_m):+g}..{max(settings.return_gaps_m):+g} m); {over.n} overtake "

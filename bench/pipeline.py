@@ -18,18 +18,20 @@ from pathlib import Path
 
 from _bench import median_s  # first: keeps bench/ off sys.path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-import hybrid  # noqa: E402
-from rapq_verify.fcu import FeasibilityChecker  # noqa: E402
-from rapq_verify.highway import _occupancy_strips, highway_occupancy_strips, paper_highway  # noqa: E402
-from rapq_verify.pipeline import (HighwaySettings, _footprints_of, assess_risk, check_plan,  # noqa: E402
+import hybrid
+from rapq_verify.fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
+from rapq_verify.highway import HighwayScenario, _occupancy_strips, highway_occupancy_strips, paper_highway
+from rapq_verify.mdp import ControllerModel, LocalMDP
+from rapq_verify.planner import Plan, QResult
+from rapq_verify.pipeline import (HighwaySettings, _footprints_of, assess_risk, check_plan,
                                   plan_waypoints, run_highway)
-from rapq_verify.rau import cv_occupancy_strips  # noqa: E402
+from rapq_verify.rau import cv_occupancy_strips
 
 sys.path.append(str(Path(__file__).resolve().parent.parent))     # the oracles live with the tests
-from tests.hybrid.oracle import dense_generators, stepwise_plant  # noqa: E402
-from tests.rapq_verify.oracles import dense_occupancy, fresh_fcl_pairs  # noqa: E402
+from tests.hybrid.oracle import dense_generators, stepwise_plant
+from tests.rapq_verify.oracles import dense_occupancy, fresh_fcl_pairs
 
 
 def main() -> None:
@@ -44,20 +46,20 @@ def main() -> None:
     checker = FeasibilityChecker(settings.p_threshold)
     rng = np.random.default_rng(0)
 
-    def rau():
+    def rau() -> RiskSet:
         _occupancy_strips.cache_clear()   # every env step sees new traffic: no cached occupancy for the RAU
         return assess_risk(scenario, settings, 0.0, ego, vehicles)
 
-    def plan():
+    def plan() -> tuple[np.ndarray, hybrid.LateralReference, QResult, Plan, ControllerModel, LocalMDP]:
         return plan_waypoints(scenario, settings, ego, vehicles, rng)
 
     risk = rau()
     reference = plan()[1]                 # the plan is the reference the car tracks
 
-    def fcu():
+    def fcu() -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
         return check_plan(checker, tracker, settings, 0.0, ego, reference, risk)
 
-    def cycle():
+    def cycle() -> tuple[FeasibilityResult, FeasibilityResult | None, Footprints | None]:
         r = rau()
         return check_plan(checker, tracker, settings, 0.0, ego, plan()[1], r)
 
@@ -83,7 +85,7 @@ def main() -> None:
         ("Example 1 run, 12 s, alpha 0.2", t_run, t_run / 12.0, "x real time; target <= 0.5 s"),
     ]
     rows += [(f"  of which {k} (median per run)", v, v / t_run, "share of the run") for k, v in parts.items()]
-    from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking  # noqa: PLC0415
+    from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking
 
     model = build_overtaking(OvertakingConfig())  # offline: participants, cached chains, grid
     run_overtaking(model)
@@ -98,8 +100,8 @@ def main() -> None:
     fast_paths(args.repeats * 5, scenario, settings, tracker, reference, risk)
 
 
-def fast_paths(repeats: int, scenario, settings: HighwaySettings, tracker: hybrid.LateralTracker,
-               reference: hybrid.LateralReference, risk) -> None:
+def fast_paths(repeats: int, scenario: HighwayScenario, settings: HighwaySettings, tracker: hybrid.LateralTracker,
+               reference: hybrid.LateralReference, risk: RiskSet) -> None:
     """Each fast path of the loop against the plain implementation it replaced, on Example 1's t = 0 inputs."""
     ego, dt, horizon = hybrid.TABLE_II_INITIAL_STATE, settings.fcu_dt_s, settings.fcu_horizon_s
     n = round(horizon / dt)

@@ -13,11 +13,11 @@ import argparse
 
 from _bench import median_s  # first: keeps bench/ off sys.path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from rapq_verify.errors import RangeError  # noqa: E402
-from rapq_verify.highway import paper_highway  # noqa: E402
-from rapq_verify.planner import ConvexProgram, kernel_of, solve  # noqa: E402
+from rapq_verify.errors import RangeError
+from rapq_verify.highway import paper_highway
+from rapq_verify.planner import ConvexProgram, QResult, kernel_of, solve
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
     vi_small = median_s(lambda: solve(small, alpha), args.repeats * 4)
     ref = solve(small, alpha)
 
-    def build_and_solve():
+    def build_and_solve() -> QResult:
         k = kernel_of(small, alpha, "nested")
         return ConvexProgram(k).solve(k)
 

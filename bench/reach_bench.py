@@ -19,12 +19,13 @@ Per participant and resolution (the T-intersection, 18 steps of 0.5 s):
 from __future__ import annotations
 
 import tempfile
+from functools import partial
 
 from _bench import median_s  # first: keeps bench/ off sys.path, so `import reach` is the package
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from reach import (  # noqa: E402
+from reach import (
     EgoTrajectory,
     PredictionSettings,
     StatePartition,
@@ -69,18 +70,18 @@ def main() -> None:
         st = PredictionSettings(partition=StatePartition(ds_m=ds, dv_mps=dv))
         for part in scenario.participants:
             spec = st.transition_spec(part.model)
-            t_build = median_s(lambda: build_transition_matrices(spec), 3)
+            t_build = median_s(partial(build_transition_matrices, spec), 3)
             ch = build_participant_chains(part, st, build_transition_matrices(spec))
             chain = predict(part, st, ch)
             ref = simulate_monte_carlo(part, st, N_REF, 99)
             chain_err = float(l1_disagreement(chain, ref).mean())
-            t_chain = median_s(lambda: predict(part, st, ch), 11)
+            t_chain = median_s(partial(predict, part, st, ch), 11)
             n, mc_err = 4, np.inf
             while mc_err > chain_err and n < N_REF // 4:
                 n *= 2
                 mc_err = float(np.mean([l1_disagreement(simulate_monte_carlo(part, st, n, s), ref).mean()
                                         for s in range(N_SEEDS)]))
-            t_mc = median_s(lambda: simulate_monte_carlo(part, st, n, 0), 5)
+            t_mc = median_s(partial(simulate_monte_carlo, part, st, n, 0), 5)
             est = collision_estimate(part, st, ch, ego)[1].sum()
             print(f"| {part.name:<11} | {f'{ds:g} m x {dv:g} m/s':<13} | {chain_err:>6.3f} | {1e3 * t_build:>8.1f} | "
                   f"{1e3 * t_chain:>8.2f} | {n:>7} | {mc_err:>6.3f} | {1e3 * t_mc:>8.2f} | {t_mc / t_chain:>8.2f} | "
@@ -93,7 +94,7 @@ def main() -> None:
     print("|" + "|".join("-" * (w + 2) for w in (11, 8, 7, 7, 7, 8, 7, 7)) + "|")
     for name, ts in TUBES.items():
         for part in scenario.participants:
-            t_tube = median_s(lambda: reach_tube(part, base, ts), 1, warm_up=False)
+            t_tube = median_s(partial(reach_tube, part, base, ts), 1, warm_up=False)
             tube = reach_tube(part, base, ts)
             ub = collision_upper_bound(tube, ego)[1]
             mc = mc_collision[part.name]
@@ -112,7 +113,7 @@ def main() -> None:
         print(f"  {conventions:<8} bicycle {errs[0]:.3f}   side_car {errs[1]:.3f}")
     print("same scenario (default participants), only the time-interval instants and cells differ:")
     for conventions in ("default", "cora"):
-        st = PredictionSettings(conventions=conventions)
+        st = PredictionSettings(conventions=conventions)  # type: ignore[arg-type]  # the literal's two values
         errs = [float(l1_disagreement(predict(p, st), simulate_monte_carlo(p, st, N_REF, 7)).mean())
                 for p in scenario.participants]
         print(f"  {conventions:<8} bicycle {errs[0]:.3f}   side_car {errs[1]:.3f}")

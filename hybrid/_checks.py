@@ -12,7 +12,9 @@ __all__ = ["positive", "non_negative", "finite", "steps_of", "array_of"]
 
 
 def finite(field: str, value: float) -> float:
-    """Return ``value`` as a float, or raise if it is not a finite real number."""
+    """Return ``value`` as a float, or raise if it is not a finite real number (a bool or a text is not)."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise HybridConfigError(field, value, "a finite real number")
     try:
         number = float(value)
     except (TypeError, ValueError):
@@ -55,7 +57,7 @@ def array_of(field: str, value: object, shape: tuple[int | None, ...]) -> np.nda
         array = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise HybridConfigError(field, value, f"a real array of shape {_shape_text(shape)}") from None
-    if array.ndim != len(shape) or any(w is not None and w != n for w, n in zip(shape, array.shape)):
+    if array.ndim != len(shape) or any(w is not None and w != n for w, n in zip(shape, array.shape, strict=True)):
         raise HybridConfigError(field, f"array of shape {array.shape}", f"shape {_shape_text(shape)}")
     if not np.all(np.isfinite(array)):
         raise HybridConfigError(field, value, "finite entries only")

@@ -222,7 +222,9 @@ class HybridState:
 
     def with_clocks_zeroed(self, which: tuple[Clock, ...]) -> tuple[int, int, int]:
         """The clocks with ``which`` reset to 0."""
-        return tuple(0 if c.value in {w.value for w in which} else v for c, v in zip(Clock, self.clocks))
+        zeroed = {w.value for w in which}
+        env, pl, safe = (0 if c.value in zeroed else v for c, v in zip(Clock, self.clocks, strict=True))
+        return env, pl, safe
 
 
 @dataclass(frozen=True, slots=True)
@@ -234,17 +236,22 @@ class Guard:
     delta: Delta | None = None
     mode: Mode | None = None
 
+    def __post_init__(self) -> None:
+        if (self.clock is None) != (self.period_steps is None):
+            raise HybridConfigError("Guard", f"clock = {self.clock}, period_steps = {self.period_steps}",
+                                    "a clock together with its period, or neither")
+
     def holds(self, q: HybridState) -> bool:
         """Whether the guard is satisfied at ``q``."""
         return (
-            (self.clock is None or q.clock(self.clock) >= self.period_steps)
+            (self.clock is None or self.period_steps is None or q.clock(self.clock) >= self.period_steps)
             and (self.delta is None or q.delta is self.delta)
             and (self.mode is None or q.mode is self.mode)
         )
 
     def steps_until(self, q: HybridState) -> int | None:
         """Steps of flow until the clock part is satisfied (``None``: flow never enables it)."""
-        if self.clock is None or (self.delta is not None and q.delta is not self.delta):
+        if self.clock is None or self.period_steps is None or (self.delta is not None and q.delta is not self.delta):
             return None
         if self.mode is not None and q.mode is not self.mode:
             return None
@@ -253,7 +260,7 @@ class Guard:
     def describe(self, dt_s: float) -> str:
         """The guard as text, e.g. ``t_env = 0.2 s and Delta = not``."""
         parts = []
-        if self.clock is not None:
+        if self.clock is not None and self.period_steps is not None:
             parts.append(f"t_{self.clock.name.lower()} = {self.period_steps * dt_s:g} s")
         if self.delta is not None:
             parts.append(f"Delta = {self.delta.value}")
@@ -403,7 +410,7 @@ class ExecutionFragment:
         runs = [p.samples for p in self.pieces if p.samples is not None]
         keep = [slice(None)] + [slice(1, None)] * (len(runs) - 1)
         names = TrackingTrajectory.__slots__
-        return TrackingTrajectory(*(np.concatenate([getattr(r, n)[s] for r, s in zip(runs, keep)]) for n in names))
+        return TrackingTrajectory(*(np.concatenate([getattr(r, n)[s] for r, s in zip(runs, keep, strict=True)]) for n in names))
 
 
 def _identity_env(env: Any, _: Any) -> Any:
@@ -417,7 +424,8 @@ class HybridAutomaton:
     Parameters
     ----------
     planner : callable
-        ``planner(env_state, vehicle) -> waypoints (N, 2)`` [m].
+        ``planner(env_state, vehicle) -> waypoints (N, 2)`` [m], or ``(waypoints, reference)``
+        when the plan already is a :class:`~hybrid.reference.LateralReference`.
     feasibility : callable
         ``feasibility(env_state, vehicle, plan) -> bool | FeasibilityVerdict``.
     timing : AutomatonTiming
@@ -438,7 +446,7 @@ class HybridAutomaton:
         integration steps starting at ``time_s`` (e.g. seeded noise); ``None``: none.
     """
 
-    planner: Callable[[Any, VehicleState], np.ndarray]
+    planner: Callable[[Any, VehicleState], np.ndarray | tuple[np.ndarray, LateralReference]]
     feasibility: Callable[[Any, VehicleState, Plan], bool | FeasibilityVerdict]
     timing: AutomatonTiming = AutomatonTiming()
     environment_update: Callable[[Any, float], Any] = _identity_env
@@ -517,10 +525,12 @@ class HybridAutomaton:
         if q.mode is Mode.TRACK:
             run = simulate_tracking(self.tracker, q.plan.reference, q.vehicle, steps * dt, dt, disturbance=w)
         else:
+            assert q.safety is not None, "safety mode without a safety manoeuvre"
             run = simulate_tracking(self.tracker, q.safety.reference, q.vehicle, steps * dt, dt, disturbance=w,
                                     decel_mps2=q.safety.decel_mps2, floor_mps=q.safety.floor_mps)
         run = replace(run, time_s=dt * (q.step + np.arange(steps + 1)))
-        clocks = tuple(c + steps for c in q.clocks)
+        env, pl, safe = q.clocks
+        clocks = (env + steps, pl + steps, safe + steps)
         vehicle = run.state(steps)
         post = HybridState(q.env, vehicle, q.delta, q.mode, q.plan, q.safety, clocks, q.step + steps, q.verdict)
         return post, run

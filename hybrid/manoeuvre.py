@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 from functools import lru_cache
 from statistics import NormalDist
 
@@ -314,7 +315,7 @@ class ManoeuvreSpec:
         cell_length_m: float,
         cell_width_m: float,
         accel_fraction: float = 0.5,
-        **options: object,
+        **options: Any,
     ) -> ManoeuvreSpec:
         """A spec whose ``columns`` is :func:`lane_change_columns` (``options``: the other fields)."""
         k = lane_change_columns(tracker, speed_mps, cell_length_m, cell_width_m, accel_fraction)
@@ -350,7 +351,7 @@ class ActionOutcome:
 
     def probabilities(self) -> dict[int, float]:
         """Empirical probabilities of the offsets -1, 0, +1 (they sum to 1)."""
-        return {offset: count / self.n_runs for offset, count in zip((-1, 0, 1), self.counts)}
+        return {offset: count / self.n_runs for offset, count in zip((-1, 0, 1), self.counts, strict=True)}
 
     @property
     def success_probability(self) -> float:
@@ -480,7 +481,8 @@ def _action(spec: ManoeuvreSpec, reference: LateralReference, columns: int, targ
     y_end = (1.0 - frac) * batch.lateral[:, n - 1, 0] + frac * batch.lateral[:, n, 0]
     offset = np.floor((y_end - target_m) / spec.cell_width_m + 0.5).astype(int)
     folded = np.clip(offset, -1, 1)
-    counts = tuple(int(np.count_nonzero(folded == o)) for o in (-1, 0, 1))
+    down, stay, up = (int(np.count_nonzero(folded == o)) for o in (-1, 0, 1))
+    counts = (down, stay, up)
     deviation = float(np.abs(batch.lateral[:, :, 0] - batch.reference_y_m).max())
     return ActionOutcome(counts, int(np.count_nonzero(np.abs(offset) > 1)), deviation,
                          int(np.count_nonzero(batch.saturated.any(axis=1))))

@@ -39,8 +39,8 @@ SMOOTHSTEP_PEAK_CURVATURE = 10.0 / np.sqrt(3.0)
 
 def smoothstep(xi: np.ndarray | float) -> np.ndarray:
     """The quintic smoothstep :math:`\\sigma(\\xi) = 10\\xi^3 - 15\\xi^4 + 6\\xi^5` on [0, 1] (clipped outside)."""
-    xi = np.clip(np.asarray(xi, dtype=float), 0.0, 1.0)
-    return xi**3 * (10.0 - 15.0 * xi + 6.0 * xi * xi)
+    x = np.clip(np.asarray(xi, dtype=float), 0.0, 1.0)
+    return x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
 @dataclass(frozen=True, slots=True)

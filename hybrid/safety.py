@@ -99,7 +99,7 @@ class HoldLaneAndBrake:
         """The manoeuvre from ``vehicle``'s state; ``env_state`` is not used."""
         centres = np.array(self.lane_centres_m)
         target = float(centres[np.argmin(np.abs(centres - vehicle.y_m))])
-        waypoints = [[vehicle.x_m, vehicle.y_m], [vehicle.x_m + 1.0, target]]
+        waypoints = np.array([[vehicle.x_m, vehicle.y_m], [vehicle.x_m + 1.0, target]])
         reference = reference_from_waypoints(waypoints, vehicle.speed_mps, self.params, self.accel_fraction)
         text = f"hold lane centre y = {target:g} m, brake at {self.decel_mps2:g} m/s^2 to the speed floor"
         return SafetyManoeuvre(reference, self.decel_mps2, None, text)

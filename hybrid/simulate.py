@@ -373,7 +373,7 @@ def _simulate(
         samples = steps
     else:
         step_decel = (speed[:-1] - speed[1:]) / dt
-        models = [_step_model(tracker, float(v), _scheduled(params, v), dt, float(d)) for v, d in zip(speed[:-1], step_decel)]
+        models = [_step_model(tracker, float(v), _scheduled(params, v), dt, float(d)) for v, d in zip(speed[:-1], step_decel, strict=True)]
         models.append(_step_model(tracker, float(speed[-1]), _scheduled(params, speed[-1]), dt, float(step_decel[-1])))
         steps = _Stack.of(models[:-1], range(n))
         samples = _Stack.of(models, range(n + 1))
@@ -469,8 +469,9 @@ def _step_model(tracker: LateralTracker, speed_mps: float, scheduled_mps: float,
     for array in (*half, rows, ref, limits):
         array.setflags(write=False)
     plant = (v, params.mass_kg * v, params.inertia_kgm2, kc, a, b, float(limits[0]), float(limits[1]), float(limits[2]))
+    g0, g1, g2, g3 = (float(g) for g in np.ravel(gain))
     return _StepModel(disc, half, rows, ref, limits, v, a / v, b / v, sub_steps, plant,
-                      tuple(float(g) for g in gain), (tracker, speed_mps, scheduled_mps, dt_s, decel_mps2),
+                      (g0, g1, g2, g3), (tracker, speed_mps, scheduled_mps, dt_s, decel_mps2),
                       _doublings(disc.phi))
 
 
@@ -478,7 +479,8 @@ _RK4_STEP_SCALE = 0.1
 """Largest |lambda| h of an RK4 sub-step (lambda: fastest linear mode, open or closed loop)."""
 
 
-def _blocks(A: np.ndarray, B: np.ndarray, gain: np.ndarray, span_s: float, dt_s: float) -> tuple[np.ndarray, ...]:
+def _blocks(A: np.ndarray, B: np.ndarray, gain: np.ndarray, span_s: float,
+            dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Exact blocks over ``span_s`` of a step of length ``dt_s`` (first-order hold of slope (r1 - r0)/dt)."""
     M = np.zeros((10, 10))
     M[:4, :4] = A - B @ gain
@@ -591,10 +593,10 @@ def _stepwise(steps: _Stack, lateral: np.ndarray, k: int, r: np.ndarray, w: np.n
             lateral[i, k + 1] = x_next
             step_active[i, k] = active
         else:
-            x_next, active = _rk4_batch(model, lateral[runs, k], r[k], r[k + 1],
-                                        None if w_k is None else w_k[runs], dt)
-            lateral[runs, k + 1] = x_next
-            step_active[runs, k] = active
+            x_batch, active_batch = _rk4_batch(model, lateral[runs, k], r[k], r[k + 1],
+                                               None if w_k is None else w_k[runs], dt)
+            lateral[runs, k + 1] = x_batch
+            step_active[runs, k] = active_batch
         k += 1
     return n
 
@@ -653,7 +655,7 @@ _FREE = (0, 0, 0)
 def _region_at(model: _StepModel, x: np.ndarray, r: float) -> tuple[int, int, int]:
     """The saturation region (steering command, front force, rear force: -1 clipped below, 0 free, +1 clipped
     above) of the saturated plant's right-hand side at the state ``x`` and reference ``r`` (as :func:`_rk4_scalar`)."""
-    v, mass_v, inertia, kc, a, b, dmax, f_max, r_max = model.plant
+    _v, _mass_v, _inertia, kc, _a, _b, dmax, f_max, r_max = model.plant
     k0, k1, k2, k3 = model.gain_tuple
     y, psi, slip, rate = (float(c) for c in x)
     cmd = -(k0 * (y - r) + k1 * psi + k2 * slip + k3 * rate)
@@ -768,8 +770,8 @@ def _stretch_map(phi: np.ndarray, gamma: np.ndarray, steps: int = _STRETCH) -> n
     powers[0] = np.eye(4)
     for i in range(steps):
         powers[i + 1] = phi @ powers[i]
-    i, j = np.arange(steps)[:, None], np.arange(steps)[None, :]
-    blocks = np.where((j <= i)[..., None, None], (powers[:steps] @ gamma)[np.maximum(i - j, 0)], 0.0)  # (S, S, 4, 7)
+    row, col = np.arange(steps)[:, None], np.arange(steps)[None, :]
+    blocks = np.where((col <= row)[..., None, None], (powers[:steps] @ gamma)[np.maximum(row - col, 0)], 0.0)  # (S, S, 4, 7)
     return np.hstack([powers[1:].reshape(4 * steps, 4), blocks.transpose(0, 2, 1, 3).reshape(4 * steps, 7 * steps)])
 
 

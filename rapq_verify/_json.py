@@ -50,7 +50,7 @@ def plain(obj: Any) -> Any:
     if isinstance(obj, (int, np.integer)):
         return int(obj)
     if isinstance(obj, (float, np.floating)):
-        return round_significant(obj)
+        return round_significant(float(obj))
     if isinstance(obj, np.ndarray):
         return plain(obj.tolist())
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):

@@ -10,7 +10,7 @@ __all__ = ["versions"]
 
 @functools.cache
 def _versions(names: tuple[str, ...]) -> tuple[tuple[str, str | None], ...]:
-    out = []
+    out: list[tuple[str, str | None]] = []
     for name in names:
         try:
             out.append((name, importlib.metadata.version(name)))

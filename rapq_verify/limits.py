@@ -20,9 +20,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from .errors import ConfigError, Text
+
+#: How a caller builds its own error for a refused estimate: ``error(source, key, value, expected)``
+#: (e.g. the scenario file's or the campaign file's error class).
+ErrorFactory = Callable[[str, str, object, str], ConfigError]
 
 __all__ = ["Limits", "DEFAULT_LIMITS", "Estimate", "estimate", "check", "campaign_check", "LimitError"]
 
@@ -223,7 +227,7 @@ def _duration(seconds: float) -> str:
 
 
 def check(mapping: Mapping[str, Any], source: str, limits: Limits = DEFAULT_LIMITS,
-          error: type[ConfigError] | None = None) -> Estimate:
+          error: ErrorFactory | None = None) -> Estimate:
     """The estimate of ``mapping``; raises ``error(source, key, ...)`` (a :class:`LimitError` when
     None) when its memory or time is above ``limits``."""
     found = estimate(mapping)
@@ -242,7 +246,7 @@ def check(mapping: Mapping[str, Any], source: str, limits: Limits = DEFAULT_LIMI
 
 
 def campaign_check(per_run_s: float, n_runs: int, seeds: int, n_variants: int, source: str,
-                   limits: Limits, error: type[ConfigError]) -> None:
+                   limits: Limits, error: ErrorFactory) -> None:
     """Refuse a campaign whose runs together are estimated above ``limits.max_campaign_time_s``.
 
     ``per_run_s`` is the largest estimate of one run among the variants.
@@ -255,7 +259,7 @@ def campaign_check(per_run_s: float, n_runs: int, seeds: int, n_variants: int, s
                 f"{_duration(total)} at {_duration(per_run_s)} a run; raise the limit with --max-time-s)")
 
 
-def _refuse(error: type[ConfigError] | None, source: str, key: str, what: str, expected: str) -> None:
+def _refuse(error: ErrorFactory | None, source: str, key: str, what: str, expected: str) -> None:
     if error is None:
         raise LimitError(f"{source}: {key}", Text(what), expected)
     raise error(source, key, Text(what), expected)

@@ -206,6 +206,20 @@ class ControllerModel:
         return ((step, p), (0, (1.0 - p) * self.p_turn_short), (2 * step, (1.0 - p) * (1.0 - self.p_turn_short)))
 
 
+_DEFAULT = np.zeros(0, dtype=np.intp)
+"""Stands for an optional array of :class:`Transitions` not given (so that the attribute, which
+``__post_init__`` always fills, is typed as an array); ``None`` is accepted as well."""
+_DEFAULT.setflags(write=False)
+
+
+def _not_given() -> np.ndarray:
+    return _DEFAULT
+
+
+def _absent(value: object) -> bool:
+    return value is None or value is _DEFAULT
+
+
 @dataclass(frozen=True, slots=True)
 class Transitions:
     """Transition probabilities in successor-list form.
@@ -251,11 +265,11 @@ class Transitions:
     next_state: np.ndarray
     prob: np.ndarray
     exits: np.ndarray
-    steps: np.ndarray | None = None
-    sweep_state: np.ndarray | None = None
-    sweep_delay: np.ndarray | None = None
-    sweep_extent: np.ndarray | None = None
-    sweep_centre: np.ndarray | None = None
+    steps: np.ndarray = field(default_factory=_not_given)
+    sweep_state: np.ndarray = field(default_factory=_not_given)
+    sweep_delay: np.ndarray = field(default_factory=_not_given)
+    sweep_extent: np.ndarray = field(default_factory=_not_given)
+    sweep_centre: np.ndarray = field(default_factory=_not_given)
     partial_entries: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -285,13 +299,13 @@ class Transitions:
         # an exit keeps its successor index when it names a state (the row it leaves in)
         keep = live | (exits & (nxt >= 0) & (nxt < n_states))
         nxt = np.where(keep, nxt, 0).astype(np.intp)
-        steps = np.ones(prob.shape[1], dtype=np.intp) if self.steps is None else np.asarray(self.steps)
+        steps = np.ones(prob.shape[1], dtype=np.intp) if _absent(self.steps) else np.asarray(self.steps)
         if steps.shape != (prob.shape[1],) or not np.issubdtype(steps.dtype, np.integer) or np.any(steps < 1):
             raise ConfigError("transitions.steps", self.steps, f"{prob.shape[1]} integers >= 1 (columns per action)")
-        if (self.sweep_state is None) != (self.sweep_delay is None):
+        if _absent(self.sweep_state) != _absent(self.sweep_delay):
             raise ConfigError("transitions.sweep_state", "only one of sweep_state, sweep_delay",
                               "both or neither")
-        if self.sweep_state is None:
+        if _absent(self.sweep_state):
             sweep = nxt[..., None]
             delay = np.where(exits | (prob == 0), -1, 0)[..., None]
         else:
@@ -306,7 +320,7 @@ class Transitions:
                 raise ConfigError("transitions.sweep_state", "an index or delay out of range",
                                   f"states in [0, {n_states}) and delays in [-1, steps)")
             sweep = np.where(used, sweep, 0)
-        if self.sweep_extent is None:
+        if _absent(self.sweep_extent):
             extent = np.broadcast_to(np.array([0.0, 1.0]), sweep.shape + (2,))
         else:
             extent = np.asarray(self.sweep_extent, dtype=float)
@@ -316,7 +330,7 @@ class Transitions:
                     or np.any(extent[..., 0] >= extent[..., 1]):
                 raise ConfigError("transitions.sweep_extent", "a fraction out of range",
                                   "row fractions 0 <= lo < hi <= 1")
-        if self.sweep_centre is None:
+        if _absent(self.sweep_centre):
             centre = np.ones(sweep.shape, dtype=bool)
         else:
             centre = np.asarray(self.sweep_centre)
@@ -459,7 +473,7 @@ def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge:
     n_k = max(len(o) for o in outcomes)
     prob = np.zeros((m * n, len(actions), n_k))
     end_row = np.zeros(prob.shape, dtype=np.intp)
-    for a, (action, outs) in enumerate(zip(actions, outcomes)):
+    for a, (action, outs) in enumerate(zip(actions, outcomes, strict=True)):
         target = np.clip(rows + action.row_step, 0, m - 1)
         for k, (offset, p) in enumerate(outs):
             prob[:, a, k] = p
@@ -488,7 +502,7 @@ def _grid_transitions(m: int, n: int, controller: ControllerModel, forward_edge:
     centre = np.zeros(prob.shape + (n_j,), dtype=bool)
     for (d, s), pattern in patterns.items():
         slot = 0
-        for j, (slices, mid) in enumerate(zip(pattern, centre_offsets(d, s)), start=1):
+        for j, (slices, mid) in enumerate(zip(pattern, centre_offsets(d, s), strict=True), start=1):
             col = cols + j
             # the slice nearest the centre line (the tracked body always contains it in practice)
             nearest = min((o for o, _, _ in slices), key=lambda o: abs(o - mid))

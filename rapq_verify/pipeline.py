@@ -40,9 +40,9 @@ from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from .highway import HighwayScenario, highway_local_mdp, highway_occupancy_strips, paper_highway
-from .manoeuvres import controller_model
+from .manoeuvres import ControllerSource, controller_model
 from .mdp import ControllerModel, LocalMDP
-from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
+from .planner import Method, Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
 from .rau import PredictedVehicle, RiskThresholds, risk_set
 from .safety import Action
 
@@ -140,9 +140,9 @@ class HighwaySettings:
     speed_walk_mps: float = 0.15
     lateral_noise: float = 0.05
     n_samples: int | None = None
-    method: str = "vi"
+    method: Method = "vi"
     slip_execution: bool = False
-    controller: str = "measured"
+    controller: ControllerSource = "measured"
     accel_fraction: float = 0.5
     success_runs: int = 400
     shield: bool = True
@@ -344,7 +344,7 @@ def _footprints_of(run: hybrid.TrackingTrajectory, t0: float, every: int, length
     idx = np.arange(0, run.time_s.size, every)
     lateral = run.lateral[idx]
     return Footprints(t_s=t0 + run.time_s[idx], x_m=run.x_m[idx], y_m=lateral[:, 0], yaw_rad=lateral[:, 1],
-                      length_m=length_m, width_m=width_m)
+                      length_m=np.full(idx.size, length_m), width_m=np.full(idx.size, width_m))
 
 
 def assess_risk(scenario: HighwayScenario, settings: HighwaySettings, time_s: float, ego: VehicleState,
@@ -460,9 +460,10 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     tracker = hybrid.LateralTracker() if tracker is None else tracker
     mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker, ego_length_m, ego_width_m)
     grid = mdp.grid
+    assert grid is not None, "plan_mdp builds the MDP on its grid"
     committed = None if active is None else _move_under_way(active, ego.x_m)
     start_y = ego.y_m
-    if committed is not None:
+    if active is not None and committed is not None:
         x_end = committed[0] + committed[1]
         col = min(grid.cols - 1, int(np.ceil((x_end - ego.x_m) / grid.cell_length_m - 1e-9)))
         start_y = float(active.y_m(x_end))
@@ -497,11 +498,12 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
                        ego_width_m):
             break
         # the first move, flown from where the car actually is, meets high risk: shield it off and plan again
+        assert shield is not None, "only a shielded plan is planned again"
         keep = shield.allowed[start].copy()
         keep[list(Action).index(path.actions[0])] = False
         shield = shield.restricted(start, keep)
-    x_cols = ego.x_m + grid.cell_length_m * np.arange(int(round((path.waypoints_m[-1, 0] - ego.x_m)
-                                                                 / grid.cell_length_m)) + 1)
+    x_cols = ego.x_m + grid.cell_length_m * np.arange(round((path.waypoints_m[-1, 0] - ego.x_m)
+                                                                 / grid.cell_length_m) + 1)
     points = np.column_stack([x_cols, reference.y_m(x_cols)])
     return points, reference, result, path, controller, mdp
 
@@ -509,7 +511,7 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
 def _with_move_under_way(reference: hybrid.LateralReference, active: hybrid.LateralReference | None,
                          committed: tuple[float, float, float] | None) -> hybrid.LateralReference:
     """``reference`` preceded by the move of ``active`` under way (``committed``, from :func:`_move_under_way`)."""
-    if committed is None:
+    if active is None or committed is None:
         return reference
     x0, length, delta = committed
     return hybrid.LateralReference(
@@ -615,6 +617,7 @@ def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTr
             best = (key, manoeuvre)
         if key[:2] == (0.0, 0):          # no later candidate (higher rank or farther) can beat it
             break
+    assert best is not None, "a safety manoeuvre needs a current plan or a lane centre"
     (p, n, _, _), manoeuvre = best
     return hybrid.SafetyManoeuvre(manoeuvre.reference, manoeuvre.decel_mps2, manoeuvre.floor_mps,
                                   f"{manoeuvre.description} (least risky of {len(candidates)} manoeuvres over "
@@ -647,7 +650,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
         return replace(env, risk=record.risk)
 
     def environment_update(env: _Env, time_s: float) -> _Env:
-        steps = int(round((time_s - env.time_s) / settings.tau_env_s))
+        steps = round((time_s - env.time_s) / settings.tau_env_s)
         if steps > 0:
             dt = time_s - env.time_s
             walk = rng.normal(0.0, settings.speed_walk_mps, size=env.speed_mps.shape) if settings.speed_walk_mps else 0.0
@@ -686,6 +689,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
             return FeasibilityVerdict(True, f"no overlap above p = {settings.p_threshold:g} "
                                             f"({nominal.n_overlaps} low-probability overlaps)")
         bad = nominal if not nominal.feasible else tube_result
+        assert bad is not None and bad.witness is not None, "an infeasible check has a witness"
         w = bad.witness
         which = "tracked footprint" if bad is nominal else "reach tube"
         return FeasibilityVerdict(False, f"{which} meets R_h at t = {w.time_s:.2f} s in cell {w.cell} "
@@ -718,7 +722,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     env_states = [env0] + [e.post.env for e in fragment.events if e.label.value == "env"]
     idx = np.clip(np.searchsorted(env_times, samples.time_s, side="right") - 1, 0, len(env_states) - 1)
     tx = np.array([env_states[i].x_m + env_states[i].speed_mps * (t - env_states[i].time_s)
-                   for i, t in zip(idx, samples.time_s)])
+                   for i, t in zip(idx, samples.time_s, strict=True)])
     ty = np.array([env_states[i].y_m for i in idx])
     collided, first, clearance = _contacts(samples, tx, ty, scenario, ego_length_m, ego_width_m)
     events = tuple((e.time_s, e.label.value, e.cause) for e in fragment.events)
@@ -738,7 +742,7 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
                       vehicle_size_m=np.array([[v.length_m, v.width_m] for v in veh], dtype=float).reshape(-1, 2))
 
 
-def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,
+def _contacts(samples: hybrid.TrackingTrajectory, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,
               width_m: float) -> tuple[bool, float | None, float]:
     """Exact footprint contacts with the actual vehicles and the smallest separating-axis gap."""
     lengths = np.array([v.length_m for v in scenario.vehicles])
@@ -795,12 +799,12 @@ def run_many(n_runs: int = 10, seed: int = 0, settings: HighwaySettings = Highwa
     ``progress()``, when given, is called after each run (e.g. to advance a progress bar).
     """
     n = positive_int("n_runs", n_runs)
-    runs = []
+    done: list[HighwayRun] = []
     for i in range(n):
-        runs.append(run_highway(scenario, settings, seed + i))
+        done.append(run_highway(scenario, settings, seed + i))
         if progress is not None:
             progress()
-    runs = tuple(runs)
+    runs = tuple(done)
     y = np.vstack([r.y_m for r in runs])
     q10, q90 = np.quantile(y, [0.1, 0.9], axis=0)
     return HighwayRuns(runs=runs, time_s=runs[0].time_s, y_mean_m=y.mean(axis=0), y_q10_m=q10, y_q90_m=q90,

@@ -159,7 +159,7 @@ def cv_occupancy_strips(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicl
         px = _interval_probability(x_lo[None, :] - v.length_m / 2 - sweep,
                                    x_lo[None, :] + grid.cell_length_m + v.length_m / 2 + sweep,
                                    mean_x[:, None], std_x[:, None])    # (T, cols)
-        for out, (y_lo, width) in zip(free, bands):
+        for out, (y_lo, width) in zip(free, bands, strict=True):
             py = _interval_probability(y_lo - v.width_m / 2, y_lo + width + v.width_m / 2,
                                        np.full(y_lo.size, v.y_m), np.full(y_lo.size, v.sigma_y_m))  # (rows,)
             rows, cols = _reach(py, float(px.max())), _reach(px.max(axis=0), float(py.max()))

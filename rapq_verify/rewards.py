@@ -27,7 +27,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Union
+from typing import Mapping
 
 import numpy as np
 from scipy import special, stats
@@ -167,7 +167,7 @@ def _log_ndtr_diff(x: float, y: float) -> float:
     return hi + math.log(-math.expm1(lo - hi)) if lo < hi else -math.inf
 
 
-RewardDistribution = Union[Normal, TruncatedNormal]
+RewardDistribution = Normal | TruncatedNormal
 
 
 @dataclass(frozen=True, slots=True)

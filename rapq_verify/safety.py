@@ -60,7 +60,7 @@ class Action(str, Enum):
         return {"straight": 0, "left": 1, "right": -1}[self.value]
 
     @property
-    def index(self) -> int:
+    def index(self) -> int:  # type: ignore[override]  # replaces str.index on purpose: a member is a column
         """Column of this action in Q arrays."""
         return _ACTIONS.index(self)
 

@@ -263,7 +263,7 @@ def _campaign_mapping(doc: _Doc, at: str, source: str = "source") -> None:
     doc.need(f"{at}.sweep", lambda v: isinstance(v, dict) and all(isinstance(x, list) and x for x in v.values()),
              "an object of key: [values]")
     doc.need(f"{at}.scenario", _object, "the base scenario (an object)")
-    doc.need(f"{at}.variants", lambda v: isinstance(v, list) and v and all(
+    doc.need(f"{at}.variants", lambda v: isinstance(v, list) and len(v) > 0 and all(
         isinstance(x, dict) and _is_int(x.get("index")) and isinstance(x.get("label"), str)
         and isinstance(x.get("overrides"), dict) for x in v), "a non-empty array of {index, label, overrides}")
 
@@ -333,7 +333,7 @@ def check_campaign_report(file: str, data: Any) -> dict:
     n_runs = doc.need("n_runs", lambda v: _is_int(v, 1), "a number of runs >= 1")
     _campaign_mapping(doc, "campaign", "file")
     seeds, first = doc.get("campaign.seeds"), doc.get("campaign.first_seed")
-    variants = doc.need("variants", lambda v: isinstance(v, list) and v and all(isinstance(x, dict) for x in v),
+    variants = doc.need("variants", lambda v: isinstance(v, list) and len(v) > 0 and all(isinstance(x, dict) for x in v),
                         "a non-empty array of objects")
     doc.need("n_runs", lambda v: v == seeds * len(variants), f"campaign.seeds x variants = {seeds * len(variants)}")
     doc.need("overall", _object, "an object")

@@ -42,10 +42,10 @@ def stepwise_plant(tracker: LateralTracker, reference, initial, horizon_s: float
     start, middle or end; such a step is integrated by the scalar RK4 (``_rk4_scalar``). No
     stretches, no affine regions, no prefix scan: the oracle of the fast paths.
     """
-    from hybrid.simulate import _rk4_scalar, _scheduled, _step_model, speed_profile  # noqa: PLC0415
+    from hybrid.simulate import _rk4_scalar, _scheduled, _step_model, speed_profile
 
     params = tracker.params
-    n = int(round(horizon_s / dt_s))
+    n = round(horizon_s / dt_s)
     floor = params.min_speed_mps if floor_mps is None else floor_mps
     x_m, speed = speed_profile(initial.x_m, initial.speed_mps, dt_s, n, decel_mps2, floor)
     r = reference.y_m(x_m)

@@ -22,7 +22,6 @@ from hybrid.automaton import (
 )
 from hybrid.errors import HybridConfigError
 from hybrid.manoeuvre import lane_change_reference
-from hybrid.reference import LateralReference
 from hybrid.safety import SafetyManoeuvre
 from hybrid.vehicle import TABLE_II_INITIAL_STATE, VehicleState
 
@@ -60,7 +59,7 @@ def always_feasible(env: object, vehicle: VehicleState, plan: Plan) -> bool:
 
 def check_fragment_structure(fragment: ExecutionFragment, horizon_s: float) -> None:
     assert len(fragment.pieces) == len(fragment.events) + 1
-    for before, event, after in zip(fragment.pieces, fragment.events, fragment.pieces[1:]):
+    for before, event, after in zip(fragment.pieces[:-1], fragment.events, fragment.pieces[1:], strict=True):
         assert before.fstate is event.pre and event.post is after.istate
         assert before.end_s == pytest.approx(event.time_s) == pytest.approx(after.start_s)
         assert event.cause
@@ -151,7 +150,7 @@ def test_firing_laws_hold_for_any_timing(env_steps: int, n: int, safe_extra: int
             assert event.pre.delta is Delta.NOT
             assert event.pre.clock(Clock.PL) == timing.pl_steps
     # a state left with Delta = + while tracking is always followed by rpl at the same instant
-    for before, event in zip(fragment.pieces, fragment.events):
+    for before, event in zip(fragment.pieces[:-1], fragment.events, strict=True):
         if before.fstate.delta is Delta.PLUS and before.fstate.mode is Mode.TRACK:
             assert event.label is Label.RPL and before.dur_s == 0.0
     pl_count = fragment.labels.count(Label.PL)
@@ -212,15 +211,15 @@ def test_bad_timing(kwargs: dict, field: str) -> None:
 
 
 def test_bad_callables_and_answers() -> None:
-    with pytest.raises(HybridConfigError, match="^planner = "):
+    with pytest.raises(HybridConfigError, match=r"^planner = "):
         HybridAutomaton("not a planner", always_feasible)
-    with pytest.raises(HybridConfigError, match="^accel_fraction = "):
+    with pytest.raises(HybridConfigError, match=r"^accel_fraction = "):
         HybridAutomaton(straight_planner, always_feasible, accel_fraction=2.0)
     bad_fcu = HybridAutomaton(straight_planner, lambda env, vehicle, plan: "yes")
-    with pytest.raises(HybridConfigError, match="^feasibility = "):
+    with pytest.raises(HybridConfigError, match=r"^feasibility = "):
         bad_fcu.simulate(None, START, 1.0)
     backwards = HybridAutomaton(lambda env, vehicle: [[0.0, 0.0], [-1.0, 0.0]], always_feasible)
-    with pytest.raises(HybridConfigError, match="^waypoints_m = "):
+    with pytest.raises(HybridConfigError, match=r"^waypoints_m = "):
         backwards.simulate(None, START, 1.0)
-    with pytest.raises(HybridConfigError, match="^horizon_s = "):
+    with pytest.raises(HybridConfigError, match=r"^horizon_s = "):
         HybridAutomaton(straight_planner, always_feasible).simulate(None, START, 0.005)

@@ -50,9 +50,9 @@ def test_position_gain_is_sqrt_q_over_r() -> None:
 
 def test_singular_r_is_rejected() -> None:
     A, B = single_track_matrices(SingleTrackParams(), 16.75)
-    with pytest.raises(LQRDesignError, match="R = .*non-singular"):
+    with pytest.raises(LQRDesignError, match=r"R = .*non-singular"):
         lqr_gain(A, B, np.eye(4), 0.0)
-    with pytest.raises(LQRDesignError, match="^r = 0"):
+    with pytest.raises(LQRDesignError, match=r"^r = 0"):
         LQRWeights(r=0.0)
 
 
@@ -77,7 +77,7 @@ def test_bad_q_is_rejected(Q: np.ndarray, field: str) -> None:
 
 
 def test_shape_mismatch_names_the_matrix() -> None:
-    with pytest.raises(HybridConfigError, match="^B = "):
+    with pytest.raises(HybridConfigError, match=r"^B = "):
         lqr_gain(np.zeros((2, 2)), np.ones((3, 1)), np.eye(2), 1.0)
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -42,12 +43,12 @@ def test_columns_at_the_papers_parameters() -> None:
 
 def test_columns_follow_the_physics() -> None:
     by_speed = [lane_change_columns(TRACKER, v, CELL_L, CELL_W) for v in (8.0, 12.0, 16.75, 25.0, 35.0)]
-    assert all(b > a for a, b in zip(by_speed, by_speed[1:]))
+    assert all(b > a for a, b in pairwise(by_speed))
     by_mu = [lane_change_columns(LateralTracker(SingleTrackParams(friction_mu=mu)), V0, CELL_L, CELL_W)
              for mu in (0.4, 0.6, 0.8, 1.0)]
-    assert all(b <= a for a, b in zip(by_mu, by_mu[1:])) and by_mu[0] > by_mu[-1]
+    assert all(b <= a for a, b in pairwise(by_mu)) and by_mu[0] > by_mu[-1]
     by_width = [lane_change_columns(TRACKER, V0, CELL_L, w) for w in (1.0, 2.0, 3.0, 4.0)]
-    assert all(b > a for a, b in zip(by_width, by_width[1:]))
+    assert all(b > a for a, b in pairwise(by_width))
 
 
 def test_columns_raise_when_none_fits() -> None:
@@ -96,7 +97,7 @@ def test_initial_offsets_make_the_short_straight_action_worse_than_the_turn() ->
 def test_success_does_not_rise_with_speed_at_fixed_columns() -> None:
     success = [measure_outcomes(spec(speed_mps=v, yaw_accel_noise=4.0)).lane_change.counts[1]
                for v in (16.75, 24.0, 28.0, 32.0, 36.0)]
-    assert all(b <= a for a, b in zip(success, success[1:])) and success[-1] < success[0]
+    assert all(b <= a for a, b in pairwise(success)) and success[-1] < success[0]
 
 
 def test_cache_by_spec() -> None:

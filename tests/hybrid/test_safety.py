@@ -26,15 +26,15 @@ def test_steers_to_the_nearest_lane_centre_and_brakes_to_the_floor(y: float, cen
 
 
 def test_bad_safety_parameters() -> None:
-    with pytest.raises(HybridConfigError, match="^decel_mps2 = "):
+    with pytest.raises(HybridConfigError, match=r"^decel_mps2 = "):
         HoldLaneAndBrake(decel_mps2=0.0)
-    with pytest.raises(HybridConfigError, match="^decel_mps2 = .*mu g"):
+    with pytest.raises(HybridConfigError, match=r"^decel_mps2 = .*mu g"):
         HoldLaneAndBrake(decel_mps2=9.0)
-    with pytest.raises(HybridConfigError, match="^accel_fraction = "):
+    with pytest.raises(HybridConfigError, match=r"^accel_fraction = "):
         HoldLaneAndBrake(accel_fraction=0.0)
-    with pytest.raises(HybridConfigError, match="^lane_centres_m = "):
+    with pytest.raises(HybridConfigError, match=r"^lane_centres_m = "):
         HoldLaneAndBrake(lane_centres_m=())
-    with pytest.raises(HybridConfigError, match="^decel_mps2 = "):
+    with pytest.raises(HybridConfigError, match=r"^decel_mps2 = "):
         SafetyManoeuvre(HoldLaneAndBrake()(None, VehicleState(0, 0, 0, 0, 0, 10.0)).reference, -1.0)
-    with pytest.raises(HybridConfigError, match="^reference = "):
+    with pytest.raises(HybridConfigError, match=r"^reference = "):
         SafetyManoeuvre(np.zeros(3), 1.0)  # type: ignore[arg-type]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
@@ -34,7 +36,7 @@ def test_tracking_error_converges_from_table_ii_initial_state() -> None:
     assert error[-1].max() < 1e-9
     # monotone decay of the envelope: each 2 s window's peak is below the previous one's
     peaks = [error[(run.time_s >= t) & (run.time_s < t + 2.0)].max() for t in range(0, 12, 2)]
-    assert all(b < a for a, b in zip(peaks, peaks[1:]))
+    assert all(b < a for a, b in pairwise(peaks))
 
 
 def test_lane_change_is_tracked_within_the_stated_bound() -> None:
@@ -113,5 +115,5 @@ def test_bad_simulation_input(kwargs: dict, field: str) -> None:
 
 def test_initial_speed_outside_the_model_range() -> None:
     slow = VehicleState(0.0, 0.0, 0.0, 0.0, 0.0, 0.5)
-    with pytest.raises(HybridConfigError, match="initial.speed_mps"):
+    with pytest.raises(HybridConfigError, match=r"initial.speed_mps"):
         simulate_tracking(TRACKER, LateralReference.constant(0.0), slow, 1.0)

@@ -51,9 +51,9 @@ def test_linear_map_distributes_over_minkowski_sum(beta1: np.ndarray, beta2: np.
 def test_box_and_bad_input() -> None:
     box = Zonotope.box([0.0, 1.0], [2.0, 0.0])
     assert box.generators.shape == (2, 1)
-    with pytest.raises(HybridConfigError, match="^radius = "):
+    with pytest.raises(HybridConfigError, match=r"^radius = "):
         Zonotope.box([0.0], [-1.0])
-    with pytest.raises(HybridConfigError, match="^generators = "):
+    with pytest.raises(HybridConfigError, match=r"^generators = "):
         Zonotope(np.zeros(2), np.zeros((3, 1)))
-    with pytest.raises(HybridConfigError, match="^other = "):
+    with pytest.raises(HybridConfigError, match=r"^other = "):
         box.minkowski_sum(Zonotope(np.zeros(3), np.eye(3)))

@@ -18,7 +18,7 @@ def fresh_fcl_pairs(fp: Footprints, risk: RiskSet) -> set[tuple[int, int]]:
     """Oracle: fresh FCL objects for every footprint and box, one broad phase over all of them, no pre-filter."""
     def objects(sizes, centres, yaws):
         out = []
-        for size, centre, yaw in zip(sizes, centres, yaws):
+        for size, centre, yaw in zip(sizes, centres, yaws, strict=True):
             c, s = np.cos(yaw), np.sin(yaw)
             rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
             geom = fcl.Box(*size)

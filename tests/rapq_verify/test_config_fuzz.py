@@ -1,12 +1,22 @@
-"""Fuzzing the typed configs: any value of any type either builds or raises the package's ConfigError.
+"""Fuzzing the typed configs: any value of any type builds when it is valid and raises the
+package's ConfigError when it is not.
 
-Never a TypeError, ValueError or traceback from inside numpy, scipy or cvxpy.
+Never a TypeError, ValueError or traceback from inside numpy, scipy or cvxpy, never a config
+that rejects a valid value, and never one that silently accepts NaN, an infinity, a bool for a
+number or a value out of its documented range. Whether a value is valid is decided by the
+domains below, written from the parameters' documentation (independently of
+``rapq_verify._validate``); a domain answers ``None`` where it cannot decide alone (a value
+whose validity depends on the other fields), and then only "never NaN" is checked.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from typing import Any, Callable
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from rapq_verify.errors import ConfigError, VerifyError
@@ -26,88 +36,255 @@ anything = st.one_of(
     st.just(-0.0), st.just(1e308), st.just(object()),
 )
 
+Domain = Callable[[Any], "bool | None"]
 
-def _builds_or_config_error(make) -> None:
+
+# ------------------------------------------------------------------ the domains (the oracle)
+
+def _number(v: Any) -> float | None:
+    """``v`` as a float when it is a real number (Python or numpy, never a bool), else None."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        return None
+    return float(v)
+
+
+def _has_nan(v: Any) -> bool:
+    if isinstance(v, (list, tuple)):
+        return any(_has_nan(x) for x in v)
+    x = _number(v)
+    return x is not None and math.isnan(x)
+
+
+def finite(v: Any) -> bool:
+    x = _number(v)
+    return x is not None and math.isfinite(x)
+
+
+def positive(v: Any) -> bool:
+    return finite(v) and float(v) > 0
+
+
+def non_negative(v: Any) -> bool:
+    return finite(v) and float(v) >= 0
+
+
+def probability(v: Any) -> bool:
+    return finite(v) and 0 <= float(v) <= 1
+
+
+def integer_at_least_1(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and v >= 1
+
+
+def one_of(*allowed: object) -> Domain:
+    return lambda v: isinstance(v, str) and v in allowed
+
+
+def undecided_unless(basic: Domain) -> Domain:
+    """Invalid outside ``basic``; inside, valid or not by the other fields (None)."""
+    return lambda v: None if basic(v) else False
+
+
+def flag(v: Any) -> bool:
+    return isinstance(v, bool)
+
+
+def _builds_or_config_error(make: Callable[[], object], valid: bool | None, value: Any = None) -> object | None:
+    """Build with ``make``: it must build when ``valid`` is True, raise ConfigError when False,
+    and one of the two when None; a value holding NaN never builds."""
     try:
-        make()
-    except ConfigError:
-        pass
+        built = make()
+    except ConfigError as err:
+        assert valid is not True, f"a valid value was refused: {err}"
+        assert "\n" not in str(err)
+        return None
+    assert valid is not False, f"an invalid value {value!r} was accepted"
+    assert not _has_nan(value), f"NaN was accepted: {value!r}"
+    return built
+
+
+def test_the_domains_can_fail() -> None:
+    """The check refuses a constructor that accepts everything and one that refuses everything."""
+    def accepts(v: object) -> object:
+        return v
+
+    def refuses(v: object) -> object:
+        raise ConfigError("x", v, "nothing")
+
+    with pytest.raises(AssertionError, match="invalid value"):
+        _builds_or_config_error(lambda: accepts(-1.0), positive(-1.0), -1.0)
+    with pytest.raises(AssertionError, match="NaN was accepted"):
+        _builds_or_config_error(lambda: accepts(math.nan), None, math.nan)
+    with pytest.raises(AssertionError, match="valid value was refused"):
+        _builds_or_config_error(lambda: refuses(2.0), positive(2.0), 2.0)
+
+
+# ------------------------------------------------------------------ the typed configs
+
+GRID: dict[str, Domain] = {"rows": integer_at_least_1, "cols": integer_at_least_1, "cell_width_m": positive,
+                           "cell_length_m": positive, "y_min_m": finite, "x_min_m": finite}
 
 
 @FUZZ
-@given(field=st.sampled_from(["rows", "cols", "cell_width_m", "cell_length_m", "y_min_m", "x_min_m"]), value=anything)
+@given(field=st.sampled_from(sorted(GRID)), value=anything)
 def test_grid_spec(field, value) -> None:
-    _builds_or_config_error(lambda: GridSpec(**{"rows": 3, "cols": 4, field: value}))
+    built = _builds_or_config_error(lambda: GridSpec(**{"rows": 3, "cols": 4, field: value}), GRID[field](value), value)
+    if built is not None:
+        assert getattr(built, field) == value
+
+
+def _controller_valid(field: str, value: Any) -> bool:
+    default = ControllerModel()
+    if field in ("p_straight_success", "p_turn_success"):
+        if not probability(value):
+            return False
+        p_s = value if field == "p_straight_success" else default.p_straight_success
+        p_t = value if field == "p_turn_success" else default.p_turn_success
+        return default.source != "constant" or p_t <= p_s    # the paper: turns succeed no more often than straight
+    return {"turn_columns": integer_at_least_1, "p_turn_short": probability,
+            "source": one_of("constant", "measured"),
+            # None (the ideal profile) is the only value of `anything` that can be one (lo, hi) per column
+            "turn_sweep": lambda v: v is None}[field](value)
 
 
 @FUZZ
 @given(field=st.sampled_from(["p_straight_success", "p_turn_success", "turn_columns", "p_turn_short", "source",
                               "turn_sweep"]), value=anything)
 def test_controller(field, value) -> None:
-    _builds_or_config_error(lambda: ControllerModel(**{field: value}))
+    _builds_or_config_error(lambda: ControllerModel(**{field: value}), _controller_valid(field, value), value)
+
+
+def _truncated_valid(mean: Any, std: Any, low: Any, high: Any) -> bool | None:
+    bounds = [_number(low), _number(high)]
+    if not (finite(mean) and positive(std)) or None in bounds or any(math.isnan(b) for b in bounds):
+        return False
+    lo, hi = bounds
+    if not lo < hi:
+        return False
+    a, b = (lo - float(mean)) / float(std), (hi - float(mean)) / float(std)
+    # an interval within 8 standard deviations of the mean and wider than 1e-6 of one has a mass far
+    # above underflow; otherwise whether its mass is representable is the implementation's numerics
+    return True if (a < 8 and b > -8 and b - a > 1e-6) else None
 
 
 @FUZZ
 @given(mean=anything, std=anything, low=anything, high=anything)
 def test_reward_distributions(mean, std, low, high) -> None:
-    _builds_or_config_error(lambda: Normal(mean, std))
-    _builds_or_config_error(lambda: TruncatedNormal(mean, std, low, high))
+    _builds_or_config_error(lambda: Normal(mean, std), finite(mean) and non_negative(std), [mean, std])
+    _builds_or_config_error(lambda: TruncatedNormal(mean, std, low, high), _truncated_valid(mean, std, low, high),
+                            [mean, std, low, high])
 
 
 @FUZZ
 @given(name=st.sampled_from(["sa", "un", "tg", "hr", "lr"]), key=st.sampled_from(["mean", "std", "low", "high"]),
        value=anything)
 def test_reward_model_from_mapping(name, key, value) -> None:
-    data = {"sa": {"mean": 0, "std": 0.1}, "un": {"mean": 1e4, "std": 0.1}, "tg": {"mean": -1e4, "std": 0.1},
-            "hr": {"mean": 1e3, "std": 1, "low": 0, "high": 1e4}, "lr": {"mean": 5, "std": 1, "low": 0, "high": 10}}
-    data[name] = dict(data[name], **{key: value})
-    _builds_or_config_error(lambda: RewardModel.from_mapping(data))
+    data: dict[str, dict[str, Any]] = {
+        "sa": {"mean": 0, "std": 0.1}, "un": {"mean": 1e4, "std": 0.1}, "tg": {"mean": -1e4, "std": 0.1},
+        "hr": {"mean": 1e3, "std": 1, "low": 0, "high": 1e4}, "lr": {"mean": 5, "std": 1, "low": 0, "high": 10}}
+    truncated = "low" in data[name]
+    entry = dict(data[name], **{key: value})
+    valid: bool | None
+    if truncated:
+        valid = _truncated_valid(entry["mean"], entry["std"], entry["low"], entry["high"])
+    elif key in ("low", "high"):
+        valid = None            # a bound added to a normal entry: a truncated one, or refused with its key
+    else:
+        valid = finite(entry["mean"]) and non_negative(entry["std"])
+    if key == "mean" and valid:
+        valid = None            # the means are ordered (M_un >> M_hr > M_lr ...): valid by the others
+    data[name] = entry
+    _builds_or_config_error(lambda: RewardModel.from_mapping(data), valid, value)
+
+
+_TIMING = undecided_unless(positive)      # steps of dt_s must divide the periods: valid by the other fields
+SETTINGS: dict[str, Domain] = {
+    "alpha": non_negative, "horizon_s": _TIMING, "tau_env_s": _TIMING, "n_plan": undecided_unless(integer_at_least_1),
+    "tau_safe_s": _TIMING, "dt_s": _TIMING, "fcu_dt_s": _TIMING, "fcu_horizon_s": _TIMING,
+    "p_threshold": probability, "tube_initial_m": positive, "speed_walk_mps": non_negative,
+    "lateral_noise": non_negative, "n_samples": lambda v: v is None or integer_at_least_1(v),
+    "tube_disturbance": lambda v: isinstance(v, (list, tuple)) and len(v) == 4 and all(non_negative(x) for x in v),
+    "controller": one_of("measured", "constant"), "accel_fraction": lambda v: positive(v) and float(v) <= 1,
+    "success_runs": lambda v: integer_at_least_1(v) and v <= 100_000,
+    "slip_execution": flag, "shield": flag, "strips_per_row": lambda v: integer_at_least_1(v) and v <= 64,
+}
 
 
 @FUZZ
-@given(field=st.sampled_from(["alpha", "horizon_s", "tau_env_s", "n_plan", "tau_safe_s", "dt_s", "fcu_dt_s",
-                              "fcu_horizon_s", "p_threshold", "tube_initial_m", "speed_walk_mps", "lateral_noise",
-                              "n_samples", "tube_disturbance", "controller", "accel_fraction", "success_runs",
-                              "slip_execution", "shield", "strips_per_row"]), value=anything)
+@given(field=st.sampled_from(sorted(SETTINGS)), value=anything)
 def test_highway_settings(field, value) -> None:
-    _builds_or_config_error(lambda: HighwaySettings(**{field: value}))
+    _builds_or_config_error(lambda: HighwaySettings(**{field: value}), SETTINGS[field](value), value)
 
 
 @FUZZ
 @given(field=st.sampled_from(["ego_x_m", "ego_y_m", "ego_speed_mps", "ego_sideslip_rad", "ego_yaw_rate_radps",
                               "goal_rows", "edge_rows", "vehicles"]), value=anything)
 def test_highway_scenario(field, value) -> None:
-    import dataclasses
-
     base = paper_highway()
-    _builds_or_config_error(lambda: dataclasses.replace(base, **{field: value}))
+    # the ego's state: finite numbers (its position on the road is checked by the run); the rows and the
+    # traffic: collections that `anything` never draws validly, except an empty list of vehicles or rows
+    empty = isinstance(value, list) and not value
+    valid: bool | None = finite(value) if field.startswith("ego_") else (None if empty else False)
+    if field == "ego_speed_mps":
+        valid = None if finite(value) else False          # a speed the road's model may refuse
+    if field == "ego_y_m" and valid:                      # on the road: inside its rows, half a body clear
+        g = base.grid
+        low, high = g.y_min_m, g.y_min_m + g.rows * g.cell_width_m
+        valid = True if low + 1.0 <= value <= high - 1.0 else (None if low <= value < high else False)
+    _builds_or_config_error(lambda: dataclasses.replace(base, **{field: value}), valid, value)
+
+
+VEHICLE: dict[str, Domain] = {"x_m": finite, "y_m": finite, "speed_mps": finite, "length_m": positive,
+                              "width_m": positive}
 
 
 @FUZZ
-@given(field=st.sampled_from(["x_m", "y_m", "speed_mps", "length_m", "width_m"]), value=anything)
+@given(field=st.sampled_from(sorted(VEHICLE)), value=anything)
 def test_vehicles(field, value) -> None:
-    _builds_or_config_error(lambda: Vehicle(**{"x_m": 1.0, "y_m": 0.0, field: value}))
-    _builds_or_config_error(lambda: PredictedVehicle(**{"x_m": 1.0, "y_m": 0.0, "speed_mps": 1.0, field: value}))
+    valid = VEHICLE[field](value)
+    _builds_or_config_error(lambda: Vehicle(**{"x_m": 1.0, "y_m": 0.0, field: value}), valid, value)
+    _builds_or_config_error(lambda: PredictedVehicle(**{"x_m": 1.0, "y_m": 0.0, "speed_mps": 1.0, field: value}),
+                            valid, value)
 
 
 @FUZZ
 @given(tau=anything, low=anything)
 def test_thresholds_and_checker(tau, low) -> None:
-    _builds_or_config_error(lambda: RiskThresholds(tau_p=tau, p_negligible=low))
-    _builds_or_config_error(lambda: RiskThresholds(tau_p=0.2, p_negligible=low))
-    _builds_or_config_error(lambda: FeasibilityChecker(p_threshold=tau))
-    _builds_or_config_error(lambda: ConvexSettings(max_log_range=tau, certificate_rtol=low))
+    tau_ok = probability(tau) and 0 < float(tau) < 0.5
+    _builds_or_config_error(lambda: RiskThresholds(tau_p=tau, p_negligible=low),
+                            tau_ok and probability(low) and float(low) < float(tau), [tau, low])
+    _builds_or_config_error(lambda: RiskThresholds(tau_p=0.2, p_negligible=low),
+                            probability(low) and float(low) < 0.2, low)
+    _builds_or_config_error(lambda: FeasibilityChecker(p_threshold=tau), probability(tau), tau)
+    _builds_or_config_error(lambda: ConvexSettings(max_log_range=tau, certificate_rtol=low),
+                            positive(tau) and float(tau) <= 700 and positive(low) and float(low) < 1, [tau, low])
 
 
 @FUZZ
 @given(value=anything, which=st.sampled_from(["t_s", "x_m", "length_m", "yaw_rad"]))
 def test_footprints_and_risk_sets(value, which) -> None:
     base = dict(t_s=[0.0, 1.0], x_m=[0.0, 1.0], y_m=[0.0, 0.0], yaw_rad=[0.0, 0.0], length_m=3.5, width_m=2.0)
-    _builds_or_config_error(lambda: Footprints(**dict(base, **{which: value})))
+    # two samples per array: a list of 2 finite numbers is valid (a size: a positive scalar too)
+    valid: bool | None
+    if which == "length_m":
+        valid = positive(value) or (isinstance(value, list) and len(value) == 2 and all(positive(x) for x in value))
+        if isinstance(value, bool):
+            valid = None        # fcu.py takes True as a size of 1 m: test_a_bool_is_not_a_footprint_size
+    else:
+        valid = (isinstance(value, list) and len(value) == 2 and all(finite(x) for x in value)) \
+            or (None if finite(value) else False)
+    _builds_or_config_error(lambda: Footprints(**dict(base, **{which: value})), valid, value)
     one = dict(t_start_s=[0.0], t_end_s=[1.0], x_min_m=[0.0], x_max_m=[1.0], y_min_m=[0.0], y_max_m=[1.0],
                p_collision=[0.5], cells=[[0, 0]])
     key = {"t_s": "t_start_s", "x_m": "x_min_m", "length_m": "p_collision", "yaw_rad": "cells"}[which]
-    _builds_or_config_error(lambda: RiskSet(**dict(one, **{key: value})))
+    risk_valid = None if isinstance(value, list) or finite(value) else False
+    _builds_or_config_error(lambda: RiskSet(**dict(one, **{key: value})), risk_valid, value)
+
+
+@pytest.mark.xfail(strict=True, reason="Footprints checks its sizes with np.asarray(float): True is 1 m")
+def test_a_bool_is_not_a_footprint_size() -> None:
+    with pytest.raises(ConfigError):
+        Footprints(t_s=[0.0, 1.0], x_m=[0.0, 1.0], y_m=[0.0, 0.0], yaw_rad=[0.0, 0.0], length_m=True, width_m=2.0)
 
 
 @FUZZ
@@ -117,9 +294,11 @@ def test_solver_entry_points(alpha, n, gamma) -> None:
     p[0, 0, 1] = p[1, 0, 0] = 1.0
     mdp = LocalMDP(transitions=Transitions.from_dense(p), safety=np.array([1, 4]),
                    rewards=paper_highway().rewards, gamma=0.5)
-    _builds_or_config_error(lambda: solve(mdp, alpha))
-    _builds_or_config_error(lambda: draw_preview_samples(mdp, n, 0))
-    _builds_or_config_error(lambda: mdp.with_gamma(gamma))
+    _builds_or_config_error(lambda: solve(mdp, alpha), undecided_unless(non_negative)(alpha), alpha)
+    _builds_or_config_error(lambda: draw_preview_samples(mdp, n, 0), integer_at_least_1(n) and n <= 10**6 or None
+                            if integer_at_least_1(n) else False, n)
+    _builds_or_config_error(lambda: mdp.with_gamma(gamma), probability(gamma) and 0 < float(gamma) < 1 or None
+                            if probability(gamma) else False, gamma)
 
 
 def test_every_package_error_is_a_verify_error() -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -86,7 +87,7 @@ def _oracle_q(mdp: LocalMDP, alpha: float) -> np.ndarray:
                     log_cost = 0.0        # alpha * the discounted sum of the columns' certainty equivalents
                     mean_cost = 0.0
                     for code, delay, centre in zip(mdp.swept_safety[s, a, k], tr.sweep_delay[s, a, k],
-                                                   tr.sweep_centre[s, a, k]):
+                                                   tr.sweep_centre[s, a, k], strict=True):
                         state = SafetyState.from_code(code)
                         if delay < 0 or not (centre or state in (SafetyState.UN, SafetyState.HR, SafetyState.LR)):
                             continue
@@ -196,7 +197,7 @@ def test_the_centre_line_is_in_one_row_per_column_and_ends_in_the_end_row(delta:
     mids = centre_offsets(delta, columns)
     assert len(mids) == columns and mids[-1] == delta
     assert centre_offsets(-delta, columns) == tuple(-o for o in mids)
-    assert all(abs(b) >= abs(a) for a, b in zip((0,) + mids, mids))     # never back towards the start
+    assert all(abs(b) >= abs(a) for a, b in pairwise((0, *mids)))     # never back towards the start
     for j, o in enumerate(mids, start=1):        # the row holding y = delta * sigma(j / k), ties to the end row
         xi = j / columns
         y = delta * xi**3 * (10 - 15 * xi + 6 * xi * xi)

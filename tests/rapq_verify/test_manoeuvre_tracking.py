@@ -42,7 +42,7 @@ def _swept_rows(tr, move: Move) -> dict[int, set[int]]:
     s, a = GRID.state(move.row, move.col), move.action.index
     k = int(np.argmax(tr.prob[s, a]))
     out: dict[int, set[int]] = {}
-    for cell, delay in zip(tr.sweep_state[s, a, k], tr.sweep_delay[s, a, k]):
+    for cell, delay in zip(tr.sweep_state[s, a, k], tr.sweep_delay[s, a, k], strict=True):
         if delay >= 0:
             r, c = GRID.cell(int(cell))
             out.setdefault(c, set()).add(r)
@@ -66,7 +66,7 @@ def test_the_tracked_car_stays_in_the_cells_its_plan_sweeps(start_row: int, spee
     start = hybrid.VehicleState(0.0, GRID.centre_m(start_row, 0)[1], 0.0, 0.0, 0.0, speed)
     run = hybrid.simulate_tracking(TRACKER, reference, start, horizon, 0.02)
     reach = BODY_LENGTH_M / 2 * np.abs(np.sin(run.lateral[:, 1])) + BODY_WIDTH_M / 2
-    for x, y, half in zip(run.x_m, run.lateral[:, 0], reach):
+    for x, y, half in zip(run.x_m, run.lateral[:, 0], reach, strict=True):
         col = int(np.floor((x - GRID.x_min_m) / GRID.cell_length_m))
         if col not in owner:
             continue

@@ -23,7 +23,7 @@ def test_the_top_level_lists_the_curated_api() -> None:
         assert getattr(rapq_verify, name) is not None
     assert set(rapq_verify.__all__) <= set(dir(rapq_verify))
     with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
-        rapq_verify.nothing_here  # noqa: B018
+        _ = rapq_verify.nothing_here
 
 
 @pytest.mark.parametrize("name", CALLABLES)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -29,12 +31,41 @@ def test_value_iteration_certificate_is_below_1e_8_relative(mdp, reference) -> N
         assert np.all(np.isfinite(result.q)) and np.abs(result.q).max() > 1e3  # paper magnitudes: costs ~1e4
 
 
+SOLVERS = {
+    "value iteration": dict(method="vi"),
+    "convex": dict(method="convex"),
+    "convex, widest range": dict(method="convex", convex=ConvexSettings(max_log_range=700)),
+    "convex with fallback": dict(method="convex", fallback=True),
+}
+
+
 @pytest.mark.parametrize("variant", ["nested", "paper"])
 @pytest.mark.parametrize("form", ["exact", "relaxed"])
-def test_every_solver_agrees_or_refuses_with_the_range(mdp, reference, variant, form) -> None:
-    with pytest.raises(RangeError, match=r"alpha \* \(Q_max - Q_min\) <= .* exponential coordinates would span e\^") as info:
-        solve(mdp, ALPHA, method="convex", variant=variant, form=form)
-    assert info.value.log_range > 700  # beyond any double: e^709 overflows
+@pytest.mark.parametrize("solver", sorted(SOLVERS))
+def test_every_solver_agrees_or_refuses_with_the_range(mdp, reference, variant, form, solver) -> None:
+    """Each solver either returns Q within its and the reference's certificates of the reference
+    (value iteration, certified to 1e-8), or refuses with a RangeError naming the range. A
+    refusal states an a-priori bound on the range, which must be at least the spread the
+    reference's Q needs, alpha (max Q* - min Q*), and above what the settings accept; where that
+    spread itself is above what they accept, a refusal (or the fallback) is due."""
+    options = SOLVERS[solver]
+    ref = reference[(variant, form)]
+    needed = ALPHA * float(ref.q.max() - ref.q.min())
+    accepted = options["convex"].max_log_range if "convex" in options else ConvexSettings().max_log_range
+    try:
+        result = solve(mdp, ALPHA, variant=variant, form=form, **options)
+    except RangeError as err:
+        assert options["method"] == "convex" and not options.get("fallback")
+        assert re.search(r"alpha \* \(Q_max - Q_min\) <= .* exponential coordinates would span e\^", str(err))
+        assert err.log_range >= needed                 # the bound holds for the true fixed point
+        assert err.log_range > accepted
+        return
+    assert options["method"] == "vi" or needed <= accepted or options.get("fallback"), "no refusal where one is due"
+    gap = float(np.abs(result.q - ref.q).max())
+    assert gap <= result.certificate.bound + ref.certificate.bound
+    assert result.certificate.relative <= 1e-8
+    if options.get("fallback"):
+        assert result.solver == "value-iteration" and "exponential coordinates would span" in result.fallback_reason
 
 
 def test_risk_neutral_lp_agrees_with_value_iteration_at_paper_magnitudes(mdp) -> None:

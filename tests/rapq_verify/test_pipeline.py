@@ -179,7 +179,7 @@ def test_the_fcu_tube_from_a_handed_over_run_equals_the_tube_from_its_own_simula
         reference = plan_waypoints(scenario, settings, ego, scenario.predicted(), np.random.default_rng(0), tracker)[1]
         run = hybrid.simulate_tracking(tracker, reference, ego, settings.fcu_horizon_s, settings.fcu_dt_s)
         saturated.append(bool(run.saturated.any()))
-        nominal, tube, footprints = check_plan(checker, tracker, settings, 0.0, ego, reference, risk, run=run)
+        nominal, _tube, footprints = check_plan(checker, tracker, settings, 0.0, ego, reference, risk, run=run)
         own = hybrid.reach_tube(tracker, reference,
                                 hybrid.Zonotope.box(ego.lateral, np.array([settings.tube_initial_m, 0.0, 0.0, 0.0])),
                                 ego.x_m, ego.speed_mps, settings.fcu_dt_s, run.time_s.size - 1,

@@ -267,7 +267,7 @@ def test_events_hold_the_automatons_transitions(highway_chunks: dict, highway: H
     run = highway.variants["neutral"].runs[0]
     t, _s, text = _temporal(highway_chunks[f"{run_path('neutral', run.seed)}/events"], "TextLog:text")
     for time_s, label, cause in run.events:
-        assert f"{label}: {cause}" in [x[0] for x, tt in zip(text, t) if abs(tt - time_s) < 1e-9]
+        assert f"{label}: {cause}" in [x[0] for x, tt in zip(text, t, strict=True) if abs(tt - time_s) < 1e-9]
     assert sum(x[0].startswith("plan: ") for x in text) == len(run.plans)
 
 
@@ -286,7 +286,7 @@ def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: HighwayRes
     assert len(cells) == len(egos) == len(witnesses)
     np.testing.assert_allclose(egos, [w.ego_xy_m for w in witnesses], atol=1e-4)
     grid = paper_highway().grid
-    for (x, y), w in zip(cells, witnesses):     # the box lies in the witness cell's row (cut to its high-risk strips)
+    for (_x, y), w in zip(cells, witnesses, strict=True):     # the box lies in the witness cell's row (cut to its high-risk strips)
         assert grid.y_min_m + w.cell[0] * grid.cell_width_m < y < grid.y_min_m + (w.cell[0] + 1) * grid.cell_width_m
     assert len(_at(chunks[f"{base}/fcu/witness_cells"], "Boxes2D:centers", 0.0)) == 0
     tube = np.array(_at(chunks[f"{base}/fcu/reach_tube"], "Boxes2D:centers", bad.time_s))
@@ -295,7 +295,7 @@ def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: HighwayRes
     np.testing.assert_allclose(tube[:len(expected[0])], np.column_stack([expected[0].x_m, expected[0].y_m]), atol=1e-3)
     t, _s, text = _temporal(chunks[f"{base}/events"], "TextLog:text")
     levels = _temporal(chunks[f"{base}/events"], "TextLog:level")[2]
-    at_bad = [(x[0], lv[0]) for x, lv, tt in zip(text, levels, t) if abs(tt - bad.time_s) < 1e-9]
+    at_bad = [(x[0], lv[0]) for x, lv, tt in zip(text, levels, t, strict=True) if abs(tt - bad.time_s) < 1e-9]
     assert any(x.startswith("FCU infeasible") and lv == "WARN" for x, lv in at_bad)
     assert any(x.startswith("rpl: ") and lv == "WARN" for x, lv in at_bad)
 
@@ -383,7 +383,7 @@ def test_overtaking_recording(tmp_path: Path, overtaking: OvertakingResult) -> N
         assert {f"{base}/path", f"{base}/series/d_m", f"{base}/series/s_m", f"{base}/series/speed_mps"} <= set(chunks)
     t, _s, text = _temporal(chunks["/runs/planner/events"], "TextLog:text")
     np.testing.assert_allclose(t, [e.time_s for e in overtaking.events], atol=1e-9)
-    assert all(x[0].startswith(f"{e.kind}: {e.cause}") for x, e in zip(text, overtaking.events))
+    assert all(x[0].startswith(f"{e.kind}: {e.cause}") for x, e in zip(text, overtaking.events, strict=True))
     points = _temporal(chunks["/runs/planner/check"], "Points2D:positions")[2]
     assert [len(pt) for pt in points] == [int(e.check is not None) for e in overtaking.events]
     np.testing.assert_allclose([pt[0] for pt in points if pt],
@@ -406,7 +406,7 @@ def test_overtaking_replans_show_the_rejected_checks(tmp_path: Path, overtaking_
         (point,) = _at(chunks["/runs/planner/rejected"], "Points2D:positions", e.time_s)
         assert point == pytest.approx([e.rejected.s_m, e.rejected.d_m], abs=1e-4)
     t, _s, levels = _temporal(chunks["/runs/planner/events"], "TextLog:level")
-    assert [tt for tt, lv in zip(t, levels) if lv == ["WARN"]] == pytest.approx([e.time_s for e in replans])
+    assert [tt for tt, lv in zip(t, levels, strict=True) if lv == ["WARN"]] == pytest.approx([e.time_s for e in replans])
 
 
 # ------------------------------------------------------------------------------------------------------ writing
@@ -485,7 +485,7 @@ def test_rerun_switched_off_is_an_error(tmp_path: Path, monkeypatch: pytest.Monk
 def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: HighwayResult) -> None:
     paper = paper_highway()
     fewer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__}, "vehicles": paper.vehicles[:3]})
-    with pytest.raises(ConfigError, match="highway.vehicles = 3: expected the 4 vehicles"):
+    with pytest.raises(ConfigError, match=r"highway\.vehicles = 3: expected the 4 vehicles"):
         write_recording(tmp_path / "x.rrd", None, highway, highway=fewer)
     longer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__},
                             "vehicles": tuple(type(v)(v.x_m, v.y_m, v.speed_mps, 12.0, v.width_m)

@@ -138,10 +138,10 @@ def test_same_seeds_give_byte_identical_json_outside_timings(highway) -> None:
 
 
 def test_same_seed_in_another_process_gives_the_same_bytes(highway) -> None:
-    code = ("import sys; sys.path.insert(0, %r)\n"
+    code = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
             "from test_report import highway_results, without_timings\n"
             "from rapq_verify.report import build_report\n"
-            "sys.stdout.write(without_timings(build_report(None, highway_results(0))))\n") % str(Path(__file__).parent)
+            "sys.stdout.write(without_timings(build_report(None, highway_results(0))))\n")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True, timeout=120)
     assert out.stdout == without_timings(highway)
 
@@ -416,7 +416,7 @@ def test_example_2_legends_name_the_planners_real_alpha(overtaking) -> None:
 @settings(derandomize=True, deadline=None, max_examples=200)
 @given(n=st.integers(0, 5000), frac=st.floats(0.0, 1.0), conf=st.sampled_from([0.8, 0.9, 0.95, 0.99]))
 def test_wilson_interval_equals_scipys(n, frac, conf) -> None:
-    k = int(round(frac * n))
+    k = round(frac * n)
     low, high = rpt.wilson_interval(k, n, conf)
     ref_low, ref_high = scipy_wilson(k, n, conf)            # scipy.stats.binomtest(...).proportion_ci
     assert low == pytest.approx(ref_low, abs=1e-12) and high == pytest.approx(ref_high, abs=1e-12)

@@ -134,5 +134,5 @@ def test_scaling_scales_every_moment() -> None:
     m = paper_reward_model()
     s = m.scaled(1e-3)
     assert np.allclose(s.mean_table(), 1e-3 * m.mean_table())
-    with pytest.raises(ConfigError, match="factor = 0.0"):
+    with pytest.raises(ConfigError, match=r"factor = 0\.0"):
         m.scaled(0.0)

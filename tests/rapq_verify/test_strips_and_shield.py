@@ -59,7 +59,7 @@ def test_a_centred_body_wider_than_its_row_reaches_into_both_neighbours_by_its_m
     used = tr.sweep_delay[s, Action.STRAIGHT.index, 0] >= 0
     cells = [grid.cell(x) for x in tr.sweep_state[s, Action.STRAIGHT.index, 0][used]]
     extents = tr.sweep_extent[s, Action.STRAIGHT.index, 0][used]
-    assert sorted(zip(cells, map(tuple, np.round(extents, 12)))) == [((1, 2), (0.95, 1.0)), ((2, 2), (0.0, 1.0)),
+    assert sorted(zip(cells, map(tuple, np.round(extents, 12)), strict=True)) == [((1, 2), (0.95, 1.0)), ((2, 2), (0.0, 1.0)),
                                                                      ((3, 2), (0.0, 0.05))]
 
 
@@ -116,7 +116,7 @@ def test_risk_set_rejects_strips_of_the_wrong_shape() -> None:
 
 
 def _brute_body_diagonal(p: np.ndarray, reach: int) -> np.ndarray:
-    t, rows, cols = p.shape
+    _t, rows, cols = p.shape
     out = np.zeros((rows, cols))
     for r in range(rows):
         for c in range(cols):
