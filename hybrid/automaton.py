@@ -58,6 +58,7 @@ from enum import Enum
 from typing import Any, Callable
 
 import numpy as np
+import numpy.typing as npt
 
 from hybrid._checks import positive, steps_of
 from hybrid.errors import HybridConfigError
@@ -446,7 +447,7 @@ class HybridAutomaton:
         integration steps starting at ``time_s`` (e.g. seeded noise); ``None``: none.
     """
 
-    planner: Callable[[Any, VehicleState], np.ndarray | tuple[np.ndarray, LateralReference]]
+    planner: Callable[[Any, VehicleState], npt.ArrayLike | tuple[npt.ArrayLike, LateralReference]]
     feasibility: Callable[[Any, VehicleState, Plan], bool | FeasibilityVerdict]
     timing: AutomatonTiming = AutomatonTiming()
     environment_update: Callable[[Any, float], Any] = _identity_env

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+import numpy.typing as npt
 
 from hybrid._checks import array_of
 from hybrid.errors import HybridConfigError, LQRDesignError
@@ -25,7 +26,7 @@ from hybrid.vehicle import SingleTrackParams, single_track_matrices
 
 __all__ = ["lqr_gain", "LQRWeights", "LateralTracker"]
 
-def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray | float) -> np.ndarray:
+def lqr_gain(A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, R: npt.ArrayLike) -> np.ndarray:
     """Stabilising LQR gain of :math:`\\dot x = A x + B u`, computed by ``control.lqr``.
 
     The problem is checked before the solver runs: ``Q`` symmetric positive semi-definite,

@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from hybrid._checks import array_of, finite, positive
 from hybrid.errors import HybridConfigError
@@ -85,23 +86,23 @@ class LateralReference:
         empty = np.empty(0)
         return cls(y_m, empty, empty, empty, empty)
 
-    def _xi(self, x_m: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    def _xi(self, x_m: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         x = np.asarray(x_m, dtype=float)[..., None]
         raw = (x - self.start_x_m) / self.length_m
         return np.clip(raw, 0.0, 1.0), (raw > 0.0) & (raw < 1.0)
 
-    def y_m(self, x_m: np.ndarray | float) -> np.ndarray:
+    def y_m(self, x_m: npt.ArrayLike) -> np.ndarray:
         """:math:`Y_p(x)` [m], vectorised over ``x_m``."""
         xi, _ = self._xi(x_m)
         return self.initial_y_m + smoothstep(xi) @ self.delta_y_m
 
-    def slope(self, x_m: np.ndarray | float) -> np.ndarray:
+    def slope(self, x_m: npt.ArrayLike) -> np.ndarray:
         """:math:`dY_p/dx` [m/m], vectorised over ``x_m``."""
         xi, inside = self._xi(x_m)
         d_sigma = np.where(inside, 30.0 * xi**2 * (1.0 - xi) ** 2, 0.0)
         return d_sigma @ (self.delta_y_m / self.length_m)
 
-    def curvature(self, x_m: np.ndarray | float) -> np.ndarray:
+    def curvature(self, x_m: npt.ArrayLike) -> np.ndarray:
         """:math:`d^2Y_p/dx^2` [1/m], vectorised over ``x_m``; lateral acceleration is :math:`v^2` times it."""
         xi, inside = self._xi(x_m)
         dd_sigma = np.where(inside, 60.0 * xi * (1.0 - xi) * (1.0 - 2.0 * xi), 0.0)
@@ -124,7 +125,7 @@ def check_accel_fraction(accel_fraction: float) -> float:
 
 
 def reference_from_waypoints(
-    waypoints_m: np.ndarray,
+    waypoints_m: npt.ArrayLike,
     speed_mps: float,
     params: SingleTrackParams,
     accel_fraction: float = 0.5,

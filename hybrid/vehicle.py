@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+import numpy.typing as npt
 
 from hybrid._checks import array_of, finite, non_negative, positive
 from hybrid.errors import HybridConfigError
@@ -300,7 +301,7 @@ class ConstantSpeedLongitudinal:
         object.__setattr__(self, "x0_m", finite("x0_m", self.x0_m))
         object.__setattr__(self, "speed_mps", positive("speed_mps", self.speed_mps))
 
-    def position_m(self, time_s: np.ndarray | float) -> np.ndarray:
+    def position_m(self, time_s: npt.ArrayLike) -> np.ndarray:
         """Position :math:`X_0 + v t` [m] at ``time_s`` [s]."""
         return self.x0_m + self.speed_mps * np.asarray(time_s, dtype=float)
 
@@ -357,7 +358,7 @@ class Example2Longitudinal:
         for name in ("accel_gain_mps2", "speed_cap_mps", "accel_bound_mps2"):
             object.__setattr__(self, name, positive(name, getattr(self, name)))
 
-    def accel_mps2(self, speed_mps: np.ndarray | float, u: np.ndarray | float) -> np.ndarray:
+    def accel_mps2(self, speed_mps: npt.ArrayLike, u: npt.ArrayLike) -> np.ndarray:
         """Tangential acceleration :math:`a_T = \\dot v` [m/s^2] for speed and input (vectorised)."""
         v = np.asarray(speed_mps, dtype=float)
         u = np.asarray(u, dtype=float)

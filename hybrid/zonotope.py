@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import scipy.optimize
 
 from hybrid._checks import array_of
@@ -31,7 +32,7 @@ class Zonotope:
         object.__setattr__(self, "generators", array_of("generators", self.generators, (c.size, None)))
 
     @classmethod
-    def box(cls, center: np.ndarray, radius: np.ndarray) -> Zonotope:
+    def box(cls, center: npt.ArrayLike, radius: npt.ArrayLike) -> Zonotope:
         """The axis-aligned box :math:`c \\pm r` (``radius`` >= 0; zero radii add no generator)."""
         c = array_of("center", center, (None,))
         r = array_of("radius", radius, (c.size,))
@@ -61,7 +62,7 @@ class Zonotope:
         radius = np.abs(self.generators).sum(axis=1)
         return self.center - radius, self.center + radius
 
-    def norm_of(self, point: np.ndarray) -> float:
+    def norm_of(self, point: npt.ArrayLike) -> float:
         """Zonotope norm :math:`\\min\\{\\|\\beta\\|_\\infty : G\\beta = p - c\\}` (``inf`` if unreachable).
 
         Solved as a linear program with HiGHS: minimise :math:`s` subject to
@@ -88,6 +89,6 @@ class Zonotope:
             raise MembershipError(f"membership LP failed: {result.message}", result.status)
         return float(result.x[-1])
 
-    def contains(self, point: np.ndarray, tol: float = 1e-9) -> bool:
+    def contains(self, point: npt.ArrayLike, tol: float = 1e-9) -> bool:
         """Whether ``point`` lies in :math:`Z` (zonotope norm <= 1 + ``tol``)."""
         return self.norm_of(point) <= 1.0 + tol

@@ -52,4 +52,4 @@ def test_reach_uses_numpy_and_scipy_only() -> None:
 def test_imported_package_is_ours(package: str) -> None:
     # PyPI has unrelated distributions called "reach" and "hybrid".
     module = __import__(package)
-    assert Path(module.__file__).resolve().parent == ROOT / package
+    assert module.__file__ is not None and Path(module.__file__).resolve().parent == ROOT / package

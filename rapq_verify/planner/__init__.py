@@ -44,10 +44,12 @@ def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "v
     method : {"vi", "convex"}
         Log-space value iteration (default) or the convex program (LP when ``alpha = 0``).
     variant : {"nested", "paper"}
-        Nested entropic risk (default) or the paper's decomposition, eq. (13).
+        Nested entropic risk (default) or the paper's decomposition, eq. (13)
+        (docs/theory.md, section 1).
     form : {"exact", "relaxed"}
         Minimum over the next action inside the expectation (exact) or the paper's
-        relaxation with one next action for all next states (Problem 2 as written).
+        relaxation with one next action for all next states (Problem 2 as written), an
+        upper bound on the exact optimum (docs/theory.md, section 4).
     rtol : float
         Value iteration's target certificate, relative to ``||Q||_inf``.
     convex : ConvexSettings

@@ -12,7 +12,7 @@ successor ``k`` (0 when the successor is terminal or leaves the grid):
 
   .. math:: (TQ)(s,a) = \\sum_k p_k\\,(\\ell_k + \\gamma V_n(k)).
 
-The two variants (docs/planner.md, "three objects") differ only in the weights:
+The two variants (docs/theory.md, section 1: the three risk objects) differ only in the weights:
 
 * ``"nested"`` (object 2, default): :math:`w_k = \\log p_k + \\log\\mathbb{E}e^{\\alpha R_k}`,
   :math:`\\ell_k = \\mathbb{E}R_k`: one expectation over the joint law of cost and next

@@ -1,5 +1,8 @@
 """The convex program of the paper's Problem 2 (eq. (25)), solved with cvxpy + Clarabel.
 
+Why it is convex only in exponential coordinates, and its numerical range: docs/theory.md,
+sections 3 and 5.
+
 In Q coordinates the constraint :math:`Q \\le g + \\frac1\\alpha\\log\\mathbb{E}e^{\\alpha\\gamma Q'}`
 is "affine <= convex" and not convex. After the change of variables
 :math:`U = e^{\\alpha (Q - q_0)}`, :math:`W = e^{\\alpha (V - q_0)}` (``q_0`` a global shift,
@@ -9,7 +12,7 @@ below) it is:
 
 .. math::
 
-    \\max \\sum_{s,a} \\log U(s,a) \\quad\\text{s.t.}\\quad
+    \\max \\sum_{s,a} U(s,a) + \\sum_s W(s) + \\text{(power-cone auxiliaries)} \\quad\\text{s.t.}\\quad
     W(s) \\le U(s,a),\\qquad
     U(s,a) \\le \\sum_k C_k\\, W(s'_k)^\\gamma + D(s,a),
 
@@ -21,8 +24,9 @@ below) it is:
 
 with :math:`C_k = e^{w_k + \\alpha(\\gamma - 1) q_0}` for continuing successors and
 :math:`D(s,a) = \\sum_{k\\,\\text{ends}} e^{w_k - \\alpha q_0}` for successors that end the run.
-:math:`W^\\gamma` (``0 < gamma <= 1``) is concave and :math:`\\log` is concave: power and
-exponential cones, both native in Clarabel. Any feasible ``U`` satisfies
+:math:`W^\\gamma` (``0 < gamma <= 1``) is concave: power cones, native in Clarabel. Any
+strictly increasing objective has the fixed point as its optimum; a linear one needs no
+exponential cones (the paper's :math:`\\sum c \\log U` would). Any feasible ``U`` satisfies
 :math:`U \\le \\tilde T U` for a monotone contraction :math:`\\tilde T`, hence
 :math:`U \\le U^*`; the optimum is the fixed point (Proposition 3 / Corollary 1 for the
 exact form, the fixed point of the relaxed operator for the relaxed form).

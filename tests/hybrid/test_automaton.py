@@ -88,7 +88,8 @@ def test_simultaneous_env_and_pl_fire_env_first() -> None:
     automaton = HybridAutomaton(straight_planner, always_feasible, AutomatonTiming(0.2, 0.6, 0.2, 0.05))
     fragment = automaton.simulate(None, START, 1.2)
     assert [e.label for e in fragment.events if e.time_s == pytest.approx(0.6)] == [Label.ENV, Label.PL]
-    point = fragment.pieces[[e.time_s for e in fragment.events].index(pytest.approx(0.6)) + 1]
+    at = next(i for i, e in enumerate(fragment.events) if e.time_s == pytest.approx(0.6))
+    point = fragment.pieces[at + 1]
     assert point.dur_s == 0.0 and point.samples is None
 
 
@@ -212,10 +213,10 @@ def test_bad_timing(kwargs: dict, field: str) -> None:
 
 def test_bad_callables_and_answers() -> None:
     with pytest.raises(HybridConfigError, match=r"^planner = "):
-        HybridAutomaton("not a planner", always_feasible)
+        HybridAutomaton("not a planner", always_feasible)  # type: ignore[arg-type]  # the wrong type is the point
     with pytest.raises(HybridConfigError, match=r"^accel_fraction = "):
         HybridAutomaton(straight_planner, always_feasible, accel_fraction=2.0)
-    bad_fcu = HybridAutomaton(straight_planner, lambda env, vehicle, plan: "yes")
+    bad_fcu = HybridAutomaton(straight_planner, lambda env, vehicle, plan: "yes")  # type: ignore[arg-type, return-value]
     with pytest.raises(HybridConfigError, match=r"^feasibility = "):
         bad_fcu.simulate(None, START, 1.0)
     backwards = HybridAutomaton(lambda env, vehicle: [[0.0, 0.0], [-1.0, 0.0]], always_feasible)

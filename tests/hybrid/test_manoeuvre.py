@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ PAPER_COLUMNS = 9
 """Measured k at 16.75 m/s, mu 0.8, accel_fraction 0.5, 3.5 m x 2 m cells."""
 
 
-def spec(**changes: object) -> ManoeuvreSpec:
+def spec(**changes: Any) -> ManoeuvreSpec:
     return dataclasses.replace(ManoeuvreSpec(TRACKER, V0, CELL_L, CELL_W, PAPER_COLUMNS, n_runs=200), **changes)
 
 
@@ -104,7 +105,7 @@ def test_cache_by_spec() -> None:
     base = spec()
     assert measure_outcomes(ManoeuvreSpec(TRACKER, V0, CELL_L, CELL_W, PAPER_COLUMNS, n_runs=200)) is \
         measure_outcomes(base)
-    changes = {"speed_mps": 17.0, "cell_length_m": 3.6, "cell_width_m": 2.1, "columns": 10, "dt_s": 0.01,
+    changes: dict[str, Any] = {"speed_mps": 17.0, "cell_length_m": 3.6, "cell_width_m": 2.1, "columns": 10, "dt_s": 0.01,
                "yaw_accel_noise": 0.06, "initial_y_sd_m": 0.1, "n_runs": 199, "seed": 1,
                "tracker": LateralTracker(SingleTrackParams(friction_mu=0.7))}
     for name, value in changes.items():

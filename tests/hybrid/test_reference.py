@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -69,7 +71,7 @@ def test_constant_reference() -> None:
         ([[0.0, 0.0]], {"accel_fraction": 0.0}, "accel_fraction"),
     ],
 )
-def test_bad_waypoints(waypoints: object, kwargs: dict, field: str) -> None:
+def test_bad_waypoints(waypoints: Any, kwargs: dict, field: str) -> None:
     call = {"speed_mps": 16.75, "params": PARAMS} | kwargs
     with pytest.raises(HybridConfigError, match=field):
         reference_from_waypoints(waypoints, **call)

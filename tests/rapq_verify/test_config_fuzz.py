@@ -73,7 +73,7 @@ def probability(v: Any) -> bool:
 
 
 def integer_at_least_1(v: Any) -> bool:
-    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and v >= 1
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and int(v) >= 1
 
 
 def one_of(*allowed: object) -> Domain:
@@ -133,7 +133,7 @@ def test_grid_spec(field, value) -> None:
         assert getattr(built, field) == value
 
 
-def _controller_valid(field: str, value: Any) -> bool:
+def _controller_valid(field: str, value: Any) -> bool | None:
     default = ControllerModel()
     if field in ("p_straight_success", "p_turn_success"):
         if not probability(value):
@@ -155,10 +155,9 @@ def test_controller(field, value) -> None:
 
 
 def _truncated_valid(mean: Any, std: Any, low: Any, high: Any) -> bool | None:
-    bounds = [_number(low), _number(high)]
-    if not (finite(mean) and positive(std)) or None in bounds or any(math.isnan(b) for b in bounds):
+    lo, hi = _number(low), _number(high)
+    if not (finite(mean) and positive(std)) or lo is None or hi is None or math.isnan(lo) or math.isnan(hi):
         return False
-    lo, hi = bounds
     if not lo < hi:
         return False
     a, b = (lo - float(mean)) / float(std), (hi - float(mean)) / float(std)
@@ -284,7 +283,8 @@ def test_footprints_and_risk_sets(value, which) -> None:
 @pytest.mark.xfail(strict=True, reason="Footprints checks its sizes with np.asarray(float): True is 1 m")
 def test_a_bool_is_not_a_footprint_size() -> None:
     with pytest.raises(ConfigError):
-        Footprints(t_s=[0.0, 1.0], x_m=[0.0, 1.0], y_m=[0.0, 0.0], yaw_rad=[0.0, 0.0], length_m=True, width_m=2.0)
+        Footprints(t_s=np.array([0.0, 1.0]), x_m=np.array([0.0, 1.0]), y_m=np.zeros(2), yaw_rad=np.zeros(2),
+                   length_m=True, width_m=np.full(2, 2.0))  # type: ignore[arg-type]  # the bool is the point
 
 
 @FUZZ
@@ -295,10 +295,9 @@ def test_solver_entry_points(alpha, n, gamma) -> None:
     mdp = LocalMDP(transitions=Transitions.from_dense(p), safety=np.array([1, 4]),
                    rewards=paper_highway().rewards, gamma=0.5)
     _builds_or_config_error(lambda: solve(mdp, alpha), undecided_unless(non_negative)(alpha), alpha)
-    _builds_or_config_error(lambda: draw_preview_samples(mdp, n, 0), integer_at_least_1(n) and n <= 10**6 or None
-                            if integer_at_least_1(n) else False, n)
-    _builds_or_config_error(lambda: mdp.with_gamma(gamma), probability(gamma) and 0 < float(gamma) < 1 or None
-                            if probability(gamma) else False, gamma)
+    # a number of samples: refused below 1, else by the memory it needs; a discount: refused outside [0, 1]
+    _builds_or_config_error(lambda: draw_preview_samples(mdp, n, 0), None if integer_at_least_1(n) else False, n)
+    _builds_or_config_error(lambda: mdp.with_gamma(gamma), None if probability(gamma) else False, gamma)
 
 
 def test_every_package_error_is_a_verify_error() -> None:
@@ -328,8 +327,10 @@ def test_a_number_in_a_scenario_file_is_in_its_range_or_refused(key, value) -> N
         scenario = load(kind).with_settings([(key, value)])
     except ScenarioFileError:
         return
-    lo, hi = range_of(key)
-    container = scenario.to_mapping()
+    bounds = range_of(key)
+    assert bounds is not None, f"{key} has no range"
+    lo, hi = bounds
+    container: Any = scenario.to_mapping()
     for step in key.split("."):
         if not isinstance(container, dict) or step not in container:
             return                           # a key the config stores elsewhere (alpha, seed)

@@ -19,6 +19,7 @@ from hypothesis import given, strategies as st
 
 from rapq_verify.mdp import ControllerModel, GridSpec, LocalMDP, centre_offsets, grid_transitions, sweep_pattern
 from rapq_verify.planner import draw_preview_samples, plan_path, plan_reference, solve
+from rapq_verify.planner._kernel import Variant
 from rapq_verify.planner.models import sampled_cost_moment
 from rapq_verify.safety import Action, SafetyState
 
@@ -71,6 +72,7 @@ def test_a_lane_change_sweeps_both_rows_in_every_column_and_lands_k_columns_ahea
 def _oracle_q(mdp: LocalMDP, alpha: float) -> np.ndarray:
     """Q* of a grid manoeuvre MDP by backward induction over columns, plain Python."""
     grid, tr, rewards, g = mdp.grid, mdp.transitions, mdp.rewards, mdp.gamma
+    assert grid is not None
     q = np.zeros((mdp.n_states, mdp.n_actions))
     v = np.zeros(mdp.n_states)
     for col in range(grid.cols - 1, -1, -1):
@@ -261,7 +263,7 @@ def test_a_lane_change_costs_what_the_straight_steps_through_the_same_columns_co
 
 
 @pytest.mark.parametrize("variant", ["nested", "paper"])
-def test_algorithm_1_samples_converge_to_the_exact_manoeuvre_mdp(variant: str) -> None:
+def test_algorithm_1_samples_converge_to_the_exact_manoeuvre_mdp(variant: Variant) -> None:
     """The sampled operator (each sample's first column, later columns' log-mean-exp within the
     sample's outcome) is a consistent estimate of the exact one, exits paying what they swept inside."""
     mdp = _random_manoeuvre_mdp(5, rows=4, cols=7, k=3, gamma=0.7, scale=0.3, footprint_width_m=2.1)

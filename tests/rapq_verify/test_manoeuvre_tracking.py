@@ -108,6 +108,7 @@ def test_measured_success_falls_with_the_disturbance_and_is_reported_with_its_ev
     rough = controller_model(GRID, TRACKER, 16.75, yaw_accel_noise=12.0, n_runs=200)
     assert calm.source == rough.source == "measured" and calm.evidence is not None
     assert rough.p_turn_success < calm.p_turn_success and rough.p_straight_success <= calm.p_straight_success
+    assert rough.evidence is not None
     lo, hi = rough.evidence.success_interval("lane_change")
     assert lo <= rough.p_turn_success <= hi
     # cached: the same parameters give the same object, another seed another measurement

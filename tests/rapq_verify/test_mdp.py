@@ -54,6 +54,7 @@ def test_dense_round_trip() -> None:
 def test_paper_grid_is_constructible_from_its_parameters() -> None:
     scenario = paper_highway()
     mdp = scenario.mdp()
+    assert mdp.grid is not None
     assert (mdp.grid.rows, mdp.grid.cols, mdp.n_actions) == (11, 39, 3)
     assert mdp.n_states == 429
     z = mdp.safety_map()
@@ -155,4 +156,4 @@ def test_bad_safety_maps() -> None:
     with pytest.raises(ConfigError, match=r"safety_map = 9"):
         LocalMDP.on_grid(grid, np.array([[0, 9], [0, 0]]), paper_reward_model(), 0.5)
     with pytest.raises(ConfigError, match=r"absorbing = "):
-        LocalMDP.on_grid(grid, np.zeros((2, 2), dtype=int), paper_reward_model(), 0.5, absorbing=("nope",))
+        LocalMDP.on_grid(grid, np.zeros((2, 2), dtype=int), paper_reward_model(), 0.5, absorbing=("nope",))  # type: ignore[arg-type]

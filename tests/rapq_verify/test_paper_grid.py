@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from typing import Any
 
 import numpy as np
 import pytest
@@ -31,7 +32,7 @@ def test_value_iteration_certificate_is_below_1e_8_relative(mdp, reference) -> N
         assert np.all(np.isfinite(result.q)) and np.abs(result.q).max() > 1e3  # paper magnitudes: costs ~1e4
 
 
-SOLVERS = {
+SOLVERS: dict[str, dict[str, Any]] = {
     "value iteration": dict(method="vi"),
     "convex": dict(method="convex"),
     "convex, widest range": dict(method="convex", convex=ConvexSettings(max_log_range=700)),
@@ -65,7 +66,8 @@ def test_every_solver_agrees_or_refuses_with_the_range(mdp, reference, variant, 
     assert gap <= result.certificate.bound + ref.certificate.bound
     assert result.certificate.relative <= 1e-8
     if options.get("fallback"):
-        assert result.solver == "value-iteration" and "exponential coordinates would span" in result.fallback_reason
+        assert result.solver == "value-iteration" and result.fallback_reason is not None
+        assert "exponential coordinates would span" in result.fallback_reason
 
 
 def test_risk_neutral_lp_agrees_with_value_iteration_at_paper_magnitudes(mdp) -> None:
@@ -140,4 +142,4 @@ def test_bad_sampling_arguments(mdp) -> None:
     with pytest.raises(ConfigError, match=r"n_samples = 0"):
         draw_preview_samples(mdp, 0, 1)
     with pytest.raises(ConfigError, match=r"rng = 'seed'"):
-        draw_preview_samples(mdp, 10, "seed")
+        draw_preview_samples(mdp, 10, "seed")  # type: ignore[arg-type]  # the wrong type is the point

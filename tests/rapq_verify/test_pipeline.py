@@ -122,17 +122,19 @@ def test_a_vehicle_overlapping_the_ego_at_t0_is_a_violation_with_a_witness() -> 
     scenario = dataclasses.replace(paper_highway(), vehicles=(Vehicle(0.0, 1.0, 16.75),))
     run = run_highway(scenario, HighwaySettings(horizon_s=3.0), seed=0)
     assert run.collided and run.first_collision_s == 0.0 and run.min_clearance_m < 0
-    w = run.first_infeasible().nominal.witness
+    bad = run.first_infeasible()
+    assert bad is not None and bad.nominal.witness is not None
+    w = bad.nominal.witness
     assert w.time_s == 0.0 and w.p_collision > 0.9 and w.ego_xy_m == (0.0, 1.0)
 
 
 def test_convex_planner_falls_back_at_paper_magnitudes_and_records_why() -> None:
     run = run_highway(settings=HighwaySettings(horizon_s=1.0, method="convex"), seed=0)
     assert run.plans and all(p.result.solver == "value-iteration" for p in run.plans)
-    assert all(p.result.fallback_reason.startswith("convex-exact/CLARABEL (range)") for p in run.plans)
+    assert all((p.result.fallback_reason or "").startswith("convex-exact/CLARABEL (range)") for p in run.plans)
     assert all(p.result.certificate.relative <= 1e-8 for p in run.plans)
     with pytest.raises(ConfigError, match=r"method = 'newton'"):
-        HighwaySettings(method="newton")
+        HighwaySettings(method="newton")  # type: ignore[arg-type]  # the wrong value is the point
 
 
 def test_the_safety_mode_goes_on_with_the_plan_unless_something_else_is_safer() -> None:
@@ -185,6 +187,7 @@ def test_the_fcu_tube_from_a_handed_over_run_equals_the_tube_from_its_own_simula
                                 ego.x_m, ego.speed_mps, settings.fcu_dt_s, run.time_s.size - 1,
                                 np.array(settings.tube_disturbance))
         lo, hi = own.interval_hull()
+        assert footprints is not None
         np.testing.assert_array_equal(footprints.y_m, (lo[:, 0] + hi[:, 0]) / 2)
         np.testing.assert_array_equal(footprints.x_m, own.x_m)
         again = checker.check(_footprints_of(run, 0.0, 1, hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M), risk)

@@ -95,4 +95,7 @@ def test_occupancy_updates_only_where_a_factor_differs_from_one_bit_for_bit(seed
     p, p_strips = cv_occupancy_strips(grid, times, dt, vehicles, strips)
     want, want_strips = dense_occupancy(grid, times, dt, vehicles, strips)
     assert np.array_equal(p, want)
-    assert (p_strips is None and want_strips is None) or np.array_equal(p_strips, want_strips)
+    if p_strips is None or want_strips is None:
+        assert p_strips is None and want_strips is None
+    else:
+        assert np.array_equal(p_strips, want_strips)

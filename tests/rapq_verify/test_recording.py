@@ -8,6 +8,7 @@ import subprocess
 import sys
 from collections import defaultdict
 from pathlib import Path
+from statistics import NormalDist
 
 import numpy as np
 import pyarrow as pa
@@ -17,7 +18,7 @@ from rerun.chunk import RrdReader
 import hybrid
 from rapq_verify import recording
 from rapq_verify.errors import ConfigError
-from rapq_verify.highway import highway_occupancy, paper_highway
+from rapq_verify.highway import HighwayScenario, paper_highway
 from rapq_verify.overtaking import (
     OvertakingConfig,
     OvertakingResult,
@@ -33,6 +34,7 @@ from rapq_verify.pipeline import (
     run_many,
 )
 from rapq_verify.planner import solve
+from rapq_verify.rau import PredictedVehicle
 from rapq_verify.recording import EGO_LENGTH_M, EGO_WIDTH_M, run_path, write_recording
 from rapq_verify.safety import SafetyState
 from rapq_verify.scenario_files import load
@@ -214,16 +216,50 @@ def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: High
     np.testing.assert_allclose(np.diff(points[:, 0]), grid.cell_length_m, atol=1e-4)
 
 
+def _plain_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
+                     vehicles: tuple[PredictedVehicle, ...], interval: int | None) -> np.ndarray:
+    """Oracle, from the model's definition (docs/pipeline.md, the RAU) in plain Python, sharing no code
+    with the pipeline: the (rows, cols) occupancy of the ego-centred grid during time interval
+    ``interval`` (``None``: each column during its own interval, the diagonal the recording draws).
+
+    Column ``c`` is centred ``c`` cells ahead of the ego and reached at ``t_c = c * dt`` with
+    ``dt = cell_length / speed``; a vehicle occupies a cell during ``[t - dt/2, t + dt/2]`` when its
+    centre, normal about ``(x + v t, y)`` with standard deviations ``(sigma_x + sigma_v |t|, sigma_y)``,
+    lies in the cell grown by half its footprint and, along the road, by ``|v| dt / 2``; vehicles
+    are independent: ``1 - prod (1 - p_x p_y)``.
+    """
+    grid = scenario.grid
+    dt = grid.cell_length_m / speed_mps
+    out = np.zeros((grid.rows, grid.cols))
+    for row in range(grid.rows):
+        y_lo = grid.y_min_m + row * grid.cell_width_m
+        for col in range(grid.cols):
+            x_lo = ego_x_m - grid.cell_length_m / 2 + col * grid.cell_length_m
+            t = (col if interval is None else interval) * dt
+            free = 1.0
+            for v in vehicles:
+                sweep = abs(v.speed_mps) * dt / 2
+                along = NormalDist(v.x_m + v.speed_mps * t, v.sigma_x_m + v.sigma_speed_mps * abs(t))
+                across = NormalDist(v.y_m, v.sigma_y_m)
+                p_x = along.cdf(x_lo + grid.cell_length_m + v.length_m / 2 + sweep) \
+                    - along.cdf(x_lo - v.length_m / 2 - sweep)
+                p_y = across.cdf(y_lo + grid.cell_width_m + v.width_m / 2) - across.cdf(y_lo - v.width_m / 2)
+                free *= 1.0 - p_x * p_y
+            out[row, col] = 1.0 - free
+    return out
+
+
 def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway: HighwayResult) -> None:
-    """At t = 0 the traffic is the scenario's: an oracle independent of the recording's read-back of it."""
+    """At t = 0 the traffic is the scenario's: the recorded occupancy against the plain-Python oracle."""
     scenario = paper_highway()
     settings = highway.variants["averse"].runs[0].settings
     ego = hybrid.TABLE_II_INITIAL_STATE
-    grid, p, _times, _dt = highway_occupancy(scenario, ego.x_m, ego.speed_mps, scenario.predicted())
     base = run_path("averse", 0)
     p_read = _image(highway_chunks[f"{base}/grid/occupancy/p"], "Image", 0.0, np.float32)
-    expected = p[np.arange(grid.cols), :, np.arange(grid.cols)].T
-    np.testing.assert_array_equal(p_read, expected.astype(np.float32))
+    expected = _plain_occupancy(scenario, ego.x_m, ego.speed_mps, scenario.predicted(), None)
+    grid = scenario.grid
+    assert p_read.shape == expected.shape == (grid.rows, grid.cols)
+    np.testing.assert_allclose(p_read, expected, rtol=1e-6, atol=1e-7)       # float32 in the file
     rgba = _image(highway_chunks[f"{base}/grid/occupancy"], "Image", 0.0, np.uint8)
     assert rgba.shape == (grid.rows, grid.cols, 4)
     visible = expected > settings.thresholds.p_negligible
@@ -240,7 +276,7 @@ def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway
 
 def test_the_recording_draws_the_runs_own_risk_assessments(highway_chunks: dict, highway: HighwayResult) -> None:
     """Output code reads results: each update's occupancy image is the run's record, and the record is
-    the RAU's preview of the actual traffic at that instant (recomputed here, independently)."""
+    the RAU's preview of the actual traffic at that instant (recomputed here by the plain oracle)."""
     scenario = paper_highway()
     run = highway.variants["averse"].runs[1]
     base = run_path("averse", run.seed)
@@ -251,12 +287,13 @@ def test_the_recording_draws_the_runs_own_risk_assessments(highway_chunks: dict,
         if i == run.time_s.size - 1:
             continue
         speed = (run.traffic_x_m[i + 1] - run.traffic_x_m[i]) / (run.time_s[i + 1] - run.time_s[i])
-        grid, p, _times, _dt = highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
-                                                 scenario.predicted(run.traffic_x_m[i], run.traffic_y_m[i], speed))
-        np.testing.assert_allclose(rau.occupancy_now, p[0], rtol=1e-9, atol=1e-12)
-        cols = np.arange(grid.cols)
-        np.testing.assert_allclose(rau.occupancy_diagonal, p[cols, :, cols].T, rtol=1e-9, atol=1e-12)
-        assert rau.x_min_m == pytest.approx(grid.x_min_m, abs=1e-9)
+        traffic = scenario.predicted(run.traffic_x_m[i], run.traffic_y_m[i], speed)
+        ego_x, ego_v = float(run.x_m[i]), float(run.speed_mps[i])
+        np.testing.assert_allclose(rau.occupancy_now, _plain_occupancy(scenario, ego_x, ego_v, traffic, 0),
+                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(rau.occupancy_diagonal, _plain_occupancy(scenario, ego_x, ego_v, traffic, None),
+                                   rtol=1e-9, atol=1e-12)
+        assert rau.x_min_m == pytest.approx(ego_x - scenario.grid.cell_length_m / 2, abs=1e-9)
         rgba = _image(highway_chunks[f"{base}/occupancy_now"], "Image", rau.time_s, np.uint8)
         np.testing.assert_array_equal(rgba[..., 3] > 0, rau.occupancy_now > thresholds.p_negligible)
         checked += 1

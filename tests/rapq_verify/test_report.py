@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import base64
 import dataclasses
+import io
 import os
 import enum
 import html
@@ -16,6 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 from matplotlib.colors import to_hex
+from matplotlib.patches import Polygon
 
 from rapq_verify import palette
 from rapq_verify import report as rpt
@@ -199,12 +202,43 @@ def test_every_axis_is_labelled_with_units(kind, highway, overtaking) -> None:
                 assert re.search(r"\[-\]", ax.get_ylabel()), key
 
 
+_PNG = re.compile(r"data:image/png;base64,([^'\"]+)")
+
+
+def _pixels(page: str) -> list[np.ndarray]:
+    """Every figure of a report page decoded to its RGBA pixels (independent of the encoder's bytes)."""
+    from matplotlib.image import imread
+
+    return [imread(io.BytesIO(base64.b64decode(data)), format="png") for data in _PNG.findall(page)]
+
+
 def test_rerender_from_json_alone(written) -> None:
-    for kind, out in written.items():
+    """report.json alone re-renders the page: the same text and, figure by figure, the same pixels."""
+    for out in written.values():
         page = rpt.render_html(rpt.load_report(out))
         original = (out / "report.html").read_text(encoding="utf-8")
-        assert page.count("<img ") == original.count("<img ")
-        assert re.sub(r"base64,[^'\"]+", "", page) == re.sub(r"base64,[^'\"]+", "", original)
+        assert _PNG.sub("", page) == _PNG.sub("", original)
+        again, before = _pixels(page), _pixels(original)
+        assert len(again) == len(before) == original.count("<img ") > 0
+        for i, (a, b) in enumerate(zip(again, before, strict=True)):
+            assert a.shape == b.shape and a.shape[2] in (3, 4), i
+            assert np.array_equal(a, b), f"figure {i}: {np.count_nonzero(np.any(a != b, axis=-1))} pixels differ"
+
+
+def test_pixel_comparison_sees_one_changed_pixel(written) -> None:
+    """The comparison above can fail: one pixel changed in one figure is seen."""
+    from matplotlib.image import imread, imsave
+
+    page = (written["highway"] / "report.html").read_text(encoding="utf-8")
+    first = _PNG.search(page)
+    assert first is not None
+    image = imread(io.BytesIO(base64.b64decode(first.group(1))), format="png").copy()
+    image[0, 0, :3] = 1.0 - image[0, 0, :3]
+    buf = io.BytesIO()
+    imsave(buf, image, format="png")
+    changed = page.replace(first.group(1), base64.b64encode(buf.getvalue()).decode("ascii"), 1)
+    a, b = _pixels(changed)[0], _pixels(page)[0]
+    assert np.count_nonzero(np.any(a != b, axis=-1)) == 1
 
 
 def test_figures_drawn_from_the_dict_only(highway) -> None:
@@ -424,10 +458,11 @@ def test_wilson_interval_equals_scipys(n, frac, conf) -> None:
 
 
 def test_wilson_interval_of_zero_in_ten_and_bad_counts() -> None:
-    assert rpt.wilson_interval(0, 10) == (0.0, pytest.approx(0.2775, abs=1e-4))     # the issue's "about 0.28"
+    low, high = rpt.wilson_interval(0, 10)
+    assert low == 0.0 and high == pytest.approx(0.2775, abs=1e-4)     # the issue's "about 0.28"
     for k, n in ((3, 2), (-1, 4), (1.5, 4)):
         with pytest.raises(ConfigError, match="expected integers with 0 <= k <= n"):
-            rpt.wilson_interval(k, n)
+            rpt.wilson_interval(k, n)  # type: ignore[arg-type]  # 1.5: the wrong type is the point
 
 
 def test_the_verdict_states_its_runs_collisions_and_interval(highway, written) -> None:
@@ -515,7 +550,7 @@ def test_the_witnesses_are_drawn_on_the_road_paths_timeline_and_probability(onco
         assert any(f"collision, {w['variant']} seed {w['seed']}, t = {w['time_s']:.2f} s" in t for t in texts), texts
         # the ego's footprint at the collision: a polygon centred on the witness position
         centres = [np.asarray(p.get_xy())[:4].mean(axis=0) for ax in figures[key].axes for p in ax.patches
-                   if to_hex(palette.WITNESS) in _colours(p)]
+                   if isinstance(p, Polygon) and to_hex(palette.WITNESS) in _colours(p)]
         assert any(np.allclose(c, (w["ego"]["x_m"], w["ego"]["y_m"]), atol=1e-6) for c in centres), key
 
 

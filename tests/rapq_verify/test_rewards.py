@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import math
 
 import numpy as np
@@ -95,8 +97,8 @@ def test_bad_distribution_parameters_name_the_field(make, field) -> None:
         make()
 
 
-def _model(**change):
-    base = dict(sa=Normal(0, 0.1), un=Normal(1e4, 0.1), hr=TruncatedNormal(1e3, 1, 0, 1e4),
+def _model(**change: Any) -> RewardModel:
+    base: dict[str, Any] = dict(sa=Normal(0, 0.1), un=Normal(1e4, 0.1), hr=TruncatedNormal(1e3, 1, 0, 1e4),
                 lr=TruncatedNormal(5, 1, 0, 10), tg=Normal(-1e4, 0.1))
     base.update(change)
     return RewardModel(**base)
@@ -116,7 +118,7 @@ def test_reward_model_enforces_the_papers_ordering(change, field) -> None:
 
 
 def test_reward_model_from_mapping_names_nested_fields() -> None:
-    good = {"sa": {"mean": 0, "std": 0.1}, "un": {"mean": 1e4, "std": 0.1}, "tg": {"mean": -1e4, "std": 0.1},
+    good: dict[str, Any] = {"sa": {"mean": 0, "std": 0.1}, "un": {"mean": 1e4, "std": 0.1}, "tg": {"mean": -1e4, "std": 0.1},
             "hr": {"mean": 1e3, "std": 1, "low": 0, "high": 1e4}, "lr": {"mean": 5, "std": 1, "low": 0, "high": 10}}
     assert RewardModel.from_mapping(good) == paper_reward_model()
     bad = dict(good, hr={"mean": 1e3, "std": 1, "low": 5, "high": 5})

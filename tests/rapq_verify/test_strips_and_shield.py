@@ -75,6 +75,7 @@ def test_strip_occupancy_is_the_finer_grids_and_never_above_its_rows(traffic, m:
     grid = GridSpec(rows=5, cols=8, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-5.0, x_min_m=-1.75)
     times = 0.2 * np.arange(6)
     p, strips = cv_occupancy_strips(grid, times, 0.2, tuple(traffic), m)
+    assert strips is not None
     np.testing.assert_allclose(p, cv_occupancy(grid, times, 0.2, tuple(traffic)), rtol=0, atol=1e-15)
     np.testing.assert_allclose(strips, cv_occupancy(strip_grid(grid, m), times, 0.2, tuple(traffic)), rtol=0,
                                atol=1e-15)
@@ -132,6 +133,7 @@ def test_a_partly_covered_swept_cell_pays_the_strips_it_covers() -> None:
     assert whole_mdp.sweep_safety is None and mdp.sweep_safety is not None
     diag = _brute_body_diagonal(strips, reach=1)          # a 3.5 m body on 3.5 m columns reaches one column
     tr, grid = mdp.transitions, mdp.grid
+    assert grid is not None
     used = tr.sweep_delay >= 0
     lo, hi = tr.sweep_extent[..., 0], tr.sweep_extent[..., 1]
     partial = used & ((lo > 1e-9) | (hi < 1 - 1e-9))
@@ -184,6 +186,7 @@ def _clear_path_exists(mdp: LocalMDP, state: int) -> bool:
                 return True
         return False
 
+    assert mdp.grid is not None
     return ok(state, mdp.grid.cols)
 
 
@@ -192,17 +195,19 @@ def _clear_path_exists(mdp: LocalMDP, state: int) -> bool:
 def test_the_shield_is_the_set_of_states_with_a_clear_intended_path(seed: int, k: int) -> None:
     mdp = _random_grid_mdp(seed, rows=4, cols=6, k=k)
     shield = shield_of(mdp)
+    assert mdp.grid is not None
     for s in range(mdp.n_states):
         assert bool(shield.safe[s]) == _clear_path_exists(mdp, s), mdp.grid.cell(s)
 
 
 def _clear(mdp: LocalMDP, plan) -> bool:
     """The plan's cells are not hr/un, its intended moves sweep no hr/un entry, it ends off the grid or in the goal."""
-    tr = mdp.transitions
-    if any(mdp.safety[mdp.grid.state(*cell)] in RISKY for cell in plan.cells):
+    tr, grid = mdp.transitions, mdp.grid
+    assert grid is not None
+    if any(mdp.safety[grid.state(*cell)] in RISKY for cell in plan.cells):
         return False
     for mv in plan.moves:
-        s, a = mdp.grid.state(mv.row, mv.col), list(Action).index(mv.action)
+        s, a = grid.state(mv.row, mv.col), list(Action).index(mv.action)
         k = int(np.argmax(tr.prob[s, a]))
         if np.isin(mdp.swept_safety[s, a, k][tr.sweep_delay[s, a, k] >= 0], RISKY).any():
             return False
@@ -215,6 +220,7 @@ def test_a_shielded_plan_avoids_high_risk_and_leaves_clear_plans_alone(seed: int
     mdp = _random_grid_mdp(seed, rows=4, cols=7, k=k)
     result = solve(mdp, alpha)
     shield = shield_of(mdp)
+    assert mdp.grid is not None
     for row in range(4):
         start = (row, 0)
         free = plan_path(mdp, result, start)
