@@ -220,6 +220,79 @@ def _absent(value: object) -> bool:
     return value is None or value is _DEFAULT
 
 
+def _checked_successors(prob_in: object, next_in: object, exits_in: object,
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:class:`Transitions`' ``prob``, ``next_state`` and ``exits`` checked; the successor index of
+    an entry that is neither live nor an exit naming a state set to 0."""
+    prob = np.asarray(prob_in, dtype=float)
+    if prob.ndim != 3 or prob.shape[0] < 1 or prob.shape[1] < 1 or prob.shape[2] < 1:
+        raise ConfigError("transitions.prob", prob.shape, "an array of shape (S, A, K) with S, A, K >= 1")
+    n_states = prob.shape[0]
+    nxt = np.asarray(next_in)
+    if nxt.shape != prob.shape or not np.issubdtype(nxt.dtype, np.integer):
+        raise ConfigError("transitions.next_state", f"{nxt.dtype}{nxt.shape}", f"an integer array of shape {prob.shape}")
+    exits = np.asarray(exits_in, dtype=bool)
+    if exits.shape != prob.shape:
+        raise ConfigError("transitions.exits", exits.shape, f"a boolean array of shape {prob.shape}")
+    if not np.all(np.isfinite(prob)) or np.any(prob < 0):
+        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(prob) | (prob < 0))[0])
+        raise ConfigError(f"transitions.prob[{bad}]", float(prob[bad]), "a finite probability >= 0")
+    sums = prob.sum(axis=2)
+    worst = np.unravel_index(np.argmax(np.abs(sums - 1.0)), sums.shape)
+    if abs(sums[worst] - 1.0) > 1e-9:
+        raise ConfigError(f"transitions.prob[s={worst[0]}, a={worst[1]}]", float(sums[worst]),
+                          "probabilities summing to 1 (tolerance 1e-9)")
+    live = (prob > 0) & ~exits
+    if np.any(live & ((nxt < 0) | (nxt >= n_states))):
+        bad = tuple(int(i) for i in np.argwhere(live & ((nxt < 0) | (nxt >= n_states)))[0])
+        raise ConfigError(f"transitions.next_state[{bad}]", int(nxt[bad]), f"a state index in [0, {n_states})")
+    # an exit keeps its successor index when it names a state (the row it leaves in)
+    keep = live | (exits & (nxt >= 0) & (nxt < n_states))
+    return prob, np.where(keep, nxt, 0).astype(np.intp), exits
+
+
+def _checked_sweep(sweep_in: np.ndarray, delay_in: np.ndarray, prob: np.ndarray, nxt: np.ndarray,
+                   exits: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:class:`Transitions`' ``sweep_state`` and ``sweep_delay`` checked (default: the successor itself
+    at delay 0, none for an exit or a padding entry); padding entries' states set to 0."""
+    if _absent(sweep_in) != _absent(delay_in):
+        raise ConfigError("transitions.sweep_state", "only one of sweep_state, sweep_delay", "both or neither")
+    if _absent(sweep_in):
+        return nxt[..., None], np.where(exits | (prob == 0), -1, 0)[..., None]
+    n_states = prob.shape[0]
+    sweep, delay = np.asarray(sweep_in), np.asarray(delay_in)
+    if sweep.ndim != 4 or sweep.shape[:3] != prob.shape or delay.shape != sweep.shape \
+            or not np.issubdtype(sweep.dtype, np.integer) or not np.issubdtype(delay.dtype, np.integer):
+        raise ConfigError("transitions.sweep_state", f"{sweep.shape}", f"integer arrays of shape {prob.shape + ('J',)}")
+    used = delay >= 0
+    if np.any(used & ((sweep < 0) | (sweep >= n_states))) \
+            or np.any(delay >= steps[None, :, None, None]) or np.any(delay < -1):
+        raise ConfigError("transitions.sweep_state", "an index or delay out of range",
+                          f"states in [0, {n_states}) and delays in [-1, steps)")
+    return np.where(used, sweep, 0), delay
+
+
+def _checked_sweep_parts(extent_in: np.ndarray, centre_in: np.ndarray,
+                         shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """:class:`Transitions`' ``sweep_extent`` (default: whole rows) and ``sweep_centre`` (default:
+    every entry) checked against the sweep's ``shape``."""
+    if _absent(extent_in):
+        extent = np.broadcast_to(np.array([0.0, 1.0]), shape + (2,))
+    else:
+        extent = np.asarray(extent_in, dtype=float)
+        if extent.shape != shape + (2,):
+            raise ConfigError("transitions.sweep_extent", f"{extent.shape}", f"an array of shape {shape + (2,)}")
+        if not np.all(np.isfinite(extent)) or np.any(extent[..., 0] < 0) or np.any(extent[..., 1] > 1) \
+                or np.any(extent[..., 0] >= extent[..., 1]):
+            raise ConfigError("transitions.sweep_extent", "a fraction out of range", "row fractions 0 <= lo < hi <= 1")
+    if _absent(centre_in):
+        return extent, np.ones(shape, dtype=bool)
+    centre = np.asarray(centre_in)
+    if centre.shape != shape or centre.dtype != bool:
+        raise ConfigError("transitions.sweep_centre", f"{centre.dtype}{centre.shape}", f"a boolean array of shape {shape}")
+    return extent, centre
+
+
 @dataclass(frozen=True, slots=True)
 class Transitions:
     """Transition probabilities in successor-list form.
@@ -273,70 +346,12 @@ class Transitions:
     partial_entries: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        prob = np.asarray(self.prob, dtype=float)
-        if prob.ndim != 3 or prob.shape[0] < 1 or prob.shape[1] < 1 or prob.shape[2] < 1:
-            raise ConfigError("transitions.prob", prob.shape, "an array of shape (S, A, K) with S, A, K >= 1")
-        n_states = prob.shape[0]
-        nxt = np.asarray(self.next_state)
-        if nxt.shape != prob.shape or not np.issubdtype(nxt.dtype, np.integer):
-            raise ConfigError("transitions.next_state", f"{nxt.dtype}{nxt.shape}",
-                              f"an integer array of shape {prob.shape}")
-        exits = np.asarray(self.exits, dtype=bool)
-        if exits.shape != prob.shape:
-            raise ConfigError("transitions.exits", exits.shape, f"a boolean array of shape {prob.shape}")
-        if not np.all(np.isfinite(prob)) or np.any(prob < 0):
-            bad = tuple(int(i) for i in np.argwhere(~np.isfinite(prob) | (prob < 0))[0])
-            raise ConfigError(f"transitions.prob[{bad}]", float(prob[bad]), "a finite probability >= 0")
-        sums = prob.sum(axis=2)
-        worst = np.unravel_index(np.argmax(np.abs(sums - 1.0)), sums.shape)
-        if abs(sums[worst] - 1.0) > 1e-9:
-            raise ConfigError(f"transitions.prob[s={worst[0]}, a={worst[1]}]", float(sums[worst]),
-                              "probabilities summing to 1 (tolerance 1e-9)")
-        live = (prob > 0) & ~exits
-        if np.any(live & ((nxt < 0) | (nxt >= n_states))):
-            bad = tuple(int(i) for i in np.argwhere(live & ((nxt < 0) | (nxt >= n_states)))[0])
-            raise ConfigError(f"transitions.next_state[{bad}]", int(nxt[bad]), f"a state index in [0, {n_states})")
-        # an exit keeps its successor index when it names a state (the row it leaves in)
-        keep = live | (exits & (nxt >= 0) & (nxt < n_states))
-        nxt = np.where(keep, nxt, 0).astype(np.intp)
+        prob, nxt, exits = _checked_successors(self.prob, self.next_state, self.exits)
         steps = np.ones(prob.shape[1], dtype=np.intp) if _absent(self.steps) else np.asarray(self.steps)
         if steps.shape != (prob.shape[1],) or not np.issubdtype(steps.dtype, np.integer) or np.any(steps < 1):
             raise ConfigError("transitions.steps", self.steps, f"{prob.shape[1]} integers >= 1 (columns per action)")
-        if _absent(self.sweep_state) != _absent(self.sweep_delay):
-            raise ConfigError("transitions.sweep_state", "only one of sweep_state, sweep_delay",
-                              "both or neither")
-        if _absent(self.sweep_state):
-            sweep = nxt[..., None]
-            delay = np.where(exits | (prob == 0), -1, 0)[..., None]
-        else:
-            sweep, delay = np.asarray(self.sweep_state), np.asarray(self.sweep_delay)
-            if sweep.ndim != 4 or sweep.shape[:3] != prob.shape or delay.shape != sweep.shape \
-                    or not np.issubdtype(sweep.dtype, np.integer) or not np.issubdtype(delay.dtype, np.integer):
-                raise ConfigError("transitions.sweep_state", f"{sweep.shape}",
-                                  f"integer arrays of shape {prob.shape + ('J',)}")
-            used = delay >= 0
-            if np.any(used & ((sweep < 0) | (sweep >= n_states))) \
-                    or np.any(delay >= steps[None, :, None, None]) or np.any(delay < -1):
-                raise ConfigError("transitions.sweep_state", "an index or delay out of range",
-                                  f"states in [0, {n_states}) and delays in [-1, steps)")
-            sweep = np.where(used, sweep, 0)
-        if _absent(self.sweep_extent):
-            extent = np.broadcast_to(np.array([0.0, 1.0]), sweep.shape + (2,))
-        else:
-            extent = np.asarray(self.sweep_extent, dtype=float)
-            if extent.shape != sweep.shape + (2,):
-                raise ConfigError("transitions.sweep_extent", f"{extent.shape}", f"an array of shape {sweep.shape + (2,)}")
-            if not np.all(np.isfinite(extent)) or np.any(extent[..., 0] < 0) or np.any(extent[..., 1] > 1) \
-                    or np.any(extent[..., 0] >= extent[..., 1]):
-                raise ConfigError("transitions.sweep_extent", "a fraction out of range",
-                                  "row fractions 0 <= lo < hi <= 1")
-        if _absent(self.sweep_centre):
-            centre = np.ones(sweep.shape, dtype=bool)
-        else:
-            centre = np.asarray(self.sweep_centre)
-            if centre.shape != sweep.shape or centre.dtype != bool:
-                raise ConfigError("transitions.sweep_centre", f"{centre.dtype}{centre.shape}",
-                                  f"a boolean array of shape {sweep.shape}")
+        sweep, delay = _checked_sweep(self.sweep_state, self.sweep_delay, prob, nxt, exits, steps)
+        extent, centre = _checked_sweep_parts(self.sweep_extent, self.sweep_centre, sweep.shape)
         for name, arr in (("next_state", nxt), ("prob", prob), ("exits", exits), ("steps", steps.astype(np.intp)),
                           ("sweep_state", sweep.astype(np.intp)), ("sweep_delay", delay.astype(np.intp)),
                           ("sweep_extent", extent), ("sweep_centre", centre & (delay >= 0))):

@@ -41,8 +41,8 @@ from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
 from .highway import HighwayScenario, highway_local_mdp, highway_occupancy_strips, paper_highway
 from .manoeuvres import ControllerSource, controller_model
-from .mdp import ControllerModel, LocalMDP
-from .planner import Method, Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
+from .mdp import ControllerModel, GridSpec, LocalMDP
+from .planner import Method, Plan, QResult, Shield, draw_preview_samples, plan_path, plan_reference, shield_of, solve
 from .rau import PredictedVehicle, RiskThresholds, risk_set
 from .safety import Action
 
@@ -462,17 +462,10 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     grid = mdp.grid
     assert grid is not None, "plan_mdp builds the MDP on its grid"
     committed = None if active is None else _move_under_way(active, ego.x_m)
-    start_y = ego.y_m
-    if active is not None and committed is not None:
-        x_end = committed[0] + committed[1]
-        col = min(grid.cols - 1, int(np.ceil((x_end - ego.x_m) / grid.cell_length_m - 1e-9)))
-        start_y = float(active.y_m(x_end))
-        row = min(max(int(np.floor((start_y - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
-        cell = (row, col)
+    cell, start_y = _start_after(grid, ego, cell, active, committed)
     model = mdp if settings.n_samples is None else draw_preview_samples(mdp, settings.n_samples, rng)
     result = solve(model, settings.alpha, method=settings.method, fallback=True)
     shield = shield_of(mdp) if settings.shield else None
-    start = grid.state(*cell)
     stretch = (cell[1] + 2 * controller.turn_columns) * grid.cell_length_m
     # a car settled on its row starts where the MDP's moves start: its swept cells hold
     settled = committed is None and shield is not None and _settled(tracker, settings, ego,
@@ -490,22 +483,43 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
             break
         if settled:
             break
-        if risk is None:
-            risk = assess_risk(scenario, settings, time_s, ego, vehicles)
+        risk = assess_risk(scenario, settings, time_s, ego, vehicles) if risk is None else risk
         checker = FeasibilityChecker(settings.p_threshold) if checker is None else checker
         first_end = grid.centre_m(cell[0], cell[1] + path.moves[0].columns)[0]       # the grid is ego-centred
         if start_clear(checker, tracker, settings, time_s, ego, reference, risk, first_end, stretch, ego_length_m,
                        ego_width_m):
             break
         # the first move, flown from where the car actually is, meets high risk: shield it off and plan again
-        assert shield is not None, "only a shielded plan is planned again"
-        keep = shield.allowed[start].copy()
-        keep[list(Action).index(path.actions[0])] = False
-        shield = shield.restricted(start, keep)
-    x_cols = ego.x_m + grid.cell_length_m * np.arange(round((path.waypoints_m[-1, 0] - ego.x_m)
-                                                                 / grid.cell_length_m) + 1)
-    points = np.column_stack([x_cols, reference.y_m(x_cols)])
-    return points, reference, result, path, controller, mdp
+        shield = _without_move(shield, grid.state(*cell), path.actions[0])
+    return _centre_line(grid, ego.x_m, path, reference), reference, result, path, controller, mdp
+
+
+def _without_move(shield: Shield | None, start: int, action: Action) -> Shield:
+    """``shield`` with ``action`` no longer allowed at the state ``start``."""
+    assert shield is not None, "only a shielded plan is planned again"
+    keep = shield.allowed[start].copy()
+    keep[list(Action).index(action)] = False
+    return shield.restricted(start, keep)
+
+
+def _centre_line(grid: GridSpec, ego_x_m: float, path: Plan, reference: hybrid.LateralReference) -> np.ndarray:
+    """The plan's waypoints: its reference's centre line at every column from the ego to the plan's end, (N, 2) [m]."""
+    x_cols = ego_x_m + grid.cell_length_m * np.arange(round((path.waypoints_m[-1, 0] - ego_x_m)
+                                                            / grid.cell_length_m) + 1)
+    return np.column_stack([x_cols, reference.y_m(x_cols)])
+
+
+def _start_after(grid: GridSpec, ego: VehicleState, cell: tuple[int, int], active: hybrid.LateralReference | None,
+                 committed: tuple[float, float, float] | None) -> tuple[tuple[int, int], float]:
+    """The plan's start cell and lateral position [m]: the ego's, or, with a move of ``active`` under
+    way (``committed``, from :func:`_move_under_way`), the column and row where that move ends."""
+    if active is None or committed is None:
+        return cell, ego.y_m
+    x_end = committed[0] + committed[1]
+    col = min(grid.cols - 1, int(np.ceil((x_end - ego.x_m) / grid.cell_length_m - 1e-9)))
+    start_y = float(active.y_m(x_end))
+    row = min(max(int(np.floor((start_y - grid.y_min_m) / grid.cell_width_m)), 0), grid.rows - 1)
+    return (row, col), start_y
 
 
 def _with_move_under_way(reference: hybrid.LateralReference, active: hybrid.LateralReference | None,
@@ -630,61 +644,85 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     scenario = paper_highway() if scenario is None else scenario
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ConfigError("seed", seed, "an integer seed")
-    rng = np.random.default_rng(int(seed))
-    timing = settings.timing()
-    tracker = hybrid.LateralTracker()
-    checker = FeasibilityChecker(settings.p_threshold)
-    plans: list[PlanRecord] = []
-    checks: list[FcuRecord] = []
-    clock = {"rau": 0.0, "plan": 0.0, "fcu": 0.0}
-    assessments: list[RauRecord] = []
+    loop = _Loop(scenario, settings, np.random.default_rng(int(seed)), ego_length_m, ego_width_m)
     veh = scenario.vehicles
     env0 = _Env(0.0, np.array([v.x_m for v in veh]), np.array([v.y_m for v in veh]),
                 np.array([v.speed_mps for v in veh]))
+    ego0 = scenario.initial_state()
+    t_start = time.perf_counter()
+    automaton = HybridAutomaton(planner=loop.planner, feasibility=loop.feasibility, timing=loop.timing,
+                                environment_update=loop.environment_update, agent_update=loop.assess,
+                                tracker=loop.tracker, safety_mode=loop.safety_mode,
+                                flow_disturbance=loop.flow_disturbance if settings.lateral_noise > 0 else None)
+    env0 = loop.assess(env0, ego0)
+    fragment = automaton.simulate(env0, ego0, settings.horizon_s)
+    return _run_record(loop, int(seed), env0, fragment, time.perf_counter() - t_start)
 
-    def assess(env: _Env, ego: VehicleState) -> _Env:
+
+class _Loop:
+    """The callables one Example 1 run plugs into the hybrid automaton (RAU, planner, FCU, safety
+    mode, environment and disturbance), sharing the run's generator, and what they record."""
+
+    def __init__(self, scenario: HighwayScenario, settings: HighwaySettings, rng: np.random.Generator,
+                 ego_length_m: float, ego_width_m: float) -> None:
+        self.scenario, self.settings, self.rng = scenario, settings, rng
+        self.ego_length_m, self.ego_width_m = ego_length_m, ego_width_m
+        self.timing = settings.timing()
+        self.tracker = hybrid.LateralTracker()
+        self.checker = FeasibilityChecker(settings.p_threshold)
+        self.plans: list[PlanRecord] = []
+        self.checks: list[FcuRecord] = []
+        self.assessments: list[RauRecord] = []
+        self.clock = {"rau": 0.0, "plan": 0.0, "fcu": 0.0}
+        # the reference the vehicle tracks: the plan the FCU last checked, or the safety manoeuvre
+        self.tracked: hybrid.LateralReference | None = None
+        self.lane_centres = tuple(scenario.grid.centre_m(r, 0)[1] for r in scenario.goal_rows)
+
+    def _traffic(self, env: _Env) -> tuple[PredictedVehicle, ...]:
+        return self.scenario.predicted(env.x_m, env.y_m, env.speed_mps)
+
+    def assess(self, env: _Env, ego: VehicleState) -> _Env:
+        """The RAU on the traffic of ``env`` (also the automaton's agent update)."""
         t0 = time.perf_counter()
-        record = assess_rau(scenario, settings, env.time_s, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps))
-        clock["rau"] += time.perf_counter() - t0
-        assessments.append(record)
+        record = assess_rau(self.scenario, self.settings, env.time_s, ego, self._traffic(env))
+        self.clock["rau"] += time.perf_counter() - t0
+        self.assessments.append(record)
         return replace(env, risk=record.risk)
 
-    def environment_update(env: _Env, time_s: float) -> _Env:
-        steps = round((time_s - env.time_s) / settings.tau_env_s)
+    def environment_update(self, env: _Env, time_s: float) -> _Env:
+        """The true traffic at ``time_s``: a speed random walk per env period, positions integrated."""
+        steps = round((time_s - env.time_s) / self.settings.tau_env_s)
         if steps > 0:
             dt = time_s - env.time_s
-            walk = rng.normal(0.0, settings.speed_walk_mps, size=env.speed_mps.shape) if settings.speed_walk_mps else 0.0
-            moving = env.speed_mps != 0.0
-            speed = np.where(moving, env.speed_mps + walk, 0.0)
+            sd = self.settings.speed_walk_mps
+            walk = self.rng.normal(0.0, sd, size=env.speed_mps.shape) if sd else 0.0
+            speed = np.where(env.speed_mps != 0.0, env.speed_mps + walk, 0.0)
             env = _Env(time_s, env.x_m + 0.5 * (env.speed_mps + speed) * dt, env.y_m, speed)
         return env
 
-    def agent_update(env: _Env, ego: VehicleState) -> _Env:
-        return assess(env, ego)
-
-    def planner(env: _Env, ego: VehicleState) -> tuple[np.ndarray, hybrid.LateralReference]:
+    def planner(self, env: _Env, ego: VehicleState) -> tuple[np.ndarray, hybrid.LateralReference]:
+        """:func:`plan_waypoints` on the traffic of ``env``; the plan is the reference the car tracks."""
         t0 = time.perf_counter()
         points, reference, result, path, controller, mdp = plan_waypoints(
-            scenario, settings, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps), rng, tracker, ego_length_m,
-            ego_width_m, active=tracked["reference"], risk=env.risk, checker=checker, time_s=env.time_s)
+            self.scenario, self.settings, ego, self._traffic(env), self.rng, self.tracker, self.ego_length_m,
+            self.ego_width_m, active=self.tracked, risk=env.risk, checker=self.checker, time_s=env.time_s)
         solve_s = time.perf_counter() - t0
-        clock["plan"] += solve_s
-        plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller,
-                                mdp.safety_map(), path.shielded))
+        self.clock["plan"] += solve_s
+        self.plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller,
+                                     mdp.safety_map(), path.shielded))
         return points, reference
 
-    # the reference the vehicle tracks: the plan the FCU last checked, or the safety manoeuvre
-    tracked: dict[str, hybrid.LateralReference | None] = {"reference": None}
-
-    def feasibility(env: _Env, ego: VehicleState, plan: hybrid.Plan) -> FeasibilityVerdict:
-        tracked["reference"] = plan.reference
+    def feasibility(self, env: _Env, ego: VehicleState, plan: hybrid.Plan) -> FeasibilityVerdict:
+        """The FCU: :func:`check_plan` of ``plan`` against the high-risk set of ``env``."""
+        self.tracked = plan.reference
+        settings = self.settings
         t0 = time.perf_counter()
-        nominal, tube_result, tube_fp = check_plan(checker, tracker, settings, env.time_s, ego, plan.reference,
-                                                   env.risk, ego_length_m, ego_width_m)
+        nominal, tube_result, tube_fp = check_plan(self.checker, self.tracker, settings, env.time_s, ego,
+                                                   plan.reference, env.risk, self.ego_length_m, self.ego_width_m)
         record = FcuRecord(env.time_s, plan.created_s, nominal, tube_result, len(env.risk), time.perf_counter() - t0,
                            tube_fp)
-        clock["fcu"] += record.check_s
-        checks.append(record)
+        self.clock["fcu"] += record.check_s
+        self.checks.append(record)
         if record.feasible:
             return FeasibilityVerdict(True, f"no overlap above p = {settings.p_threshold:g} "
                                             f"({nominal.n_overlaps} low-probability overlaps)")
@@ -695,51 +733,51 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
         return FeasibilityVerdict(False, f"{which} meets R_h at t = {w.time_s:.2f} s in cell {w.cell} "
                                          f"with p = {w.p_collision:.3f} > {settings.p_threshold:g}")
 
-    ego0 = scenario.initial_state()
-    t_start = time.perf_counter()
-    def safety_mode(env: _Env, ego: VehicleState) -> hybrid.SafetyManoeuvre:
-        manoeuvre = safest_lane_manoeuvre(checker, tracker, settings, env.time_s, ego, env.risk, lane_centres,
-                                          ego_length_m, ego_width_m, current=tracked["reference"])
-        tracked["reference"] = manoeuvre.reference
+    def safety_mode(self, env: _Env, ego: VehicleState) -> hybrid.SafetyManoeuvre:
+        """The least risky lane manoeuvre (:func:`safest_lane_manoeuvre`), then tracked."""
+        manoeuvre = safest_lane_manoeuvre(self.checker, self.tracker, self.settings, env.time_s, ego, env.risk,
+                                          self.lane_centres, self.ego_length_m, self.ego_width_m,
+                                          current=self.tracked)
+        self.tracked = manoeuvre.reference
         return manoeuvre
 
-    def flow_disturbance(_time_s: float, steps: int) -> np.ndarray:
+    def flow_disturbance(self, _time_s: float, steps: int) -> np.ndarray:
+        """White noise on the yaw acceleration over ``steps`` flow steps, shape (steps, 4)."""
         w = np.zeros((steps, 4))
-        w[:, 3] = rng.normal(0.0, settings.lateral_noise, steps)
+        w[:, 3] = self.rng.normal(0.0, self.settings.lateral_noise, steps)
         return w
 
-    lane_centres = tuple(scenario.grid.centre_m(r, 0)[1] for r in scenario.goal_rows)
-    automaton = HybridAutomaton(planner=planner, feasibility=feasibility, timing=timing,
-                                environment_update=environment_update, agent_update=agent_update, tracker=tracker,
-                                safety_mode=safety_mode,
-                                flow_disturbance=flow_disturbance if settings.lateral_noise > 0 else None)
-    env0 = assess(env0, ego0)
-    fragment = automaton.simulate(env0, ego0, settings.horizon_s)
-    total = time.perf_counter() - t_start
+
+def _run_record(loop: _Loop, seed: int, env0: _Env, fragment: hybrid.ExecutionFragment,
+                total_s: float) -> HighwayRun:
+    """The :class:`HighwayRun` of an executed fragment: samples, the true traffic at every sample
+    (the recorded env states integrated piecewise), contacts, departures and the loop's records."""
+    scenario, length_m, width_m = loop.scenario, loop.ego_length_m, loop.ego_width_m
     samples = fragment.samples()
-    # actual traffic at every sample: integrate the recorded env states piecewise
     env_times = np.array([0.0] + [e.time_s for e in fragment.events if e.label.value == "env"])
     env_states = [env0] + [e.post.env for e in fragment.events if e.label.value == "env"]
     idx = np.clip(np.searchsorted(env_times, samples.time_s, side="right") - 1, 0, len(env_states) - 1)
     tx = np.array([env_states[i].x_m + env_states[i].speed_mps * (t - env_states[i].time_s)
                    for i, t in zip(idx, samples.time_s, strict=True)])
     ty = np.array([env_states[i].y_m for i in idx])
-    collided, first, clearance = _contacts(samples, tx, ty, scenario, ego_length_m, ego_width_m)
-    events = tuple((e.time_s, e.label.value, e.cause) for e in fragment.events)
-    deviation = np.abs(samples.lateral[:, 0] - samples.reference_y_m)       # against what it is asked to follow
+    collided, first, clearance = _contacts(samples, tx, ty, scenario, length_m, width_m)
     yaw = samples.lateral[:, 1]
-    reach = ego_width_m / 2 * np.abs(np.cos(yaw)) + ego_length_m / 2 * np.abs(np.sin(yaw))
+    reach = width_m / 2 * np.abs(np.cos(yaw)) + length_m / 2 * np.abs(np.sin(yaw))
     grid = scenario.grid
     off = (samples.lateral[:, 0] - reach < grid.y_min_m) \
         | (samples.lateral[:, 0] + reach > grid.y_min_m + grid.rows * grid.cell_width_m)
-    return HighwayRun(seed=int(seed), settings=settings, time_s=samples.time_s, x_m=samples.x_m,
+    return HighwayRun(seed=seed, settings=loop.settings, time_s=samples.time_s, x_m=samples.x_m,
                       y_m=samples.lateral[:, 0], yaw_rad=samples.lateral[:, 1], speed_mps=samples.speed_mps,
-                      traffic_x_m=tx, traffic_y_m=ty, events=events, plans=tuple(plans), fcu=tuple(checks),
+                      traffic_x_m=tx, traffic_y_m=ty, events=tuple((e.time_s, e.label.value, e.cause)
+                                                                   for e in fragment.events),
+                      plans=tuple(loop.plans), fcu=tuple(loop.checks),
                       collided=collided, first_collision_s=first, min_clearance_m=clearance,
-                      timings_s=dict(clock, total=total), plan_deviation_m=deviation,
+                      timings_s=dict(loop.clock, total=total_s),
+                      plan_deviation_m=np.abs(samples.lateral[:, 0] - samples.reference_y_m),   # against what it follows
                       first_off_road_s=float(samples.time_s[np.argmax(off)]) if off.any() else None,
-                      rau=tuple(assessments),
-                      vehicle_size_m=np.array([[v.length_m, v.width_m] for v in veh], dtype=float).reshape(-1, 2))
+                      rau=tuple(loop.assessments),
+                      vehicle_size_m=np.array([[v.length_m, v.width_m] for v in scenario.vehicles],
+                                              dtype=float).reshape(-1, 2))
 
 
 def _contacts(samples: hybrid.TrackingTrajectory, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,

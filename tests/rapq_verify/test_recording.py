@@ -9,6 +9,7 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 from statistics import NormalDist
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -40,7 +41,7 @@ from rapq_verify.safety import SafetyState
 from rapq_verify.scenario_files import load
 
 RERUN = Path(sys.executable).parent / "rerun"
-SMALL_OVERTAKING = {"horizon_s": 4.0, "preview_s": 2.0, "tau_env_s": 0.5, "plan_columns": 4}
+SMALL_OVERTAKING: dict[str, Any] = {"horizon_s": 4.0, "preview_s": 2.0, "tau_env_s": 0.5, "plan_columns": 4}
 
 
 @pytest.fixture(scope="module")
@@ -93,9 +94,11 @@ def _read(path: Path) -> dict[str, list[pa.RecordBatch]]:
     return chunks
 
 
-def _temporal(batches: list[pa.RecordBatch], component: str) -> tuple[np.ndarray, np.ndarray, list]:
+def _temporal(batches: list[pa.RecordBatch], component: str) -> tuple[np.ndarray, np.ndarray, list[Any]]:
     """``(sim_time [s], step, values)`` of every row holding ``component``, in time order."""
-    t, step, values = [], [], []
+    t: list[np.ndarray] = []
+    step: list[np.ndarray] = []
+    values: list[Any] = []
     for rb in batches:
         if component in rb.schema.names and "sim_time" in rb.schema.names:
             t.append(rb.column("sim_time").cast(pa.int64()).to_numpy() / 1e9)
@@ -107,7 +110,7 @@ def _temporal(batches: list[pa.RecordBatch], component: str) -> tuple[np.ndarray
     return t_all[order], step_all[order], [values[i] for i in order]
 
 
-def _static(batches: list[pa.RecordBatch], component: str) -> list:
+def _static(batches: list[pa.RecordBatch], component: str) -> Any:
     """The static value (all instances) of ``component``."""
     for rb in batches:
         if component in rb.schema.names and "sim_time" not in rb.schema.names:
@@ -116,7 +119,7 @@ def _static(batches: list[pa.RecordBatch], component: str) -> list:
     raise AssertionError(f"no static {component}")
 
 
-def _at(batches: list[pa.RecordBatch], component: str, time_s: float) -> object:
+def _at(batches: list[pa.RecordBatch], component: str, time_s: float) -> Any:
     t, _step, values = _temporal(batches, component)
     i = int(np.argmin(np.abs(t - time_s)))
     assert abs(t[i] - time_s) < 1e-9
@@ -126,7 +129,7 @@ def _at(batches: list[pa.RecordBatch], component: str, time_s: float) -> object:
 def _image(batches: list[pa.RecordBatch], archetype: str, time_s: float, dtype: type) -> np.ndarray:
     fmt = _at(batches, f"{archetype}:format", time_s)[0]
     data = bytes(_at(batches, f"{archetype}:buffer", time_s)[0])
-    image = np.frombuffer(data, dtype=dtype).reshape(fmt["height"], fmt["width"], -1)
+    image: np.ndarray = np.frombuffer(data, dtype=dtype).reshape(fmt["height"], fmt["width"], -1)
     return image[..., 0] if image.shape[-1] == 1 else image
 
 
@@ -161,8 +164,8 @@ def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway:
             assert _static(highway_chunks[f"{base}/ego"], "Boxes2D:half_sizes") == [[EGO_LENGTH_M / 2, EGO_WIDTH_M / 2]]
             _t, _s, vectors = _temporal(highway_chunks[f"{base}/ego/heading"], "Arrows2D:vectors")
             np.testing.assert_allclose(np.arctan2(*np.array(vectors)[:, 0, ::-1].T), run.yaw_rad, atol=1e-6)
-            _t, _s, traffic = _temporal(highway_chunks[f"{base}/traffic"], "Boxes2D:centers")
-            traffic = np.array(traffic, dtype=np.float32)                        # (T, V, 2)
+            _t, _s, centres = _temporal(highway_chunks[f"{base}/traffic"], "Boxes2D:centers")
+            traffic = np.array(centres, dtype=np.float32)                        # (T, V, 2)
             np.testing.assert_array_equal(traffic[..., 0], run.traffic_x_m.astype(np.float32))
             np.testing.assert_array_equal(traffic[..., 1], run.traffic_y_m.astype(np.float32))
             _t, _s, y = _temporal(highway_chunks[f"{base}/series/y_m"], "Scalars:scalars")
@@ -327,8 +330,8 @@ def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: HighwayRes
         assert grid.y_min_m + w.cell[0] * grid.cell_width_m < y < grid.y_min_m + (w.cell[0] + 1) * grid.cell_width_m
     assert len(_at(chunks[f"{base}/fcu/witness_cells"], "Boxes2D:centers", 0.0)) == 0
     tube = np.array(_at(chunks[f"{base}/fcu/reach_tube"], "Boxes2D:centers", bad.time_s))
-    expected = [r.tube_footprints for r in run.fcu if r.time_s == bad.time_s]
-    assert len(tube) == sum(len(t) for t in expected)
+    expected = [r.tube_footprints for r in run.fcu if r.time_s == bad.time_s and r.tube_footprints is not None]
+    assert expected and len(tube) == sum(len(t) for t in expected)
     np.testing.assert_allclose(tube[:len(expected[0])], np.column_stack([expected[0].x_m, expected[0].y_m]), atol=1e-3)
     t, _s, text = _temporal(chunks[f"{base}/events"], "TextLog:text")
     levels = _temporal(chunks[f"{base}/events"], "TextLog:level")[2]
@@ -368,6 +371,7 @@ def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: HighwayRes
 def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
     """The CLI passes the loaded ScenarioFile: its name, text and highway (here with shorter vehicles)."""
     loaded = load("highway")
+    assert loaded.highway is not None and loaded.settings is not None
     hw = dataclasses.replace(loaded.highway, vehicles=tuple(dataclasses.replace(v, length_m=5.0)
                                                             for v in loaded.highway.vehicles))
     scenario = dataclasses.replace(loaded, highway=hw)
@@ -440,6 +444,7 @@ def test_overtaking_replans_show_the_rejected_checks(tmp_path: Path, overtaking_
     _verify(path)
     chunks = _read(path)
     for e in replans:
+        assert e.rejected is not None
         (point,) = _at(chunks["/runs/planner/rejected"], "Points2D:positions", e.time_s)
         assert point == pytest.approx([e.rejected.s_m, e.rejected.d_m], abs=1e-4)
     t, _s, levels = _temporal(chunks["/runs/planner/events"], "TextLog:level")
@@ -453,7 +458,7 @@ def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Monke
                                        highway: HighwayResult) -> None:
     calls = []
 
-    def fail_on_second_run(*args: object) -> None:
+    def fail_on_second_run(*args: Any) -> None:
         calls.append(args)
         if len(calls) == 2:
             raise RuntimeError("injected")
@@ -499,7 +504,7 @@ def test_rewriting_replaces_the_file(tmp_path: Path, overtaking: OvertakingResul
 ])
 def test_bad_results_are_rejected(tmp_path: Path, results: object, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
-        write_recording(tmp_path / "x.rrd", None, results)  # type: ignore[arg-type]
+        write_recording(tmp_path / "x.rrd", None, results)
     assert list(tmp_path.iterdir()) == []
 
 
