@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 from functools import lru_cache
 from statistics import NormalDist
+from typing import Any
 
 import numpy as np
 
