@@ -22,7 +22,6 @@ from hybrid.automaton import (
 )
 from hybrid.errors import HybridConfigError
 from hybrid.manoeuvre import lane_change_reference
-from hybrid.reference import LateralReference
 from hybrid.safety import SafetyManoeuvre
 from hybrid.vehicle import TABLE_II_INITIAL_STATE, VehicleState
 
@@ -60,7 +59,7 @@ def always_feasible(env: object, vehicle: VehicleState, plan: Plan) -> bool:
 
 def check_fragment_structure(fragment: ExecutionFragment, horizon_s: float) -> None:
     assert len(fragment.pieces) == len(fragment.events) + 1
-    for before, event, after in zip(fragment.pieces, fragment.events, fragment.pieces[1:]):
+    for before, event, after in zip(fragment.pieces[:-1], fragment.events, fragment.pieces[1:], strict=True):
         assert before.fstate is event.pre and event.post is after.istate
         assert before.end_s == pytest.approx(event.time_s) == pytest.approx(after.start_s)
         assert event.cause
@@ -89,7 +88,8 @@ def test_simultaneous_env_and_pl_fire_env_first() -> None:
     automaton = HybridAutomaton(straight_planner, always_feasible, AutomatonTiming(0.2, 0.6, 0.2, 0.05))
     fragment = automaton.simulate(None, START, 1.2)
     assert [e.label for e in fragment.events if e.time_s == pytest.approx(0.6)] == [Label.ENV, Label.PL]
-    point = fragment.pieces[[e.time_s for e in fragment.events].index(pytest.approx(0.6)) + 1]
+    at = next(i for i, e in enumerate(fragment.events) if e.time_s == pytest.approx(0.6))
+    point = fragment.pieces[at + 1]
     assert point.dur_s == 0.0 and point.samples is None
 
 
@@ -151,7 +151,7 @@ def test_firing_laws_hold_for_any_timing(env_steps: int, n: int, safe_extra: int
             assert event.pre.delta is Delta.NOT
             assert event.pre.clock(Clock.PL) == timing.pl_steps
     # a state left with Delta = + while tracking is always followed by rpl at the same instant
-    for before, event in zip(fragment.pieces, fragment.events):
+    for before, event in zip(fragment.pieces[:-1], fragment.events, strict=True):
         if before.fstate.delta is Delta.PLUS and before.fstate.mode is Mode.TRACK:
             assert event.label is Label.RPL and before.dur_s == 0.0
     pl_count = fragment.labels.count(Label.PL)
@@ -212,15 +212,15 @@ def test_bad_timing(kwargs: dict, field: str) -> None:
 
 
 def test_bad_callables_and_answers() -> None:
-    with pytest.raises(HybridConfigError, match="^planner = "):
-        HybridAutomaton("not a planner", always_feasible)
-    with pytest.raises(HybridConfigError, match="^accel_fraction = "):
+    with pytest.raises(HybridConfigError, match=r"^planner = "):
+        HybridAutomaton("not a planner", always_feasible)  # type: ignore[arg-type]  # the wrong type is the point
+    with pytest.raises(HybridConfigError, match=r"^accel_fraction = "):
         HybridAutomaton(straight_planner, always_feasible, accel_fraction=2.0)
-    bad_fcu = HybridAutomaton(straight_planner, lambda env, vehicle, plan: "yes")
-    with pytest.raises(HybridConfigError, match="^feasibility = "):
+    bad_fcu = HybridAutomaton(straight_planner, lambda env, vehicle, plan: "yes")  # type: ignore[arg-type, return-value]
+    with pytest.raises(HybridConfigError, match=r"^feasibility = "):
         bad_fcu.simulate(None, START, 1.0)
     backwards = HybridAutomaton(lambda env, vehicle: [[0.0, 0.0], [-1.0, 0.0]], always_feasible)
-    with pytest.raises(HybridConfigError, match="^waypoints_m = "):
+    with pytest.raises(HybridConfigError, match=r"^waypoints_m = "):
         backwards.simulate(None, START, 1.0)
-    with pytest.raises(HybridConfigError, match="^horizon_s = "):
+    with pytest.raises(HybridConfigError, match=r"^horizon_s = "):
         HybridAutomaton(straight_planner, always_feasible).simulate(None, START, 0.005)

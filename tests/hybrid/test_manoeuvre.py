@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+from itertools import pairwise
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ PAPER_COLUMNS = 9
 """Measured k at 16.75 m/s, mu 0.8, accel_fraction 0.5, 3.5 m x 2 m cells."""
 
 
-def spec(**changes: object) -> ManoeuvreSpec:
+def spec(**changes: Any) -> ManoeuvreSpec:
     return dataclasses.replace(ManoeuvreSpec(TRACKER, V0, CELL_L, CELL_W, PAPER_COLUMNS, n_runs=200), **changes)
 
 
@@ -42,12 +44,12 @@ def test_columns_at_the_papers_parameters() -> None:
 
 def test_columns_follow_the_physics() -> None:
     by_speed = [lane_change_columns(TRACKER, v, CELL_L, CELL_W) for v in (8.0, 12.0, 16.75, 25.0, 35.0)]
-    assert all(b > a for a, b in zip(by_speed, by_speed[1:]))
+    assert all(b > a for a, b in pairwise(by_speed))
     by_mu = [lane_change_columns(LateralTracker(SingleTrackParams(friction_mu=mu)), V0, CELL_L, CELL_W)
              for mu in (0.4, 0.6, 0.8, 1.0)]
-    assert all(b <= a for a, b in zip(by_mu, by_mu[1:])) and by_mu[0] > by_mu[-1]
+    assert all(b <= a for a, b in pairwise(by_mu)) and by_mu[0] > by_mu[-1]
     by_width = [lane_change_columns(TRACKER, V0, CELL_L, w) for w in (1.0, 2.0, 3.0, 4.0)]
-    assert all(b > a for a, b in zip(by_width, by_width[1:]))
+    assert all(b > a for a, b in pairwise(by_width))
 
 
 def test_columns_raise_when_none_fits() -> None:
@@ -96,14 +98,14 @@ def test_initial_offsets_make_the_short_straight_action_worse_than_the_turn() ->
 def test_success_does_not_rise_with_speed_at_fixed_columns() -> None:
     success = [measure_outcomes(spec(speed_mps=v, yaw_accel_noise=4.0)).lane_change.counts[1]
                for v in (16.75, 24.0, 28.0, 32.0, 36.0)]
-    assert all(b <= a for a, b in zip(success, success[1:])) and success[-1] < success[0]
+    assert all(b <= a for a, b in pairwise(success)) and success[-1] < success[0]
 
 
 def test_cache_by_spec() -> None:
     base = spec()
     assert measure_outcomes(ManoeuvreSpec(TRACKER, V0, CELL_L, CELL_W, PAPER_COLUMNS, n_runs=200)) is \
         measure_outcomes(base)
-    changes = {"speed_mps": 17.0, "cell_length_m": 3.6, "cell_width_m": 2.1, "columns": 10, "dt_s": 0.01,
+    changes: dict[str, Any] = {"speed_mps": 17.0, "cell_length_m": 3.6, "cell_width_m": 2.1, "columns": 10, "dt_s": 0.01,
                "yaw_accel_noise": 0.06, "initial_y_sd_m": 0.1, "n_runs": 199, "seed": 1,
                "tracker": LateralTracker(SingleTrackParams(friction_mu=0.7))}
     for name, value in changes.items():

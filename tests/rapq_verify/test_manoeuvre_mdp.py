@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from hypothesis import given, strategies as st
 
 from rapq_verify.mdp import ControllerModel, GridSpec, LocalMDP, centre_offsets, grid_transitions, sweep_pattern
 from rapq_verify.planner import draw_preview_samples, plan_path, plan_reference, solve
+from rapq_verify.planner._kernel import Variant
 from rapq_verify.planner.models import sampled_cost_moment
 from rapq_verify.safety import Action, SafetyState
 
@@ -70,6 +72,7 @@ def test_a_lane_change_sweeps_both_rows_in_every_column_and_lands_k_columns_ahea
 def _oracle_q(mdp: LocalMDP, alpha: float) -> np.ndarray:
     """Q* of a grid manoeuvre MDP by backward induction over columns, plain Python."""
     grid, tr, rewards, g = mdp.grid, mdp.transitions, mdp.rewards, mdp.gamma
+    assert grid is not None
     q = np.zeros((mdp.n_states, mdp.n_actions))
     v = np.zeros(mdp.n_states)
     for col in range(grid.cols - 1, -1, -1):
@@ -86,7 +89,7 @@ def _oracle_q(mdp: LocalMDP, alpha: float) -> np.ndarray:
                     log_cost = 0.0        # alpha * the discounted sum of the columns' certainty equivalents
                     mean_cost = 0.0
                     for code, delay, centre in zip(mdp.swept_safety[s, a, k], tr.sweep_delay[s, a, k],
-                                                   tr.sweep_centre[s, a, k]):
+                                                   tr.sweep_centre[s, a, k], strict=True):
                         state = SafetyState.from_code(code)
                         if delay < 0 or not (centre or state in (SafetyState.UN, SafetyState.HR, SafetyState.LR)):
                             continue
@@ -196,7 +199,7 @@ def test_the_centre_line_is_in_one_row_per_column_and_ends_in_the_end_row(delta:
     mids = centre_offsets(delta, columns)
     assert len(mids) == columns and mids[-1] == delta
     assert centre_offsets(-delta, columns) == tuple(-o for o in mids)
-    assert all(abs(b) >= abs(a) for a, b in zip((0,) + mids, mids))     # never back towards the start
+    assert all(abs(b) >= abs(a) for a, b in pairwise((0, *mids)))     # never back towards the start
     for j, o in enumerate(mids, start=1):        # the row holding y = delta * sigma(j / k), ties to the end row
         xi = j / columns
         y = delta * xi**3 * (10 - 15 * xi + 6 * xi * xi)
@@ -260,7 +263,7 @@ def test_a_lane_change_costs_what_the_straight_steps_through_the_same_columns_co
 
 
 @pytest.mark.parametrize("variant", ["nested", "paper"])
-def test_algorithm_1_samples_converge_to_the_exact_manoeuvre_mdp(variant: str) -> None:
+def test_algorithm_1_samples_converge_to_the_exact_manoeuvre_mdp(variant: Variant) -> None:
     """The sampled operator (each sample's first column, later columns' log-mean-exp within the
     sample's outcome) is a consistent estimate of the exact one, exits paying what they swept inside."""
     mdp = _random_manoeuvre_mdp(5, rows=4, cols=7, k=3, gamma=0.7, scale=0.3, footprint_width_m=2.1)

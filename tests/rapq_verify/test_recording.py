@@ -8,6 +8,8 @@ import subprocess
 import sys
 from collections import defaultdict
 from pathlib import Path
+from statistics import NormalDist
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -17,7 +19,7 @@ from rerun.chunk import RrdReader
 import hybrid
 from rapq_verify import recording
 from rapq_verify.errors import ConfigError
-from rapq_verify.highway import highway_occupancy, paper_highway
+from rapq_verify.highway import HighwayScenario, paper_highway
 from rapq_verify.overtaking import (
     OvertakingConfig,
     OvertakingResult,
@@ -33,12 +35,13 @@ from rapq_verify.pipeline import (
     run_many,
 )
 from rapq_verify.planner import solve
+from rapq_verify.rau import PredictedVehicle
 from rapq_verify.recording import EGO_LENGTH_M, EGO_WIDTH_M, run_path, write_recording
 from rapq_verify.safety import SafetyState
 from rapq_verify.scenario_files import load
 
 RERUN = Path(sys.executable).parent / "rerun"
-SMALL_OVERTAKING = {"horizon_s": 4.0, "preview_s": 2.0, "tau_env_s": 0.5, "plan_columns": 4}
+SMALL_OVERTAKING: dict[str, Any] = {"horizon_s": 4.0, "preview_s": 2.0, "tau_env_s": 0.5, "plan_columns": 4}
 
 
 @pytest.fixture(scope="module")
@@ -91,9 +94,11 @@ def _read(path: Path) -> dict[str, list[pa.RecordBatch]]:
     return chunks
 
 
-def _temporal(batches: list[pa.RecordBatch], component: str) -> tuple[np.ndarray, np.ndarray, list]:
+def _temporal(batches: list[pa.RecordBatch], component: str) -> tuple[np.ndarray, np.ndarray, list[Any]]:
     """``(sim_time [s], step, values)`` of every row holding ``component``, in time order."""
-    t, step, values = [], [], []
+    t: list[np.ndarray] = []
+    step: list[np.ndarray] = []
+    values: list[Any] = []
     for rb in batches:
         if component in rb.schema.names and "sim_time" in rb.schema.names:
             t.append(rb.column("sim_time").cast(pa.int64()).to_numpy() / 1e9)
@@ -105,7 +110,7 @@ def _temporal(batches: list[pa.RecordBatch], component: str) -> tuple[np.ndarray
     return t_all[order], step_all[order], [values[i] for i in order]
 
 
-def _static(batches: list[pa.RecordBatch], component: str) -> list:
+def _static(batches: list[pa.RecordBatch], component: str) -> Any:
     """The static value (all instances) of ``component``."""
     for rb in batches:
         if component in rb.schema.names and "sim_time" not in rb.schema.names:
@@ -114,7 +119,7 @@ def _static(batches: list[pa.RecordBatch], component: str) -> list:
     raise AssertionError(f"no static {component}")
 
 
-def _at(batches: list[pa.RecordBatch], component: str, time_s: float) -> object:
+def _at(batches: list[pa.RecordBatch], component: str, time_s: float) -> Any:
     t, _step, values = _temporal(batches, component)
     i = int(np.argmin(np.abs(t - time_s)))
     assert abs(t[i] - time_s) < 1e-9
@@ -124,7 +129,7 @@ def _at(batches: list[pa.RecordBatch], component: str, time_s: float) -> object:
 def _image(batches: list[pa.RecordBatch], archetype: str, time_s: float, dtype: type) -> np.ndarray:
     fmt = _at(batches, f"{archetype}:format", time_s)[0]
     data = bytes(_at(batches, f"{archetype}:buffer", time_s)[0])
-    image = np.frombuffer(data, dtype=dtype).reshape(fmt["height"], fmt["width"], -1)
+    image: np.ndarray = np.frombuffer(data, dtype=dtype).reshape(fmt["height"], fmt["width"], -1)
     return image[..., 0] if image.shape[-1] == 1 else image
 
 
@@ -159,8 +164,8 @@ def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway:
             assert _static(highway_chunks[f"{base}/ego"], "Boxes2D:half_sizes") == [[EGO_LENGTH_M / 2, EGO_WIDTH_M / 2]]
             _t, _s, vectors = _temporal(highway_chunks[f"{base}/ego/heading"], "Arrows2D:vectors")
             np.testing.assert_allclose(np.arctan2(*np.array(vectors)[:, 0, ::-1].T), run.yaw_rad, atol=1e-6)
-            _t, _s, traffic = _temporal(highway_chunks[f"{base}/traffic"], "Boxes2D:centers")
-            traffic = np.array(traffic, dtype=np.float32)                        # (T, V, 2)
+            _t, _s, centres = _temporal(highway_chunks[f"{base}/traffic"], "Boxes2D:centers")
+            traffic = np.array(centres, dtype=np.float32)                        # (T, V, 2)
             np.testing.assert_array_equal(traffic[..., 0], run.traffic_x_m.astype(np.float32))
             np.testing.assert_array_equal(traffic[..., 1], run.traffic_y_m.astype(np.float32))
             _t, _s, y = _temporal(highway_chunks[f"{base}/series/y_m"], "Scalars:scalars")
@@ -214,16 +219,50 @@ def test_waypoints_are_the_plans_centre_line(highway_chunks: dict, highway: High
     np.testing.assert_allclose(np.diff(points[:, 0]), grid.cell_length_m, atol=1e-4)
 
 
+def _plain_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,
+                     vehicles: tuple[PredictedVehicle, ...], interval: int | None) -> np.ndarray:
+    """Oracle, from the model's definition (docs/pipeline.md, the RAU) in plain Python, sharing no code
+    with the pipeline: the (rows, cols) occupancy of the ego-centred grid during time interval
+    ``interval`` (``None``: each column during its own interval, the diagonal the recording draws).
+
+    Column ``c`` is centred ``c`` cells ahead of the ego and reached at ``t_c = c * dt`` with
+    ``dt = cell_length / speed``; a vehicle occupies a cell during ``[t - dt/2, t + dt/2]`` when its
+    centre, normal about ``(x + v t, y)`` with standard deviations ``(sigma_x + sigma_v |t|, sigma_y)``,
+    lies in the cell grown by half its footprint and, along the road, by ``|v| dt / 2``; vehicles
+    are independent: ``1 - prod (1 - p_x p_y)``.
+    """
+    grid = scenario.grid
+    dt = grid.cell_length_m / speed_mps
+    out = np.zeros((grid.rows, grid.cols))
+    for row in range(grid.rows):
+        y_lo = grid.y_min_m + row * grid.cell_width_m
+        for col in range(grid.cols):
+            x_lo = ego_x_m - grid.cell_length_m / 2 + col * grid.cell_length_m
+            t = (col if interval is None else interval) * dt
+            free = 1.0
+            for v in vehicles:
+                sweep = abs(v.speed_mps) * dt / 2
+                along = NormalDist(v.x_m + v.speed_mps * t, v.sigma_x_m + v.sigma_speed_mps * abs(t))
+                across = NormalDist(v.y_m, v.sigma_y_m)
+                p_x = along.cdf(x_lo + grid.cell_length_m + v.length_m / 2 + sweep) \
+                    - along.cdf(x_lo - v.length_m / 2 - sweep)
+                p_y = across.cdf(y_lo + grid.cell_width_m + v.width_m / 2) - across.cdf(y_lo - v.width_m / 2)
+                free *= 1.0 - p_x * p_y
+            out[row, col] = 1.0 - free
+    return out
+
+
 def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway: HighwayResult) -> None:
-    """At t = 0 the traffic is the scenario's: an oracle independent of the recording's read-back of it."""
+    """At t = 0 the traffic is the scenario's: the recorded occupancy against the plain-Python oracle."""
     scenario = paper_highway()
     settings = highway.variants["averse"].runs[0].settings
     ego = hybrid.TABLE_II_INITIAL_STATE
-    grid, p, _times, _dt = highway_occupancy(scenario, ego.x_m, ego.speed_mps, scenario.predicted())
     base = run_path("averse", 0)
     p_read = _image(highway_chunks[f"{base}/grid/occupancy/p"], "Image", 0.0, np.float32)
-    expected = p[np.arange(grid.cols), :, np.arange(grid.cols)].T
-    np.testing.assert_array_equal(p_read, expected.astype(np.float32))
+    expected = _plain_occupancy(scenario, ego.x_m, ego.speed_mps, scenario.predicted(), None)
+    grid = scenario.grid
+    assert p_read.shape == expected.shape == (grid.rows, grid.cols)
+    np.testing.assert_allclose(p_read, expected, rtol=1e-6, atol=1e-7)       # float32 in the file
     rgba = _image(highway_chunks[f"{base}/grid/occupancy"], "Image", 0.0, np.uint8)
     assert rgba.shape == (grid.rows, grid.cols, 4)
     visible = expected > settings.thresholds.p_negligible
@@ -240,7 +279,7 @@ def test_occupancy_and_risk_set_at_t0_are_the_raus(highway_chunks: dict, highway
 
 def test_the_recording_draws_the_runs_own_risk_assessments(highway_chunks: dict, highway: HighwayResult) -> None:
     """Output code reads results: each update's occupancy image is the run's record, and the record is
-    the RAU's preview of the actual traffic at that instant (recomputed here, independently)."""
+    the RAU's preview of the actual traffic at that instant (recomputed here by the plain oracle)."""
     scenario = paper_highway()
     run = highway.variants["averse"].runs[1]
     base = run_path("averse", run.seed)
@@ -251,12 +290,13 @@ def test_the_recording_draws_the_runs_own_risk_assessments(highway_chunks: dict,
         if i == run.time_s.size - 1:
             continue
         speed = (run.traffic_x_m[i + 1] - run.traffic_x_m[i]) / (run.time_s[i + 1] - run.time_s[i])
-        grid, p, _times, _dt = highway_occupancy(scenario, float(run.x_m[i]), float(run.speed_mps[i]),
-                                                 scenario.predicted(run.traffic_x_m[i], run.traffic_y_m[i], speed))
-        np.testing.assert_allclose(rau.occupancy_now, p[0], rtol=1e-9, atol=1e-12)
-        cols = np.arange(grid.cols)
-        np.testing.assert_allclose(rau.occupancy_diagonal, p[cols, :, cols].T, rtol=1e-9, atol=1e-12)
-        assert rau.x_min_m == pytest.approx(grid.x_min_m, abs=1e-9)
+        traffic = scenario.predicted(run.traffic_x_m[i], run.traffic_y_m[i], speed)
+        ego_x, ego_v = float(run.x_m[i]), float(run.speed_mps[i])
+        np.testing.assert_allclose(rau.occupancy_now, _plain_occupancy(scenario, ego_x, ego_v, traffic, 0),
+                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(rau.occupancy_diagonal, _plain_occupancy(scenario, ego_x, ego_v, traffic, None),
+                                   rtol=1e-9, atol=1e-12)
+        assert rau.x_min_m == pytest.approx(ego_x - scenario.grid.cell_length_m / 2, abs=1e-9)
         rgba = _image(highway_chunks[f"{base}/occupancy_now"], "Image", rau.time_s, np.uint8)
         np.testing.assert_array_equal(rgba[..., 3] > 0, rau.occupancy_now > thresholds.p_negligible)
         checked += 1
@@ -267,7 +307,7 @@ def test_events_hold_the_automatons_transitions(highway_chunks: dict, highway: H
     run = highway.variants["neutral"].runs[0]
     t, _s, text = _temporal(highway_chunks[f"{run_path('neutral', run.seed)}/events"], "TextLog:text")
     for time_s, label, cause in run.events:
-        assert f"{label}: {cause}" in [x[0] for x, tt in zip(text, t) if abs(tt - time_s) < 1e-9]
+        assert f"{label}: {cause}" in [x[0] for x, tt in zip(text, t, strict=True) if abs(tt - time_s) < 1e-9]
     assert sum(x[0].startswith("plan: ") for x in text) == len(run.plans)
 
 
@@ -286,16 +326,16 @@ def test_fcu_witness_of_a_replan(tmp_path: Path, highway_with_replan: HighwayRes
     assert len(cells) == len(egos) == len(witnesses)
     np.testing.assert_allclose(egos, [w.ego_xy_m for w in witnesses], atol=1e-4)
     grid = paper_highway().grid
-    for (x, y), w in zip(cells, witnesses):     # the box lies in the witness cell's row (cut to its high-risk strips)
+    for (_x, y), w in zip(cells, witnesses, strict=True):     # the box lies in the witness cell's row (cut to its high-risk strips)
         assert grid.y_min_m + w.cell[0] * grid.cell_width_m < y < grid.y_min_m + (w.cell[0] + 1) * grid.cell_width_m
     assert len(_at(chunks[f"{base}/fcu/witness_cells"], "Boxes2D:centers", 0.0)) == 0
     tube = np.array(_at(chunks[f"{base}/fcu/reach_tube"], "Boxes2D:centers", bad.time_s))
-    expected = [r.tube_footprints for r in run.fcu if r.time_s == bad.time_s]
-    assert len(tube) == sum(len(t) for t in expected)
+    expected = [r.tube_footprints for r in run.fcu if r.time_s == bad.time_s and r.tube_footprints is not None]
+    assert expected and len(tube) == sum(len(t) for t in expected)
     np.testing.assert_allclose(tube[:len(expected[0])], np.column_stack([expected[0].x_m, expected[0].y_m]), atol=1e-3)
     t, _s, text = _temporal(chunks[f"{base}/events"], "TextLog:text")
     levels = _temporal(chunks[f"{base}/events"], "TextLog:level")[2]
-    at_bad = [(x[0], lv[0]) for x, lv, tt in zip(text, levels, t) if abs(tt - bad.time_s) < 1e-9]
+    at_bad = [(x[0], lv[0]) for x, lv, tt in zip(text, levels, t, strict=True) if abs(tt - bad.time_s) < 1e-9]
     assert any(x.startswith("FCU infeasible") and lv == "WARN" for x, lv in at_bad)
     assert any(x.startswith("rpl: ") and lv == "WARN" for x, lv in at_bad)
 
@@ -331,6 +371,7 @@ def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: HighwayRes
 def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
     """The CLI passes the loaded ScenarioFile: its name, text and highway (here with shorter vehicles)."""
     loaded = load("highway")
+    assert loaded.highway is not None and loaded.settings is not None
     hw = dataclasses.replace(loaded.highway, vehicles=tuple(dataclasses.replace(v, length_m=5.0)
                                                             for v in loaded.highway.vehicles))
     scenario = dataclasses.replace(loaded, highway=hw)
@@ -383,7 +424,7 @@ def test_overtaking_recording(tmp_path: Path, overtaking: OvertakingResult) -> N
         assert {f"{base}/path", f"{base}/series/d_m", f"{base}/series/s_m", f"{base}/series/speed_mps"} <= set(chunks)
     t, _s, text = _temporal(chunks["/runs/planner/events"], "TextLog:text")
     np.testing.assert_allclose(t, [e.time_s for e in overtaking.events], atol=1e-9)
-    assert all(x[0].startswith(f"{e.kind}: {e.cause}") for x, e in zip(text, overtaking.events))
+    assert all(x[0].startswith(f"{e.kind}: {e.cause}") for x, e in zip(text, overtaking.events, strict=True))
     points = _temporal(chunks["/runs/planner/check"], "Points2D:positions")[2]
     assert [len(pt) for pt in points] == [int(e.check is not None) for e in overtaking.events]
     np.testing.assert_allclose([pt[0] for pt in points if pt],
@@ -403,10 +444,11 @@ def test_overtaking_replans_show_the_rejected_checks(tmp_path: Path, overtaking_
     _verify(path)
     chunks = _read(path)
     for e in replans:
+        assert e.rejected is not None
         (point,) = _at(chunks["/runs/planner/rejected"], "Points2D:positions", e.time_s)
         assert point == pytest.approx([e.rejected.s_m, e.rejected.d_m], abs=1e-4)
     t, _s, levels = _temporal(chunks["/runs/planner/events"], "TextLog:level")
-    assert [tt for tt, lv in zip(t, levels) if lv == ["WARN"]] == pytest.approx([e.time_s for e in replans])
+    assert [tt for tt, lv in zip(t, levels, strict=True) if lv == ["WARN"]] == pytest.approx([e.time_s for e in replans])
 
 
 # ------------------------------------------------------------------------------------------------------ writing
@@ -416,7 +458,7 @@ def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Monke
                                        highway: HighwayResult) -> None:
     calls = []
 
-    def fail_on_second_run(*args: object) -> None:
+    def fail_on_second_run(*args: Any) -> None:
         calls.append(args)
         if len(calls) == 2:
             raise RuntimeError("injected")
@@ -462,7 +504,7 @@ def test_rewriting_replaces_the_file(tmp_path: Path, overtaking: OvertakingResul
 ])
 def test_bad_results_are_rejected(tmp_path: Path, results: object, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
-        write_recording(tmp_path / "x.rrd", None, results)  # type: ignore[arg-type]
+        write_recording(tmp_path / "x.rrd", None, results)
     assert list(tmp_path.iterdir()) == []
 
 
@@ -485,7 +527,7 @@ def test_rerun_switched_off_is_an_error(tmp_path: Path, monkeypatch: pytest.Monk
 def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: HighwayResult) -> None:
     paper = paper_highway()
     fewer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__}, "vehicles": paper.vehicles[:3]})
-    with pytest.raises(ConfigError, match="highway.vehicles = 3: expected the 4 vehicles"):
+    with pytest.raises(ConfigError, match=r"highway\.vehicles = 3: expected the 4 vehicles"):
         write_recording(tmp_path / "x.rrd", None, highway, highway=fewer)
     longer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__},
                             "vehicles": tuple(type(v)(v.x_m, v.y_m, v.speed_mps, 12.0, v.width_m)

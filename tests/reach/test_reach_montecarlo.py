@@ -11,7 +11,7 @@ resolution  participant                joint L1, max/step  10 m position L1, max
 ==========  =========================  ==================  =====================
 
 On the default 5 m x 2 m cells the Markov abstraction diffuses the position much more
-(measured in bench/reach.py); the sampling noise of the reference is far smaller than
+(measured in bench/reach_bench.py); the sampling noise of the reference is far smaller than
 either disagreement (test below).
 """
 
