@@ -42,7 +42,7 @@ def stepwise_plant(tracker: LateralTracker, reference, initial, horizon_s: float
     start, middle or end; such a step is integrated by the scalar RK4 (``_rk4_scalar``). No
     stretches, no affine regions, no prefix scan: the oracle of the fast paths.
     """
-    from hybrid.simulate import _rk4_scalar, _scheduled, _step_model, speed_profile
+    from hybrid.simulate import _rk4_scalar, _step_model, scheduled_speed, speed_profile
 
     params = tracker.params
     n = round(horizon_s / dt_s)
@@ -60,7 +60,7 @@ def stepwise_plant(tracker: LateralTracker, reference, initial, horizon_s: float
         else:
             j = min(k, n - 1)
             decel = (speed[j] - speed[j + 1]) / dt_s
-            models.append(_step_model(tracker, float(speed[k]), _scheduled(params, speed[k]), dt_s, float(decel)))
+            models.append(_step_model(tracker, float(speed[k]), scheduled_speed(params, speed[k]), dt_s, float(decel)))
     for k in range(n):
         model = models[k]
         x, d = lateral[k], model.disc
