@@ -454,7 +454,8 @@ class HybridAutomaton:
         integration steps starting at ``time_s`` (e.g. seeded noise); ``None``: none.
     """
 
-    planner: Callable[[Any, VehicleState], npt.ArrayLike | tuple[npt.ArrayLike, LateralReference]]
+    planner: Callable[[Any, VehicleState], npt.ArrayLike | tuple[npt.ArrayLike, LateralReference]
+                      | tuple[npt.ArrayLike, LateralReference, LongitudinalProfile]]
     feasibility: Callable[[Any, VehicleState, Plan], bool | FeasibilityVerdict]
     timing: AutomatonTiming = AutomatonTiming()
     environment_update: Callable[[Any, float], Any] = _identity_env

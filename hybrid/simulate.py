@@ -461,7 +461,7 @@ def _simulate(
         accel = np.ceil(np.abs(np.diff(speed)) / dt / ACCEL_QUANTUM_MPS2 - 1e-9) * ACCEL_QUANTUM_MPS2
         accel = np.append(accel, accel[-1] if n else 0.0)
         models = [_step_model(tracker, v, v, dt, float(a))
-                  for v, a in zip((scheduled_speed(params, v) for v in speed), accel)]
+                  for v, a in zip((scheduled_speed(params, v) for v in speed), accel, strict=True)]
         if all(m is models[0] for m in models):           # one model throughout: the vectorised path
             steps = samples = _Stack.of(models[:1], [0])
         else:

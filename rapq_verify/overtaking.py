@@ -240,11 +240,9 @@ _CENTRE_WIDTH_M = 0.01
 
 
 def _interval(field_name: str, value: object, *, low: float = 0.0) -> tuple[float, float]:
-    try:
-        lo, hi = value  # type: ignore[misc]
-    except (TypeError, ValueError):
-        raise ConfigError(field_name, value, "an interval (lo, hi)") from None
-    lo, hi = real(field_name, lo), real(field_name, hi)
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise ConfigError(field_name, value, "an interval (lo, hi)")
+    lo, hi = real(field_name, value[0]), real(field_name, value[1])
     if not low <= lo < hi:
         raise ConfigError(field_name, value, f"an interval {low:g} <= lo < hi")
     return lo, hi
@@ -453,11 +451,12 @@ class OvertakingConfig:
         unknown = sorted(set(data) - set(names))
         if unknown:
             raise ConfigError(unknown[0], data[unknown[0]], f"one of the OvertakingConfig fields {names}")
-        kwargs = dict(data)
+        kwargs: dict[str, object] = dict(data)
         nested = {"thresholds": RiskThresholds, "controller": ControllerModel}
         for name, kind in nested.items():
-            if isinstance(kwargs.get(name), Mapping):
-                sub = dict(kwargs[name])
+            value = kwargs.get(name)
+            if isinstance(value, Mapping):
+                sub = dict(value)
                 allowed = [f.name for f in dataclasses.fields(kind)]
                 extra = sorted(set(sub) - set(allowed))
                 if extra:
@@ -877,7 +876,7 @@ def _predict(model: OvertakingModel, participants: tuple[reach.Participant | Non
         far = np.full(times.size, ROAD_LENGTH_M + 1e3)
         return _Prediction(preds, conflict, times, far, far, t0_s)
     part = settings.partition
-    pos = sum(h.p_weight * part.position_marginal(h.p_state_time) for h in preds[0].hypotheses)
+    pos = np.sum([h.p_weight * part.position_marginal(h.p_state_time) for h in preds[0].hypotheses], axis=0)
     cdf = np.concatenate([np.zeros((pos.shape[0], 1)), np.cumsum(pos, axis=1)], axis=1)
     q, edges = model.config.p_lead_quantile, part.s_edges_m
     lower = np.array([np.interp(q, c, edges) if c[-1] > q else edges[-1] for c in cdf])
@@ -1081,13 +1080,14 @@ def _fcu_check(checker: FeasibilityChecker, reference: hybrid.LateralReference, 
     """
     t0 = time.perf_counter()
     end = profile.end_s if end_s is None else min(end_s, profile.end_s)
-    n = max(1, int(math.floor((end - t_s) / dt_s + _EPS)))
+    n = max(1, math.floor((end - t_s) / dt_s + _EPS))
     x, v = profile.sample(t_s, dt_s, n)
     motion = (x - x[0] + vehicle.x_m, np.clip(v, _PLANT.min_speed_mps, _PLANT.max_speed_mps))
     run = hybrid.simulate_tracking(_TRACKER, reference, vehicle, n * dt_s, dt_s, profile=motion)
     step_m = np.maximum(run.speed_mps * dt_s, _CENTRE_WIDTH_M)
     nominal = checker.check(Footprints(t_s=t_s + run.time_s, x_m=run.x_m, y_m=run.lateral[:, 0],
-                                       yaw_rad=run.lateral[:, 1], length_m=step_m, width_m=_CENTRE_WIDTH_M), risk)
+                                       yaw_rad=run.lateral[:, 1], length_m=step_m,
+                                       width_m=np.full(n + 1, _CENTRE_WIDTH_M)), risk)
     start = hybrid.Zonotope.box(vehicle.lateral, np.array([_TUBE.tube_initial_m, 0.0, 0.0, 0.0]))
     hull = hybrid.reach_tube_hull(_TRACKER, reference, start, motion, dt_s, np.array(_TUBE.tube_disturbance), run)
     tube_fp = Footprints(t_s=t_s + hull.time_s, x_m=hull.x_m, y_m=0.5 * (hull.low[:, 0] + hull.high[:, 0]),
@@ -1109,7 +1109,7 @@ def _risk_set(model: OvertakingModel, rau: _Prediction) -> RiskSet:
     runs of such cells; a run's probability is its largest cell's."""
     grid, cfg = model.grid, model.config
     mask = rau.conflict >= cfg.thresholds.tau_p
-    n_steps, n_d, n_s = mask.shape
+    _, n_d, n_s = mask.shape
     edges = np.diff(np.pad(mask, ((0, 0), (0, 0), (1, 1))).astype(np.int8), axis=2)
     k, r, j0 = np.nonzero(edges == 1)
     j1 = np.nonzero(edges == -1)[2]                 # same (k, r) order: every run starts before it ends
@@ -1238,7 +1238,7 @@ class _Planner:
         t = float(ego.t[i])
         overtaking = man.lane == 1 and abs(float(ego.d[i])) < LANE_WIDTH_M / 2.0
         end = self.rau.lead_time_s[-1] if overtaking else t + cfg.preview_s
-        n = max(1, int(math.floor((end - t) / cfg.control_dt_s + _EPS)))
+        n = max(1, math.floor((end - t) / cfg.control_dt_s + _EPS))
         trial = _Ego(self.model, n, t, float(ego.s[i]), float(ego.v[i]), float(ego.d[i]))   # the input period
         moves = [] if t - man.start_s >= cfg.lane_change_s - _EPS else [man.start_s]
         if overtaking:
@@ -1445,7 +1445,9 @@ def _evaluate(model: OvertakingModel, rau: _Prediction, ego: _Ego) -> reach.Coll
     n_int = cfg.n_intervals
     p_ego = np.zeros((cfg.n_prediction_steps, grid.n_d * grid.n_s))
     p_ego[:n_int] = grid.plan_occupancy(ego.s[:-1].reshape(n_int, per), ego.d[:-1].reshape(n_int, per))
-    return reach.collision_probability(model.ego_regions, p_ego, rau.predictions, maps=model.conflict_maps)
+    predictions = tuple(p for p in rau.predictions if p is not None)
+    assert len(predictions) == len(rau.predictions)     # the prediction from the initial sets has everyone
+    return reach.collision_probability(model.ego_regions, p_ego, predictions, maps=model.conflict_maps)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -1723,4 +1725,4 @@ def run_overtaking(model: OvertakingModel, seeds: range | tuple[int, ...] = ()) 
                             events=events, grid=model.grid, conflict=rau.conflict, timings_s=timings,
                             experiments=experiments,
                             matrices=tuple((p.name, chains[0].matrices.provenance)
-                                           for p, chains in zip(model.scenario.participants, model.chains)))
+                                           for p, chains in zip(model.scenario.participants, model.chains, strict=True)))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -79,7 +81,7 @@ def test_acceleration_shrinks_the_friction_budget() -> None:
     ((np.arange(5.0), np.full(4, 10.0)), "profile.speed_mps"),
     ("fast", "profile"),
 ])
-def test_bad_profiles_are_refused(profile: object, field: str) -> None:
+def test_bad_profiles_are_refused(profile: Any, field: str) -> None:
     with pytest.raises(HybridConfigError, match=field.replace("[", r"\[").replace("]", r"\]")):
         simulate_tracking(TRACKER, MOVE, _start(10.0), 0.2, 0.05, profile=profile)
 

@@ -218,7 +218,8 @@ def example2_participants(config: OvertakingConfig, side_car_initial_s_m: tuple[
     bicycle = dataclasses.replace(base.bicycle, body=reach.Body(config.bicycle_length_m, config.bicycle_width_m))
     car_v = base.side_car.initial_v_mps if side_car_initial_v_mps is None else side_car_initial_v_mps
     side_car = dataclasses.replace(base.side_car, body=reach.Body(config.car_length_m, config.car_width_m),
-                                   initial_s_m=tuple(side_car_initial_s_m), initial_v_mps=tuple(car_v))
+                                   initial_s_m=(float(side_car_initial_s_m[0]), float(side_car_initial_s_m[1])),
+                                   initial_v_mps=(float(car_v[0]), float(car_v[1])))
     return bicycle, side_car
 
 
@@ -426,7 +427,7 @@ def ego_candidates(config: OvertakingConfig, bicycle: ParticipantSamples, settin
         latest = (config.horizon_s - 2.0 * config.lane_change_s if settings.latest_start_s is None
                   else settings.latest_start_s)
         step = max(1, round(settings.start_step_s / dt))
-        starts = dt * np.arange(0, int(math.floor(latest / dt + _EPS)) + 1, step)
+        starts = dt * np.arange(0, math.floor(latest / dt + _EPS) + 1, step)
     else:
         starts = np.asarray(start_s, dtype=float)
     gaps = np.asarray(settings.return_gaps_m, dtype=float)
@@ -484,7 +485,7 @@ def ego_candidates(config: OvertakingConfig, bicycle: ParticipantSamples, settin
     heading = np.pi / 2.0 + np.arctan2(rate, np.maximum(v, 1e-9))
     for arr in (s, v, d, rate, a_lat, a_tan, heading):
         arr.setflags(write=False)
-    return EgoCandidates(start_s=t0, gap_m=gap, return_s=back, overtakes=overtakes, times_s=times, s_m=s, d_m=d,
+    return EgoCandidates(start_s=t0, gap_m=gap, return_s=back, overtakes=overtakes, times_s=times.astype(np.float64), s_m=s, d_m=d,
                          speed_mps=v, d_rate_mps=rate, a_lat_mps2=a_lat, a_tan_mps2=a_tan,
                          x_m=EGO_LANE_X_M - d, y_m=s, heading_rad=heading, half_length_m=half_l,
                          half_width_m=0.5 * config.ego_width_m)

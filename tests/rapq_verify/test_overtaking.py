@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -46,7 +47,7 @@ def fast_model() -> OvertakingModel:
     return build_overtaking(OvertakingConfig(ego_speed_mps=16.0), use_cache=False)
 
 
-SMALL = dict(horizon_s=4.0, preview_s=2.0, tau_env_s=0.5, plan_columns=4)
+SMALL: dict[str, Any] = dict(horizon_s=4.0, preview_s=2.0, tau_env_s=0.5, plan_columns=4)
 
 
 def test_defaults_are_the_papers_parameters() -> None:
@@ -111,7 +112,7 @@ def test_collision_probability_agrees_with_maps_built_on_the_fly(paper_model: Ov
     p_ego = np.zeros((cfg.n_prediction_steps, grid.n_d * grid.n_s))
     p_ego[: cfg.n_intervals] = grid.plan_occupancy(run.s_m[:-1].reshape(-1, per), run.d_m[:-1].reshape(-1, per))
     preds = [reach.predict(p, paper_model.settings, c) for p, c in zip(paper_model.scenario.participants,
-                                                                      paper_model.chains)]
+                                                                      paper_model.chains, strict=True)]
     direct = reach.collision_probability(grid.body_regions(paper_model.scenario.ego_body), p_ego, preds)
     np.testing.assert_allclose(direct.p_collision[:, : cfg.n_intervals], run.p_collision, rtol=1e-12, atol=1e-15)
     assert paper_run.participants == ("bicycle", "side_car")
@@ -175,7 +176,7 @@ def test_end_to_end_small_configuration() -> None:
         assert set(run.timings_s) == {"simulate", "evaluate"}
     assert set(result.timings_s) == {"rau", "plan", "planner_total", "baselines", "evaluate", "total"}
     with pytest.raises(ConfigError, match="policy"):
-        result.progress_m("sometimes_overtake")
+        result.progress_m("sometimes_overtake")  # type: ignore[arg-type]  # deliberately no policy
 
 
 def test_results_are_read_only(paper_run: OvertakingResult) -> None:
@@ -236,10 +237,10 @@ def test_feasibility_witnesses_are_entries_into_the_high_risk_set(fast_model: Ov
     result = run_overtaking(fast_model)
     cfg, grid = fast_model.config, fast_model.grid
     preds = [reach.predict(p, fast_model.settings, c) for p, c in zip(fast_model.scenario.participants,
-                                                                     fast_model.chains)]
+                                                                     fast_model.chains, strict=True)]
     regions = grid.body_regions(fast_model.scenario.ego_body)
     conflict = combine(*(reach.occupancy_map(p, fast_model.settings, regions).apply(pr)
-                         for p, pr in zip(fast_model.scenario.participants, preds))).reshape((-1,) + grid.shape)
+                         for p, pr in zip(fast_model.scenario.participants, preds, strict=True))).reshape((-1,) + grid.shape)
     replans = [e for e in result.events if e.kind == "rpl" and e.rejected is not None]
     assert replans, "the 16 m/s run exercises the replan"
     planned = [e for e in result.events if e.check is not None]
@@ -259,8 +260,9 @@ def test_feasibility_witnesses_are_entries_into_the_high_risk_set(fast_model: Ov
             window = (cfg.n_prediction_steps * cfg.prediction_dt_s if witness.lane == 1
                       else event.time_s + cfg.preview_s)
             assert event.time_s <= witness.time_s <= window + 1e-9
-        assert event.check.lane == event.lane
+        assert event.check is not None and event.check.lane == event.lane
     for event in replans:
+        assert event.rejected is not None and event.check is not None
         assert event.rejected.lane != event.lane
         assert event.rejected.p_conflict >= cfg.thresholds.tau_p > 0.0
         # replanned to a lane that is clear of R_h, or meets it later

@@ -80,7 +80,9 @@ def test_the_rau_predicts_from_what_it_observes(model) -> None:
     # once past the junction the side car's path is known: one hypothesis keeps all the weight
     late = int(np.argmax(traffic.s_m[1] >= _divergence_m(model.scenario.side_car)))
     assert late > 0
-    weights = [h.p_weight for h in _observed_prediction(model, traffic, late).predictions[1].hypotheses]
+    side_car = _observed_prediction(model, traffic, late).predictions[1]
+    assert side_car is not None
+    weights = [h.p_weight for h in side_car.hypotheses]
     assert sorted(weights) == [0.0, 1.0]
 
 
@@ -129,6 +131,7 @@ def test_a_colliding_experiment_is_a_violation_with_its_witness(model) -> None:
     crash = dataclasses.replace(result.experiments[0], collision_s=4.0, collided_with="bicycle")
     judged = judge_overtaking(dataclasses.replace(result, experiments=(crash,)))
     assert judged.status == "violated" and "experiment 0 collides with the bicycle at t = 4.00 s" in judged.summary
+    assert judged.witness is not None
     assert judged.witness["experiment_seed"] == 0 and judged.witness["time_s"] == 4.0
     with pytest.raises(Exception, match="seeds"):
         run_overtaking(model, seeds=(-1,))
@@ -147,7 +150,7 @@ def test_memoised_predictions_are_fresh_propagations_bit_for_bit(model) -> None:
         settings = dc.replace(model.settings, n_steps=n_steps)
         got, conflict = _participant_prediction(model, 0, observed, settings)
         fresh = reach.predict(observed, settings, model.chains[0])
-        for a, b in zip(got.hypotheses, fresh.hypotheses):
+        for a, b in zip(got.hypotheses, fresh.hypotheses, strict=True):
             np.testing.assert_array_equal(a.p_state_time, b.p_state_time)
             np.testing.assert_array_equal(a.p_state_interval, b.p_state_interval)
             np.testing.assert_array_equal(a.pruned_mass, b.pruned_mass)

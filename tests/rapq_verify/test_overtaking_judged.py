@@ -64,7 +64,7 @@ def test_the_oracle_decides_the_chosen_variants(variants) -> None:
 @pytest.mark.parametrize("key", EXISTS + NONE)
 def test_the_planner_has_the_judged_properties(oracle, variants, key) -> None:
     verdict, result = variants[key]
-    assert judged_failures(oracle, *key, verdict, result.runs["planner"], result.runs["never_overtake"]) == []
+    assert judged_failures(oracle, key[0], key[1], verdict, result.runs["planner"], result.runs["never_overtake"]) == []
 
 
 def test_a_never_overtake_stub_fails_the_judged_properties(oracle, variants) -> None:

@@ -79,7 +79,7 @@ def _clip_area(subject: np.ndarray, clip: np.ndarray) -> float:
         if not inp:
             break
 
-        def inside(p: np.ndarray) -> bool:
+        def inside(p: np.ndarray, a: np.ndarray = a, edge: np.ndarray = edge) -> bool:
             return edge[0] * (p[1] - a[1]) - edge[1] * (p[0] - a[0]) >= 0.0
 
         for j in range(len(inp)):
@@ -108,7 +108,7 @@ def test_separating_axis_test_agrees_with_polygon_clipping() -> None:
     a = np.column_stack([np.zeros(n), np.zeros(n), rng.uniform(-np.pi, np.pi, n)])
     b = np.column_stack([rng.uniform(-3.5, 3.5, n), rng.uniform(-3.5, 3.5, n), rng.uniform(-np.pi, np.pi, n)])
     got = rectangles_overlap(a[:, 0], a[:, 1], a[:, 2], 1.75, 1.0, b[:, 0], b[:, 1], b[:, 2], 1.0, 0.5)
-    area = np.array([_clip_area(_corners(*a[i], 1.75, 1.0), _corners(*b[i], 1.0, 0.5)) for i in range(n)])
+    area = np.array([_clip_area(_corners(a[i, 0], a[i, 1], a[i, 2], 1.75, 1.0), _corners(b[i, 0], b[i, 1], b[i, 2], 1.0, 0.5)) for i in range(n)])
     decided = (area > 1e-6) | (area == 0.0)           # leave out slivers at the tolerance of the clipper
     assert decided.mean() > 0.99 and 0.2 < got.mean() < 0.8
     np.testing.assert_array_equal(got[decided], area[decided] > 0.0)
@@ -151,7 +151,7 @@ def _stationary_ego(y_m: float, d_m: float) -> EgoCandidates:
     n_t = CONFIG.n_control_steps + 1
     full = np.full((1, n_t), 1.0)
     return EgoCandidates(start_s=np.array([np.inf]), gap_m=np.array([0.0]), return_s=np.array([np.inf]),
-                         overtakes=np.array([False]), times_s=CONFIG.control_dt_s * np.arange(n_t),
+                         overtakes=np.array([False]), times_s=np.asarray(CONFIG.control_dt_s * np.arange(n_t), dtype=np.float64),
                          s_m=y_m * full, d_m=d_m * full, speed_mps=0.0 * full, d_rate_mps=0.0 * full,
                          a_lat_mps2=0.0 * full, a_tan_mps2=0.0 * full, x_m=(1.75 - d_m) * full, y_m=y_m * full,
                          heading_rad=np.pi / 2 * full, half_length_m=1.75, half_width_m=1.0)
@@ -339,7 +339,7 @@ def test_decision_does_not_improve_with_the_weight_of_the_more_dangerous_turn(se
     assert RANK[high.decision] <= RANK[low.decision]
     p_lo = estimate(a, lo_w, 3.0)
     p_hi = estimate(a, hi_w, 3.0)
-    assert all(np.all(x <= y + 1e-15) for x, y in zip(p_lo, p_hi))
+    assert all(np.all(x <= y + 1e-15) for x, y in zip(p_lo, p_hi, strict=True))
 
 
 # --------------------------------------------------------------------------- the oracle on Example 2
