@@ -1,78 +1,238 @@
-"""Planner benchmark on the paper's 11 x 39 x 3 grid (alpha = 0.2, gamma = 0.3).
+"""Planner benchmark: replans on the 11 x 39 x 3 grid against Storm and a plain numpy value
+iteration, value iteration's growth up to 4M states, and the convex program.
 
-Prints a table of medians: value iteration with its certificate (at the paper's cost
-magnitudes, and on the representable instance with costs scaled by 1e-3), the convex
-program (build and first solve, then a re-solve through Parameters with changed costs)
-on the representable instance, and the ratios against value iteration measured in the
-same run. Usage: ``python bench/planner.py [--repeats N]``.
+Prints medians and ratios measured in the same run:
+
+* **replan** (``solve`` of the next local MDP, one column and ``tau_env`` later, warm-started
+  from the previous Q shifted by that column; kernel costs, value iteration and
+  certificate included) on the paper's MDP (one-cell moves) and on the manoeuvre MDP the
+  loop ships, risk neutral and at ``alpha = 0.2``, against a cold ``solve``, a plain numpy
+  value iteration of the same operator (no certificate) and, risk neutral, Storm's
+  optimistic value iteration on the same MDP (stormpy, bench-only dependency; the model
+  is built before timing, discount as continuation probability into a sink);
+* **growth**: value iteration (its kernel built) at 0.25M-4M states, and the exponent of
+  time against states fitted over the sizes;
+* the convex program (build and first solve, then a re-solve through Parameters).
+
+Usage: ``python bench/planner.py [--repeats N] [--max-states N]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import tempfile
+from pathlib import Path
 
 from _bench import median_s  # first: keeps bench/ off sys.path
 
 import numpy as np  # noqa: E402
+from scipy.special import logsumexp  # noqa: E402
 
+import hybrid  # noqa: E402
 from rapq_verify.errors import RangeError  # noqa: E402
-from rapq_verify.highway import paper_highway  # noqa: E402
-from rapq_verify.planner import ConvexProgram, kernel_of, solve  # noqa: E402
+from rapq_verify.highway import highway_local_mdp, paper_highway  # noqa: E402
+from rapq_verify.mdp import GridSpec, LocalMDP  # noqa: E402
+from rapq_verify.pipeline import HighwaySettings, plan_mdp  # noqa: E402
+from rapq_verify.planner import ConvexProgram, kernel_of, shifted_q, solve, value_iteration  # noqa: E402
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=15)
-    args = parser.parse_args()
+def plain_value_iteration(kernel, rtol: float = 1e-10) -> np.ndarray:
+    """Textbook numpy value iteration of ``kernel``'s exact-form operator on its (S, A, K) arrays:
+    the same stopping rule as the planner's, no certificate, a new array per operation."""
+    n_s, n_a = kernel.shape
+    term = kernel.terminal
+    succ = np.where(kernel.cont & ~term[:, None, None], kernel.next_state, n_s)
+    g = kernel.discount[None, :, None]
+    factor = kernel.gamma * kernel.horizon_factor()
+    q = np.zeros((n_s, n_a))
+    while True:
+        vn = np.append(q.min(axis=1), 0.0)[succ]
+        if kernel.alpha > 0:
+            nq = logsumexp(kernel.logw + kernel.alpha * g * vn, axis=2) / kernel.alpha
+        else:
+            nq = (kernel.prob * (kernel.cost + g * vn)).sum(axis=2)
+        nq[term] = 0.0
+        step = np.abs(nq - q).max()
+        q = nq
+        if step * factor <= rtol * np.abs(q).max() or step == 0.0:
+            return q
+
+
+def storm_model(kernel, folder: Path):
+    """The risk-neutral ``kernel`` as a Storm MDP (DRN): action costs, discount as the probability
+    of going on, a sink for the rest; ``Rmin=? [F "sink"]`` is then the planner's V."""
+    import stormpy  # noqa: PLC0415  bench-only dependency
+
+    n_s, n_a = kernel.shape
+    sink = n_s
+    cost = (kernel.prob * kernel.cost).sum(axis=2)
+    lines = []
+    n_choices = 1
+    for s in range(n_s):
+        lines.append(f"state {s} [0]" + (" init" if s == 0 else ""))
+        if kernel.terminal[s]:
+            lines += ["\taction 0 [0]", f"\t\t{sink} : 1"]
+            n_choices += 1
+            continue
+        for a in range(n_a):
+            g = float(kernel.discount[a])
+            lines.append(f"\taction {a} [{float(cost[s, a])!r}]")
+            mass: dict[int, float] = {}
+            for k in np.nonzero(kernel.prob[s, a] > 0)[0]:
+                p = float(kernel.prob[s, a, k])
+                t = int(kernel.next_state[s, a, k]) if kernel.cont[s, a, k] else sink
+                mass[t] = mass.get(t, 0.0) + p * g
+                mass[sink] = mass.get(sink, 0.0) + p * (1.0 - g)
+            lines += [f"\t\t{t} : {m!r}" for t, m in sorted(mass.items())]
+            n_choices += 1
+    lines += [f"state {sink} [0] sink", "\taction 0 [0]", f"\t\t{sink} : 1"]
+    head = ["@type: MDP", "@parameters", "", "@reward_models", "cost", "@nr_states", str(n_s + 1),
+            "@nr_choices", str(n_choices), "@model"]
+    path = folder / "planner.drn"
+    path.write_text("\n".join(head + lines) + "\n")
+    model = stormpy.build_model_from_drn(str(path))
+    prop = stormpy.parse_properties('Rmin=? [F "sink"]')[0]
+    env = stormpy.Environment()
+    minmax = env.solver().min_max()
+    minmax.method = stormpy.environments.MinMaxMethod.OPTIMISTIC_VALUE_ITERATION
+    return lambda: stormpy.model_checking(model, prop, environment=env), n_s
+
+
+def next_instant(scenario, speed_mps: float, columns: int = 1):
+    """Ego and traffic ``columns`` columns of the ego's travel later (constant speeds)."""
+    dt = columns * scenario.grid.cell_length_m / speed_mps
+    x = np.array([v.x_m + v.speed_mps * dt for v in scenario.vehicles])
+    return scenario.ego_x_m + columns * scenario.grid.cell_length_m, scenario.predicted(x_m=x)
+
+
+def replan_rows(name: str, first: LocalMDP, second: LocalMDP, repeats: int, folder: Path) -> list:
+    rows = []
+    for alpha in (0.0, 0.2):
+        previous = solve(first, alpha)
+        warm = shifted_q(previous, second.grid, 1)
+        cold = solve(second, alpha)
+        hot = solve(second, alpha, warm_start=warm)
+        gap = float(np.abs(hot.q - cold.q).max())
+        same = bool(np.array_equal(hot.policy, cold.policy)) and gap <= hot.certificate.bound + cold.certificate.bound
+        kernel = kernel_of(second, alpha, "nested")
+        plain_q = plain_value_iteration(kernel)
+        if np.abs(plain_q - cold.q).max() > 2 * cold.certificate.bound + 1e-9 * np.abs(cold.q).max():
+            raise SystemExit("the plain value iteration disagrees with the planner")
+        t_hot = median_s(lambda: solve(second, alpha, warm_start=warm), repeats)
+        t_cold = median_s(lambda: solve(second, alpha), repeats)
+        t_plain = median_s(lambda: plain_value_iteration(kernel), repeats)
+        what = "risk neutral" if alpha == 0 else f"alpha = {alpha}"
+        rows.append((f"{name}, {what}: replan (warm, kernel + VI + cert)", t_hot, None,
+                     f"{hot.iterations} sweeps (cold {cold.iterations}); same policy, |dQ| within bounds: {same}"))
+        rows.append((f"{name}, {what}: cold solve", t_cold, t_hot / t_cold, "replan / cold"))
+        rows.append((f"{name}, {what}: plain numpy VI, no certificate", t_plain, t_hot / t_plain,
+                     "replan / plain (judged for alpha > 0: <= 1.2)"))
+        if alpha == 0:
+            try:
+                check, n_s = storm_model(kernel, folder)
+            except ImportError:
+                rows.append((f"{name}, {what}: Storm OVI", float("nan"), None,
+                             "stormpy not installed: pip install stormpy==2.0.0"))
+                continue
+            result = check()
+            v = np.array([result.get_value(s) for s in range(n_s)])
+            agree = float(np.abs(v - cold.values).max() / np.abs(cold.values).max())
+            t_storm = median_s(check, repeats)
+            rows.append((f"{name}, {what}: Storm 2.0.0 optimistic VI", t_storm, t_hot / t_storm,
+                         f"replan / Storm (judged: <= 1); |V_storm - V| {agree:.1e} rel"))
+    return rows
+
+
+def growth_rows(max_states: int, repeats: int) -> list:
+    scenario = paper_highway()
+    rows, sizes, times, plain = [], [], [], []
+    n = 250_000
+    while n <= max_states:
+        cols = max(39, n // 11)
+        grid = GridSpec(rows=11, cols=cols, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-11.0, x_min_m=-1.75)
+        rng = np.random.default_rng(0)
+        codes = rng.choice([0, 1, 2, 3], size=(11, cols), p=[0.9, 0.02, 0.05, 0.03]).astype(np.int8)  # sa un hr lr
+        mdp = LocalMDP.on_grid(grid, codes, scenario.rewards, scenario.gamma)
+        kernel = kernel_of(mdp, 0.2, "nested")
+        r = value_iteration(kernel)
+        t = median_s(lambda: value_iteration(kernel), repeats, warm_up=False)
+        t_plain = median_s(lambda: plain_value_iteration(kernel), max(1, repeats // 2), warm_up=False)
+        sizes.append(grid.n_states)
+        times.append(t / r.iterations)
+        plain.append(t_plain / r.iterations)
+        rows.append((f"VI at {grid.n_states / 1e6:.2f}M states, alpha 0.2 (per sweep)", t / r.iterations,
+                     t / t_plain, f"{r.iterations} sweeps + certificate; x plain numpy"))
+        del mdp, kernel, r
+        n *= 2
+    if len(sizes) >= 2:
+        slope = float(np.polyfit(np.log(sizes), np.log(times), 1)[0])
+        slope_plain = float(np.polyfit(np.log(sizes), np.log(plain), 1)[0])
+        rows.append((f"growth exponent {sizes[0] / 1e6:.2f}M-{sizes[-1] / 1e6:.2f}M states", float("nan"), None,
+                     f"{slope:.3f} (judged: <= 1.1); plain numpy {slope_plain:.3f}"))
+    return rows
+
+
+def convex_rows(repeats: int) -> list:
     alpha = 0.2
     mdp = paper_highway().mdp()
     small = mdp.with_rewards(mdp.rewards.scaled(1e-3))
     other = mdp.with_rewards(mdp.rewards.scaled(2e-3))
-
-    solve(mdp, alpha)  # warm-up: imports, allocator
     k_small = kernel_of(small, alpha, "nested")
     ConvexProgram(k_small).solve(k_small)
-
-    rows = []
-    vi_paper = median_s(lambda: solve(mdp, alpha), args.repeats * 4)
-    vi_small = median_s(lambda: solve(small, alpha), args.repeats * 4)
     ref = solve(small, alpha)
+    vi_small = median_s(lambda: solve(small, alpha), repeats * 4)
 
     def build_and_solve():
         k = kernel_of(small, alpha, "nested")
         return ConvexProgram(k).solve(k)
 
-    build = median_s(build_and_solve, args.repeats)
+    build = median_s(build_and_solve, repeats)
     program = ConvexProgram(k_small)
     program.solve(k_small)
     kernels = [kernel_of(other, alpha, "nested"), k_small]
     flip = iter(range(10**9))
-    resolve = median_s(lambda: program.solve(kernels[next(flip) % 2]), args.repeats)
-    cvx = build_and_solve()
-    agree = float(np.abs(cvx.q - ref.q).max() / np.abs(ref.q).max())
+    resolve = median_s(lambda: program.solve(kernels[next(flip) % 2]), repeats)
+    agree = float(np.abs(build_and_solve().q - ref.q).max() / np.abs(ref.q).max())
     try:
         solve(mdp, alpha, method="convex")
         refused = "solved"
     except RangeError as err:
         refused = f"refused, log range {err.log_range:.0f}"
+    return [("VI + certificate, costs 1e4 x 1e-3 (convex's baseline)", vi_small, None, f"cert {ref.certificate.relative:.1e} rel"),
+            ("convex exact: build + solve (1,287 U variables)", build, build / vi_small, f"x VI; |Q - Q_vi| {agree:.1e} rel"),
+            ("convex exact: re-solve via Parameters", resolve, resolve / vi_small, f"x VI; re-solve / build {resolve / build:.2f}"),
+            ("convex exact at costs 1e4", float("nan"), None, refused)]
 
-    rows.append(("value iteration + certificate, costs 1e4", vi_paper, 1.0,
-                 f"cert {solve(mdp, alpha).certificate.relative:.1e} rel"))
-    rows.append(("value iteration + certificate, costs 1e4 x 1e-3", vi_small, vi_small / vi_paper,
-                 f"cert {ref.certificate.relative:.1e} rel"))
-    rows.append(("convex exact: build + solve (1,287 U variables)", build, build / vi_small,
-                 f"|Q - Q_vi| {agree:.1e} rel"))
-    rows.append(("convex exact: re-solve via Parameters", resolve, resolve / vi_small,
-                 f"re-solve / build {resolve / build:.2f}"))
-    rows.append(("convex exact at costs 1e4", float("nan"), float("nan"), refused))
 
-    print(f"planner benchmark: 11 x 39 x 3 grid, alpha = {alpha}, gamma = {mdp.gamma}, "
-          f"medians of {args.repeats}-{args.repeats * 4} runs")
-    print(f"{'what':50s} {'median':>10s} {'x VI':>8s}  note")
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--max-states", type=int, default=4_000_000)
+    args = parser.parse_args()
+    scenario = paper_highway()
+    speed = scenario.ego_speed_mps
+    x1, vehicles1 = next_instant(scenario, speed)
+    paper0 = scenario.mdp()
+    paper1 = highway_local_mdp(scenario, x1, scenario.ego_y_m, speed, vehicles1, HighwaySettings().thresholds)[0]
+    settings = HighwaySettings()
+    ego0 = hybrid.TABLE_II_INITIAL_STATE
+    ego1 = hybrid.VehicleState(x_m=x1, y_m=ego0.y_m, yaw_rad=0.0, sideslip_rad=0.0, yaw_rate_radps=0.0,
+                               speed_mps=ego0.speed_mps)
+    man0 = plan_mdp(scenario, settings, ego0, scenario.predicted())[0]
+    man1 = plan_mdp(scenario, settings, ego1, vehicles1)[0]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        rows += replan_rows("paper MDP 11x39x3", paper0, paper1, args.repeats * 4, Path(tmp))
+        rows += replan_rows("manoeuvre MDP 11x39x3", man0, man1, args.repeats * 4, Path(tmp))
+    rows += growth_rows(args.max_states, max(3, args.repeats // 5))
+    rows += convex_rows(args.repeats)
+    print(f"planner benchmark: gamma = {scenario.gamma}, medians of {max(3, args.repeats // 5)}-{args.repeats * 4} runs")
+    print(f"{'what':62s} {'median':>11s} {'ratio':>7s}  note")
     for name, t, ratio, note in rows:
-        shown = "-" if np.isnan(t) else f"{t * 1e3:8.2f} ms"
-        r = "-" if np.isnan(ratio) else f"{ratio:8.1f}"
-        print(f"{name:50s} {shown:>10s} {r:>8s}  {note}")
+        shown = "-" if math.isnan(t) else f"{t * 1e3:8.3f} ms"
+        r = "-" if ratio is None else f"{ratio:7.2f}"
+        print(f"{name:62s} {shown:>11s} {r:>7s}  {note}")
 
 
 if __name__ == "__main__":

@@ -9,11 +9,17 @@ Here both sides live in **space-time** ``(x_m, y_m, t_s)``: a high-risk cell val
 at sample time ``t`` is an oriented box (yaw about the vertical) of vanishing thickness at
 height ``t``. One FCL broad-phase manager over the risk boxes then answers every
 "footprint at time t overlaps a cell that is high-risk at time t" query in one
-``collide`` call. A numpy pre-filter hands FCL only the footprints and boxes of pairs that
-may touch: each box's validity interval is matched to the time-ordered samples by binary
-search, their space-time bounds must meet, and no separating axis may part them by more
-than a millimetre. The collision objects and geometries are pooled and reused between
-checks (their transforms updated).
+query. A numpy pre-filter decides every pair it can decide for certain and leaves FCL only
+the others: each box's validity interval is matched to the time-ordered samples by binary
+search and their space-time bounds must meet; a pair that a separating axis parts by more
+than a millimetre does not touch, and one whose footprint, shrunk by a millimetre on every
+side, still overlaps the box, at a time more than a microsecond inside the box's interval,
+touches. Only pairs within those margins of touching go to FCL's narrow phase, where its
+verdict is the one reported; FCL and the separating-axis test agree far inside the margins
+(``tests/rapq_verify/test_fcu.py``), so the pre-filter never changes a verdict. The collision
+objects are long-lived: those of an :math:`R_h`'s boxes are made when first needed and kept
+until the next :math:`R_h` (the broad phase of one risk set, built once per RAU update); the
+footprints' are pooled by size and moved in place (their transforms updated).
 
 :func:`overlaps_exact` is the independent reference (separating-axis theorem for two
 rectangles, plus interval overlap in time); the tests compare the two on random boxes.
@@ -207,8 +213,34 @@ def _rotation_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+class _RiskIndex:
+    """The broad phase of one :class:`RiskSet`, built once per risk set: box centres and half
+    sizes, and each box's FCL object, made when a check first needs it and kept."""
+
+    __slots__ = ("risk", "cx", "cy", "bx", "by", "objects")
+
+    def __init__(self, risk: RiskSet) -> None:
+        self.risk = risk
+        self.cx, self.cy = (risk.x_min_m + risk.x_max_m) / 2, (risk.y_min_m + risk.y_max_m) / 2
+        self.bx, self.by = (risk.x_max_m - risk.x_min_m) / 2, (risk.y_max_m - risk.y_min_m) / 2
+        self.objects: dict[int, fcl.CollisionObject] = {}
+
+    def object(self, i: int) -> fcl.CollisionObject:
+        obj = self.objects.get(i)
+        if obj is None:
+            r = self.risk
+            size = (float(r.x_max_m[i] - r.x_min_m[i]), float(r.y_max_m[i] - r.y_min_m[i]),
+                    float(max(r.t_end_s[i] - r.t_start_s[i], 2 * _SLAB_S)))
+            centre = np.array([self.cx[i], self.cy[i], (r.t_end_s[i] + r.t_start_s[i]) / 2])
+            obj = self.objects[i] = fcl.CollisionObject(fcl.Box(*size), fcl.Transform(np.eye(3), centre))
+        return obj
+
+
 class FeasibilityChecker:
-    """Reusable FCL checker; keeps pools of collision objects between calls.
+    """Reusable FCL checker; keeps its collision objects between calls.
+
+    The boxes of the last few risk sets checked keep their FCL objects (:class:`_RiskIndex`,
+    one per :math:`R_h`, found by identity); footprint objects are pooled by size and moved.
 
     Parameters
     ----------
@@ -216,29 +248,23 @@ class FeasibilityChecker:
         :math:`\\Delta = +` when an overlap's collision probability exceeds this.
     """
 
+    _KEEP = 4       # risk sets whose objects are kept (a run checks one R_h at a time)
+
     def __init__(self, p_threshold: float = 0.1) -> None:
         self.p_threshold = probability("p_threshold", p_threshold)
-        self._box_pool: dict[tuple[float, float, float], list[tuple[fcl.Box, fcl.CollisionObject]]] = {}
-        self._foot_pool: dict[tuple[float, float, float], list[tuple[fcl.Box, fcl.CollisionObject]]] = {}
+        self._indices: list[_RiskIndex] = []
+        self._foot_pool: dict[tuple[float, float], list[fcl.CollisionObject]] = {}
+        # the request of the broad-phase callback (contacts enabled): its box-box test decides touching boxes alike
+        self._request = fcl.CollisionRequest(num_max_contacts=8, enable_contact=True)
+        self.n_narrow = 0          # pairs handed to FCL's narrow phase so far (a diagnostic)
 
-    def _objects(self, pool: dict, sizes: np.ndarray, centres: np.ndarray,
-                 yaws: np.ndarray | None) -> list[tuple[fcl.Box, fcl.CollisionObject]]:
-        """Collision objects for the boxes, reusing pooled objects of the same size."""
-        used: dict[tuple[float, float, float], int] = {}
-        objs = []
-        for i in range(sizes.shape[0]):
-            key = (float(sizes[i, 0]), float(sizes[i, 1]), float(sizes[i, 2]))
-            same = pool.setdefault(key, [])
-            j = used.get(key, 0)
-            used[key] = j + 1
-            tf = fcl.Transform(_rotation_z(float(yaws[i])) if yaws is not None else np.eye(3), centres[i])
-            if j < len(same):
-                same[j][1].setTransform(tf)
-            else:
-                geom = fcl.Box(*key)  # one geometry per object: contacts name their geometry
-                same.append((geom, fcl.CollisionObject(geom, tf)))
-            objs.append(same[j])
-        return objs
+    def _index(self, risk: RiskSet) -> _RiskIndex:
+        for index in self._indices:
+            if index.risk is risk:
+                return index
+        index = _RiskIndex(risk)
+        self._indices = [index] + self._indices[:self._KEEP - 1]
+        return index
 
     def check(self, footprints: Footprints, risk: RiskSet) -> FeasibilityResult:
         """Check every footprint against every high-risk box valid at its time."""
@@ -249,50 +275,44 @@ class FeasibilityChecker:
         none = FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64), self.p_threshold)
         if len(footprints) == 0 or len(risk) == 0:
             return none
-        # numpy pre-filter: only footprints and boxes of pairs whose space-time AABBs (a
-        # footprint's: its circumscribed square) meet, and that no separating axis parts by
-        # more than a millimetre, are handed to FCL; no other pair can collide.
+        index = self._index(risk)
         f_idx, b_idx = _candidate_pairs(footprints, risk)
-        near = _touching(footprints, risk, f_idx, b_idx)
-        f_idx, b_idx = f_idx[near], b_idx[near]
-        if f_idx.size == 0:
+        near, sure = _classify(footprints, index, f_idx, b_idx)
+        if not near.any():
             return none
-        return _result(footprints, risk, self._collide(footprints, risk, np.unique(f_idx), np.unique(b_idx)),
-                       self.p_threshold)
+        ask = near & ~sure
+        touch = sure.copy()
+        if ask.any():
+            touch[ask] = self._narrow(footprints, index, f_idx[ask], b_idx[ask])
+        f_idx, b_idx = f_idx[touch], b_idx[touch]
+        order = np.lexsort((b_idx, f_idx, footprints.t_s[f_idx]))
+        pairs = np.column_stack([f_idx[order], b_idx[order]]).astype(np.int64).reshape(-1, 2)
+        return _result(footprints, risk, pairs, self.p_threshold)
 
-    def _collide(self, footprints: Footprints, risk: RiskSet, feet: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-        """``(footprint, box)`` index pairs of the footprints ``feet`` and boxes ``boxes`` that FCL finds in
-        contact, sorted by the footprint's time, then by index."""
-        b_sizes = np.column_stack([risk.x_max_m[boxes] - risk.x_min_m[boxes],
-                                   risk.y_max_m[boxes] - risk.y_min_m[boxes],
-                                   np.maximum(risk.t_end_s[boxes] - risk.t_start_s[boxes], 2 * _SLAB_S)])
-        b_centres = np.column_stack([(risk.x_max_m[boxes] + risk.x_min_m[boxes]) / 2,
-                                     (risk.y_max_m[boxes] + risk.y_min_m[boxes]) / 2,
-                                     (risk.t_end_s[boxes] + risk.t_start_s[boxes]) / 2])
-        f_sizes = np.column_stack([footprints.length_m[feet], footprints.width_m[feet],
-                                   np.full(feet.size, 2 * _SLAB_S)])
-        f_centres = np.column_stack([footprints.x_m[feet], footprints.y_m[feet], footprints.t_s[feet]])
-        box_objects = self._objects(self._box_pool, b_sizes, b_centres, None)
-        foot_objects = self._objects(self._foot_pool, f_sizes, f_centres, footprints.yaw_rad[feet])
-        index = {id(g): ("b", int(i)) for i, (g, _o) in zip(boxes, box_objects)}
-        index.update({id(g): ("f", int(i)) for i, (g, _o) in zip(feet, foot_objects)})
-        m_boxes = fcl.DynamicAABBTreeCollisionManager()
-        m_boxes.registerObjects([o for _g, o in box_objects])
-        m_boxes.setup()
-        m_feet = fcl.DynamicAABBTreeCollisionManager()
-        m_feet.registerObjects([o for _g, o in foot_objects])
-        m_feet.setup()
-        # every box-box contact names its two geometries; the cap is far above any count here
-        request = fcl.CollisionRequest(num_max_contacts=8 * feet.size * boxes.size + 8, enable_contact=True)
-        data = fcl.CollisionData(request=request)
-        m_feet.collide(m_boxes, data, fcl.defaultCollisionCallback)
-        found = set()
-        for contact in data.result.contacts:
-            k1, i1 = index[id(contact.o1)]
-            _k2, i2 = index[id(contact.o2)]
-            found.add((i1, i2) if k1 == "f" else (i2, i1))
-        return np.array(sorted(found, key=lambda fb: (footprints.t_s[fb[0]], fb[0], fb[1])),
-                        dtype=np.int64).reshape(-1, 2)
+    def _narrow(self, footprints: Footprints, index: _RiskIndex, feet: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """FCL's verdict on each pair ``(feet[i], boxes[i])``: one box-box narrow-phase query each."""
+        self.n_narrow += int(feet.size)
+        used: dict[tuple[float, float], int] = {}
+        placed: dict[int, fcl.CollisionObject] = {}
+        out = np.zeros(feet.size, dtype=bool)
+        for i, (f, b) in enumerate(zip(feet.tolist(), boxes.tolist())):
+            obj = placed.get(f)
+            if obj is None:
+                key = (float(footprints.length_m[f]), float(footprints.width_m[f]))
+                same = self._foot_pool.setdefault(key, [])
+                j = used.get(key, 0)
+                used[key] = j + 1
+                tf = fcl.Transform(_rotation_z(float(footprints.yaw_rad[f])),
+                                   np.array([footprints.x_m[f], footprints.y_m[f], footprints.t_s[f]]))
+                if j < len(same):
+                    obj = same[j]
+                    obj.setTransform(tf)
+                else:
+                    obj = fcl.CollisionObject(fcl.Box(key[0], key[1], 2 * _SLAB_S), tf)
+                    same.append(obj)
+                placed[f] = obj
+            out[i] = fcl.collide(obj, index.object(b), self._request, fcl.CollisionResult()) > 0
+        return out
 
 
 def _candidates(footprints: Footprints, risk: RiskSet) -> np.ndarray:
@@ -331,25 +351,39 @@ def _candidate_pairs(footprints: Footprints, risk: RiskSet) -> tuple[np.ndarray,
 
 
 _SAT_MARGIN_M = 1e-3
-"""Footprints grown by this on every side for :func:`_touching`; FCL's box-box test agrees with the
-separating-axis test to far below it (``tests/rapq_verify/test_fcu.py``: beyond 1e-6 m)."""
+"""The pre-filter's spatial margin: a pair parted by more than this is apart, one that overlaps with the
+footprint shrunk by this is in contact; FCL's box-box test agrees with the separating-axis test to far
+below it (``tests/rapq_verify/test_fcu.py``: beyond 1e-6 m)."""
+
+_TIME_MARGIN_S = 1e-6
+"""A pair decided in contact without FCL has its sample time this far inside the box's interval."""
 
 
-def _touching(footprints: Footprints, risk: RiskSet, f: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Of the pairs ``(f[i], b[i])`` (met in time), those whose rectangles, the footprint grown by
-    :data:`_SAT_MARGIN_M`, no separating axis parts: every pair FCL can find in contact, and
-    hardly more (the circumscribed squares of :func:`_candidate_pairs` are far looser)."""
+def _sat_apart(dx, dy, cs, sn, hl, hw, bx, by) -> np.ndarray:
+    """Separating-axis test of the footprints (half sizes ``hl``, ``hw``, heading ``(cs, sn)``) against the
+    boxes (half sizes ``bx``, ``by``) at offset ``(dx, dy)``: ``True`` where some axis parts them."""
+    c, s = np.abs(cs), np.abs(sn)
+    return ~((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
+             & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s)
+             & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
+
+
+def _classify(footprints: Footprints, index: _RiskIndex, f: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Of the pairs ``(f[i], b[i])`` (met in time): ``near``, those whose rectangles, the footprint grown by
+    :data:`_SAT_MARGIN_M`, no separating axis parts (every pair FCL can find in contact), and ``sure``,
+    those in contact beyond doubt (the footprint shrunk by the margin overlaps, the sample time is
+    :data:`_TIME_MARGIN_S` inside the box's interval); FCL decides ``near & ~sure``."""
     yaw = footprints.yaw_rad[f]
-    c, s = np.abs(np.cos(yaw)), np.abs(np.sin(yaw))
     cs, sn = np.cos(yaw), np.sin(yaw)
-    hl = footprints.length_m[f] / 2 + _SAT_MARGIN_M
-    hw = footprints.width_m[f] / 2 + _SAT_MARGIN_M
-    dx = (risk.x_min_m[b] + risk.x_max_m[b]) / 2 - footprints.x_m[f]
-    dy = (risk.y_min_m[b] + risk.y_max_m[b]) / 2 - footprints.y_m[f]
-    bx, by = (risk.x_max_m[b] - risk.x_min_m[b]) / 2, (risk.y_max_m[b] - risk.y_min_m[b]) / 2
-    return ((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
-            & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s)
-            & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
+    hl, hw = footprints.length_m[f] / 2, footprints.width_m[f] / 2
+    dx, dy = index.cx[b] - footprints.x_m[f], index.cy[b] - footprints.y_m[f]
+    bx, by = index.bx[b], index.by[b]
+    near = ~_sat_apart(dx, dy, cs, sn, hl + _SAT_MARGIN_M, hw + _SAT_MARGIN_M, bx, by)
+    t, risk = footprints.t_s[f], index.risk
+    inside = (risk.t_start_s[b] + _TIME_MARGIN_S <= t) & (t <= risk.t_end_s[b] - _TIME_MARGIN_S) \
+        & (hl > _SAT_MARGIN_M) & (hw > _SAT_MARGIN_M)
+    sure = near & inside & ~_sat_apart(dx, dy, cs, sn, hl - _SAT_MARGIN_M, hw - _SAT_MARGIN_M, bx, by)
+    return near, sure
 
 
 def _result(footprints: Footprints, risk: RiskSet, pairs: np.ndarray, p_threshold: float) -> FeasibilityResult:

@@ -11,6 +11,8 @@ import dataclasses
 import time
 from typing import Literal
 
+import numpy as np
+
 from ..errors import SolverError
 from ..mdp import LocalMDP
 from ._kernel import FORMS, VARIANTS, Form, Kernel, Variant, check_alpha, check_choice
@@ -19,11 +21,12 @@ from .models import PreviewSamples, draw_preview_samples, kernel_of
 from .operators import bellman, greedy
 from .policy import Move, Plan, Shield, plan_path, plan_reference, shield_of
 from .result import Certificate, QResult, certify
+from .replan import shifted_q
 from .value_iteration import value_iteration
 
 __all__ = [
     "solve", "Method", "QResult", "Certificate", "certify", "Kernel", "kernel_of", "bellman", "greedy",
-    "value_iteration", "ConvexProgram", "ConvexSettings", "program_for", "cached_programs", "install_programs", "PreviewSamples", "draw_preview_samples",
+    "value_iteration", "shifted_q", "ConvexProgram", "ConvexSettings", "program_for", "cached_programs", "install_programs", "PreviewSamples", "draw_preview_samples",
     "Move", "Plan", "Shield", "shield_of", "plan_path", "plan_reference",
 ]
 
@@ -32,7 +35,8 @@ Method = Literal["vi", "convex"]
 
 def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "vi",
           variant: Variant = "nested", form: Form = "exact", rtol: float = 1e-10,
-          convex: ConvexSettings = ConvexSettings(), fallback: bool = False) -> QResult:
+          convex: ConvexSettings = ConvexSettings(), fallback: bool = False,
+          warm_start: np.ndarray | None = None) -> QResult:
     """Solve the risk-averse planning problem of ``model``.
 
     Parameters
@@ -59,6 +63,11 @@ def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "v
         value iteration's and ``fallback_reason`` names the convex solver's failure.
         Never silent, never without a certificate. Without it the
         :class:`~rapq_verify.errors.SolverError` propagates.
+    warm_start : ndarray, shape (S, A), optional
+        Where value iteration starts (default 0), e.g. the previous plan's Q moved by the
+        columns travelled (:func:`shifted_q`). It changes the number of sweeps, not what is
+        certified: the stopping rule holds from any start and the certificate is computed
+        on the result. The convex program ignores it.
     """
     alpha = check_alpha(alpha)
     check_choice("method", method, ("vi", "convex"))
@@ -70,7 +79,7 @@ def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "v
     seed = model.seed if isinstance(model, PreviewSamples) else None
     kind = "sampled" if isinstance(model, PreviewSamples) else "exact"
     if method == "vi":
-        result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind)
+        result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind, q0=warm_start)
     else:
         try:
             program = program_for(kernel, form, convex)
@@ -78,7 +87,7 @@ def solve(model: LocalMDP | PreviewSamples, alpha: float, *, method: Method = "v
         except SolverError as err:
             if not fallback:
                 raise
-            result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind)
+            result = value_iteration(kernel, form=form, rtol=rtol, seed=seed, model=kind, q0=warm_start)
             result = dataclasses.replace(result, fallback_reason=str(err))
     timings = dict(result.timings_s)
     timings["kernel"] = build_s

@@ -74,6 +74,9 @@ class Kernel:
     fast_cost: np.ndarray | None = field(init=False, repr=False, compare=False)
     fast_ce: np.ndarray | None = field(init=False, repr=False, compare=False)
     fast_p: np.ndarray | None = field(init=False, repr=False, compare=False)
+    fast_gain: np.ndarray = field(init=False, repr=False, compare=False)
+    fast_cost_sum: np.ndarray | None = field(init=False, repr=False, compare=False)
+    rounding_constants: tuple[int, float, float, float] | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n_s, n_a = self.prob.shape[0], self.prob.shape[1]
@@ -101,6 +104,21 @@ class Kernel:
         stable = self.stable
         object.__setattr__(self, "fast_ce", lay(np.where(term, 0.0, self.ce)) if stable else None)
         object.__setattr__(self, "fast_p", lay(np.where(term, first.astype(float), self.prob)) if stable else None)
+        # per-sweep constants of value iteration's loop (planner.operators.Sweeper)
+        object.__setattr__(self, "fast_gain", (self.alpha * discount[:, None]) if self.alpha > 0 else discount[:, None])
+        object.__setattr__(self, "fast_cost_sum", None if cost is None else self.fast_cost.sum(axis=0))
+        # what the rounding bound of the certificate (planner.result.rounding_bound) reads of the kernel
+        live = (self.prob > 0) & ~self.terminal[:, None, None]
+        if live.any():
+            n = self.prob.shape[2] + 3
+            per_entry = self.ce if self.alpha > 0 else self.cost
+            mass = self.prob.sum(axis=2)[~self.terminal]
+            log_p = float(np.abs(np.log(self.prob[live])).max()) if self.alpha > 0 else 0.0
+            consts = (n, float(np.abs(per_entry[live]).max()),
+                      float(np.abs(mass - 1.0).max(initial=0.0)) + n * float(np.finfo(float).eps) / 2, log_p)
+        else:
+            consts = None
+        object.__setattr__(self, "rounding_constants", consts)
 
     @property
     def stable(self) -> bool:

@@ -17,7 +17,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from ..errors import ConfigError
-from ..mdp import LocalMDP
+from ..mdp import _HAZARD_OF_CODE, LocalMDP
 from ..safety import SafetyState
 from ._kernel import Kernel, Variant, build_kernel
 
@@ -62,7 +62,11 @@ class PreviewSamples:
 
 
 def _column_discounts(mdp: LocalMDP, n_columns: int) -> np.ndarray:
-    return float(mdp.gamma) ** np.arange(n_columns, dtype=float)
+    return _column_discounts_of(float(mdp.gamma), n_columns)
+
+
+def _column_discounts_of(gamma: float, n_columns: int) -> np.ndarray:
+    return gamma ** np.arange(n_columns, dtype=float)
 
 
 def draw_preview_samples(mdp: LocalMDP, n_samples: int, rng: np.random.Generator | int) -> PreviewSamples:
@@ -125,8 +129,9 @@ def swept_cost_moments(mdp: LocalMDP, scales: tuple[float, ...]) -> tuple[list[n
     Raises OverflowError when a moment overflows.
     """
     weight = zone_weights(mdp)                                               # (S, A, K, Z)
-    logmgf = [weight @ mdp.rewards.log_mgf_table(float(t)) for t in scales]
-    return logmgf, weight @ mdp.rewards.mean_table()
+    flat = weight.reshape(-1, weight.shape[-1])      # one matrix-vector product (the 4-d matmul loops per row)
+    logmgf = [(flat @ mdp.rewards.log_mgf_table(float(t))).reshape(weight.shape[:-1]) for t in scales]
+    return logmgf, (flat @ mdp.rewards.mean_table()).reshape(weight.shape[:-1])
 
 
 def zone_weights(mdp: LocalMDP) -> np.ndarray:
@@ -134,16 +139,78 @@ def zone_weights(mdp: LocalMDP) -> np.ndarray:
     cells of entry ``(s, a, k)`` whose safety state has code ``z``, shape (S, A, K, 6).
 
     Every cost term of an entry is linear in its cells' per-state terms, ``W @ table``
-    (:func:`swept_cost_moments`): one pass over the swept entries for all of them.
+    (:func:`swept_cost_moments`): one pass over the swept entries for all of them. What
+    depends on the transitions and the discount only (which swept entries are used, their
+    discounts, their slots; :class:`SweepLayout`) is computed once per them; a replan on the
+    same grid and controller pays only for its new safety states.
     """
     tr = mdp.transitions
-    charged = mdp.swept_charged
-    factor = _column_discounts(mdp, int(tr.steps.max()))[np.maximum(tr.sweep_delay, 0)]
-    n_entries = tr.prob.size
+    lay = sweep_layout(tr, mdp.gamma)
+    if mdp.sweep_safety is not None:
+        zone = mdp.sweep_safety.reshape(-1)[lay.used]
+    else:
+        zone = mdp.safety[lay.cell]
+    # an uncharged swept cell adds an exact 0.0 to its slot: the sums are those over the charged ones
+    paid = np.where(lay.centre | np.take(_HAZARD_OF_CODE, zone), lay.factor, 0.0)
     n_zones = len(SafetyState)
-    slot = np.arange(n_entries).reshape(tr.prob.shape)[..., None] * n_zones + mdp.swept_safety
-    weight = np.bincount(slot[charged], weights=factor[charged], minlength=n_entries * n_zones)
+    weight = np.bincount(lay.slot + zone, weights=paid, minlength=tr.prob.size * n_zones)
     return weight.reshape(tr.prob.shape + (n_zones,))
+
+
+@dataclass(frozen=True, slots=True)
+class SweepLayout:
+    """The swept entries of one :class:`~rapq_verify.mdp.Transitions` that carry a cost, flattened.
+
+    Attributes
+    ----------
+    transitions : Transitions
+        The transitions it was computed from (kept: the cache checks identity).
+    gamma : float
+        The discount the factors are powers of.
+    used : ndarray of int, shape (U,)
+        Flat indices into the (S, A, K, J) swept arrays of the entries with ``delay >= 0``, in
+        row-major order.
+    cell : ndarray of int, shape (U,)
+        The swept cell (state index) of each.
+    centre : ndarray of bool, shape (U,)
+        Whether the ego's centre is in it (it pays whatever its state).
+    slot : ndarray of int, shape (U,)
+        ``6 * (flat index of its entry (s, a, k))``: its row of the zone-weight table.
+    factor : ndarray of float, shape (U,)
+        :math:`\\gamma^{delay}`.
+    """
+
+    transitions: object
+    gamma: float
+    used: np.ndarray
+    cell: np.ndarray
+    centre: np.ndarray
+    slot: np.ndarray
+    factor: np.ndarray
+
+
+_LAYOUTS: dict[tuple[int, float], SweepLayout] = {}
+
+
+def sweep_layout(tr, gamma: float) -> SweepLayout:
+    """The :class:`SweepLayout` of ``tr`` at ``gamma``, computed once per them (transitions are
+    shared per grid and controller, :func:`rapq_verify.mdp.grid_transitions`)."""
+    key = (id(tr), float(gamma))
+    hit = _LAYOUTS.get(key)
+    if hit is not None and hit.transitions is tr:
+        return hit
+    delay = tr.sweep_delay.reshape(-1)
+    used = np.flatnonzero(delay >= 0)
+    n_j = tr.sweep_delay.shape[3]
+    factor = _column_discounts_of(float(gamma), int(tr.steps.max()))[delay[used]]
+    arrays = dict(used=used, cell=tr.sweep_state.reshape(-1)[used], centre=tr.sweep_centre.reshape(-1)[used],
+                  slot=(used // n_j) * len(SafetyState), factor=factor)
+    for arr in arrays.values():
+        arr.setflags(write=False)
+    if len(_LAYOUTS) >= 32:
+        _LAYOUTS.clear()
+    hit = _LAYOUTS[key] = SweepLayout(transitions=tr, gamma=float(gamma), **arrays)
+    return hit
 
 
 def sampled_cost_moment(samples: PreviewSamples, t: float) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 
 from ._kernel import Form, Kernel, entropic_mean
 
-__all__ = ["bellman", "entropic_mean", "greedy"]
+__all__ = ["bellman", "entropic_mean", "greedy", "Sweeper"]
 
 
 def _lse0(x: np.ndarray) -> np.ndarray:
@@ -61,6 +61,60 @@ def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarra
         np.exp(qn, out=qn)
         return ((top + np.log(qn.sum(axis=1))) / a).min(axis=0)
     return (kernel.fast_cost.sum(axis=0) + g * (weight * qn).sum(axis=1)).min(axis=0)
+
+
+class Sweeper:
+    """Value iteration's sweep :math:`Q \\leftarrow TQ` of one kernel and form, its buffers allocated once.
+
+    For the exact form at ``alpha = 0`` and ``alpha >= STABLE_BELOW`` (the planner's cases)
+    the sweep runs the operations of :func:`bellman_t` in the same order into preallocated
+    arrays: the same result bit for bit, without a temporary per operation (a kernel has
+    at most ``K`` successors per action, gathered with precomputed indices,
+    ``Kernel.fast_succ``). Other cases call :func:`bellman_t`.
+
+    Parameters
+    ----------
+    kernel : Kernel
+    form : {"exact", "relaxed"}
+    """
+
+    __slots__ = ("kernel", "form", "_fast", "_v", "_vn", "_top")
+
+    def __init__(self, kernel: Kernel, form: Form = "exact") -> None:
+        self.kernel, self.form = kernel, form
+        n_s, n_a = kernel.shape
+        self._fast = form == "exact" and not kernel.stable
+        if self._fast:
+            self._v = np.zeros(n_s + 1)                      # sentinel value 0 at index n_s
+            self._vn = np.empty(kernel.fast_succ.shape)      # (K, A, S)
+            self._top = np.empty((n_a, n_s))
+
+    def __call__(self, qt: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Write :math:`TQ` of ``qt`` (shape (A, S)) into ``out`` (shape (A, S), not ``qt``) and return it."""
+        k = self.kernel
+        if not self._fast:
+            out[...] = bellman_t(k, qt, self.form)
+            return out
+        v, vn = self._v, self._vn
+        np.minimum.reduce(qt, axis=0, out=v[:-1])
+        np.take(v, k.fast_succ, out=vn, mode="clip")
+        if k.alpha > 0:
+            vn *= k.fast_gain
+            vn += k.fast_weight
+            top = self._top
+            np.maximum.reduce(vn, axis=0, out=top)
+            vn -= top
+            np.exp(vn, out=vn)
+            np.add.reduce(vn, axis=0, out=out)
+            np.log(out, out=out)
+            out += top
+            out /= k.alpha
+        else:
+            vn *= k.fast_weight
+            np.add.reduce(vn, axis=0, out=out)
+            out *= k.fast_gain
+            out += k.fast_cost_sum
+        return out
 
 
 def bellman(kernel: Kernel, q: np.ndarray, form: Form = "exact") -> np.ndarray:

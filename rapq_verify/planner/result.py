@@ -13,7 +13,7 @@ from ..errors import SolverError
 from ._kernel import Form, Kernel, Variant
 from .operators import bellman, greedy
 
-__all__ = ["Certificate", "QResult", "certify", "rounding_bound"]
+__all__ = ["Certificate", "QResult", "certify", "certificate_of", "rounding_bound"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,21 +85,16 @@ def rounding_bound(kernel: Kernel, q: np.ndarray, tq: np.ndarray) -> float:
     :math:`(K + 3) u (1 + \\max|\\log p|)/\\alpha` and the deviation of :math:`\\sum_k p_k`
     from 1 (the operator is defined on the normalised :math:`p`).
     """
-    n = kernel.prob.shape[2] + 3
-    live = (kernel.prob > 0) & ~kernel.terminal[:, None, None]
-    if not live.any():
+    c = kernel.rounding_constants
+    if c is None:
         return 0.0
-    per_entry = kernel.ce if kernel.alpha > 0 else kernel.cost
-    c_max = float(np.abs(per_entry[live]).max())
+    n, c_max, mass_dev, log_p = c
     v_max = float(np.abs(q).max(initial=0.0))
     t_max = float(np.abs(tq).max(initial=0.0))
-    mass = kernel.prob.sum(axis=2)[~kernel.terminal]
-    mass_dev = float(np.abs(mass - 1.0).max(initial=0.0)) + n * _U
     delta = 16 * n * _U * (c_max + kernel.gamma * v_max + t_max)
     if kernel.alpha == 0:
         delta += mass_dev * (c_max + kernel.gamma * v_max)
     elif not kernel.stable:
-        log_p = float(np.abs(np.log(kernel.prob[live])).max())
         delta += (4 * n * _U * (1.0 + log_p) + mass_dev) / kernel.alpha
     return delta
 
@@ -110,7 +105,16 @@ def certify(kernel: Kernel, q: np.ndarray, form: Form) -> Certificate:
     if q.shape != kernel.shape or not np.all(np.isfinite(q)):
         n_live = int((~kernel.terminal).sum()) * kernel.shape[1]
         return Certificate(np.inf, np.inf, np.inf, form, False, np.inf, np.inf, n_live)
-    tq = bellman(kernel, q, form)
+    return certificate_of(kernel, q, bellman(kernel, q, form), form)
+
+
+def certificate_of(kernel: Kernel, q: np.ndarray, tq: np.ndarray, form: Form) -> Certificate:
+    """The certificate of a finite ``q`` of shape (S, A) given ``tq``, the operator applied to it.
+
+    :func:`certify` computes ``tq`` itself; value iteration passes the sweep it has just
+    made of its result, the same operator on the same ``q``, bit for bit
+    (``tests/rapq_verify/test_planner_replan.py`` checks the two agree exactly).
+    """
     live = ~kernel.terminal
     diff = (tq - q)[live]
     residual = float(np.abs(diff).max()) if diff.size else 0.0
@@ -185,10 +189,15 @@ class QResult:
 
 
 def finish(kernel: Kernel, q: np.ndarray, *, form: Form, solver: str, status: str, iterations: int,
-           timings_s: dict[str, float], seed: int | None, model: str, rtol: float | None) -> QResult:
-    """Certify ``q`` and wrap it; raise :class:`SolverError` when the certificate exceeds ``rtol``."""
+           timings_s: dict[str, float], seed: int | None, model: str, rtol: float | None,
+           tq: np.ndarray | None = None) -> QResult:
+    """Certify ``q`` and wrap it; raise :class:`SolverError` when the certificate exceeds ``rtol``.
+
+    ``tq``: the operator applied to ``q``, when the solver has it (value iteration's last
+    sweep); the certificate is then computed from it instead of a second application.
+    """
     t0 = time.perf_counter()
-    cert = certify(kernel, q, form)
+    cert = certify(kernel, q, form) if tq is None else certificate_of(kernel, q, tq, form)
     timings_s = dict(timings_s, certificate=time.perf_counter() - t0)
     if rtol is not None and not cert.relative <= rtol:
         raise SolverError(

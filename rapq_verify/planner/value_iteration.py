@@ -8,7 +8,7 @@ import numpy as np
 
 from ..errors import ConfigError, SolverError
 from ._kernel import Form, Kernel
-from .operators import bellman_t
+from .operators import Sweeper
 from .result import QResult, finish
 
 __all__ = ["value_iteration"]
@@ -35,13 +35,22 @@ def value_iteration(kernel: Kernel, *, form: Form = "exact", rtol: float = 1e-10
     if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
         raise ConfigError("max_iterations", max_iterations, "a positive integer")
     t0 = time.perf_counter()
-    qt = np.zeros(kernel.shape[::-1]) if q0 is None else np.array(np.asarray(q0, dtype=float).T)
+    n_s, n_a = kernel.shape
+    if q0 is None:
+        qt = np.zeros((n_a, n_s))
+    else:
+        q0 = np.asarray(q0, dtype=float)
+        if q0.shape != (n_s, n_a):
+            raise ConfigError("q0", q0.shape, f"a warm start of shape {(n_s, n_a)}")
+        qt = np.array(q0.T)
+    nqt, diff = np.empty_like(qt), np.empty_like(qt)
+    sweep = Sweeper(kernel, form)
     factor = kernel.gamma * kernel.horizon_factor()
     for it in range(1, max_iterations + 1):
-        nqt = bellman_t(kernel, qt, form)
-        diff = nqt - qt
+        sweep(qt, nqt)
+        np.subtract(nqt, qt, out=diff)
         step = max(float(diff.max()), -float(diff.min()))
-        qt = nqt
+        qt, nqt = nqt, qt
         scale = max(float(qt.max()), -float(qt.min()))
         if step * factor <= rtol * scale or step == 0.0:
             break
@@ -50,5 +59,7 @@ def value_iteration(kernel: Kernel, *, form: Form = "exact", rtol: float = 1e-10
                           f"(last step {step:.3g}, gamma = {kernel.gamma})",
                           solver="value-iteration", status="max_iterations")
     timings = {"build": 0.0, "solve": time.perf_counter() - t0}
+    # the certificate's operator application is one more sweep of the result (fused: no second pass)
+    tq = sweep(qt, nqt).T if np.all(np.isfinite(qt)) else None
     return finish(kernel, qt.T, form=form, solver="value-iteration", status="converged", iterations=it,
-                  timings_s=timings, seed=seed, model=model, rtol=None)
+                  timings_s=timings, seed=seed, model=model, rtol=None, tq=tq)

@@ -9,7 +9,7 @@ import fcl
 import numpy as np
 from scipy.special import ndtr
 
-from rapq_verify.fcu import _SLAB_S, Footprints, RiskSet
+from rapq_verify.fcu import _SLAB_S, Footprints, RiskSet, _candidate_pairs
 from rapq_verify.mdp import GridSpec
 from rapq_verify.rau import PredictedVehicle, strip_grid
 
@@ -69,3 +69,23 @@ def dense_occupancy(grid: GridSpec, times: np.ndarray, dt: float, vehicles: tupl
             free = free * (1.0 - py[None, :, None] * px[:, None, :])
         out.append(np.clip(1.0 - free, 0.0, 1.0))
     return out[0], (out[1] if strips > 1 else None)
+
+
+def sat_check(fp: Footprints, risk: RiskSet, p_threshold: float) -> tuple[bool, np.ndarray]:
+    """The FCU's check by the exact separating-axis test alone (numpy, no FCL): the same time and bounding-box
+    broad phase (:func:`rapq_verify.fcu._candidate_pairs`), the four axes on each pair, the pairs sorted
+    by time. Returns the verdict and the ``(footprint, box)`` pairs. The baseline of ``bench/pipeline.py``'s
+    FCU ratio; it agrees with FCL except within 1e-6 m of touching."""
+    f, b = _candidate_pairs(fp, risk)
+    cs, sn = np.cos(fp.yaw_rad[f]), np.sin(fp.yaw_rad[f])
+    c, s = np.abs(cs), np.abs(sn)
+    hl, hw = fp.length_m[f] / 2, fp.width_m[f] / 2
+    dx = (risk.x_min_m[b] + risk.x_max_m[b]) / 2 - fp.x_m[f]
+    dy = (risk.y_min_m[b] + risk.y_max_m[b]) / 2 - fp.y_m[f]
+    bx, by = (risk.x_max_m[b] - risk.x_min_m[b]) / 2, (risk.y_max_m[b] - risk.y_min_m[b]) / 2
+    hit = ((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
+           & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s) & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
+    f, b = f[hit], b[hit]
+    order = np.lexsort((b, f, fp.t_s[f]))
+    pairs = np.column_stack([f[order], b[order]])
+    return not bool(np.any(risk.p_collision[pairs[:, 1]] > p_threshold)), pairs

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import assume, given, strategies as st
 
 from rapq_verify.errors import ConfigError
-from rapq_verify.fcu import FeasibilityChecker, Footprints, RiskSet, _candidate_pairs, _candidates, overlaps_exact
+from rapq_verify.fcu import (FeasibilityChecker, Footprints, RiskSet, _candidate_pairs, _candidates, _classify,
+                              _RiskIndex, overlaps_exact)
 
 from .models import PROPERTY
 from .oracles import fresh_fcl_pairs
@@ -79,13 +80,62 @@ def test_checker_reuses_objects_between_checks() -> None:
     checker = FeasibilityChecker()
     t = np.linspace(0, 1, 5)
     fp = Footprints(t, 10 * t, 0 * t, 0 * t, 3.5, 2.0)
-    a = checker.check(fp, _risk([[4, 6, -1, 1]]))
-    pooled = {k: list(v) for k, v in checker._box_pool.items()}
+    near = _risk([[4, 6, -1, 1], [6.75 + 1e-4, 6.9, -1, 1]])       # the second box is 0.1 mm from footprint 2: FCL
+    a = checker.check(fp, near)
+    kept = dict(checker._index(near).objects)
+    feet = {k: list(v) for k, v in checker._foot_pool.items()}
     b = checker.check(fp, _risk([[40, 60, -1, 1]]))
-    c = checker.check(fp, _risk([[4, 6, -1, 1]]))
-    assert not a.feasible and b.feasible and not c.feasible
-    assert all(checker._box_pool[k][0][1] is v[0][1] for k, v in pooled.items())
+    c = checker.check(fp, near)
+    assert not a.feasible and b.feasible and not c.feasible and np.array_equal(a.pairs, c.pairs)
+    assert kept and all(checker._index(near).objects[i] is o for i, o in kept.items())    # the same R_h: its objects
+    assert feet and all(checker._foot_pool[k][0] is v[0] for k, v in feet.items())       # footprints moved, not made
     assert checker.check(Footprints([], [], [], [], 1.0, 1.0), RiskSet.empty()).feasible
+
+
+@PROPERTY
+@given(seed=st.integers(0, 2**32 - 1), n_f=st.integers(1, 60), n_b=st.integers(1, 120),
+       gap=st.sampled_from([0.0, 1e-7, 1e-5, 5e-4, 1e-3, 2e-3]))
+def test_the_pre_filter_never_decides_against_the_exact_test(seed, n_f, n_b, gap) -> None:
+    # pairs the numpy pre-filter decides without FCL: "apart" ones do not overlap by the exact
+    # separating-axis test, "in contact" ones do, and FCL (fresh objects, no pre-filter) agrees on
+    # both; boxes are placed at ``gap`` from a footprint's extent, where the answer is closest
+    rng = np.random.default_rng(seed)
+    fp, risk = _drive(rng, n_f, n_b)
+    k = rng.integers(0, n_f, n_b)
+    yaw = fp.yaw_rad[k]
+    reach = fp.length_m[k] / 2 * np.abs(np.cos(yaw)) + fp.width_m[k] / 2 * np.abs(np.sin(yaw))
+    side = rng.choice([-1.0, 1.0], n_b) * (gap + rng.choice([-1.0, 1.0], n_b) * gap)
+    x0 = fp.x_m[k] + np.where(side >= 0, reach + side, -reach + side - 3.5)
+    risk = RiskSet(t_start_s=fp.t_s[k] - rng.choice([0.0, 1e-7, 0.1], n_b), t_end_s=fp.t_s[k] + 0.1,
+                   x_min_m=x0, x_max_m=x0 + 3.5, y_min_m=fp.y_m[k] - 1.0, y_max_m=fp.y_m[k] + 1.0,
+                   p_collision=risk.p_collision, cells=risk.cells)
+    f, b = _candidate_pairs(fp, risk)
+    near, sure = _classify(fp, _RiskIndex(risk), f, b)
+    exact = overlaps_exact(fp, risk)[f, b]
+    assert not np.any(sure & ~exact) and not np.any(exact & ~near)
+    oracle = fresh_fcl_pairs(fp, risk)
+    fcl_says = np.array([(int(i), int(j)) in oracle for i, j in zip(f, b)], dtype=bool)
+    assert not np.any(sure & ~fcl_says) and not np.any(fcl_says & ~near)
+    got = FeasibilityChecker(p_threshold=0.3).check(fp, risk)
+    assert {(int(i), int(j)) for i, j in got.pairs} == oracle
+
+
+def test_the_pre_filter_leaves_fcl_only_the_pairs_near_touching() -> None:
+    # on Example 1's first plan most overlapping pairs are decided in numpy; a stub that sends every
+    # near pair to FCL gives the same pairs (the pre-filter changes no verdict) with more FCL queries
+    rng = np.random.default_rng(3)
+    fp, risk = _drive(rng, 157, 1000)
+    checker, plain = FeasibilityChecker(0.3), FeasibilityChecker(0.3)
+    res = checker.check(fp, risk)
+    import rapq_verify.fcu as fcu_module
+    original = fcu_module._classify
+    try:
+        fcu_module._classify = lambda *a: (original(*a)[0], np.zeros_like(original(*a)[1]))
+        slow = plain.check(fp, risk)
+    finally:
+        fcu_module._classify = original
+    assert np.array_equal(res.pairs, slow.pairs) and res.n_overlaps > 0
+    assert checker.n_narrow < plain.n_narrow
 
 
 def _drive(rng: np.random.Generator, n_f: int, n_b: int) -> tuple[Footprints, RiskSet]:
