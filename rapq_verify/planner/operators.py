@@ -63,14 +63,20 @@ def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarra
     return (kernel.fast_cost.sum(axis=0) + g * (weight * qn).sum(axis=1)).min(axis=0)
 
 
+#: States per block of :class:`Sweeper`: a block's (K, A, states) temporaries (about 0.3 MB) stay in cache.
+SWEEP_BLOCK = 4096
+
+
 class Sweeper:
     """Value iteration's sweep :math:`Q \\leftarrow TQ` of one kernel and form, its buffers allocated once.
 
     For the exact form at ``alpha = 0`` and ``alpha >= STABLE_BELOW`` (the planner's cases)
     the sweep runs the operations of :func:`bellman_t` in the same order into preallocated
-    arrays: the same result bit for bit, without a temporary per operation (a kernel has
-    at most ``K`` successors per action, gathered with precomputed indices,
-    ``Kernel.fast_succ``). Other cases call :func:`bellman_t`.
+    arrays: the same result bit for bit, without a temporary per operation. A kernel has at
+    most ``K`` successors per action, gathered with precomputed indices
+    (``Kernel.fast_succ``); the states are swept in blocks of :data:`SWEEP_BLOCK`, so that
+    every pass over a block's temporaries hits the cache and the time per sweep grows
+    linearly with the states. Other cases call :func:`bellman_t`.
 
     Parameters
     ----------
@@ -78,16 +84,18 @@ class Sweeper:
     form : {"exact", "relaxed"}
     """
 
-    __slots__ = ("kernel", "form", "_fast", "_v", "_vn", "_top")
+    __slots__ = ("kernel", "form", "_fast", "_v", "_vn", "_top", "_blocks")
 
     def __init__(self, kernel: Kernel, form: Form = "exact") -> None:
         self.kernel, self.form = kernel, form
         n_s, n_a = kernel.shape
         self._fast = form == "exact" and not kernel.stable
         if self._fast:
-            self._v = np.zeros(n_s + 1)                      # sentinel value 0 at index n_s
-            self._vn = np.empty(kernel.fast_succ.shape)      # (K, A, S)
-            self._top = np.empty((n_a, n_s))
+            width = min(n_s, SWEEP_BLOCK)
+            self._v = np.zeros(n_s + 1)                                    # sentinel value 0 at index n_s
+            self._vn = np.empty((kernel.fast_succ.shape[0], n_a, width))  # (K, A, block)
+            self._top = np.empty((n_a, width))
+            self._blocks = [(lo, min(lo + width, n_s)) for lo in range(0, n_s, width)]
 
     def __call__(self, qt: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Write :math:`TQ` of ``qt`` (shape (A, S)) into ``out`` (shape (A, S), not ``qt``) and return it."""
@@ -95,25 +103,28 @@ class Sweeper:
         if not self._fast:
             out[...] = bellman_t(k, qt, self.form)
             return out
-        v, vn = self._v, self._vn
+        v = self._v
         np.minimum.reduce(qt, axis=0, out=v[:-1])
-        np.take(v, k.fast_succ, out=vn, mode="clip")
-        if k.alpha > 0:
-            vn *= k.fast_gain
-            vn += k.fast_weight
-            top = self._top
-            np.maximum.reduce(vn, axis=0, out=top)
-            vn -= top
-            np.exp(vn, out=vn)
-            np.add.reduce(vn, axis=0, out=out)
-            np.log(out, out=out)
-            out += top
-            out /= k.alpha
-        else:
-            vn *= k.fast_weight
-            np.add.reduce(vn, axis=0, out=out)
-            out *= k.fast_gain
-            out += k.fast_cost_sum
+        for lo, hi in self._blocks:
+            n = hi - lo
+            vn, dst = self._vn[:, :, :n], out[:, lo:hi]
+            np.take(v, k.fast_succ[:, :, lo:hi], out=vn, mode="clip")
+            if k.alpha > 0:
+                vn *= k.fast_gain
+                vn += k.fast_weight[:, :, lo:hi]
+                top = self._top[:, :n]
+                np.maximum.reduce(vn, axis=0, out=top)
+                vn -= top
+                np.exp(vn, out=vn)
+                np.add.reduce(vn, axis=0, out=dst)
+                np.log(dst, out=dst)
+                dst += top
+                dst /= k.alpha
+            else:
+                vn *= k.fast_weight[:, :, lo:hi]
+                np.add.reduce(vn, axis=0, out=dst)
+                dst *= k.fast_gain
+                dst += k.fast_cost_sum[:, lo:hi]
         return out
 
 

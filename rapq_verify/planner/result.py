@@ -70,6 +70,8 @@ class Certificate:
 
 #: Unit roundoff of a double.
 _U = float(np.finfo(float).eps) / 2
+#: The smallest subnormal double: the absolute error an operation may add when its result underflows.
+_ETA = float(np.finfo(float).smallest_subnormal)
 
 
 def rounding_bound(kernel: Kernel, q: np.ndarray, tq: np.ndarray) -> float:
@@ -78,9 +80,10 @@ def rounding_bound(kernel: Kernel, q: np.ndarray, tq: np.ndarray) -> float:
     its computed value.
 
     A ``K``-term weighted sum, mean, ``expm1``/``log1p`` or log-sum-exp of terms bounded by
-    :math:`C = \\max|\\ell| + \\gamma\\max|Q|` rounds by at most ``c (K + 3) u C`` for a small
-    constant ``c`` (``u`` the unit roundoff); 16 is taken for ``c``, with ``max |TQ|`` added
-    for the final operations. The log-sum-exp form used for ``alpha >= STABLE_BELOW``
+    :math:`C = \\max|\\ell| + \\gamma\\max|Q|` rounds by at most ``c (K + 3) (u C + eta)`` for a
+    small constant ``c`` (``u`` the unit roundoff, ``eta`` the smallest subnormal: the error of an
+    operation whose result underflows); 16 is taken for ``c``, with ``max |TQ|`` added for the
+    final operations. The log-sum-exp form used for ``alpha >= STABLE_BELOW``
     rounds its ``log p_k + alpha gamma V`` terms absolutely, hence the extra
     :math:`(K + 3) u (1 + \\max|\\log p|)/\\alpha` and the deviation of :math:`\\sum_k p_k`
     from 1 (the operator is defined on the normalised :math:`p`).
@@ -91,7 +94,9 @@ def rounding_bound(kernel: Kernel, q: np.ndarray, tq: np.ndarray) -> float:
     n, c_max, mass_dev, log_p = c
     v_max = float(np.abs(q).max(initial=0.0))
     t_max = float(np.abs(tq).max(initial=0.0))
-    delta = 16 * n * _U * (c_max + kernel.gamma * v_max + t_max)
+    # the last term: underflow, an absolute error of up to _ETA per operation (iterates that decay
+    # towards 0 through the subnormals, from a warm start, would otherwise be certified with delta = 0)
+    delta = 16 * n * _U * (c_max + kernel.gamma * v_max + t_max) + 16 * n * _ETA
     if kernel.alpha == 0:
         delta += mass_dev * (c_max + kernel.gamma * v_max)
     elif not kernel.stable:

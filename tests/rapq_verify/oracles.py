@@ -89,3 +89,33 @@ def sat_check(fp: Footprints, risk: RiskSet, p_threshold: float) -> tuple[bool, 
     order = np.lexsort((b, f, fp.t_s[f]))
     pairs = np.column_stack([f[order], b[order]])
     return not bool(np.any(risk.p_collision[pairs[:, 1]] > p_threshold)), pairs
+
+
+def plain_zone_weights(mdp) -> np.ndarray:
+    """Oracle of :func:`rapq_verify.planner.models.zone_weights`: the charged swept entries picked from the
+    full (S, A, K, J) arrays by a boolean mask, per call (the implementation before its layout was cached)."""
+    tr = mdp.transitions
+    charged = mdp.swept_charged
+    factor = float(mdp.gamma) ** np.arange(int(tr.steps.max()), dtype=float)[np.maximum(tr.sweep_delay, 0)]
+    n_entries, n_zones = tr.prob.size, 6
+    slot = np.arange(n_entries).reshape(tr.prob.shape)[..., None] * n_zones + mdp.swept_safety
+    weight = np.bincount(slot[charged], weights=factor[charged], minlength=n_entries * n_zones)
+    return weight.reshape(tr.prob.shape + (n_zones,))
+
+
+def plain_cost_moments(mdp, scales):
+    """Oracle of :func:`rapq_verify.planner.models.swept_cost_moments`: the 4-d matmul of the zone weights."""
+    weight = plain_zone_weights(mdp)
+    return [weight @ mdp.rewards.log_mgf_table(float(t)) for t in scales], weight @ mdp.rewards.mean_table()
+
+
+class PlainSweeper:
+    """Oracle of :class:`rapq_verify.planner.operators.Sweeper`: a fresh :func:`bellman_t` per sweep."""
+
+    def __init__(self, kernel, form="exact") -> None:
+        self.kernel, self.form = kernel, form
+
+    def __call__(self, qt, out):
+        from rapq_verify.planner.operators import bellman_t  # noqa: PLC0415
+        out[...] = bellman_t(self.kernel, qt, self.form)
+        return out
