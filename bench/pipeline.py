@@ -29,7 +29,7 @@ from rapq_verify.rau import cv_occupancy_strips  # noqa: E402
 
 sys.path.append(str(Path(__file__).resolve().parent.parent))     # the oracles live with the tests
 from tests.hybrid.oracle import dense_generators, stepwise_plant  # noqa: E402
-from tests.rapq_verify.oracles import dense_occupancy, fresh_fcl_pairs  # noqa: E402
+from tests.rapq_verify.oracles import dense_occupancy, fresh_fcl_pairs, sat_check  # noqa: E402
 
 
 def main() -> None:
@@ -80,7 +80,7 @@ def main() -> None:
         ("FCU (tracked footprint + reach tube, FCL)", t_fcu, t_fcu / t_cycle, f"{len(risk)} R_h boxes"),
         ("replan cycle: RAU + plan + FCU", t_cycle, 1.0, ""),
         ("replan cycle in runs (plan_s, median)", plan_s, plan_s / t_cycle, "target <= 10 ms"),
-        ("Example 1 run, 12 s, alpha 0.2", t_run, t_run / 12.0, "x real time; target <= 0.5 s"),
+        ("Example 1 run, 12 s, alpha 0.2", t_run, t_run / 12.0, "x real time; judged: run <= 250 ms"),
     ]
     rows += [(f"  of which {k} (median per run)", v, v / t_run, "share of the run") for k, v in parts.items()]
     from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking  # noqa: PLC0415
@@ -131,6 +131,37 @@ def fast_paths(repeats: int, scenario, settings: HighwaySettings, tracker: hybri
     for name, fast, base_name, base in cases:
         t_fast, t_base = median_s(fast, repeats), median_s(base, max(3, repeats // 5))
         print(f"{name:46s} {t_fast * 1e3:8.3f} ms  {base_name:26s} {t_base * 1e3:8.3f} ms {t_base / t_fast:7.1f}")
+    print()
+    fcu_against_sat(repeats, tracker, settings, reference, risk)
+
+
+def fcu_against_sat(repeats: int, tracker: hybrid.LateralTracker, settings: HighwaySettings,
+                    reference: hybrid.LateralReference, risk) -> None:
+    """The FCU check (FCL engine, numpy pre-filter) against the numpy separating-axis check of the same
+    boxes (same broad phase, no FCL; tests/rapq_verify/oracles.py sat_check), judged ratio FCU / SAT <= 1.2.
+
+    Three plans from Example 1's t = 0 state: the planner's (no overlap), holding the lane of the static
+    car 1 (y = -4 m: overlaps, most decided in numpy) and the lane beside it (y = -6 m: the body's edge
+    meets the car's cells, pairs near touching go to FCL's narrow phase)."""
+    ego, dt, horizon = hybrid.TABLE_II_INITIAL_STATE, settings.fcu_dt_s, settings.fcu_horizon_s
+    plans = [("the plan", reference), ("into car 1, y = -4 m", hybrid.LateralReference.constant(-4.0)),
+             ("beside car 1, y = -6 m", hybrid.LateralReference.constant(-6.0))]
+    print(f"{'FCU check of one plan (nominal footprint)':46s} {'FCU':>11s}  {'numpy SAT':>11s} {'FCU/SAT':>8s}  "
+          f"pairs  to FCL")
+    for name, ref in plans:
+        run = hybrid.simulate_tracking(tracker, ref, ego, horizon, dt)
+        fp = _footprints_of(run, 0.0, 1, hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M)
+        checker = FeasibilityChecker(settings.p_threshold)
+        result = checker.check(fp, risk)
+        feasible, pairs = sat_check(fp, risk, settings.p_threshold)
+        narrow = checker.n_narrow
+        if {(int(f), int(b)) for f, b in result.pairs} != fresh_fcl_pairs(fp, risk):
+            raise SystemExit("the FCU and fresh FCL objects disagree")
+        t_fcu = median_s(lambda: checker.check(fp, risk), repeats)
+        t_sat = median_s(lambda: sat_check(fp, risk, settings.p_threshold), repeats)
+        same = "same verdict" if feasible == result.feasible else "VERDICT DIFFERS"
+        print(f"{name:46s} {t_fcu * 1e3:8.3f} ms  {t_sat * 1e3:8.3f} ms {t_fcu / t_sat:8.2f}  {result.n_overlaps:5d} "
+              f"{narrow:6d}  ({same}; judged FCU/SAT <= 1.2)")
 
 
 if __name__ == "__main__":

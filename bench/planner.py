@@ -156,13 +156,14 @@ def growth_rows(max_states: int, repeats: int) -> list:
         mdp = LocalMDP.on_grid(grid, codes, scenario.rewards, scenario.gamma)
         kernel = kernel_of(mdp, 0.2, "nested")
         r = value_iteration(kernel)
-        t = median_s(lambda: value_iteration(kernel), repeats, warm_up=False)
-        t_plain = median_s(lambda: plain_value_iteration(kernel), max(1, repeats // 2), warm_up=False)
+        t = median_s(lambda: value_iteration(kernel), repeats)
+        t_plain = median_s(lambda: plain_value_iteration(kernel), repeats)
+        sweeps = r.iterations + 1                        # and the certificate's
         sizes.append(grid.n_states)
-        times.append(t / r.iterations)
+        times.append(t / sweeps)
         plain.append(t_plain / r.iterations)
-        rows.append((f"VI at {grid.n_states / 1e6:.2f}M states, alpha 0.2 (per sweep)", t / r.iterations,
-                     t / t_plain, f"{r.iterations} sweeps + certificate; x plain numpy"))
+        rows.append((f"VI at {grid.n_states / 1e6:.2f}M states, alpha 0.2 (per sweep)", t / sweeps,
+                     t / t_plain, f"{r.iterations} sweeps + certificate; ratio: VI / plain numpy"))
         del mdp, kernel, r
         n *= 2
     if len(sizes) >= 2:

@@ -281,12 +281,13 @@ class FeasibilityChecker:
         if not near.any():
             return none
         ask = near & ~sure
-        touch = sure.copy()
         if ask.any():
-            touch[ask] = self._narrow(footprints, index, f_idx[ask], b_idx[ask])
-        f_idx, b_idx = f_idx[touch], b_idx[touch]
+            sure[ask] = self._narrow(footprints, index, f_idx[ask], b_idx[ask])    # FCL's verdict
+        keep = np.flatnonzero(sure)
+        f_idx, b_idx = f_idx[keep], b_idx[keep]
         order = np.lexsort((b_idx, f_idx, footprints.t_s[f_idx]))
-        pairs = np.column_stack([f_idx[order], b_idx[order]]).astype(np.int64).reshape(-1, 2)
+        pairs = np.empty((keep.size, 2), dtype=np.int64)
+        pairs[:, 0], pairs[:, 1] = f_idx[order], b_idx[order]
         return _result(footprints, risk, pairs, self.p_threshold)
 
     def _narrow(self, footprints: Footprints, index: _RiskIndex, feet: np.ndarray, boxes: np.ndarray) -> np.ndarray:
@@ -359,30 +360,30 @@ _TIME_MARGIN_S = 1e-6
 """A pair decided in contact without FCL has its sample time this far inside the box's interval."""
 
 
-def _sat_apart(dx, dy, cs, sn, hl, hw, bx, by) -> np.ndarray:
-    """Separating-axis test of the footprints (half sizes ``hl``, ``hw``, heading ``(cs, sn)``) against the
-    boxes (half sizes ``bx``, ``by``) at offset ``(dx, dy)``: ``True`` where some axis parts them."""
-    c, s = np.abs(cs), np.abs(sn)
-    return ~((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
-             & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s)
-             & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
-
-
 def _classify(footprints: Footprints, index: _RiskIndex, f: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Of the pairs ``(f[i], b[i])`` (met in time): ``near``, those whose rectangles, the footprint grown by
     :data:`_SAT_MARGIN_M`, no separating axis parts (every pair FCL can find in contact), and ``sure``,
     those in contact beyond doubt (the footprint shrunk by the margin overlaps, the sample time is
-    :data:`_TIME_MARGIN_S` inside the box's interval); FCL decides ``near & ~sure``."""
+    :data:`_TIME_MARGIN_S` inside the box's interval); FCL decides ``near & ~sure``.
+
+    One separating-axis evaluation serves both: along each of the four axes the gap (centre
+    distance minus the two half extents) is compared with the margin's own projection, ``m (|c| + |s|)``
+    on the box's axes and ``m`` on the footprint's.
+    """
     yaw = footprints.yaw_rad[f]
     cs, sn = np.cos(yaw), np.sin(yaw)
+    c, s = np.abs(cs), np.abs(sn)
     hl, hw = footprints.length_m[f] / 2, footprints.width_m[f] / 2
     dx, dy = index.cx[b] - footprints.x_m[f], index.cy[b] - footprints.y_m[f]
     bx, by = index.bx[b], index.by[b]
-    near = ~_sat_apart(dx, dy, cs, sn, hl + _SAT_MARGIN_M, hw + _SAT_MARGIN_M, bx, by)
+    gap_box = np.maximum(np.abs(dx) - (bx + hl * c + hw * s), np.abs(dy) - (by + hl * s + hw * c))
+    gap_foot = np.maximum(np.abs(dx * cs + dy * sn) - (hl + bx * c + by * s),
+                          np.abs(dy * cs - dx * sn) - (hw + bx * s + by * c))
+    m_box = _SAT_MARGIN_M * (c + s)
+    near = (gap_box <= m_box) & (gap_foot <= _SAT_MARGIN_M)
     t, risk = footprints.t_s[f], index.risk
-    inside = (risk.t_start_s[b] + _TIME_MARGIN_S <= t) & (t <= risk.t_end_s[b] - _TIME_MARGIN_S) \
-        & (hl > _SAT_MARGIN_M) & (hw > _SAT_MARGIN_M)
-    sure = near & inside & ~_sat_apart(dx, dy, cs, sn, hl - _SAT_MARGIN_M, hw - _SAT_MARGIN_M, bx, by)
+    sure = near & (gap_box <= -m_box) & (gap_foot <= -_SAT_MARGIN_M) & (hl > _SAT_MARGIN_M) & (hw > _SAT_MARGIN_M) \
+        & (risk.t_start_s[b] + _TIME_MARGIN_S <= t) & (t <= risk.t_end_s[b] - _TIME_MARGIN_S)
     return near, sure
 
 

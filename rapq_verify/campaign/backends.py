@@ -28,7 +28,7 @@ from ..errors import ConfigError
 from .runs import SharedArtefacts, execute, install
 from .spec import RunTask
 
-__all__ = ["Backend", "BACKENDS", "default_workers", "run_serial", "run_pool", "connect", "run_dask", "parse_address",
+__all__ = ["Backend", "BACKENDS", "default_workers", "chunk_size", "execute_chunk", "run_serial", "run_pool", "connect", "run_dask", "parse_address",
            "probe", "die_with_parent"]
 
 Backend = Literal["serial", "pool", "dask"]
@@ -96,31 +96,52 @@ def _alive(pid: int) -> bool:
     return True
 
 
+#: Most runs in one task of the pool: a chunk's records are stored when it ends, so a chunk is
+#: what an interrupted campaign may have to run again.
+MAX_CHUNK = 4
+
+
+def chunk_size(n_tasks: int, workers: int) -> int:
+    """Runs per pool task: about four tasks per worker (fewer round trips to the coordinator, and
+    work left to balance the workers at the end), at most :data:`MAX_CHUNK`."""
+    return max(1, min(MAX_CHUNK, n_tasks // (4 * max(1, workers))))
+
+
+def execute_chunk(tasks: tuple[RunTask, ...]) -> list[dict]:
+    """:func:`~.runs.execute` of each task of a chunk, in order (a pool worker's unit of work)."""
+    return [execute(task, None) for task in tasks]
+
+
 def run_pool(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, workers: int) -> Iterator[dict]:
-    """A local pool of ``workers`` processes; at most ``2 * workers`` tasks are queued at a time.
+    """A local pool of ``workers`` processes running chunks of tasks (:func:`chunk_size`); at most
+    ``2 * workers`` chunks are queued at a time.
 
     On any exception (``KeyboardInterrupt`` included) the queued tasks are cancelled and
     the workers stopped; runs already yielded stay yielded.
     """
     context = multiprocessing.get_context("forkserver")
-    # the forkserver imports _orphans first: it dies with this process, and its workers with it
-    context.set_forkserver_preload(["rapq_verify.campaign._orphans", "rapq_verify.campaign.runs"])
+    # the forkserver imports _orphans first: it dies with this process, and its workers with it; _warm
+    # fills once, for every worker it forks, what a first run would (python-control's import)
+    context.set_forkserver_preload(["rapq_verify.campaign._orphans", "rapq_verify.campaign.runs",
+                                    "rapq_verify.campaign._warm"])
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pool_worker_start,
                                    initargs=(os.getpid(), artefacts))
-    queue = iter(tasks)
+    tasks = tuple(tasks)
+    size = chunk_size(len(tasks), workers)
+    queue = iter([tasks[i:i + size] for i in range(0, len(tasks), size)])
     running: set = set()
     try:
         while True:
             while len(running) < 2 * workers:
-                task = next(queue, None)
-                if task is None:
+                chunk = next(queue, None)
+                if chunk is None:
                     break
-                running.add(executor.submit(execute, task, None))
+                running.add(executor.submit(execute_chunk, chunk))
             if not running:
                 break
             finished, running = wait(running, return_when=FIRST_COMPLETED)
             for future in finished:
-                yield future.result()
+                yield from future.result()
     except BaseException:
         for future in running:
             future.cancel()

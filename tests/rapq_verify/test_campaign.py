@@ -602,3 +602,18 @@ def test_a_campaign_refuses_a_runs_report_directory(tmp_path: Path, capsys) -> N
     assert cli.main(["campaign", "highway-sweep", "--out", str(out), "--workers", "1"]) == 2
     assert "has files but no campaign.json" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["report.html", "report.json"]
+
+
+def test_pool_tasks_are_chunks_of_a_few_runs() -> None:
+    from rapq_verify.campaign.backends import MAX_CHUNK, chunk_size
+    assert chunk_size(40, 2) == MAX_CHUNK == 4 and chunk_size(10, 2) == 1 and chunk_size(1, 8) == 1
+    assert chunk_size(24, 2) == 3 and all(1 <= chunk_size(n, w) <= MAX_CHUNK for n in range(200) for w in (1, 2, 3, 64))
+
+
+def test_the_forkserver_warms_what_a_first_run_would_fill() -> None:
+    # importing the forkserver's warm-up imports python-control (the first LQR gain's lazy import)
+    code = ("import sys; assert 'control' not in sys.modules; import rapq_verify.campaign._warm; "
+            "assert 'control' in sys.modules; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         cwd=Path(__file__).resolve().parents[2])
+    assert out.stdout.strip() == "ok", out.stderr

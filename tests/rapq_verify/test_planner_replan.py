@@ -193,3 +193,24 @@ def test_reports_are_byte_identical_with_and_without_the_fast_paths(monkeypatch)
         m.setattr(fcu_module.FeasibilityChecker, "check", _plain_check)
         plain = without_timings(rpt.build_report(None, highway_results(0)))
     assert fast == plain
+
+
+def test_the_occupancy_is_computed_once_per_env_update_and_shared_with_the_planner(monkeypatch) -> None:
+    # the RAU of an env update and the planner's local MDP at that instant read one occupancy
+    # (rapq_verify.highway keeps the last few, keyed by every argument): one computation per
+    # risk assessment, none for the plans
+    import rapq_verify.highway as highway_module
+    from rapq_verify.pipeline import run_highway
+
+    calls = []
+    original = highway_module.cv_occupancy_strips
+
+    def counted(*args, **kwargs):
+        calls.append(args[0].x_min_m)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(highway_module, "cv_occupancy_strips", counted)
+    highway_module._occupancy_strips.cache_clear()
+    run = run_highway(settings=HighwaySettings(horizon_s=3.0), seed=0)
+    assert run.plans and len(calls) == len(run.rau)
+    assert sorted(calls) == sorted(r.x_min_m for r in run.rau)
