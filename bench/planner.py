@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import tempfile
+import time
 from pathlib import Path
 
 from _bench import median_s  # first: keeps bench/ off sys.path
@@ -32,7 +34,7 @@ from scipy.special import logsumexp  # noqa: E402
 import hybrid  # noqa: E402
 from rapq_verify.errors import RangeError  # noqa: E402
 from rapq_verify.highway import highway_local_mdp, paper_highway  # noqa: E402
-from rapq_verify.mdp import GridSpec, LocalMDP  # noqa: E402
+from rapq_verify.mdp import GridSpec, LocalMDP, _grid_transitions  # noqa: E402
 from rapq_verify.pipeline import HighwaySettings, plan_mdp  # noqa: E402
 from rapq_verify.planner import ConvexProgram, kernel_of, shifted_q, solve, value_iteration  # noqa: E402
 
@@ -99,6 +101,24 @@ def storm_model(kernel, folder: Path):
     return lambda: stormpy.model_checking(model, prop, environment=env), n_s
 
 
+def paired(fast, base, repeats: int) -> tuple[float, float, float]:
+    """Medians of ``fast`` and ``base`` timed alternately (after one untimed call each), and the median
+    of the per-pair ratios fast / base: on a loaded machine a pair sees the same load, so the ratio
+    is far steadier than the ratio of the two medians."""
+    fast(), base()
+    t_fast, t_base, ratios = [], [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fast()
+        t1 = time.perf_counter()
+        base()
+        t2 = time.perf_counter()
+        t_fast.append(t1 - t0)
+        t_base.append(t2 - t1)
+        ratios.append((t1 - t0) / (t2 - t1))
+    return statistics.median(t_fast), statistics.median(t_base), statistics.median(ratios)
+
+
 def next_instant(scenario, speed_mps: float, columns: int = 1):
     """Ego and traffic ``columns`` columns of the ego's travel later (constant speeds)."""
     dt = columns * scenario.grid.cell_length_m / speed_mps
@@ -114,20 +134,27 @@ def replan_rows(name: str, first: LocalMDP, second: LocalMDP, repeats: int, fold
         cold = solve(second, alpha)
         hot = solve(second, alpha, warm_start=warm)
         gap = float(np.abs(hot.q - cold.q).max())
-        same = bool(np.array_equal(hot.policy, cold.policy)) and gap <= hot.certificate.bound + cold.certificate.bound
+        rows_s = np.arange(second.n_states)
+        slack = 2 * (hot.certificate.bound + cold.certificate.bound) * (1 + 1e-9)
+        # each certified policy optimal for the other Q within both bounds (the tie rule may pick apart)
+        agree = bool(np.all(cold.q[rows_s, hot.policy] <= cold.values + slack)
+                     and np.all(hot.q[rows_s, cold.policy] <= hot.values + slack))
+        same = gap <= hot.certificate.bound + cold.certificate.bound and agree
+        n_diff = int((hot.policy != cold.policy).sum())
         kernel = kernel_of(second, alpha, "nested")
         plain_q = plain_value_iteration(kernel)
         if np.abs(plain_q - cold.q).max() > 2 * cold.certificate.bound + 1e-9 * np.abs(cold.q).max():
             raise SystemExit("the plain value iteration disagrees with the planner")
-        t_hot = median_s(lambda: solve(second, alpha, warm_start=warm), repeats)
-        t_cold = median_s(lambda: solve(second, alpha), repeats)
-        t_plain = median_s(lambda: plain_value_iteration(kernel), repeats)
+        replan = lambda: solve(second, alpha, warm_start=warm)  # noqa: E731
+        t_hot, t_cold, r_cold = paired(replan, lambda: solve(second, alpha), repeats)
+        _t, t_plain, r_plain = paired(replan, lambda: plain_value_iteration(kernel), repeats)
         what = "risk neutral" if alpha == 0 else f"alpha = {alpha}"
         rows.append((f"{name}, {what}: replan (warm, kernel + VI + cert)", t_hot, None,
-                     f"{hot.iterations} sweeps (cold {cold.iterations}); same policy, |dQ| within bounds: {same}"))
-        rows.append((f"{name}, {what}: cold solve", t_cold, t_hot / t_cold, "replan / cold"))
-        rows.append((f"{name}, {what}: plain numpy VI, no certificate", t_plain, t_hot / t_plain,
-                     "replan / plain (judged for alpha > 0: <= 1.2)"))
+                     f"{hot.iterations} sweeps (cold {cold.iterations}); |dQ| and policies within bounds: {same} "
+                     f"({n_diff} states pick another certified action)"))
+        rows.append((f"{name}, {what}: cold solve", t_cold, r_cold, "replan / cold (median of paired ratios)"))
+        rows.append((f"{name}, {what}: plain numpy VI, no certificate", t_plain, r_plain,
+                     "replan / plain, paired (judged for alpha > 0: <= 1.2)"))
         if alpha == 0:
             try:
                 check, n_s = storm_model(kernel, folder)
@@ -138,40 +165,55 @@ def replan_rows(name: str, first: LocalMDP, second: LocalMDP, repeats: int, fold
             result = check()
             v = np.array([result.get_value(s) for s in range(n_s)])
             agree = float(np.abs(v - cold.values).max() / np.abs(cold.values).max())
-            t_storm = median_s(check, repeats)
-            rows.append((f"{name}, {what}: Storm 2.0.0 optimistic VI", t_storm, t_hot / t_storm,
-                         f"replan / Storm (judged: <= 1); |V_storm - V| {agree:.1e} rel"))
+            _t, t_storm, r_storm = paired(replan, check, repeats)
+            rows.append((f"{name}, {what}: Storm 2.0.0 optimistic VI", t_storm, r_storm,
+                         f"replan / Storm, paired (judged: <= 1); |V_storm - V| {agree:.1e} rel"))
     return rows
 
 
-def growth_rows(max_states: int, repeats: int) -> list:
-    scenario = paper_highway()
-    rows, sizes, times, plain = [], [], [], []
-    n = 250_000
+def grid_kernel(n_states: int, alpha: float, seed: int = 0):
+    """A risk-averse kernel on an 11-row grid of about ``n_states`` states: the paper's one-column moves
+    (``grid_transitions``), random cell costs (Normal laws, costs 0-10, 2 % of cells absorbing), built
+    directly (:func:`~rapq_verify.planner._kernel.build_kernel`) to keep the memory of millions of states low."""
+    from rapq_verify.mdp import grid_transitions  # noqa: PLC0415
+    from rapq_verify.planner._kernel import build_kernel  # noqa: PLC0415
+
+    cols = max(39, n_states // 11)
+    grid = GridSpec(rows=11, cols=cols, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-11.0, x_min_m=-1.75)
+    tr = grid_transitions(grid)
+    rng = np.random.default_rng(seed)
+    mean, std = rng.uniform(0.0, 10.0, grid.n_states), rng.uniform(0.1, 1.0, grid.n_states)
+    terminal = rng.random(grid.n_states) < 0.02
+    m, sd = mean[tr.next_state], std[tr.next_state]
+    moments = {t: np.where(tr.exits, 0.0, t * m + 0.5 * (t * sd) ** 2) for t in (alpha, alpha * 0.3)}
+    cont = (tr.prob > 0) & ~tr.exits & ~terminal[tr.next_state]
+    _grid_transitions.cache_clear()                       # keep no grid of millions of states alive
+    return build_kernel(tr.next_state, cont, tr.prob, logmgf_alpha=moments[alpha], logmgf_alpha_gamma=moments[alpha * 0.3],
+                        mean_cost=m, terminal=terminal, alpha=alpha, gamma=0.3, variant="nested", horizon=None)
+
+
+def growth_rows(max_states: int, repeats: int, report) -> None:
+    sizes, times, plain = [], [], []
+    n = 500_000
     while n <= max_states:
-        cols = max(39, n // 11)
-        grid = GridSpec(rows=11, cols=cols, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-11.0, x_min_m=-1.75)
-        rng = np.random.default_rng(0)
-        codes = rng.choice([0, 1, 2, 3], size=(11, cols), p=[0.9, 0.02, 0.05, 0.03]).astype(np.int8)  # sa un hr lr
-        mdp = LocalMDP.on_grid(grid, codes, scenario.rewards, scenario.gamma)
-        kernel = kernel_of(mdp, 0.2, "nested")
+        kernel = grid_kernel(n, 0.2)
         r = value_iteration(kernel)
         t = median_s(lambda: value_iteration(kernel), repeats)
-        t_plain = median_s(lambda: plain_value_iteration(kernel), repeats)
+        t_plain = median_s(lambda: plain_value_iteration(kernel), 1, warm_up=False)    # slow: once
         sweeps = r.iterations + 1                        # and the certificate's
-        sizes.append(grid.n_states)
+        n_s = kernel.shape[0]
+        sizes.append(n_s)
         times.append(t / sweeps)
         plain.append(t_plain / r.iterations)
-        rows.append((f"VI at {grid.n_states / 1e6:.2f}M states, alpha 0.2 (per sweep)", t / sweeps,
-                     t / t_plain, f"{r.iterations} sweeps + certificate; ratio: VI / plain numpy"))
-        del mdp, kernel, r
+        report((f"VI at {n_s / 1e6:.2f}M states, alpha 0.2 (per sweep)", t / sweeps, t / t_plain,
+                f"{r.iterations} sweeps + certificate; ratio: VI / plain numpy"))
+        del kernel, r
         n *= 2
     if len(sizes) >= 2:
         slope = float(np.polyfit(np.log(sizes), np.log(times), 1)[0])
         slope_plain = float(np.polyfit(np.log(sizes), np.log(plain), 1)[0])
-        rows.append((f"growth exponent {sizes[0] / 1e6:.2f}M-{sizes[-1] / 1e6:.2f}M states", float("nan"), None,
-                     f"{slope:.3f} (judged: <= 1.1); plain numpy {slope_plain:.3f}"))
-    return rows
+        report((f"growth exponent {sizes[0] / 1e6:.2f}M-{sizes[-1] / 1e6:.2f}M states", float("nan"), None,
+                f"{slope:.3f} (judged: <= 1.1); plain numpy {slope_plain:.3f}"))
 
 
 def convex_rows(repeats: int) -> list:
@@ -222,18 +264,23 @@ def main() -> None:
                                speed_mps=ego0.speed_mps)
     man0 = plan_mdp(scenario, settings, ego0, scenario.predicted())[0]
     man1 = plan_mdp(scenario, settings, ego1, vehicles1)[0]
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        rows += replan_rows("paper MDP 11x39x3", paper0, paper1, args.repeats * 4, Path(tmp))
-        rows += replan_rows("manoeuvre MDP 11x39x3", man0, man1, args.repeats * 4, Path(tmp))
-    rows += growth_rows(args.max_states, max(3, args.repeats // 5))
-    rows += convex_rows(args.repeats)
     print(f"planner benchmark: gamma = {scenario.gamma}, medians of {max(3, args.repeats // 5)}-{args.repeats * 4} runs")
     print(f"{'what':62s} {'median':>11s} {'ratio':>7s}  note")
-    for name, t, ratio, note in rows:
+
+    def report(row) -> None:
+        name, t, ratio, note = row
         shown = "-" if math.isnan(t) else f"{t * 1e3:8.3f} ms"
         r = "-" if ratio is None else f"{ratio:7.2f}"
-        print(f"{name:62s} {shown:>11s} {r:>7s}  {note}")
+        print(f"{name:62s} {shown:>11s} {r:>7s}  {note}", flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for row in replan_rows("paper MDP 11x39x3", paper0, paper1, args.repeats * 4, Path(tmp)):
+            report(row)
+        for row in replan_rows("manoeuvre MDP 11x39x3", man0, man1, args.repeats * 4, Path(tmp)):
+            report(row)
+    for row in convex_rows(args.repeats):
+        report(row)
+    growth_rows(args.max_states, max(3, args.repeats // 5), report)
 
 
 if __name__ == "__main__":
