@@ -9,7 +9,7 @@ import fcl
 import numpy as np
 from scipy.special import ndtr
 
-from rapq_verify.fcu import _SLAB_S, Footprints, RiskSet
+from rapq_verify.fcu import _SLAB_S, Footprints, RiskSet, _candidate_pairs
 from rapq_verify.mdp import GridSpec
 from rapq_verify.rau import PredictedVehicle, strip_grid
 
@@ -69,3 +69,53 @@ def dense_occupancy(grid: GridSpec, times: np.ndarray, dt: float, vehicles: tupl
             free = free * (1.0 - py[None, :, None] * px[:, None, :])
         out.append(np.clip(1.0 - free, 0.0, 1.0))
     return out[0], (out[1] if strips > 1 else None)
+
+
+def sat_check(fp: Footprints, risk: RiskSet, p_threshold: float) -> tuple[bool, np.ndarray]:
+    """The FCU's check by the exact separating-axis test alone (numpy, no FCL): the same time and bounding-box
+    broad phase (:func:`rapq_verify.fcu._candidate_pairs`), the four axes on each pair, the pairs sorted
+    by time. Returns the verdict and the ``(footprint, box)`` pairs. The baseline of ``bench/pipeline.py``'s
+    FCU ratio; it agrees with FCL except within 1e-6 m of touching."""
+    f, b = _candidate_pairs(fp, risk)
+    cs, sn = np.cos(fp.yaw_rad[f]), np.sin(fp.yaw_rad[f])
+    c, s = np.abs(cs), np.abs(sn)
+    hl, hw = fp.length_m[f] / 2, fp.width_m[f] / 2
+    dx = (risk.x_min_m[b] + risk.x_max_m[b]) / 2 - fp.x_m[f]
+    dy = (risk.y_min_m[b] + risk.y_max_m[b]) / 2 - fp.y_m[f]
+    bx, by = (risk.x_max_m[b] - risk.x_min_m[b]) / 2, (risk.y_max_m[b] - risk.y_min_m[b]) / 2
+    hit = ((np.abs(dx) <= bx + hl * c + hw * s) & (np.abs(dy) <= by + hl * s + hw * c)
+           & (np.abs(dx * cs + dy * sn) <= hl + bx * c + by * s) & (np.abs(-dx * sn + dy * cs) <= hw + bx * s + by * c))
+    f, b = f[hit], b[hit]
+    order = np.lexsort((b, f, fp.t_s[f]))
+    pairs = np.column_stack([f[order], b[order]])
+    return not bool(np.any(risk.p_collision[pairs[:, 1]] > p_threshold)), pairs
+
+
+def plain_zone_weights(mdp) -> np.ndarray:
+    """Oracle of :func:`rapq_verify.planner.models.zone_weights`: the charged swept entries picked from the
+    full (S, A, K, J) arrays by a boolean mask, per call (the implementation before its layout was cached)."""
+    tr = mdp.transitions
+    charged = mdp.swept_charged
+    factor = float(mdp.gamma) ** np.arange(int(tr.steps.max()), dtype=float)[np.maximum(tr.sweep_delay, 0)]
+    n_entries, n_zones = tr.prob.size, 6
+    slot = np.arange(n_entries).reshape(tr.prob.shape)[..., None] * n_zones + mdp.swept_safety
+    weight = np.bincount(slot[charged], weights=factor[charged], minlength=n_entries * n_zones)
+    return weight.reshape(tr.prob.shape + (n_zones,))
+
+
+def plain_cost_moments(mdp, scales):
+    """Oracle of :func:`rapq_verify.planner.models.swept_cost_moments`: the 4-d matmul of the zone weights."""
+    weight = plain_zone_weights(mdp)
+    return [weight @ mdp.rewards.log_mgf_table(float(t)) for t in scales], weight @ mdp.rewards.mean_table()
+
+
+class PlainSweeper:
+    """Oracle of :class:`rapq_verify.planner.operators.Sweeper`: a fresh :func:`bellman_t` per sweep."""
+
+    def __init__(self, kernel, form="exact") -> None:
+        self.kernel, self.form = kernel, form
+
+    def __call__(self, qt, out):
+        from rapq_verify.planner.operators import bellman_t  # noqa: PLC0415
+        out[...] = bellman_t(self.kernel, qt, self.form)
+        return out
