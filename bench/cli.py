@@ -27,9 +27,9 @@ def main() -> None:
     print(f"| python -c pass (baseline) | {1e3 * base:.1f} | 1.00 |")
     for label, argv in (("rapq-verify --help", ["--help"]), ("rapq-verify run --help", ["run", "--help"]),
                         ("rapq-verify scenarios", ["scenarios"]),
-                        ("python -c 'import rapq_verify.kinds' (the models load)", None)):
+                        ("python -c 'rapq_verify.kinds.kinds()' (the plug-ins and models load)", None)):
         command = [sys.executable, "-m", "rapq_verify", *argv] if argv is not None else \
-            [sys.executable, "-c", "import rapq_verify.kinds"]
+            [sys.executable, "-c", "import rapq_verify.kinds as k; k.kinds()"]
         t = call(command)
         print(f"| {label} | {1e3 * t:.1f} | {t / base:.2f} |")
 

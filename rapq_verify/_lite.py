@@ -8,12 +8,17 @@ use them from here: one place for each.
 from __future__ import annotations
 
 import tomllib
+from importlib import resources
 from typing import Any
 
 __all__ = ["SHIPPED_SCENARIOS", "SHIPPED_CAMPAIGNS", "parse_value"]
 
-SHIPPED_SCENARIOS: tuple[str, ...] = ("highway", "overtaking")
-"""Names of the scenario files shipped in :mod:`rapq_verify.scenarios`."""
+_PAPER = ("highway", "overtaking")
+SHIPPED_SCENARIOS: tuple[str, ...] = tuple(sorted(
+    (f.name[:-len(".toml")] for f in resources.files("rapq_verify.scenarios").iterdir() if f.name.endswith(".toml")),
+    key=lambda name: (name not in _PAPER, name)))
+"""Names of the scenario files shipped in :mod:`rapq_verify.scenarios` (every ``*.toml`` there: the
+paper's two first, then the others by name)."""
 
 SHIPPED_CAMPAIGNS: tuple[str, ...] = ("highway-sweep", "fidelity")
 """Names of the campaign files shipped in :mod:`rapq_verify.campaigns`."""

@@ -62,9 +62,10 @@ def run(scenario: Any, on_step: Callable[[str], None] | None = None) -> Any:
 
     Returns
     -------
-    HighwayResult or OvertakingResult
-        The typed result of the scenario's kind (:mod:`rapq_verify.kinds`); it carries
-        everything the verdict, the report and the recording read.
+    object
+        The typed result of the scenario's kind (:mod:`rapq_verify.kinds`), e.g.
+        :class:`~rapq_verify.plugins.highway.HighwayResult`; it carries everything the
+        verdict, the report and the recording read.
     """
     from .kinds import run_scenario
 
@@ -76,8 +77,8 @@ def judge(result: Any) -> Any:
 
     Parameters
     ----------
-    result : HighwayResult or OvertakingResult
-        From :func:`run`.
+    result : object
+        The typed result of a scenario's kind, from :func:`run`.
 
     Returns
     -------
@@ -99,8 +100,8 @@ def write_report(out_dir: str | os.PathLike[str], scenario: Any, result: Any) ->
         Directory of the report (created if needed).
     scenario : rapq_verify.scenario_files.ScenarioFile or None
         The scenario the result comes from (recorded by name and content digest).
-    result : HighwayResult or OvertakingResult
-        From :func:`run`.
+    result : object
+        The typed result of a scenario's kind, from :func:`run`.
 
     Returns
     -------
@@ -122,8 +123,8 @@ def write_recording(path: str | os.PathLike[str], scenario: Any, result: Any) ->
         The ``.rrd`` file; its directory must exist.
     scenario : rapq_verify.scenario_files.ScenarioFile or None
         The scenario the result comes from.
-    result : HighwayResult or OvertakingResult
-        From :func:`run`.
+    result : object
+        The typed result of a scenario's kind, from :func:`run`.
 
     Returns
     -------
@@ -132,8 +133,7 @@ def write_recording(path: str | os.PathLike[str], scenario: Any, result: Any) ->
     """
     from .recording import write_recording as write
 
-    highway = getattr(scenario, "highway", None)
-    write(path, scenario, result, highway=highway)
+    write(path, scenario, result)
     return Path(path)
 
 

@@ -176,10 +176,10 @@ def _parser() -> argparse.ArgumentParser:
                                "with their descriptions.")
     run = sub.add_parser(
         "run", help="run a scenario file and write its report and recording",
-        description="Run a scenario: Example 1 (highway) at the file's alpha and risk neutral (alpha = 0) for "
-                    "comparison, over N independent runs; Example 2 (overtaking) with the planner and both "
-                    "baselines. Exit 0 verified, 1 a safety property violated (Example 1: a collision in any "
-                    "run; Example 2: the planner's collision probability in an interval exceeds the "
+        description="Run a scenario by its kind (see 'rapq-verify scenarios'; e.g. Example 1 at the file's alpha "
+                    "and risk neutral for comparison over N independent runs, Example 2 with the planner and "
+                    "both baselines). Exit 0 verified, 1 a safety property violated (the kind's: e.g. a "
+                    "collision in any run, or the planner's collision probability in an interval above the "
                     "high-risk threshold tau_p), 2 bad input, solver failure or an environment fault (a full "
                     "disk, an unwritable output), 3 an internal error (its traceback saved to a named file).")
     run.add_argument("scenario", metavar="SCENARIO|FILE",
@@ -239,6 +239,7 @@ def _plan(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .highway import paper_highway
+    from .pipeline import HighwaySettings
     from .planner import ConvexSettings, draw_preview_samples, plan_path, solve
 
     scenario = paper_highway()
@@ -246,7 +247,7 @@ def _plan(args: argparse.Namespace) -> int:
     mdp = scenario.mdp().with_rewards(rewards)
     if args.gamma is not None:
         mdp = mdp.with_gamma(args.gamma)
-    alpha = scenario.alpha if args.alpha is None else args.alpha
+    alpha = HighwaySettings().alpha if args.alpha is None else args.alpha      # the paper's 0.2
     model = mdp if args.samples is None else draw_preview_samples(mdp, args.samples, args.seed)
     result = solve(model, alpha, method=args.solver, variant=args.variant, form=args.form,
                    convex=ConvexSettings())
@@ -299,13 +300,9 @@ class Verdict:
 def verdict(scenario: "ScenarioFile", results: object) -> Verdict:
     """Judge a run's results against its scenario (the property :mod:`rapq_verify.report` states).
 
-    Example 1 (:class:`~rapq_verify.kinds.HighwayResult`): violated (1) when the
-    ego's footprint met an actual vehicle's (exact geometry) in any run of either
-    variant; otherwise verified (0) when every plan carries a finite certificate, a
-    solver failure (2) when one does not. Example 2 (:class:`~rapq_verify.overtaking.OvertakingResult`):
-    violated when the planner's summed collision probability (Althoff et al. 2009)
-    exceeds the RAU's high-risk threshold ``tau_p`` in some evaluation interval; its plans
-    are certified by the solver, which raises otherwise.
+    The judgement is the result's kind's (:attr:`rapq_verify.kinds.ScenarioKind.judge`):
+    verified (0), violated (1, with its witness) or failed (2, e.g. a plan without a
+    finite certificate).
     """
     from .verdict import judge
 
@@ -452,9 +449,9 @@ def _run_seconds(scenario: "ScenarioFile | None") -> float:
     """Simulated seconds of all of a scenario's runs (both modes of Example 1; the three policies of Example 2)."""
     if scenario is None:
         return 0.0
-    if scenario.kind == "highway":
-        return 2.0 * scenario.runs * scenario.settings.horizon_s
-    return 3.0 * scenario.overtaking.horizon_s
+    from .kinds import kind_named
+
+    return kind_named(scenario.kind).run_time_s(scenario)
 
 
 def _outputs(out_arg: str | None, rrd_arg: str | None,
@@ -555,8 +552,8 @@ def _check_output_dir(option: str, out: Path) -> None:
 
 def _campaign(args: argparse.Namespace) -> int:
     from .campaign import load_campaign, run_campaign
-    from .campaign.aggregate import RATES
     from .campaign.backends import default_workers
+    from .kinds import kind_named
 
     from .campaign.backends import parse_address
 
@@ -601,7 +598,7 @@ def _campaign(args: argparse.Namespace) -> int:
     timings = outcome.timings
     rate = f", {timings['runs_per_s']:.2f} runs/s" if timings.get("runs_per_s") else ""
     print(f"  executed {outcome.executed} runs, {outcome.skipped} already finished, in {timings['wall_s']:.1f} s{rate}")
-    key, did = RATES[outcome.report["scenario_kind"]]
+    key, did = kind_named(outcome.report["scenario_kind"]).campaign.rate
     for row in outcome.report["variants"]:
         col = row[key]
         print(f"  {row['label']}: {col['k']}/{col['n']} {did}, Wilson [{col['wilson_low']:.3g}, "

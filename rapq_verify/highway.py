@@ -19,7 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from hybrid import LateralTracker, VehicleState
+from hybrid import EGO_LENGTH_M, EGO_WIDTH_M, LateralTracker, VehicleState
 from hybrid.errors import HybridConfigError
 
 from ._validate import positive, real
@@ -56,7 +56,10 @@ class HighwayScenario:
 
     The ego starts at ``(ego_x_m, ego_y_m)`` with speed ``ego_speed_mps``, heading along
     the road; its side-slip and yaw rate default to Table II's initial values
-    (``-0.2 rad``, ``0.7 rad/s``).
+    (``-0.2 rad``, ``0.7 rad/s``). Its body is ``ego_length_m`` x ``ego_width_m`` [m]
+    (3.5 m x 2 m, Section V): the one place the planner, the FCU, the collision check, the
+    report and the recording read it from. The planner's risk factor is not part of the
+    road: it is :attr:`rapq_verify.pipeline.HighwaySettings.alpha`.
     """
 
     grid: GridSpec
@@ -66,12 +69,13 @@ class HighwayScenario:
     vehicles: tuple[Vehicle, ...]
     rewards: RewardModel
     gamma: float
-    alpha: float
     controller: ControllerModel = ControllerModel()
     goal_rows: tuple[int, ...] = (2, 5, 8)
     edge_rows: tuple[int, ...] = (0, 10)
     ego_sideslip_rad: float = -0.2
     ego_yaw_rate_radps: float = 0.7
+    ego_length_m: float = EGO_LENGTH_M
+    ego_width_m: float = EGO_WIDTH_M
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, GridSpec):
@@ -79,6 +83,8 @@ class HighwayScenario:
         for name in ("ego_x_m", "ego_y_m", "ego_sideslip_rad", "ego_yaw_rate_radps"):
             object.__setattr__(self, name, real(name, getattr(self, name)))
         object.__setattr__(self, "ego_speed_mps", positive("ego_speed_mps", self.ego_speed_mps))
+        for name in ("ego_length_m", "ego_width_m"):
+            object.__setattr__(self, name, positive(name, getattr(self, name)))
         try:                                      # the speed range of the tracked vehicle model
             LateralTracker().params.check_speed(self.ego_speed_mps, "ego_speed_mps")
         except HybridConfigError as err:
@@ -144,7 +150,7 @@ def paper_highway(rewards: RewardModel | None = None) -> HighwayScenario:
                 Vehicle(164.5, 6.0, -2.6), Vehicle(157.5, -6.0, -2.6))
     return HighwayScenario(grid=grid, ego_x_m=0.0, ego_y_m=1.0, ego_speed_mps=16.75, vehicles=vehicles,
                            rewards=rewards if rewards is not None else paper_reward_model(),
-                           gamma=0.3, alpha=0.2)
+                           gamma=0.3)
 
 
 def highway_occupancy(scenario: HighwayScenario, ego_x_m: float, speed_mps: float,

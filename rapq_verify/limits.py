@@ -24,7 +24,7 @@ from typing import Any, Mapping
 
 from .errors import ConfigError, Text
 
-__all__ = ["Limits", "DEFAULT_LIMITS", "Estimate", "estimate", "check", "campaign_check", "LimitError"]
+__all__ = ["Limits", "DEFAULT_LIMITS", "Estimate", "estimate", "highway_estimate", "overtaking_estimate", "check", "campaign_check", "LimitError"]
 
 _GIB = 1024 ** 3
 _F8 = 8.0                      # bytes of a float64
@@ -93,10 +93,22 @@ def _steps(span_s: float, dt_s: float) -> float:
 
 
 def estimate(mapping: Mapping[str, Any]) -> Estimate:
-    """The estimate of the scenario in the file's layout (a parsed file, before any model is built)."""
-    if mapping.get("kind") == "overtaking":
-        return _overtaking(mapping.get("overtaking", {}), _num(mapping, "runs"))
-    return _highway(mapping)
+    """The estimate of the scenario in the file's layout (a parsed file, before any model is built),
+    by its kind's :attr:`~rapq_verify.kinds.ScenarioKind.estimate`."""
+    from .kinds import kind_named
+
+    return kind_named(mapping.get("kind")).estimate(mapping)
+
+
+def overtaking_estimate(mapping: Mapping[str, Any]) -> Estimate:
+    """The estimate of an Example 2 file's mapping (its ``[overtaking]`` table and ``runs``).
+
+    Parameters
+    ----------
+    mapping : Mapping
+        The file's layout.
+    """
+    return _overtaking(mapping.get("overtaking", {}), _num(mapping, "runs"))
 
 
 def _term(what: str, amount: float, *factors: tuple[str, float, float]) -> tuple[str, str, float]:
@@ -105,7 +117,14 @@ def _term(what: str, amount: float, *factors: tuple[str, float, float]) -> tuple
     return key, what, amount
 
 
-def _highway(m: Mapping[str, Any]) -> Estimate:
+def highway_estimate(m: Mapping[str, Any]) -> Estimate:
+    """The estimate of an Example 1 file's mapping (grid, traffic, settings, runs).
+
+    Parameters
+    ----------
+    m : Mapping
+        The file's layout.
+    """
     runs = _num(m, "runs")
     rows, cols = _num(m, "grid", "rows"), _num(m, "grid", "cols")
     cells = rows * cols

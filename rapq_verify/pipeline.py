@@ -306,6 +306,8 @@ class HighwayRun:
         Every risk assessment, in time order (the last of an instant is the one in force).
     vehicle_size_m : ndarray, shape (V, 2)
         Length and width [m] of each vehicle of the traffic.
+    scenario : HighwayScenario or None
+        The road the run was made on (its grid, traffic and the ego's body).
     timings_s : dict
         Seconds spent in RAU, planning and FCU, and in total.
     """
@@ -330,6 +332,7 @@ class HighwayRun:
     first_off_road_s: float | None = None
     rau: tuple[RauRecord, ...] = ()
     vehicle_size_m: np.ndarray | None = None
+    scenario: HighwayScenario | None = field(default=None, repr=False)
 
     def replan_times_s(self) -> np.ndarray:
         """Times of the rpl transitions."""
@@ -366,17 +369,18 @@ def assess_rau(scenario: HighwayScenario, settings: HighwaySettings, time_s: flo
 
 def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
              vehicles: tuple[PredictedVehicle, ...], tracker: hybrid.LateralTracker | None = None,
-             ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M) -> tuple[LocalMDP, tuple[int, int], ControllerModel]:
+             ) -> tuple[LocalMDP, tuple[int, int], ControllerModel]:
     """The local manoeuvre MDP the planner solves at ``ego``'s state, the ego's cell, and its controller model.
 
     Lane changes take the columns derived from the tracked vehicle at the ego's speed,
     with the settings' success probabilities (:func:`rapq_verify.manoeuvres.controller_model`);
-    the swept cells are those of the ego's body (``ego_length_m`` x ``ego_width_m``)
+    the swept cells are those of the ego's body (the scenario's ``ego_length_m`` x ``ego_width_m``)
     widened on each side by the FCU's initial-state margin ``tube_initial_m``, and the
     cells' probabilities are taken over the intervals in which the body overlaps them, as
     the FCU checks it.
     """
     tracker = hybrid.LateralTracker() if tracker is None else tracker
+    ego_length_m, ego_width_m = scenario.ego_length_m, scenario.ego_width_m
     controller = controller_model(scenario.grid, tracker, ego.speed_mps, source=settings.controller,
                                   accel_fraction=settings.accel_fraction, constants=scenario.controller,
                                   yaw_accel_noise=settings.lateral_noise, dt_s=settings.dt_s,
@@ -434,8 +438,7 @@ def _settled(tracker: hybrid.LateralTracker, settings: HighwaySettings, ego: Veh
 
 def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
                    vehicles: tuple[PredictedVehicle, ...], rng: np.random.Generator,
-                   tracker: hybrid.LateralTracker | None = None, ego_length_m: float = hybrid.EGO_LENGTH_M,
-                   ego_width_m: float = hybrid.EGO_WIDTH_M, active: hybrid.LateralReference | None = None,
+                   tracker: hybrid.LateralTracker | None = None, active: hybrid.LateralReference | None = None,
                    risk: RiskSet | None = None, checker: FeasibilityChecker | None = None, time_s: float = 0.0,
                    ) -> tuple[np.ndarray, hybrid.LateralReference, QResult, Plan, ControllerModel, LocalMDP]:
     """Planner: the local manoeuvre MDP, its risk-averse solution, the plan and the reference it is.
@@ -458,7 +461,8 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     starts where the MDP's moves start, and its plan is not checked again here.
     """
     tracker = hybrid.LateralTracker() if tracker is None else tracker
-    mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker, ego_length_m, ego_width_m)
+    ego_length_m, ego_width_m = scenario.ego_length_m, scenario.ego_width_m
+    mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker)
     grid = mdp.grid
     committed = None if active is None else _move_under_way(active, ego.x_m)
     start_y = ego.y_m
@@ -622,9 +626,13 @@ def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTr
 
 
 def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettings = HighwaySettings(),
-                seed: int = 0, ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M) -> HighwayRun:
-    """One seeded Example 1 run of the hybrid automaton; see the module docstring."""
+                seed: int = 0) -> HighwayRun:
+    """One seeded Example 1 run of the hybrid automaton; see the module docstring.
+
+    The ego's body is the scenario's (``ego_length_m`` x ``ego_width_m``).
+    """
     scenario = paper_highway() if scenario is None else scenario
+    ego_length_m, ego_width_m = scenario.ego_length_m, scenario.ego_width_m
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ConfigError("seed", seed, "an integer seed")
     rng = np.random.default_rng(int(seed))
@@ -662,8 +670,8 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     def planner(env: _Env, ego: VehicleState) -> tuple[np.ndarray, hybrid.LateralReference]:
         t0 = time.perf_counter()
         points, reference, result, path, controller, mdp = plan_waypoints(
-            scenario, settings, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps), rng, tracker, ego_length_m,
-            ego_width_m, active=tracked["reference"], risk=env.risk, checker=checker, time_s=env.time_s)
+            scenario, settings, ego, scenario.predicted(env.x_m, env.y_m, env.speed_mps), rng, tracker,
+            active=tracked["reference"], risk=env.risk, checker=checker, time_s=env.time_s)
         solve_s = time.perf_counter() - t0
         clock["plan"] += solve_s
         plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller,
@@ -735,7 +743,8 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
                       timings_s=dict(clock, total=total), plan_deviation_m=deviation,
                       first_off_road_s=float(samples.time_s[np.argmax(off)]) if off.any() else None,
                       rau=tuple(assessments),
-                      vehicle_size_m=np.array([[v.length_m, v.width_m] for v in veh], dtype=float).reshape(-1, 2))
+                      vehicle_size_m=np.array([[v.length_m, v.width_m] for v in veh], dtype=float).reshape(-1, 2),
+                      scenario=scenario)
 
 
 def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,

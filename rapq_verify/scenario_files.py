@@ -1,33 +1,25 @@
-"""Scenario files: TOML mapped onto the typed, frozen configs of the two examples.
+"""Scenario files: TOML mapped onto the typed, frozen config of the scenario's kind.
 
 A scenario file holds what a run needs and nothing else; every key is checked:
 
 .. code-block:: toml
 
-    kind = "highway"            # or "overtaking"
+    kind = "highway"            # a registered kind: "highway", "overtaking", "lane_closure", ...
     name = "highway"
     description = "one line shown by `rapq-verify scenarios`"
     seed = 0                    # integer >= 0: first seed of the runs
     runs = 10                   # integer >= 1 (overtaking: experiments against realised traffic)
     alpha = 0.2                 # risk factor >= 0 of the planner
 
-    # kind = "highway": Example 1 (HighwayScenario + HighwaySettings)
-    [grid]        # GridSpec: rows, cols, cell_width_m, cell_length_m, y_min_m, x_min_m
-    [ego]         # x_m, y_m, speed_mps: the runs' initial state ((0, 1) m at 16.75 m/s; side-slip and
-                  # yaw rate from Table II)
-    [[vehicles]]  # Vehicle: x_m, y_m, speed_mps, length_m, width_m (one table per vehicle;
-                  # ``vehicles = []``: no traffic)
-    [mdp]         # gamma, goal_rows, edge_rows
-    [controller]  # ControllerModel: p_straight_success, p_turn_success
-    [rewards]     # RewardModel: dominance_ratio, and [rewards.sa|un|tg] (mean, std),
-                  # [rewards.hr|lr] (mean, std, low, high)
-    [thresholds]  # RiskThresholds: tau_p, p_negligible
-    [settings]    # HighwaySettings without alpha and thresholds (n_samples optional)
+    # then the kind's tables (rapq_verify.kinds.ScenarioKind.tables), read by its plug-in:
+    # kind = "highway" (rapq_verify.plugins.highway): [grid], [ego] (initial state and body),
+    #   [[vehicles]], [mdp], [controller], [rewards], [thresholds], [settings]
+    # kind = "overtaking" (rapq_verify.plugins.overtaking): [overtaking]
+    # kind = "lane_closure" (rapq_verify.plugins.lane_closure): the highway's tables and [closure]
 
-    # kind = "overtaking": Example 2
-    [overtaking]  # OvertakingConfig without alpha, with [overtaking.thresholds],
-                  # [overtaking.controller] and [overtaking.rewards.*] as above
-
+The common keys are read here; the kind's tables by its plug-in
+(:attr:`~rapq_verify.kinds.ScenarioKind.parse`, with a :class:`FileReader`), into one
+typed, immutable config, :attr:`ScenarioFile.config`, whose ``alpha`` is the scenario's.
 Every field is required except those whose type admits ``None`` (``settings.n_samples``:
 omitted means the exact model, TOML having no null). Every number has a physical range
 (:data:`RANGES`, e.g. ``grid.cell_length_m`` in [0.1, 100] m), and the scenario's memory
@@ -41,7 +33,8 @@ raise :class:`ScenarioFileError`, whose one-line message names the file and the 
 The keys of each table are the fields of its dataclass, read from the dataclass itself,
 so the file format follows the configs. The shipped files (:data:`SHIPPED`) are the
 paper's two scenarios with exactly the defaults of :func:`~rapq_verify.highway.paper_highway`,
-:class:`~rapq_verify.pipeline.HighwaySettings` and :class:`~rapq_verify.overtaking.OvertakingConfig`.
+:class:`~rapq_verify.pipeline.HighwaySettings` and :class:`~rapq_verify.overtaking.OvertakingConfig`,
+and the lane closure (``docs/scenarios.md``).
 
 :func:`parse` and :func:`from_mapping` are pure; :func:`load` reads the file that
 :func:`resolve` finds. Laws: ``from_mapping(sf.to_mapping(), sf.source) == sf``, and
@@ -69,19 +62,13 @@ from typing import Any, Callable, Literal, Mapping, NoReturn, Sequence
 
 from ._lite import SHIPPED_SCENARIOS, parse_value
 from .errors import ConfigError
+from .kinds import kind_named, kinds
 from .limits import DEFAULT_LIMITS, Limits, check as check_limits
-from .highway import HighwayScenario, Vehicle
-from .mdp import ControllerModel, GridSpec
-from .overtaking import OvertakingConfig
-from .pipeline import HighwaySettings
-from .rau import RiskThresholds
-from .rewards import RewardModel
 
-__all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse", "not_a_file",
-           "from_mapping", "shipped", "locate", "parse_value", "template", "OPTIONAL_KEYS", "RANGES", "range_of"]
+__all__ = ["SHIPPED", "ScenarioFile", "ScenarioFileError", "FileReader", "resolve", "load", "parse", "not_a_file",
+           "from_mapping", "shipped", "locate", "parse_value", "template", "OPTIONAL_KEYS", "RANGES", "range_of",
+           "plain_table", "TOP_RANGES", "PLANNER_RANGES"]
 
-Kind = Literal["highway", "overtaking"]
-KINDS: tuple[Kind, ...] = ("highway", "overtaking")
 SHIPPED: tuple[str, ...] = SHIPPED_SCENARIOS
 """Names of the scenario files shipped in :mod:`rapq_verify.scenarios`."""
 
@@ -117,11 +104,12 @@ _MISSING: Any = _Missing()
 
 @dataclass(frozen=True, slots=True)
 class ScenarioFile:
-    """A scenario as a file describes it, with the configs it maps onto.
+    """A scenario as a file describes it: the common keys and the one typed config of its kind.
 
     Attributes
     ----------
-    kind : {"highway", "overtaking"}
+    kind : str
+        The scenario's kind, a registered plug-in (:func:`rapq_verify.kinds.kind_named`).
     name, description : str
     seed : int
         First seed of the runs (``seed, seed + 1, ...``): Example 1's runs, Example 2's
@@ -129,75 +117,57 @@ class ScenarioFile:
     runs : int
         Independent runs (Example 1); experiments against realised traffic (Example 2, beside
         its one run of the three policies against the prediction).
-    alpha : float
-        Risk factor of the planner; equal to the ``alpha`` of the configs below.
     source : str
         Where the scenario was read from (also ``os.fspath(scenario_file)``).
-    highway, settings : HighwayScenario, HighwaySettings or None
-        Example 1's scenario and run settings (``kind = "highway"``).
-    overtaking : OvertakingConfig or None
-        Example 2's configuration (``kind = "overtaking"``).
+    config : object
+        The kind's typed, immutable config (``kinds.kind_named(kind).config_type``), e.g.
+        :class:`~rapq_verify.plugins.highway.HighwayConfig` or
+        :class:`~rapq_verify.overtaking.OvertakingConfig`. The planner's risk factor is
+        ``config.alpha``, its one place (:attr:`alpha` reads it).
     """
 
-    kind: Kind
+    kind: str
     name: str
     description: str
     seed: int
     runs: int
-    alpha: float
     source: str
-    highway: HighwayScenario | None = None
-    settings: HighwaySettings | None = None
-    overtaking: OvertakingConfig | None = None
+    config: Any
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ConfigError("kind", self.kind, f"one of {list(KINDS)}")
+        kind = kind_named(self.kind)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("seed", self.seed, "an integer seed >= 0")
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
             raise ConfigError("runs", self.runs, "an integer number of runs >= 1")
-        if isinstance(self.alpha, bool) or not isinstance(self.alpha, (int, float)) \
-                or not math.isfinite(self.alpha) or self.alpha < 0:
-            raise ConfigError("alpha", self.alpha, "a finite risk factor >= 0")
-        object.__setattr__(self, "alpha", float(self.alpha))
-        if self.kind == "highway":
-            if not (isinstance(self.highway, HighwayScenario) and isinstance(self.settings, HighwaySettings)
-                    and self.overtaking is None):
-                raise ConfigError("highway", self.highway, "a HighwayScenario and HighwaySettings (and no overtaking)")
-            alphas = (self.highway.alpha, self.settings.alpha)
-        else:
-            if not (isinstance(self.overtaking, OvertakingConfig) and self.highway is None and self.settings is None):
-                raise ConfigError("overtaking", self.overtaking, "an OvertakingConfig (and no highway)")
-            alphas = (self.overtaking.alpha,)
-        if any(a != self.alpha for a in alphas):
-            raise ConfigError("alpha", alphas, f"the scenario's alpha = {self.alpha:g} in every config")
+        if not isinstance(self.config, kind.config_type):
+            raise ConfigError("config", type(self.config).__name__,
+                              f"a {kind.config_type.__name__} (the config of a {self.kind!r} scenario)")
+        _check_alpha(self.config.alpha)
+
+    @property
+    def alpha(self) -> float:
+        """The planner's risk factor (>= 0), read from the config (:attr:`config`)."""
+        return float(self.config.alpha)
 
     def with_overrides(self, *, runs: int | None = None, alpha: float | None = None,
                        seed: int | None = None) -> "ScenarioFile":
-        """A new scenario with ``runs``, ``alpha`` (into every config) or ``seed`` replaced."""
+        """A new scenario with ``runs``, ``alpha`` (the config's) or ``seed`` replaced."""
         runs = self.runs if runs is None else runs
         seed = self.seed if seed is None else seed
         if alpha is None:
             return dataclasses.replace(self, runs=runs, seed=seed)
-        if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or alpha < 0:
-            raise ConfigError("alpha", alpha, "a finite risk factor >= 0")
-        alpha = float(alpha)
-        if self.kind == "highway":
-            return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
-                                       highway=dataclasses.replace(self.highway, alpha=alpha),
-                                       settings=dataclasses.replace(self.settings, alpha=alpha))
-        return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
-                                   overtaking=dataclasses.replace(self.overtaking, alpha=alpha))
+        config = kind_named(self.kind).with_alpha(self.config, _check_alpha(alpha))
+        return dataclasses.replace(self, runs=runs, seed=seed, config=config)
 
     def with_settings(self, settings: Sequence[tuple[str, Any]], source: str | None = None,
                       limits: Limits = DEFAULT_LIMITS) -> "ScenarioFile":
         """A new scenario with every ``(dotted key, value)`` of ``settings`` set, as in the file.
 
         A key names a value of the file's layout (:meth:`to_mapping`): ``alpha``,
-        ``settings.n_samples``, ``vehicles[1].x_m``; ``alpha`` reaches every config. The
-        result is checked as a file would be, and errors name ``source`` (default: this
-        scenario's source with ``(--set)``) and the key.
+        ``settings.n_samples``, ``vehicles[1].x_m``. The result is checked as a file would
+        be, and errors name ``source`` (default: this scenario's source with ``(--set)``)
+        and the key.
         """
         source = f"{self.source} (--set)" if source is None else source
         mapping = copy.deepcopy(self.to_mapping())
@@ -211,40 +181,25 @@ class ScenarioFile:
         return self.source
 
     def attribute(self, err: ConfigError) -> "ScenarioFileError":
-        """``err``, raised by a config of this scenario while running it, named by its key in the file.
+        """``err``, raised by the config of this scenario while running it, named by its key in the file.
 
         (Some checks need the run's products, e.g. that Example 2's ego stays on the road.)
         """
         if isinstance(err, ScenarioFileError):
             return err
-        field = err.field
-        if field == "alpha":
-            key = field
-        elif self.kind == "overtaking":
-            key = f"overtaking.{field}"
-        elif field.split(".")[0] in {f.name for f in dataclasses.fields(HighwaySettings)}:
-            key = f"settings.{field}"
-        else:
-            key = {"gamma": "mdp.gamma"}.get(field, field)
+        key = "alpha" if err.field == "alpha" else kind_named(self.kind).file_key(err.field)
         return ScenarioFileError(self.source, key, err.value, err.expected)
 
     def to_mapping(self) -> dict[str, Any]:
         """The scenario in the file's layout: JSON- and TOML-ready (lists, numbers, strings)."""
-        out: dict[str, Any] = {"kind": self.kind, "name": self.name, "description": self.description,
-                               "seed": self.seed, "runs": self.runs, "alpha": self.alpha}
-        if self.kind == "overtaking":
-            out["overtaking"] = _plain(self.overtaking, exclude=("alpha",))
-            return out
-        hw = self.highway
-        out["grid"] = _plain(hw.grid)
-        out["ego"] = _plain(_Ego(hw.ego_x_m, hw.ego_y_m, hw.ego_speed_mps))
-        out["vehicles"] = [_plain(v) for v in hw.vehicles]
-        out["mdp"] = _plain(_Mdp(hw.gamma, hw.goal_rows, hw.edge_rows))
-        out["controller"] = _plain(hw.controller)
-        out["rewards"] = _plain(hw.rewards)
-        out["thresholds"] = _plain(self.settings.thresholds)
-        out["settings"] = _plain(self.settings, exclude=("alpha", "thresholds"))
-        return out
+        return {"kind": self.kind, "name": self.name, "description": self.description, "seed": self.seed,
+                "runs": self.runs, "alpha": self.alpha, **kind_named(self.kind).to_mapping(self.config)}
+
+
+def _check_alpha(alpha: object) -> float:
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or alpha < 0:
+        raise ConfigError("alpha", alpha, "a finite risk factor >= 0")
+    return float(alpha)
 
 
 #: Keys a scenario file may omit (their value is None) and :func:`locate` still finds.
@@ -290,103 +245,76 @@ def locate(mapping: dict[str, Any], key: object, *, source: str, field: str,
 
 
 # --- physical ranges ---------------------------------------------------------------------
+# Building blocks of the kinds' ranges (:attr:`rapq_verify.kinds.ScenarioKind.ranges`).
 
-_LENGTH_M = (0.1, 100.0)          # a body or cell dimension
-_WIDTH_M = (0.1, 20.0)
-_POSITION_M = (-1.0e4, 1.0e4)     # a coordinate on a road of at most 10 km
-_SPEED_MPS = (-100.0, 100.0)
-_PROB = (0.0, 1.0)
+LENGTH_M = (0.1, 100.0)           # a body or cell dimension
+WIDTH_M = (0.1, 20.0)
+POSITION_M = (-1.0e4, 1.0e4)      # a coordinate on a road of at most 10 km
+SPEED_MPS = (-100.0, 100.0)
+PROB = (0.0, 1.0)
+DURATION_S = (0.01, 3600.0)
 _REWARD = (-1.0e6, 1.0e6)
 _REWARD_STD = (0.0, 1.0e6)
-_DURATION_S = (0.01, 3600.0)
-_REWARD_TABLE = {f"rewards.{name}.{field}": (_REWARD_STD if field == "std" else _REWARD)
-                 for name in ("sa", "un", "tg", "hr", "lr") for field in ("mean", "std", "low", "high")}
-_COMMON = {
-    "seed": (0, 2 ** 63 - 1), "runs": (1, 100_000), "alpha": (0.0, 100.0),
-    **_REWARD_TABLE, "rewards.dominance_ratio": (0.0, 1.0e6),
-    "thresholds.tau_p": _PROB, "thresholds.p_negligible": _PROB,
-    "controller.p_straight_success": _PROB, "controller.p_turn_success": _PROB, "controller.p_turn_short": _PROB,
+#: The ranges of the keys every scenario file has (the top level).
+TOP_RANGES: dict[str, tuple[float, float]] = {"seed": (0, 2 ** 63 - 1), "runs": (1, 100_000), "alpha": (0.0, 100.0)}
+#: The ranges of the planner's tables (``[rewards]``, ``[thresholds]``, ``[controller]``), by key in the table.
+PLANNER_RANGES: dict[str, tuple[float, float]] = {
+    **{f"rewards.{name}.{field}": (_REWARD_STD if field == "std" else _REWARD)
+       for name in ("sa", "un", "tg", "hr", "lr") for field in ("mean", "std", "low", "high")},
+    "rewards.dominance_ratio": (0.0, 1.0e6),
+    "thresholds.tau_p": PROB, "thresholds.p_negligible": PROB,
+    "controller.p_straight_success": PROB, "controller.p_turn_success": PROB, "controller.p_turn_short": PROB,
     "controller.turn_columns": (1, 100),
 }
-_OVERTAKING = {
-    "preview_s": _DURATION_S, "tau_env_s": (0.01, 60.0), "gamma": (0.0, 1.0), "horizon_s": _DURATION_S,
-    "ego_speed_mps": (0.0, 100.0), "ego_length_m": _LENGTH_M, "ego_width_m": _WIDTH_M,
-    "bicycle_length_m": _LENGTH_M, "bicycle_width_m": _WIDTH_M, "car_length_m": _LENGTH_M, "car_width_m": _WIDTH_M,
-    "p_turn_right": _PROB, "p_turn_left": _PROB, "prediction_dt_s": (0.01, 60.0), "plan_columns": (1, 1000),
-    "control_dt_s": (1.0e-4, 1.0), "check_dt_s": (1.0e-3, 10.0), "lane_change_s": (0.01, 600.0),
-    "overtake_out_m[]": _POSITION_M, "overtake_back_m[]": _POSITION_M, "side_car_initial_s_m[]": _POSITION_M,
-    "follow_gap_m": (0.0, 1000.0),
-    "follow_headway_s": (0.0, 60.0), "follow_decel_mps2": (0.0, 50.0), "follow_relax_s": (0.0, 60.0),
-    "p_lead_quantile": _PROB, "n_inputs": (1, 10_000), "grid_ds_m": (0.01, 100.0), "grid_dd_m": (0.01, 100.0),
-}
-#: The physical range ``(low, high)`` (inclusive) of every number of a scenario file, by its
-#: dotted key with ``[]`` for any index. A value outside is refused while the file is read, so
-#: nothing downstream (FCL's collision geometry, the grids' allocations) ever sees 1e300.
-RANGES: dict[str, tuple[float, float]] = {
-    **_COMMON,
-    "grid.rows": (1, 1000), "grid.cols": (1, 10_000), "grid.cell_width_m": _LENGTH_M,
-    "grid.cell_length_m": _LENGTH_M, "grid.y_min_m": _POSITION_M, "grid.x_min_m": _POSITION_M,
-    "ego.x_m": _POSITION_M, "ego.y_m": _POSITION_M, "ego.speed_mps": (0.0, 100.0),
-    "vehicles[].x_m": _POSITION_M, "vehicles[].y_m": _POSITION_M, "vehicles[].speed_mps": _SPEED_MPS,
-    "vehicles[].length_m": _LENGTH_M, "vehicles[].width_m": _WIDTH_M,
-    "mdp.gamma": (0.0, 1.0), "mdp.goal_rows[]": (0, 999), "mdp.edge_rows[]": (0, 999),
-    "settings.horizon_s": _DURATION_S, "settings.tau_env_s": (0.01, 60.0), "settings.n_plan": (1, 10_000),
-    "settings.tau_safe_s": (0.01, 60.0), "settings.dt_s": (1.0e-4, 1.0), "settings.fcu_dt_s": (1.0e-3, 10.0),
-    "settings.fcu_horizon_s": (0.01, 600.0), "settings.p_threshold": _PROB, "settings.tube_initial_m": (0.0, 100.0),
-    "settings.tube_disturbance[]": (0.0, 100.0), "settings.speed_walk_mps": (0.0, 100.0),
-    "settings.lateral_noise": (0.0, 10.0), "settings.accel_fraction": (0.0, 10.0),
-    "settings.success_runs": (1, 1_000_000), "settings.strips_per_row": (1, 100), "settings.n_samples": (1, 1_000_000),
-    **{f"overtaking.{key}": value for key, value in {**_OVERTAKING, **{k: v for k, v in _COMMON.items()
-                                                                      if "." in k}}.items()},
-}
-#: Ranges said in the words of the check behind them.
-_NOUNS = {"mdp.gamma": "a discount factor in (0, 1]", "overtaking.gamma": "a discount factor in (0, 1]"}
 _INDEX = re.compile(r"\[\d+\]")
 _UNITS = (("_mps2", " m/s^2"), ("_mps", " m/s"), ("_m", " m"), ("_s", " s"))
 
 
-def range_of(key: str) -> tuple[float, float] | None:
-    """The physical range of the number at the dotted file ``key`` (``vehicles[2].x_m``), or None."""
-    return RANGES.get(_INDEX.sub("[]", key))
+def _all_ranges() -> dict[str, tuple[float, float]]:
+    ranges = dict(TOP_RANGES)
+    for kind in kinds().values():
+        ranges.update(kind.ranges)
+    return ranges
 
 
-def _in_range(key: str, value: float) -> str | None:
-    """None when ``value`` is in the range of ``key``, else what is expected."""
-    bounds = range_of(key)
+RANGES: dict[str, tuple[float, float]]
+"""Every registered kind's ranges by dotted key (computed when read: the plug-ins register them)."""
+
+
+def __getattr__(name: str) -> Any:
+    if name == "RANGES":          # the registered kinds' ranges: known once the plug-ins are imported
+        return _all_ranges()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def range_of(key: str, kind: str | None = None) -> tuple[float, float] | None:
+    """The physical range of the number at the dotted file ``key`` (``vehicles[2].x_m``), or None.
+
+    ``RANGES`` (a module attribute) holds every registered kind's ranges by key; with
+    ``kind``, only that kind's (and the top level's) are searched.
+    """
+    bare = _INDEX.sub("[]", key)
+    if bare in TOP_RANGES:
+        return TOP_RANGES[bare]
+    if kind is not None:
+        return kind_named(kind).ranges.get(bare)
+    return _all_ranges().get(bare)
+
+
+def _in_range(key: str, value: float, kind: str) -> str | None:
+    """None when ``value`` is in the range of ``key`` (for a file of ``kind``), else what is expected."""
+    bounds = range_of(key, kind)
     if bounds is None or bounds[0] <= value <= bounds[1]:
         return None
     bare = _INDEX.sub("", key)
     unit = next((u for suffix, u in _UNITS if bare.endswith(suffix)), "")
-    if key in _NOUNS:
-        return _NOUNS[key]
-    what = "a probability" if bounds == _PROB else "a value"
+    if bare.endswith("gamma") and bounds == (0.0, 1.0):
+        return "a discount factor in (0, 1]"
+    what = "a probability" if bounds == PROB else "a value"
     return f"{what} in [{bounds[0]:g}, {bounds[1]:g}]{unit} (the physical range of {_INDEX.sub('[]', key)})"
 
 
-@dataclass(frozen=True, slots=True)
-class _Ego:
-    """The ``[ego]`` table of a highway file."""
-
-    x_m: float
-    y_m: float
-    speed_mps: float
-
-    def __post_init__(self) -> None:
-        if not self.speed_mps > 0:
-            raise ConfigError("ego.speed_mps", self.speed_mps, "a forward speed > 0 m/s (the grid's time base)")
-
-
-@dataclass(frozen=True, slots=True)
-class _Mdp:
-    """The ``[mdp]`` table of a highway file (the local MDP's remaining parameters)."""
-
-    gamma: float
-    goal_rows: tuple[int, ...]
-    edge_rows: tuple[int, ...]
-
-
 _TOP = ("kind", "name", "description", "seed", "runs", "alpha")
-_HIGHWAY_TABLES = ("grid", "ego", "vehicles", "mdp", "controller", "rewards", "thresholds", "settings")
 
 
 # --- reading -----------------------------------------------------------------------------
@@ -488,19 +416,21 @@ def parse(text: str, source: str, limits: Limits = DEFAULT_LIMITS) -> ScenarioFi
 def from_mapping(data: Mapping[str, Any], source: str, limits: Limits = DEFAULT_LIMITS) -> ScenarioFile:
     """The scenario described by a parsed TOML document (pure); ``source`` names it in errors.
 
-    Every number is checked against its physical range (:data:`RANGES`), then the
-    scenario's memory and run-time estimate against ``limits`` (:mod:`rapq_verify.limits`),
-    before any model is built.
+    The common keys are read here, the kind's tables by its plug-in
+    (:attr:`rapq_verify.kinds.ScenarioKind.parse`). Every number is checked against its
+    physical range (:func:`range_of`), then the scenario's memory and run-time estimate
+    against ``limits`` (:mod:`rapq_verify.limits`), before any model is built.
     """
-    r = _Reader(source)
+    r = FileReader(source)
     if not isinstance(data, Mapping):
         r.fail("", data, "a TOML document (a table)")
-    kind = data.get("kind", _MISSING)
-    if kind not in KINDS:
-        r.fail("kind", kind, " or ".join(repr(k) for k in KINDS))
-    tables = _HIGHWAY_TABLES if kind == "highway" else ("overtaking",)
-    r.keys(data, "", _TOP + tables)
-    top = {"name": str, "description": str, "seed": int, "runs": int, "alpha": float}
+    registered = kinds()
+    name = data.get("kind", _MISSING)
+    if not isinstance(name, str) or name not in registered:
+        r.fail("kind", name, " or ".join(repr(k) for k in registered))
+    kind = registered[name]
+    r.keys(data, "", _TOP + kind.tables)
+    top = {"name": str, "description": str, "seed": int, "runs": int}
     head = {key: r.value(tp, data[key], key) for key, tp in top.items()}
     if not head["name"].strip():
         r.fail("name", head["name"], "a non-empty name")
@@ -508,42 +438,34 @@ def from_mapping(data: Mapping[str, Any], source: str, limits: Limits = DEFAULT_
         r.fail("seed", head["seed"], "an integer seed >= 0")
     if head["runs"] < 1:
         r.fail("runs", head["runs"], "an integer number of runs >= 1")
-    alpha = head["alpha"]
+    alpha = r.value(float, data["alpha"], "alpha")
     if alpha < 0:
         r.fail("alpha", alpha, "a risk factor >= 0")
-    if kind == "overtaking":
-        config = r.dataclass(OvertakingConfig, data["overtaking"], "overtaking", fixed={"alpha": ("alpha", alpha)})
-        r.ranges(data)
-        check_limits(data, source, limits, ScenarioFileError)
-        return ScenarioFile(kind=kind, source=source, overtaking=config, **head)
-    grid = r.dataclass(GridSpec, data["grid"], "grid")
-    ego = r.dataclass(_Ego, data["ego"], "ego")
-    vehicles = r.value(tuple[Vehicle, ...], data["vehicles"], "vehicles")   # [] (no traffic) is allowed
-    mdp = r.dataclass(_Mdp, data["mdp"], "mdp")
-    for name in ("goal_rows", "edge_rows"):
-        rows = getattr(mdp, name)
-        if not rows or any(not 0 <= row < grid.rows for row in rows):
-            r.fail(f"mdp.{name}", list(rows), f"one or more rows in [0, {grid.rows}) (grid.rows = {grid.rows})")
-    controller = r.dataclass(ControllerModel, data["controller"], "controller")
-    rewards = r.dataclass(RewardModel, data["rewards"], "rewards")
-    thresholds = r.dataclass(RiskThresholds, data["thresholds"], "thresholds")
-    settings = r.dataclass(HighwaySettings, data["settings"], "settings",
-                           fixed={"alpha": ("alpha", alpha), "thresholds": ("thresholds", thresholds)})
-    keys = {"gamma": "mdp.gamma", "point": "ego", "cell": "ego", "ego_x_m": "ego.x_m", "ego_y_m": "ego.y_m",
-            "ego_speed_mps": "ego.speed_mps", "goal_rows": "mdp.goal_rows", "edge_rows": "mdp.edge_rows"}
-    scenario = r.attempt(lambda field: keys.get(field, field), HighwayScenario, grid=grid, ego_x_m=ego.x_m,
-                         ego_y_m=ego.y_m, ego_speed_mps=ego.speed_mps, vehicles=vehicles, rewards=rewards,
-                         gamma=mdp.gamma, alpha=alpha, controller=controller, goal_rows=mdp.goal_rows,
-                         edge_rows=mdp.edge_rows)
-    r.ranges(data)
-    check_limits(data, source, limits, ScenarioFileError)        # before the MDP below is built
-    # the local MDP at t = 0 checks what the dataclasses leave open (gamma, the ego on the road)
-    r.attempt(lambda field: keys.get(field, field), scenario.mdp, thresholds)
-    return ScenarioFile(kind=kind, source=source, highway=scenario, settings=settings, **head)
+    try:
+        config = kind.parse(r, data, alpha)
+    except ArithmeticError:            # e.g. 1e300 squared in a config's check: name the out-of-range key
+        r.ranges(data, kind=name)
+        raise
+    r.ranges(data, kind=name)
+    check_limits(data, source, limits, ScenarioFileError)        # before any model is built
+    kind.check(r, config)
+    return ScenarioFile(kind=name, source=source, config=config, **head)
 
 
-class _Reader:
-    """Type-directed conversion of TOML values, every error naming ``source`` and the key."""
+class FileReader:
+    """Type-directed conversion of TOML values, every error naming ``source`` and the key.
+
+    A plug-in's :attr:`~rapq_verify.kinds.ScenarioKind.parse` reads its tables with it:
+    :meth:`dataclass` maps a table onto a config dataclass by its fields, :meth:`value`
+    converts one value by its type, :meth:`attempt` re-raises a config's
+    :class:`ConfigError` under the file's key, :meth:`fail` raises a
+    :class:`ScenarioFileError`.
+
+    Parameters
+    ----------
+    source : str
+        The file, named in every error.
+    """
 
     def __init__(self, source: str) -> None:
         self.source = source
@@ -551,16 +473,16 @@ class _Reader:
     def fail(self, key: str, value: object, expected: str) -> NoReturn:
         raise ScenarioFileError(self.source, key or "(document)", value, expected)
 
-    def ranges(self, node: Any, path: str = "") -> None:
-        """Every number under ``node`` (a type-checked table) within its physical range (:data:`RANGES`)."""
+    def ranges(self, node: Any, path: str = "", *, kind: str) -> None:
+        """Every number under ``node`` (a type-checked table) within its physical range (:func:`range_of`)."""
         if isinstance(node, Mapping):
             for key, value in node.items():
-                self.ranges(value, _join(path, str(key)))
+                self.ranges(value, _join(path, str(key)), kind=kind)
         elif isinstance(node, list):
             for i, value in enumerate(node):
-                self.ranges(value, f"{path}[{i}]")
+                self.ranges(value, f"{path}[{i}]", kind=kind)
         elif isinstance(node, (int, float)) and not isinstance(node, bool):
-            outside = _in_range(path, node)
+            outside = _in_range(path, node, kind)
             if outside is not None:
                 self.fail(path, node, outside)
 
@@ -668,11 +590,11 @@ def _join(path: str, key: str) -> str:
     return f"{path}.{key}" if path else key
 
 
-def _plain(obj: Any, exclude: tuple[str, ...] = ()) -> Any:
+def plain_table(obj: Any, exclude: tuple[str, ...] = ()) -> Any:
     """A config as plain data in the file's layout (dataclass -> dict, tuple -> list, None omitted)."""
     if dataclasses.is_dataclass(obj):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)
+        return {f.name: plain_table(getattr(obj, f.name)) for f in dataclasses.fields(obj)
                 if f.init and f.name not in exclude and getattr(obj, f.name) is not None}
     if isinstance(obj, tuple):
-        return [_plain(v) for v in obj]
+        return [plain_table(v) for v in obj]
     return obj

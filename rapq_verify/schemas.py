@@ -25,7 +25,8 @@ from typing import Any, Callable, Mapping
 
 from .errors import ConfigError, Text
 
-__all__ = ["SchemaError", "read_json", "record_problem", "check_manifest", "check_run_report",
+__all__ = ["SchemaError", "read_json", "record_problem", "fields_problem", "highway_record_problem",
+           "overtaking_record_problem", "check_grid_figures", "HIGHWAY_RECORD", "OVERTAKING_RECORD", "check_manifest", "check_run_report",
            "check_campaign_report", "check_timings", "MAX_DEPTH", "MAX_ITEMS", "MAX_STRING", "MAX_FILE_BYTES"]
 
 MAX_DEPTH = 40
@@ -134,7 +135,7 @@ _BASE = {"record_version": lambda v: _is_int(v, 1, 1000), "index": _COUNT, "key"
          "witness": lambda v: v is None or isinstance(v, dict), "programs_built": _COUNT,
          "timings_s": lambda v: isinstance(v, dict) and all(isinstance(k, str) and _is_number(x, False) and x >= 0
                                                              for k, x in v.items())}
-_HIGHWAY = {"collided": lambda v: isinstance(v, bool), "first_collision_s": _opt(_NUMBER),
+HIGHWAY_RECORD = {"collided": lambda v: isinstance(v, bool), "first_collision_s": _opt(_NUMBER),
             "first_off_road_s": _opt(_NUMBER), "min_clearance_m": _NUMBER, "n_plans": _COUNT, "n_replans": _COUNT,
             "n_fcu_checks": _COUNT, "n_infeasible": _COUNT, "first_infeasible_s": _opt(_NUMBER),
             "max_certificate_relative": _opt(_NUMBER), "solvers": _str_counts, "fallbacks": _COUNT,
@@ -142,7 +143,7 @@ _HIGHWAY = {"collided": lambda v: isinstance(v, bool), "first_collision_s": _opt
             "n_clear_of_high_risk": _COUNT, "plan_s": _numbers,
             "lane_change_columns": lambda v: isinstance(v, list) and all(_is_int(x) for x in v),
             "tracking_deviation_m": _numbers, "time_s": _numbers, "y_m": _numbers}
-_OVERTAKING = {"n_plans": _COUNT, "n_replans": _COUNT, "first_lane_change_s": _opt(_NUMBER),
+OVERTAKING_RECORD = {"n_plans": _COUNT, "n_replans": _COUNT, "first_lane_change_s": _opt(_NUMBER),
                "max_certificate_relative": _opt(_NUMBER), "solvers": _str_counts, "fallbacks": _COUNT,
                "reach_matrices_built": _COUNT,
                **{f"max_p_collision{s}": _NUMBER for s in ("", "_always_overtake", "_never_overtake")},
@@ -153,37 +154,75 @@ def record_problem(record: Any, kind: str, expected: Mapping[str, Any]) -> str |
     """Why ``record`` is not a valid run record of a ``kind`` scenario whose identity is ``expected``
     (``record_version``, ``key``, ``index``, ``variant``, ``seed``), or None when it is one.
 
-    A finished run's record carries every field of its kind with its type and range, and
-    arrays of matching lengths (``plan_s`` and ``lane_change_columns`` one per plan, ``y_m``
-    and ``tracking_deviation_m`` one per time); a failed run's carries the identity, its
-    summary and the error.
+    A finished run's record carries every field of its kind with its type and range
+    (the kind's :attr:`~rapq_verify.kinds.CampaignPart.check_record`); a failed run's
+    carries the identity, its summary and the error.
     """
+    from .kinds import kind_named
+
     if not isinstance(record, dict):
         return f"not a JSON object ({type(record).__name__})"
-    for field, value in expected.items():
-        if record.get(field, _ABSENT) != value:
-            return f"{field} = {record.get(field, '(missing)')!r}, expected {value!r}"
-    fields = dict(_BASE)
+    for name, value in expected.items():
+        if record.get(name, _ABSENT) != value:
+            return f"{name} = {record.get(name, '(missing)')!r}, expected {value!r}"
+    problem = fields_problem(record, _BASE)
     failed_before_running = record.get("status") == "failed" and "n_plans" not in record
-    if not failed_before_running:
-        fields.update(_HIGHWAY if kind == "highway" else _OVERTAKING)
-    for field, check in fields.items():
-        if field not in record:
-            return f"{field} is missing"
+    if problem is None and not failed_before_running:
+        problem = kind_named(kind).campaign.check_record(record)
+    return problem
+
+
+def fields_problem(record: Mapping[str, Any], fields: Mapping[str, Callable[[Any], bool]]) -> str | None:
+    """Why ``record`` lacks one of ``fields`` or has it of the wrong type or range, or None.
+
+    Parameters
+    ----------
+    record : Mapping
+        A campaign's run record read back.
+    fields : Mapping of str to callable
+        Each field's check (``check(value) -> bool``).
+    """
+    for name, check in fields.items():
+        if name not in record:
+            return f"{name} is missing"
         try:
-            ok = check(record[field])
+            ok = check(record[name])
         except (TypeError, ValueError):
             ok = False
         if not ok:
-            return f"{field} = {_short(record[field])} has the wrong type or range"
-    if kind == "highway" and not failed_before_running:
-        if len(record["plan_s"]) != record["n_plans"] or len(record["lane_change_columns"]) != record["n_plans"]:
-            return "plan_s and lane_change_columns do not have one entry per plan (n_plans)"
-        if len(record["y_m"]) != len(record["time_s"]) or len(record["tracking_deviation_m"]) != len(record["time_s"]):
-            return "y_m and tracking_deviation_m do not have one entry per time (time_s)"
-        if record["n_infeasible"] > record["n_fcu_checks"]:
-            return "n_infeasible exceeds n_fcu_checks"
+            return f"{name} = {_short(record[name])} has the wrong type or range"
     return None
+
+
+def highway_record_problem(record: Mapping[str, Any]) -> str | None:
+    """Why a finished highway run's record is not one (fields, and arrays one per plan and per time).
+
+    Parameters
+    ----------
+    record : Mapping
+        A campaign's run record read back.
+    """
+    problem = fields_problem(record, HIGHWAY_RECORD)
+    if problem is not None:
+        return problem
+    if len(record["plan_s"]) != record["n_plans"] or len(record["lane_change_columns"]) != record["n_plans"]:
+        return "plan_s and lane_change_columns do not have one entry per plan (n_plans)"
+    if len(record["y_m"]) != len(record["time_s"]) or len(record["tracking_deviation_m"]) != len(record["time_s"]):
+        return "y_m and tracking_deviation_m do not have one entry per time (time_s)"
+    if record["n_infeasible"] > record["n_fcu_checks"]:
+        return "n_infeasible exceeds n_fcu_checks"
+    return None
+
+
+def overtaking_record_problem(record: Mapping[str, Any]) -> str | None:
+    """Why a finished overtaking run's record is not one (its fields' types and ranges).
+
+    Parameters
+    ----------
+    record : Mapping
+        A campaign's run record read back.
+    """
+    return fields_problem(record, OVERTAKING_RECORD)
 
 
 class _Absent:
@@ -268,7 +307,10 @@ def _campaign_mapping(doc: _Doc, at: str, source: str = "source") -> None:
         and isinstance(x.get("overrides"), dict) for x in v), "a non-empty array of {index, label, overrides}")
 
 
-_RUN_KINDS = ("highway", "overtaking")
+def _run_kinds() -> list[str]:
+    from .kinds import kinds
+
+    return list(kinds())
 
 
 def check_run_report(file: str, data: Any) -> dict:
@@ -280,7 +322,9 @@ def check_run_report(file: str, data: Any) -> dict:
     doc = _Doc(file, data)
     if not isinstance(data, dict):
         doc.fail("", Text(type(data).__name__), "a JSON object (a run's report)")
-    kind = doc.need("kind", lambda v: v in _RUN_KINDS, f"one of {list(_RUN_KINDS)}")
+    from .kinds import kind_named
+
+    kind = doc.need("kind", lambda v: v in _run_kinds(), f"one of {_run_kinds()}")
     doc.need("name", _text, "the scenario's name (a string)")
     doc.need("python", _text, "a string")
     doc.need("packages", lambda v: isinstance(v, dict) and all(isinstance(x, (str, type(None))) for x in v.values()),
@@ -295,8 +339,7 @@ def check_run_report(file: str, data: Any) -> dict:
              "an array of objects")
     doc.need("seeds", lambda v: all(isinstance(s, list) and all(_is_int(x, 0, 2 ** 63 - 1) for x in s)
                                     for s in v.values()), "an object of arrays of seeds")
-    if kind == "highway":
-        _highway_figures(doc)
+    kind_named(kind).check_report(doc)
     return data
 
 
@@ -304,7 +347,14 @@ def check_run_report(file: str, data: Any) -> dict:
 MAX_GRID_CELLS = 1_000_000
 
 
-def _highway_figures(doc: _Doc) -> None:
+def check_grid_figures(doc: Any) -> None:
+    """The figures of a report drawn on a road grid (``figures.road.grid`` and its safety map), bounded.
+
+    Parameters
+    ----------
+    doc : object
+        The document's checker (``need(key, check, expected)``, ``fail(key, value, expected)``).
+    """
     rows = doc.need("figures.road.grid.rows", lambda v: _is_int(v, 1, 1000), "an integer in [1, 1000]")
     cols = doc.need("figures.road.grid.cols", lambda v: _is_int(v, 1, 10_000), "an integer in [1, 10000]")
     if rows * cols > MAX_GRID_CELLS:
@@ -328,7 +378,7 @@ def check_campaign_report(file: str, data: Any) -> dict:
     if not isinstance(data, dict):
         doc.fail("", Text(type(data).__name__), "a JSON object (a campaign's report)")
     doc.need("kind", lambda v: v == "campaign", "'campaign'")
-    doc.need("scenario_kind", lambda v: v in _RUN_KINDS, f"one of {list(_RUN_KINDS)}")
+    doc.need("scenario_kind", lambda v: v in _run_kinds(), f"one of {_run_kinds()}")
     doc.need("digest", _text, "a string")
     n_runs = doc.need("n_runs", lambda v: _is_int(v, 1), "a number of runs >= 1")
     _campaign_mapping(doc, "campaign", "file")

@@ -31,6 +31,7 @@ from typing import Any, Callable, Mapping
 from .._atomic import write_texts
 from .._json import canonical_json
 from ..errors import ConfigError, VerifyError
+from ..kinds import kind_named
 from .aggregate import SCHEMA_VERSION, aggregate, timing_summary, wilson_interval
 from .backends import BACKENDS, Backend, connect, default_workers, run_dask, run_pool, run_serial
 from ..schemas import SchemaError, check_campaign_report, check_manifest, check_timings, read_json, record_problem
@@ -258,22 +259,12 @@ def replay(out: str | Path, run: str) -> Replay:
 
 
 _HEAD = ("index", "key", "variant", "label", "seed")
-_OUTCOMES = {
-    "highway": ("status", "collided", "first_collision_s", "min_clearance_m", "n_plans", "n_replans", "n_fcu_checks",
-                "n_infeasible", "first_infeasible_s", "max_certificate_relative", "fallbacks", "progress_m",
-                "final_speed_mps", "programs_built", "wall_s"),
-    "overtaking": ("status", "max_p_collision", "progress_m", "max_p_collision_always_overtake",
-                   "progress_always_overtake_m", "max_p_collision_never_overtake", "progress_never_overtake_m",
-                   "n_plans", "n_replans", "first_lane_change_s", "max_certificate_relative", "reach_matrices_built",
-                   "wall_s"),
-}
-
 
 def runs_table(spec: CampaignSpec, records: list[Mapping[str, Any]]) -> str:
     """``runs.csv``: one row per run, its sweep values as columns ``sweep:KEY``, then its outcomes."""
     variants = {v.index: v for v in spec.variants}
     sweep_keys = [key for key, _ in spec.sweep]
-    outcomes = _OUTCOMES[spec.scenario.kind]
+    outcomes = kind_named(spec.scenario.kind).campaign.outcomes
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(list(_HEAD) + [f"sweep:{k}" for k in sweep_keys] + list(outcomes))

@@ -28,28 +28,19 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ..kinds import kind_named
 from .spec import CampaignSpec
 
-__all__ = ["aggregate", "timing_summary", "wilson_interval", "rate_key", "QUANTILES", "BAND_POINTS", "METRICS",
-           "RATES", "SCHEMA_VERSION"]
+__all__ = ["aggregate", "timing_summary", "wilson_interval", "rate_key", "QUANTILES", "BAND_POINTS", "SCHEMA_VERSION"]
 
 
 def rate_key(report: Mapping[str, Any]) -> str:
-    """``"collisions"`` (Example 1) or ``"violations"`` (Example 2): where a report's rates are."""
-    return RATES[report["scenario_kind"]][0]
+    """Where a campaign report's rates are: its scenario kind's rate key (``"collisions"``, ``"violations"``)."""
+    return kind_named(report["scenario_kind"]).campaign.rate[0]
 
 SCHEMA_VERSION = 1
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 BAND_POINTS = 121
-METRICS = {
-    "highway": ("min_clearance_m", "n_plans", "n_replans", "n_infeasible", "first_infeasible_s", "progress_m",
-                "max_certificate_relative"),
-    "overtaking": ("max_p_collision", "progress_m", "max_p_collision_always_overtake", "progress_always_overtake_m",
-                   "max_p_collision_never_overtake", "progress_never_overtake_m", "n_plans", "n_replans",
-                   "first_lane_change_s", "max_certificate_relative"),
-}
-#: Per scenario kind: the key of the rate in the aggregates, and what a counted run did.
-RATES = {"highway": ("collisions", "collided"), "overtaking": ("violations", "violated the property")}
 STATUSES = ("verified", "violated", "failed")
 _CODES = {"verified": 0, "violated": 1, "failed": 2}
 
@@ -95,15 +86,13 @@ def _band(records: Sequence[Mapping[str, Any]]) -> dict[str, Any] | None:
             "lateral_spread_m": spread}
 
 
-def _counted(record: Mapping[str, Any], kind: str) -> bool:
-    return bool(record.get("collided")) if kind == "highway" else record["status"] == "violated"
-
-
-def group_stats(records: Sequence[Mapping[str, Any]], confidence: float, kind: str = "highway") -> dict[str, Any]:
-    """Counts, the rate (collisions or violations) with its Wilson interval, quantiles and the lateral band."""
+def group_stats(records: Sequence[Mapping[str, Any]], confidence: float, kind: str) -> dict[str, Any]:
+    """Counts, the rate (the kind's: collisions, violations) with its Wilson interval, quantiles and the
+    lateral band (:class:`rapq_verify.kinds.CampaignPart`)."""
+    part = kind_named(kind).campaign
     counts = {s: sum(r["status"] == s for r in records) for s in STATUSES}
     trials = [r for r in records if r["status"] != "failed" or "n_plans" in r]      # an error is no trial
-    k = sum(_counted(r, kind) for r in trials)
+    k = sum(part.counted(r) for r in trials)
     n = len(trials)
     lo, hi = wilson_interval(k, n, confidence)
     solvers: dict[str, int] = {}
@@ -112,9 +101,9 @@ def group_stats(records: Sequence[Mapping[str, Any]], confidence: float, kind: s
             solvers[name] = solvers.get(name, 0) + count
     return {
         "n_runs": len(records), "counts": counts,
-        RATES[kind][0]: {"k": k, "n": n, "rate": k / n if n else None, "wilson_low": lo, "wilson_high": hi,
+        part.rate[0]: {"k": k, "n": n, "rate": k / n if n else None, "wilson_low": lo, "wilson_high": hi,
                          "confidence": confidence},
-        "quantiles": {m: _quantiles([r.get(m) for r in trials]) for m in METRICS[kind]},
+        "quantiles": {m: _quantiles([r.get(m) for r in trials]) for m in part.metrics},
         "lateral_band": _band(trials),
         "solvers": solvers, "fallbacks": sum(int(r.get("fallbacks") or 0) for r in records),
     }
@@ -122,7 +111,7 @@ def group_stats(records: Sequence[Mapping[str, Any]], confidence: float, kind: s
 
 def _verdict(records: Sequence[Mapping[str, Any]], stats: Mapping[str, Any], labels: Mapping[int, str],
              kind: str) -> dict:
-    key, did = RATES[kind]
+    key, did = kind_named(kind).campaign.rate
     c = stats[key]
     interval = (f"{key[:-1]} rate {c['k']}/{c['n']}, {c['confidence']:.0%} Wilson interval "
                 f"[{c['wilson_low']:.3g}, {c['wilson_high']:.3g}]")
@@ -164,7 +153,7 @@ def aggregate(spec: CampaignSpec, records: Iterable[Mapping[str, Any]]) -> dict[
         "campaign": _campaign(spec), "digest": spec.digest(), "n_runs": spec.n_runs,
         "verdict": _verdict(ordered, overall, labels, kind),
         "overall": overall, "variants": variants, "not_verified": runs,
-        "property": _PROPERTY[kind],
+        "property": kind_named(kind).campaign.property,
     }
 
 
@@ -175,13 +164,6 @@ def _campaign(spec: CampaignSpec) -> dict[str, Any]:
     out = spec.to_mapping()
     out["file"] = PurePath(out.pop("source")).name
     return out
-
-
-_PROPERTY = {
-    "highway": "no run's ego footprint meets an actual vehicle's footprint (exact geometry), every plan certified",
-    "overtaking": "in every run the planner's summed collision probability stays <= tau_p in every evaluation "
-                  "interval, every plan certified",
-}
 
 
 def timing_summary(records: Iterable[Mapping[str, Any]], *, backend: str, workers: int, wall_s: float,

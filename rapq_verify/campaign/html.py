@@ -10,7 +10,8 @@ from matplotlib.figure import Figure
 
 from .. import palette
 from ..report import _CSS, _esc, _kv, _png, _table
-from .aggregate import RATES, rate_key
+from ..kinds import kind_named
+from .aggregate import rate_key
 
 __all__ = ["render_campaign_html", "draw_campaign_figures"]
 
@@ -74,26 +75,23 @@ def _fig_rates(fig: Figure, report: Mapping[str, Any]) -> str:
     ax.set_xlabel(f"{what} rate per run [-] ({conf:.0%} Wilson interval)")
     ax.set_ylabel("variant")
     ax.grid(axis="x", alpha=0.3)
-    return (f"{what.capitalize()} rate of each variant ({RATES[report['scenario_kind']][1]}) with its {conf:.0%} "
+    return (f"{what.capitalize()} rate of each variant ({kind_named(report['scenario_kind']).campaign.rate[1]}) with its {conf:.0%} "
             "Wilson score interval: the true rate lies in the interval with that confidence.")
 
 
 def _fig_margin(fig: Figure, report: Mapping[str, Any]) -> str:
     ax = fig.add_subplot()
-    if report["scenario_kind"] == "overtaking":
-        _quantile_strips(ax, [(str(r["label"]), r["quantiles"]["max_p_collision"]) for r in report["variants"]],
-                         palette.EGO, "largest summed collision probability per interval [-]", "variant")
-        return ("The planner's largest per-interval collision probability (Althoff et al. 2009) over the runs of "
-                "each variant." + _STRIPS)
-    ax.axvline(0.0, color=palette.WITNESS, ls="--", lw=1)
-    ax.annotate("contact", (0.0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
-                textcoords="offset points", color=palette.WITNESS, fontsize="small")
-    _quantile_strips(ax, [(str(r["label"]), r["quantiles"]["min_clearance_m"]) for r in report["variants"]],
-                     palette.EGO, "smallest clearance to any vehicle in a run [m]", "variant")
-    ax.set_xlim(left=min(ax.get_xlim()[0], -0.05))
-    ax.margins(x=0.05)
-    return ("Each run's smallest separating-axis clearance between the ego and any vehicle, over the runs of each "
-            "variant (below 0: the footprints overlapped)." + _STRIPS)
+    metric, label, caption, contact = kind_named(report["scenario_kind"]).campaign.margin
+    if contact:
+        ax.axvline(0.0, color=palette.WITNESS, ls="--", lw=1)
+        ax.annotate("contact", (0.0, 1.0), xycoords=("data", "axes fraction"), xytext=(3, -12),
+                    textcoords="offset points", color=palette.WITNESS, fontsize="small")
+    _quantile_strips(ax, [(str(r["label"]), r["quantiles"][metric]) for r in report["variants"]],
+                     palette.EGO, label, "variant")
+    if contact:
+        ax.set_xlim(left=min(ax.get_xlim()[0], -0.05))
+        ax.margins(x=0.05)
+    return caption + _STRIPS
 
 
 def _fig_bands(fig: Figure, report: Mapping[str, Any]) -> str:
@@ -170,14 +168,10 @@ def render_campaign_html(report: Mapping[str, Any], timings: Mapping[str, Any]) 
                "violated": r["counts"]["violated"], "failed": r["counts"]["failed"],
                key: f"{col['k']}/{col['n']}",
                "Wilson interval": f"[{col['wilson_low']:.3g}, {col['wilson_high']:.3g}]"}
-        if report["scenario_kind"] == "overtaking":
-            row.update({"median largest p": q["max_p_collision"].get("q50", ""),
-                        "median progress [m]": q["progress_m"].get("q50", ""),
-                        "always-overtake largest p": q["max_p_collision_always_overtake"].get("q50", "")})
-        else:
-            row.update({"median clearance [m]": q["min_clearance_m"].get("q50", ""),
-                        "median replans": q["n_replans"].get("q50", ""),
-                        "lateral spread [m]": (r.get("lateral_band") or {}).get("lateral_spread_m", "")})
+        for label, metric in kind_named(report["scenario_kind"]).campaign.columns:
+            head, _, field = metric.partition(".")
+            row[label] = ((r.get(head) or {}).get(field, "") if head == "lateral_band"
+                          else q[metric].get("q50", ""))
         row["fallbacks"] = r["fallbacks"]
         rows.append(row)
     parts.append(_table(rows, list(rows[0])))

@@ -51,6 +51,7 @@ from typing import Any, Iterator, Mapping
 
 from .._lite import SHIPPED_CAMPAIGNS
 from ..errors import Text
+from ..kinds import kind_named
 from ..limits import DEFAULT_LIMITS, Limits, campaign_check, estimate
 from ..scenario_files import SHIPPED, ScenarioFile, ScenarioFileError, from_mapping, load, locate, not_a_file, parse
 
@@ -245,9 +246,9 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
         raise CampaignError(source, "confidence", confidence, "a confidence level in (0, 1)")
     scenario_name = _string(source, "scenario", data["scenario"])
     base = _base_scenario(source, scenario_name, Path(base_dir), limits)
-    if base.kind == "overtaking" and seeds != 1:
+    if kind_named(base.kind).campaign.one_seed and seeds != 1:
         raise CampaignError(source, "seeds", seeds,
-                            "1 for an overtaking scenario (Example 2 draws no random numbers: every seed gives the "
+                            f"1 for a {base.kind!r} scenario (the kind draws no random numbers: every seed gives the "
                             "same run; sweep its parameters instead)")
     sweep_table = data.get("sweep", {})
     if not isinstance(sweep_table, dict):

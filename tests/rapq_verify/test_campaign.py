@@ -25,7 +25,7 @@ from rapq_verify.campaign import (
     run_campaign,
     wilson_interval,
 )
-from rapq_verify.campaign import runs as campaign_runs
+from rapq_verify.plugins import highway as highway_plugin
 from rapq_verify.campaign.aggregate import aggregate
 from rapq_verify.errors import ConfigError, SolverError
 from rapq_verify.scenario_files import ScenarioFileError
@@ -79,7 +79,7 @@ def test_the_forty_run_file_expands_in_index_order(forty_file: Path) -> None:
     assert len({t.key for t in tasks}) == 40 and all(t.key.startswith(f"{t.index:05d}-") for t in tasks)
     assert spec.variants[1].label == "alpha=0, settings.speed_walk_mps=0.6, settings.horizon_s=3"
     sf = spec.variants[3].scenario
-    assert sf.alpha == sf.settings.alpha == sf.highway.alpha == 0.2 and sf.settings.speed_walk_mps == 0.6
+    assert sf.alpha == sf.config.settings.alpha == 0.2 and sf.config.settings.speed_walk_mps == 0.6
     assert tasks[0].scenario_file() == spec.variants[0].scenario
     assert load_campaign(forty_file).tasks() == tasks          # keys are a pure function of the file
 
@@ -94,7 +94,7 @@ def test_a_changed_value_changes_only_its_variants_keys(tmp_path: Path) -> None:
 def test_an_optional_key_can_be_swept() -> None:
     spec = parse_campaign('name = "x"\nscenario = "highway"\nseeds = 1\n[sweep]\n"settings.n_samples" = [50, 100]',
                           "c.toml")
-    assert [v.scenario.settings.n_samples for v in spec.variants] == [50, 100]
+    assert [v.scenario.config.settings.n_samples for v in spec.variants] == [50, 100]
 
 
 def test_the_shipped_campaign_loads() -> None:
@@ -428,14 +428,14 @@ def test_a_finished_campaign_rerun_executes_nothing_and_rewrites_the_same_report
 
 def test_a_failing_run_is_recorded_and_the_others_kept(tmp_path: Path, monkeypatch) -> None:
     spec = parse_campaign(FORTY.replace("seeds = 10", "seeds = 2"), "c.toml")
-    real = campaign_runs.run_many
+    real = highway_plugin.run_many          # the highway kind's campaign run calls it
 
     def flaky(n, seed, settings, scenario):
         if seed == 6 and settings.alpha > 0:
             raise SolverError("injected Clarabel failure", solver="convex", status="solver_error")
         return real(n, seed, settings, scenario)
 
-    monkeypatch.setattr(campaign_runs, "run_many", flaky)
+    monkeypatch.setattr(highway_plugin, "run_many", flaky)
     outcome = run_campaign(spec, tmp_path / "out", backend="serial")
     failed = [r for r in outcome.report["not_verified"] if r["status"] == "failed"]
     assert [r["index"] for r in failed] == [5, 7] and "injected Clarabel failure" in failed[0]["summary"]
@@ -545,7 +545,7 @@ def test_an_overtaking_campaign_matches_single_runs_on_every_backend(tmp_path: P
     records = [json.loads(p.read_text()) for p in sorted((pool.out / "runs").glob("*.json"))]
     assert [r["reach_matrices_built"] for r in records] == [0, 0, 0, 0]          # the coordinator's matrices
     for variant, record in zip(spec.variants, records):
-        alone = run_overtaking(build_overtaking(variant.scenario.overtaking))
+        alone = run_overtaking(build_overtaking(variant.scenario.config))
         judged = judge(alone)
         assert record["status"] == judged.status and record["summary"] == judged.summary
         assert record["max_p_collision"] == pytest.approx(alone.runs["planner"].max_p_collision, rel=1e-7)

@@ -17,7 +17,7 @@ import pytest
 
 import rapq_verify
 from rapq_verify.cli import Verdict, _Progress, main, run_scenario, verdict
-from rapq_verify.kinds import HighwayResult
+from rapq_verify.plugins.highway import HighwayResult
 from rapq_verify.overtaking import OvertakingResult
 from rapq_verify.rau import RiskThresholds
 from rapq_verify.report import build_report
@@ -303,9 +303,9 @@ def test_set_overrides_a_dotted_key_of_the_scenario(tmp_path: Path, capsys) -> N
     out = tmp_path / "out"
     assert main(["run", "highway", "--runs", "1", "--set", "settings.horizon_s=1.0", "--set", "vehicles[1].x_m=60",
                  "--set", "settings.controller=constant", "--out", str(out)]) == 0
-    resolved = json.loads((out / "report.json").read_text())["config"]["scenario_file"]
+    resolved = json.loads((out / "report.json").read_text())["config"]["scenario_file"]["config"]
     assert resolved["settings"]["horizon_s"] == 1.0 and resolved["settings"]["controller"] == "constant"
-    assert resolved["highway"]["vehicles"][1]["x_m"] == 60.0
+    assert resolved["scenario"]["vehicles"][1]["x_m"] == 60.0
     assert "risk averse (alpha 0.2): 0/1 runs collide" in capsys.readouterr().out
 
 

@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as st
 import reach
 from rapq_verify.overtaking import (OvertakingConfig, OvertakingModel, _divergence_m, _observed_prediction,
                                     build_overtaking, realise_traffic, run_experiment, run_overtaking)
-from rapq_verify.verdict import judge_overtaking
+from rapq_verify.plugins.overtaking import judge_overtaking
 
 from .overtaking_oracle import sample_participant
 

@@ -85,8 +85,7 @@ def test_end_to_end_on_a_small_grid() -> None:
     # a shorter preview (24 columns, 84 m) and one static obstacle in the ego's lane
     grid = GridSpec(rows=11, cols=24, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-11.0, x_min_m=-1.75)
     scenario = HighwayScenario(grid=grid, ego_x_m=0.0, ego_y_m=0.0, ego_speed_mps=16.75,
-                               vehicles=(Vehicle(80.0, 0.0, 0.0),), rewards=paper_highway().rewards, gamma=0.3,
-                               alpha=0.2)
+                               vehicles=(Vehicle(80.0, 0.0, 0.0),), rewards=paper_highway().rewards, gamma=0.3)
     for seed in (0, 1):
         run = run_highway(scenario, HighwaySettings(horizon_s=10.0, n_plan=24, fcu_horizon_s=3.0), seed=seed)
         assert not run.collided and run.min_clearance_m > 0

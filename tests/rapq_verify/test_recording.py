@@ -15,7 +15,6 @@ import pytest
 from rerun.chunk import RrdReader
 
 import hybrid
-from rapq_verify import recording
 from rapq_verify.errors import ConfigError
 from rapq_verify.highway import highway_occupancy, paper_highway
 from rapq_verify.overtaking import (
@@ -24,7 +23,7 @@ from rapq_verify.overtaking import (
     build_overtaking,
     run_overtaking,
 )
-from rapq_verify.kinds import HighwayResult
+from rapq_verify.plugins.highway import HighwayResult
 from rapq_verify.pipeline import (
     HighwaySettings,
     assess_risk,
@@ -33,7 +32,8 @@ from rapq_verify.pipeline import (
     run_many,
 )
 from rapq_verify.planner import solve
-from rapq_verify.recording import EGO_LENGTH_M, EGO_WIDTH_M, run_path, write_recording
+from rapq_verify.plugins import _highway_recording, _overtaking_recording
+from rapq_verify.recording import run_path, write_recording
 from rapq_verify.safety import SafetyState
 from rapq_verify.scenario_files import load
 
@@ -156,7 +156,8 @@ def test_ego_and_traffic_read_back_equal_the_runs(highway_chunks: dict, highway:
             np.testing.assert_array_equal(step, np.arange(run.time_s.size))
             xy = np.array(centres, dtype=np.float32)[:, 0, :]
             np.testing.assert_array_equal(xy, np.column_stack([run.x_m, run.y_m]).astype(np.float32))
-            assert _static(highway_chunks[f"{base}/ego"], "Boxes2D:half_sizes") == [[EGO_LENGTH_M / 2, EGO_WIDTH_M / 2]]
+            assert _static(highway_chunks[f"{base}/ego"], "Boxes2D:half_sizes") == [[highway.scenario.ego_length_m / 2,
+                                                                             highway.scenario.ego_width_m / 2]]
             _t, _s, vectors = _temporal(highway_chunks[f"{base}/ego/heading"], "Arrows2D:vectors")
             np.testing.assert_allclose(np.arctan2(*np.array(vectors)[:, 0, ::-1].T), run.yaw_rad, atol=1e-6)
             _t, _s, traffic = _temporal(highway_chunks[f"{base}/traffic"], "Boxes2D:centers")
@@ -329,14 +330,16 @@ def test_scenario_file_is_named_and_embedded(tmp_path: Path, highway: HighwayRes
 
 
 def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
-    """The CLI passes the loaded ScenarioFile: its name, text and highway (here with shorter vehicles)."""
+    """The CLI passes the loaded ScenarioFile (its name and text); the road is the result's (here with
+    shorter vehicles and a longer ego)."""
     loaded = load("highway")
-    hw = dataclasses.replace(loaded.highway, vehicles=tuple(dataclasses.replace(v, length_m=5.0)
-                                                            for v in loaded.highway.vehicles))
-    scenario = dataclasses.replace(loaded, highway=hw)
-    runs = run_many(1, 0, dataclasses.replace(loaded.settings, horizon_s=1.0), hw)
+    road = loaded.config.scenario
+    hw = dataclasses.replace(road, vehicles=tuple(dataclasses.replace(v, length_m=5.0) for v in road.vehicles),
+                             ego_length_m=4.0)
+    scenario = dataclasses.replace(loaded, config=dataclasses.replace(loaded.config, scenario=hw))
+    runs = run_many(1, 0, dataclasses.replace(loaded.config.settings, horizon_s=1.0), hw)
     path = tmp_path / "file.rrd"
-    write_recording(path, scenario, HighwayResult.of(runs))
+    write_recording(path, scenario, HighwayResult.of(runs, scenario=hw))
     _verify(path)
     chunks = _read(path)
     assert _static(chunks["/__properties"], "RecordingInfo:name") == [loaded.name]
@@ -344,8 +347,9 @@ def test_scenario_file_supplies_its_highway(tmp_path: Path) -> None:
     assert 'kind = "highway"' in doc and loaded.source in doc
     assert _static(chunks[f"{run_path('averse', 0)}/traffic"], "Boxes2D:half_sizes") == [
         [2.5, v.width_m / 2] for v in hw.vehicles]
+    assert _static(chunks[f"{run_path('averse', 0)}/ego"], "Boxes2D:half_sizes") == [[2.0, 1.0]]   # the road's ego
     with pytest.raises(ConfigError, match=r"expected the bodies \[\[5.0, 4.0\].* of run seed 0"):
-        write_recording(tmp_path / "paper.rrd", None, HighwayResult.of(runs))     # the paper's 7 m bodies
+        write_recording(tmp_path / "paper.rrd", None, HighwayResult.of(runs, scenario=paper_highway()))  # 7 m bodies
     assert list(tmp_path.iterdir()) == [path]
 
 
@@ -353,9 +357,11 @@ def test_unnamed_scenario_is_named_after_the_results(highway_chunks: dict) -> No
     assert _static(highway_chunks["/__properties"], "RecordingInfo:name") == ["highway"]
 
 
-def test_ego_body_is_the_pipelines() -> None:
+def test_ego_body_is_the_roads() -> None:
+    """The ego's body is a field of the road (the scenario), not a parameter of the run with a default."""
     params = inspect.signature(run_highway).parameters
-    assert (params["ego_length_m"].default, params["ego_width_m"].default) == (EGO_LENGTH_M, EGO_WIDTH_M)
+    assert "ego_length_m" not in params and "ego_width_m" not in params
+    assert (paper_highway().ego_length_m, paper_highway().ego_width_m) == (hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M)
 
 
 # ------------------------------------------------------------------------------------------------------ Example 2
@@ -422,8 +428,8 @@ def test_failure_midway_leaves_no_file(tmp_path: Path, monkeypatch: pytest.Monke
             raise RuntimeError("injected")
         real(*args)
 
-    real = recording._log_highway_run
-    monkeypatch.setattr(recording, "_log_highway_run", fail_on_second_run)
+    real = _highway_recording._log_highway_run
+    monkeypatch.setattr(_highway_recording, "_log_highway_run", fail_on_second_run)
     with pytest.raises(RuntimeError, match="injected"):
         write_recording(tmp_path / "run.rrd", None, highway)
     assert len(calls) == 2
@@ -439,7 +445,7 @@ def test_failure_keeps_the_previous_file(tmp_path: Path, monkeypatch: pytest.Mon
     def fail(*_args: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(recording, "_log_overtaking", fail)
+    monkeypatch.setattr(_overtaking_recording, "_log_overtaking", fail)
     with pytest.raises(KeyboardInterrupt):
         write_recording(path, None, overtaking)
     assert path.read_bytes() == before
@@ -486,10 +492,10 @@ def test_runs_of_another_scenario_are_rejected(tmp_path: Path, highway: HighwayR
     paper = paper_highway()
     fewer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__}, "vehicles": paper.vehicles[:3]})
     with pytest.raises(ConfigError, match="highway.vehicles = 3: expected the 4 vehicles"):
-        write_recording(tmp_path / "x.rrd", None, highway, highway=fewer)
+        write_recording(tmp_path / "x.rrd", None, dataclasses.replace(highway, scenario=fewer))
     longer = type(paper)(**{**{f: getattr(paper, f) for f in paper.__slots__},
                             "vehicles": tuple(type(v)(v.x_m, v.y_m, v.speed_mps, 12.0, v.width_m)
                                               for v in paper.vehicles)})
     with pytest.raises(ConfigError, match=r"highway.vehicles = .*expected the bodies .* of run seed 0"):
-        write_recording(tmp_path / "x.rrd", None, highway, highway=longer)
+        write_recording(tmp_path / "x.rrd", None, dataclasses.replace(highway, scenario=longer))
     assert list(tmp_path.iterdir()) == []

@@ -23,7 +23,7 @@ from rapq_verify.campaign.aggregate import wilson_interval as scipy_wilson
 from rapq_verify.errors import ConfigError
 from rapq_verify.highway import Vehicle, paper_highway
 from rapq_verify.overtaking import OvertakingConfig, build_overtaking, run_overtaking
-from rapq_verify.kinds import HighwayResult
+from rapq_verify.plugins.highway import HighwayResult
 from rapq_verify.pipeline import HighwaySettings, run_many
 
 SHORT = 3.0
@@ -89,7 +89,7 @@ def test_contents_of_the_highway_report(highway) -> None:
     assert resolved["settings"]["averse"]["alpha"] == 0.2 and resolved["settings"]["neutral"]["alpha"] == 0.0
     assert resolved["settings"]["averse"]["horizon_s"] == SHORT
     assert resolved["settings"]["averse"]["thresholds"]["tau_p"] > 0
-    assert resolved["road_scenario_source"] == "paper_highway()"
+    assert resolved["road_scenario_source"] == "result"            # the road the runs carry
     assert set(highway["figures"]) == {"road", "paths", "collision_probability", "events", "witnesses"}
     road = highway["figures"]["road"]
     assert np.array(road["safety"]).shape == (11, 39) and road["safety"][5][38] == "tg"
@@ -238,7 +238,7 @@ def test_a_vehicle_overlapping_the_ego_at_t0_is_a_violation_with_a_witness(tmp_p
     first = verdict["first_infeasible"]
     assert first["time_s"] == 0.0 and first["p_violation"] > first["p_threshold"]
     assert first["witness"]["p_collision"] > first["p_threshold"] and len(first["witness"]["cell"]) == 2
-    # the scenario passed as scenario_file is recorded and drives the road figure
+    # the scenario passed as scenario_file is recorded; the road figure is the runs' road
     assert report["config"]["resolved"]["road_scenario_source"] == "scenario_file"
     assert report["figures"]["road"]["vehicles"][0]["x_m"] == 0.0
     assert report["config"]["scenario_file"]["vehicles"][0] == {

@@ -18,6 +18,8 @@ from rapq_verify.errors import ConfigError
 from rapq_verify.highway import paper_highway
 from rapq_verify.overtaking import OvertakingConfig
 from rapq_verify.pipeline import HighwaySettings
+from rapq_verify.kinds import kinds
+from rapq_verify.plugins.highway import HighwayConfig
 from rapq_verify.rau import RiskThresholds
 from rapq_verify.scenario_files import (
     SHIPPED,
@@ -103,15 +105,22 @@ PROBABILITIES = [(name, path) for name, path in NUMBERS if path[-1].startswith("
 # --- the shipped files --------------------------------------------------------------------
 
 def test_shipped_files_are_the_papers_defaults() -> None:
-    highway, overtaking = shipped()
+    highway, overtaking = load("highway"), load("overtaking")
     assert (highway.kind, highway.name, highway.seed, highway.runs, highway.alpha) == ("highway", "highway", 0, 10, 0.2)
-    assert highway.highway == paper_highway()
-    assert highway.settings == HighwaySettings()
-    assert highway.overtaking is None
+    assert highway.config == HighwayConfig(paper_highway(), HighwaySettings())
+    assert (highway.config.scenario.ego_length_m, highway.config.scenario.ego_width_m) == (3.5, 2.0)   # Section V
     assert (overtaking.kind, overtaking.name, overtaking.runs, overtaking.alpha) == ("overtaking", "overtaking", 10, 0.25)
-    assert overtaking.overtaking == OvertakingConfig()
-    assert overtaking.highway is None and overtaking.settings is None
-    assert all(f.description for f in (highway, overtaking))
+    assert overtaking.config == OvertakingConfig()
+    assert all(f.description for f in shipped())
+    assert [f.name for f in shipped()] == list(SHIPPED)
+
+
+def test_alpha_is_stored_once() -> None:
+    """The scenario's alpha is its config's (Example 1: the run settings'), not a copy kept equal."""
+    sf = load("highway")
+    assert "alpha" not in {f.name for f in dataclasses.fields(ScenarioFile)}
+    assert "alpha" not in {f.name for f in dataclasses.fields(type(sf.config.scenario))}
+    assert sf.with_overrides(alpha=0.7).config.settings.alpha == 0.7 == sf.with_overrides(alpha=0.7).alpha
 
 
 def test_shipped_files_are_package_resources_and_load_as_paths(tmp_path: Path) -> None:
@@ -140,11 +149,11 @@ def test_round_trip_through_the_files_layout(name: str) -> None:
 def test_overrides_reach_every_config_and_round_trip(alpha: float, seed: int, runs: int) -> None:
     base = load("highway")
     sf = base.with_overrides(runs=runs, alpha=alpha, seed=seed)
-    assert (sf.runs, sf.seed, sf.alpha, sf.highway.alpha, sf.settings.alpha) == (runs, seed, alpha, alpha, alpha)
+    assert (sf.runs, sf.seed, sf.alpha, sf.config.settings.alpha) == (runs, seed, alpha, alpha)
     assert base == load("highway")                        # a new object; the input is unchanged
     assert from_mapping(sf.to_mapping(), sf.source) == sf
     ot = load("overtaking").with_overrides(alpha=alpha, seed=seed)
-    assert ot.overtaking.alpha == alpha and from_mapping(ot.to_mapping(), ot.source) == ot
+    assert ot.config.alpha == alpha and from_mapping(ot.to_mapping(), ot.source) == ot
 
 
 def test_override_errors_name_the_field() -> None:
@@ -177,13 +186,13 @@ def test_missing_field_names_the_key(name: str, path: tuple) -> None:
 
 
 def test_a_road_without_traffic_is_a_scenario() -> None:
-    assert from_mapping(_with("highway", ("vehicles",), []), SOURCE).highway.vehicles == ()
+    assert from_mapping(_with("highway", ("vehicles",), []), SOURCE).config.scenario.vehicles == ()
 
 
 def test_the_only_optional_key_is_n_samples() -> None:
     data = _with("highway", ("settings", "n_samples"), 20)
-    assert from_mapping(data, SOURCE).settings.n_samples == 20
-    assert load("highway").settings.n_samples is None
+    assert from_mapping(data, SOURCE).config.settings.n_samples == 20
+    assert load("highway").config.settings.n_samples is None
 
 
 @pytest.mark.parametrize(("name", "path"), TABLES, ids=[f"{n}:{_dotted(p) or 'top'}" for n, p in TABLES])
@@ -217,7 +226,7 @@ def test_probabilities_are_found() -> None:
 
 
 @pytest.mark.parametrize(("path", "value", "key", "expected"), [
-    (("kind",), "city", "kind", "'highway' or 'overtaking'"),
+    (("kind",), "city", "kind", " or ".join(repr(k) for k in kinds())),     # every registered kind
     (("seed",), -1, "seed", "an integer seed >= 0"),
     (("runs",), 0, "runs", "an integer number of runs >= 1"),
     (("alpha",), -0.5, "alpha", "a risk factor >= 0"),
@@ -294,7 +303,7 @@ def test_unreadable_and_unknown_files_are_named(tmp_path: Path) -> None:
 
 
 def test_attribute_names_run_time_config_errors_by_file_key() -> None:
-    highway, overtaking = shipped()
+    highway, overtaking = load("highway"), load("overtaking")
     err = overtaking.attribute(ConfigError("horizon_s", 10.0, "a run on the road"))
     assert str(err) == f"{overtaking.source}: overtaking.horizon_s = 10.0: expected a run on the road"
     assert highway.attribute(ConfigError("p_threshold", 2.0, "p")).field == "settings.p_threshold"
@@ -306,14 +315,14 @@ def test_attribute_names_run_time_config_errors_by_file_key() -> None:
 
 def test_scenario_file_checks_its_own_consistency() -> None:
     sf = load("highway")
-    with pytest.raises(ConfigError, match=r"^alpha = \(0\.2, 0\.3\)"):
-        dataclasses.replace(sf, settings=dataclasses.replace(sf.settings, alpha=0.3))
-    with pytest.raises(ConfigError, match=r"^overtaking = "):
+    with pytest.raises(ConfigError, match=r"^config = 'HighwayConfig': expected a OvertakingConfig"):
         dataclasses.replace(sf, kind="overtaking")
+    with pytest.raises(ConfigError, match=r"^kind = 'nothing': expected 'highway' or "):
+        dataclasses.replace(sf, kind="nothing")
     with pytest.raises(ConfigError, match=r"^seed = True"):
         dataclasses.replace(sf, seed=True)
     assert isinstance(sf, ScenarioFile)
-    assert RiskThresholds() == sf.settings.thresholds
+    assert RiskThresholds() == sf.config.settings.thresholds
 
 
 def _nodes(node: Any, path: tuple = ()) -> Iterator[tuple]:
@@ -385,11 +394,13 @@ def test_settings_set_any_dotted_key_as_a_file_would() -> None:
     base = load("highway")
     changed = base.with_settings([("settings.horizon_s", 2.0), ("vehicles[1].x_m", 60.0), ("alpha", 0.1),
                                   ("settings.n_samples", 50), ("settings.controller", "constant")])
-    assert changed.settings.horizon_s == 2.0 and changed.highway.vehicles[1].x_m == 60.0
-    assert changed.alpha == changed.settings.alpha == changed.highway.alpha == 0.1     # alpha reaches every config
-    assert changed.settings.n_samples == 50 and changed.settings.controller == "constant"
-    assert changed.highway.vehicles[0] == base.highway.vehicles[0] and base.settings.horizon_s != 2.0
-    assert load("overtaking").with_settings([("overtaking.horizon_s", 4.0)]).overtaking.horizon_s == 4.0
+    settings, road = changed.config.settings, changed.config.scenario
+    assert settings.horizon_s == 2.0 and road.vehicles[1].x_m == 60.0
+    assert changed.alpha == settings.alpha == 0.1                                    # alpha's one place
+    assert settings.n_samples == 50 and settings.controller == "constant"
+    assert road.vehicles[0] == base.config.scenario.vehicles[0] and base.config.settings.horizon_s != 2.0
+    assert load("overtaking").with_settings([("overtaking.horizon_s", 4.0)]).config.horizon_s == 4.0
+    assert base.with_settings([("ego.length_m", 4.5)]).config.scenario.ego_length_m == 4.5
 
 
 @pytest.mark.parametrize("key, value, match", [
