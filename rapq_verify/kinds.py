@@ -217,6 +217,7 @@ class ScenarioKind:
 
 
 _REGISTRY: dict[str, ScenarioKind] = {}
+_ORDER: list[str] = []              # the plug-ins' names in discovery order
 _DISCOVERED = False
 _DISCOVERY = threading.RLock()      # a worker's threads may look a kind up at the same time
 
@@ -267,7 +268,10 @@ def _discover() -> None:
         for info in sorted(pkgutil.iter_modules(plugins.__path__),
                            key=lambda m: (order.get(m.name, len(first)), m.name)):
             if not info.name.startswith("_"):
-                importlib.import_module(f"{plugins.__name__}.{info.name}")
+                module = importlib.import_module(f"{plugins.__name__}.{info.name}")
+                kind = getattr(module, "KIND", None)
+                if isinstance(kind, ScenarioKind):
+                    _ORDER.append(kind.name)
         _DISCOVERED = True                  # only once every plug-in is registered
 
 
@@ -277,10 +281,12 @@ def kinds() -> Mapping[str, ScenarioKind]:
     Returns
     -------
     Mapping of str to ScenarioKind
-        A read-only view, in registration order.
+        A read-only view: the shipped plug-ins in discovery order (the paper's two first),
+        then the others in registration order.
     """
     _discover()
-    return MappingProxyType(_REGISTRY)
+    names = [n for n in _ORDER if n in _REGISTRY] + [n for n in _REGISTRY if n not in _ORDER]
+    return MappingProxyType({name: _REGISTRY[name] for name in names})
 
 
 def kind_named(name: object) -> ScenarioKind:

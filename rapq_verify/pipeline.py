@@ -39,7 +39,7 @@ from hybrid.reference import check_accel_fraction
 from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
-from .highway import HighwayScenario, highway_local_mdp, highway_occupancy_strips, paper_highway
+from .highway import HighwayScenario, Vehicle, highway_local_mdp, highway_occupancy_strips, paper_highway
 from .manoeuvres import controller_model
 from .mdp import ControllerModel, LocalMDP
 from .planner import Plan, QResult, draw_preview_samples, plan_path, plan_reference, shield_of, solve
@@ -728,7 +728,9 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
     tx = np.array([env_states[i].x_m + env_states[i].speed_mps * (t - env_states[i].time_s)
                    for i, t in zip(idx, samples.time_s)])
     ty = np.array([env_states[i].y_m for i in idx])
-    collided, first, clearance = _contacts(samples, tx, ty, scenario, ego_length_m, ego_width_m)
+    collided, first, clearance = footprint_contacts(samples.time_s, samples.x_m, samples.lateral[:, 0],
+                                                    samples.lateral[:, 1], tx, ty, scenario.vehicles,
+                                                    ego_length_m, ego_width_m)
     events = tuple((e.time_s, e.label.value, e.cause) for e in fragment.events)
     deviation = np.abs(samples.lateral[:, 0] - samples.reference_y_m)       # against what it is asked to follow
     yaw = samples.lateral[:, 1]
@@ -747,14 +749,33 @@ def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettin
                       scenario=scenario)
 
 
-def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,
-              width_m: float) -> tuple[bool, float | None, float]:
-    """Exact footprint contacts with the actual vehicles and the smallest separating-axis gap."""
-    lengths = np.array([v.length_m for v in scenario.vehicles])
-    widths = np.array([v.width_m for v in scenario.vehicles])
-    yaw = samples.lateral[:, 1]
-    dx = tx - samples.x_m[:, None]
-    dy = ty - samples.lateral[:, 0][:, None]
+def footprint_contacts(time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray, tx: np.ndarray,
+                       ty: np.ndarray, vehicles: tuple[Vehicle, ...], length_m: float,
+                       width_m: float) -> tuple[bool, float | None, float]:
+    """Exact contacts of the ego's footprint with the vehicles' and the smallest separating-axis gap.
+
+    Parameters
+    ----------
+    time_s, x_m, y_m, yaw_rad : ndarray, shape (T,)
+        The ego's samples: time [s], position [m], heading [rad].
+    tx, ty : ndarray, shape (T, V)
+        The vehicles' centres [m] at the same times (axis-aligned bodies).
+    vehicles : tuple of Vehicle
+        Their bodies (``length_m`` x ``width_m``).
+    length_m, width_m : float
+        The ego's body [m].
+
+    Returns
+    -------
+    tuple
+        Whether any footprint met, the first time [s] one did (None), and the smallest gap [m]
+        (negative: overlapping; ``inf`` without vehicles).
+    """
+    lengths = np.array([v.length_m for v in vehicles])
+    widths = np.array([v.width_m for v in vehicles])
+    yaw = np.asarray(yaw_rad, dtype=float)
+    dx = tx - x_m[:, None]
+    dy = ty - y_m[:, None]
     c, s = np.abs(np.cos(yaw))[:, None], np.abs(np.sin(yaw))[:, None]
     cs, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     hl, hw = length_m / 2, width_m / 2
@@ -767,7 +788,7 @@ def _contacts(samples, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario
     ])
     gap = gaps.max(axis=0)                          # (T, V): > 0 separated, <= 0 overlapping
     hit = gap <= 0
-    first = float(samples.time_s[np.argmax(hit.any(axis=1))]) if hit.any() else None
+    first = float(time_s[np.argmax(hit.any(axis=1))]) if hit.any() else None
     return bool(hit.any()), first, float(gap.min(initial=np.inf))
 
 

@@ -31,7 +31,6 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-
 from reach import TransitionMatrices
 
 from .._json import plain

@@ -8,7 +8,12 @@ time; the event timeline with the witnesses; the computation time per module, st
 that it adds up to the whole run. Every witness is read from the runs' records
 (``figures.witnesses``): its collision, its road departure and its first infeasible FCU
 check, each with the ego's pose and footprint (the road's ``ego_length_m`` x
-``ego_width_m``) and the other vehicles at that time.
+``ego_width_m``) and the other vehicles at that time; the HTML shows, under the verdict's
+witness, the first infeasible check *of the same run*. The verdict
+(:func:`~rapq_verify.plugins.highway.judge_highway`) carries its statistical
+qualification: per variant the runs, the collisions and the 95 % Wilson score interval of
+the collision rate, so that a "verified" over 10 runs says the rate is below about 0.28,
+no more; campaigns make tighter claims.
 """
 
 from __future__ import annotations

@@ -4,6 +4,14 @@ The figures: the road and its grid of conflict probabilities with the three poli
 paths; progress, lateral offset and speed over time; the experiments against realised
 traffic; the collision probability per interval (planner, always overtake, never
 overtake); the planner's event timeline; the computation time per module.
+
+The verdict (:func:`~rapq_verify.plugins.overtaking.judge_overtaking`) is *violated* when the
+planner's summed collision probability (Althoff et al. 2009) exceeds the RAU's high-risk
+threshold ``tau_p`` in some evaluation interval (the witness: the first such interval with
+the ego's state at its start), or when one of its experiments against realised traffic
+collides. Its statistical qualification counts the experiments (their seeds under
+``seeds``; none without experiments, when nothing is sampled). Its certificates are those
+of the plan made at each environment update of the run against the prediction alone.
 """
 
 from __future__ import annotations

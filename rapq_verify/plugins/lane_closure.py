@@ -36,7 +36,7 @@ from ..errors import ConfigError
 from ..highway import HighwayScenario, Vehicle
 from ..kinds import ScenarioKind, lazy, register_kind
 from ..limits import highway_estimate
-from ..pipeline import HighwayRun
+from ..pipeline import HighwayRun, footprint_contacts
 from ..scenario_files import POSITION_M, WIDTH_M, FileReader, plain_table
 from ..verdict import Judgement
 from .. import schemas
@@ -154,20 +154,25 @@ class LaneClosureResult:
     closure : LaneClosure
     merge_distance_m : Mapping of str to tuple of float
         Per variant, per run: :func:`merge_distance_m` [m].
+    barrier_contact_s : Mapping of str to tuple of (float or None)
+        Per variant, per run: the first time [s] the ego's footprint met the barrier (exact
+        geometry, :func:`~rapq_verify.pipeline.footprint_contacts`), None if it never did.
     """
 
     highway: HighwayResult
     closure: LaneClosure
     merge_distance_m: Mapping[str, tuple[float, ...]]
+    barrier_contact_s: Mapping[str, tuple[float | None, ...]]
 
     def __post_init__(self) -> None:
         if not isinstance(self.highway, HighwayResult):
             raise ConfigError("highway", type(self.highway).__name__, "a HighwayResult")
-        distances = {name: tuple(float(d) for d in self.merge_distance_m[name]) for name in self.highway.variants}
-        for name, runs in self.highway.variants.items():
-            if len(distances[name]) != len(runs.runs):
-                raise ConfigError("merge_distance_m", distances[name], f"one distance per run of {name!r}")
-        object.__setattr__(self, "merge_distance_m", MappingProxyType(distances))
+        for name in ("merge_distance_m", "barrier_contact_s"):
+            values = {v: tuple(getattr(self, name)[v]) for v in self.highway.variants}
+            for variant, runs in self.highway.variants.items():
+                if len(values[variant]) != len(runs.runs):
+                    raise ConfigError(name, values[variant], f"one value per run of {variant!r}")
+            object.__setattr__(self, name, MappingProxyType(values))
 
     @classmethod
     def of(cls, highway: HighwayResult, closure: LaneClosure) -> "LaneClosureResult":
@@ -179,8 +184,16 @@ class LaneClosureResult:
         closure : LaneClosure
         """
         body = (highway.scenario.ego_length_m, highway.scenario.ego_width_m)
-        return cls(highway, closure, {name: tuple(merge_distance_m(r, closure, *body) for r in runs.runs)
-                                      for name, runs in highway.variants.items()})
+        barrier = (closure.barrier(),)
+
+        def contact(run: HighwayRun) -> float | None:     # the barrier is the road's last vehicle
+            return footprint_contacts(run.time_s, run.x_m, run.y_m, run.yaw_rad, run.traffic_x_m[:, -1:],
+                                      run.traffic_y_m[:, -1:], barrier, *body)[1]
+
+        return cls(highway, closure,
+                   {name: tuple(merge_distance_m(r, closure, *body) for r in runs.runs)
+                    for name, runs in highway.variants.items()},
+                   {name: tuple(contact(r) for r in runs.runs) for name, runs in highway.variants.items()})
 
 
 # --- the file ---------------------------------------------------------------------------------
@@ -191,7 +204,7 @@ def _parse(r: FileReader, data: Mapping[str, Any], alpha: float) -> LaneClosureC
     road = highway.scenario
     grid = road.grid
     low, high = grid.y_min_m, grid.y_min_m + grid.rows * grid.cell_width_m
-    if not low <= closure.lane_y_m - closure.width_m / 2 and closure.lane_y_m + closure.width_m / 2 <= high:
+    if not (low <= closure.lane_y_m - closure.width_m / 2 and closure.lane_y_m + closure.width_m / 2 <= high):
         r.fail("closure.lane_y_m", closure.lane_y_m,
                f"a barrier of width {closure.width_m:g} m on the road [{low:g}, {high:g}] m")
     front = road.ego_x_m + road.ego_length_m / 2
@@ -225,9 +238,12 @@ def _run(sf: Any, on_step: Callable[[str], None], on_done: Callable[[], None]) -
 def _judge(result: LaneClosureResult) -> Judgement:
     judgement = judge_highway(result.highway, PROPERTY)
     witness = judgement.witness
-    if witness is not None and witness.get("nearest_vehicle") is not None:
-        barrier = len(result.highway.scenario.vehicles) - 1
-        witness = {**witness, "with": "the barrier" if witness["nearest_vehicle"] == barrier else "a vehicle"}
+    if witness is not None and witness["type"] == "collision":
+        runs = result.highway.variants[witness["variant"]].runs
+        i = next(i for i, r in enumerate(runs) if r.seed == witness["seed"])
+        contact = result.barrier_contact_s[witness["variant"]][i]
+        witness = {**witness, "with": "the barrier" if contact is not None and contact <= witness["time_s"]
+                   else "a vehicle"}
     merge = {name: min(d) for name, d in result.merge_distance_m.items()}
     return dataclasses.replace(judgement, witness=witness,
                                extra={**judgement.extra, "smallest_merge_distance_m": merge})
