@@ -39,7 +39,7 @@ from hybrid.reference import check_accel_fraction
 from ._validate import positive, positive_int, probability, real, std_dev
 from .errors import ConfigError
 from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
-from .highway import HighwayScenario, highway_local_mdp, highway_occupancy_strips, paper_highway
+from .highway import HighwayScenario, Vehicle, highway_local_mdp, highway_occupancy_strips, paper_highway
 from .manoeuvres import ControllerSource, controller_model
 from .mdp import ControllerModel, GridSpec, LocalMDP
 from .planner import Method, Plan, QResult, Shield, draw_preview_samples, plan_path, plan_reference, shield_of, solve
@@ -306,6 +306,8 @@ class HighwayRun:
         Every risk assessment, in time order (the last of an instant is the one in force).
     vehicle_size_m : ndarray, shape (V, 2)
         Length and width [m] of each vehicle of the traffic.
+    scenario : HighwayScenario or None
+        The road the run was made on (its grid, traffic and the ego's body).
     timings_s : dict
         Seconds spent in RAU, planning and FCU, and in total.
     """
@@ -330,6 +332,7 @@ class HighwayRun:
     first_off_road_s: float | None = None
     rau: tuple[RauRecord, ...] = ()
     vehicle_size_m: np.ndarray | None = None
+    scenario: HighwayScenario | None = field(default=None, repr=False)
 
     def replan_times_s(self) -> np.ndarray:
         """Times of the rpl transitions."""
@@ -366,17 +369,18 @@ def assess_rau(scenario: HighwayScenario, settings: HighwaySettings, time_s: flo
 
 def plan_mdp(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
              vehicles: tuple[PredictedVehicle, ...], tracker: hybrid.LateralTracker | None = None,
-             ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M) -> tuple[LocalMDP, tuple[int, int], ControllerModel]:
+             ) -> tuple[LocalMDP, tuple[int, int], ControllerModel]:
     """The local manoeuvre MDP the planner solves at ``ego``'s state, the ego's cell, and its controller model.
 
     Lane changes take the columns derived from the tracked vehicle at the ego's speed,
     with the settings' success probabilities (:func:`rapq_verify.manoeuvres.controller_model`);
-    the swept cells are those of the ego's body (``ego_length_m`` x ``ego_width_m``)
+    the swept cells are those of the ego's body (the scenario's ``ego_length_m`` x ``ego_width_m``)
     widened on each side by the FCU's initial-state margin ``tube_initial_m``, and the
     cells' probabilities are taken over the intervals in which the body overlaps them, as
     the FCU checks it.
     """
     tracker = hybrid.LateralTracker() if tracker is None else tracker
+    ego_length_m, ego_width_m = scenario.ego_length_m, scenario.ego_width_m
     controller = controller_model(scenario.grid, tracker, ego.speed_mps, source=settings.controller,
                                   accel_fraction=settings.accel_fraction, constants=scenario.controller,
                                   yaw_accel_noise=settings.lateral_noise, dt_s=settings.dt_s,
@@ -434,8 +438,7 @@ def _settled(tracker: hybrid.LateralTracker, settings: HighwaySettings, ego: Veh
 
 def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: VehicleState,
                    vehicles: tuple[PredictedVehicle, ...], rng: np.random.Generator,
-                   tracker: hybrid.LateralTracker | None = None, ego_length_m: float = hybrid.EGO_LENGTH_M,
-                   ego_width_m: float = hybrid.EGO_WIDTH_M, active: hybrid.LateralReference | None = None,
+                   tracker: hybrid.LateralTracker | None = None, active: hybrid.LateralReference | None = None,
                    risk: RiskSet | None = None, checker: FeasibilityChecker | None = None, time_s: float = 0.0,
                    ) -> tuple[np.ndarray, hybrid.LateralReference, QResult, Plan, ControllerModel, LocalMDP]:
     """Planner: the local manoeuvre MDP, its risk-averse solution, the plan and the reference it is.
@@ -458,7 +461,8 @@ def plan_waypoints(scenario: HighwayScenario, settings: HighwaySettings, ego: Ve
     starts where the MDP's moves start, and its plan is not checked again here.
     """
     tracker = hybrid.LateralTracker() if tracker is None else tracker
-    mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker, ego_length_m, ego_width_m)
+    ego_length_m, ego_width_m = scenario.ego_length_m, scenario.ego_width_m
+    mdp, cell, controller = plan_mdp(scenario, settings, ego, vehicles, tracker)
     grid = mdp.grid
     assert grid is not None, "plan_mdp builds the MDP on its grid"
     committed = None if active is None else _move_under_way(active, ego.x_m)
@@ -639,9 +643,13 @@ def safest_lane_manoeuvre(checker: FeasibilityChecker, tracker: hybrid.LateralTr
 
 
 def run_highway(scenario: HighwayScenario | None = None, settings: HighwaySettings = HighwaySettings(),
-                seed: int = 0, ego_length_m: float = hybrid.EGO_LENGTH_M, ego_width_m: float = hybrid.EGO_WIDTH_M) -> HighwayRun:
-    """One seeded Example 1 run of the hybrid automaton; see the module docstring."""
+                seed: int = 0) -> HighwayRun:
+    """One seeded Example 1 run of the hybrid automaton; see the module docstring.
+
+    The ego's body is the scenario's (``ego_length_m`` x ``ego_width_m``).
+    """
     scenario = paper_highway() if scenario is None else scenario
+    ego_length_m, ego_width_m = scenario.ego_length_m, scenario.ego_width_m
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ConfigError("seed", seed, "an integer seed")
     loop = _Loop(scenario, settings, np.random.default_rng(int(seed)), ego_length_m, ego_width_m)
@@ -704,8 +712,8 @@ class _Loop:
         """:func:`plan_waypoints` on the traffic of ``env``; the plan is the reference the car tracks."""
         t0 = time.perf_counter()
         points, reference, result, path, controller, mdp = plan_waypoints(
-            self.scenario, self.settings, ego, self._traffic(env), self.rng, self.tracker, self.ego_length_m,
-            self.ego_width_m, active=self.tracked, risk=env.risk, checker=self.checker, time_s=env.time_s)
+            self.scenario, self.settings, ego, self._traffic(env), self.rng, self.tracker,
+            active=self.tracked, risk=env.risk, checker=self.checker, time_s=env.time_s)
         solve_s = time.perf_counter() - t0
         self.clock["plan"] += solve_s
         self.plans.append(PlanRecord(env.time_s, result, path.cells, path.end, solve_s, points, controller,
@@ -760,7 +768,9 @@ def _run_record(loop: _Loop, seed: int, env0: _Env, fragment: hybrid.ExecutionFr
     tx = np.array([env_states[i].x_m + env_states[i].speed_mps * (t - env_states[i].time_s)
                    for i, t in zip(idx, samples.time_s, strict=True)])
     ty = np.array([env_states[i].y_m for i in idx])
-    collided, first, clearance = _contacts(samples, tx, ty, scenario, length_m, width_m)
+    collided, first, clearance = footprint_contacts(samples.time_s, samples.x_m, samples.lateral[:, 0],
+                                                    samples.lateral[:, 1], tx, ty, scenario.vehicles,
+                                                    length_m, width_m)
     yaw = samples.lateral[:, 1]
     reach = width_m / 2 * np.abs(np.cos(yaw)) + length_m / 2 * np.abs(np.sin(yaw))
     grid = scenario.grid
@@ -777,17 +787,37 @@ def _run_record(loop: _Loop, seed: int, env0: _Env, fragment: hybrid.ExecutionFr
                       first_off_road_s=float(samples.time_s[np.argmax(off)]) if off.any() else None,
                       rau=tuple(loop.assessments),
                       vehicle_size_m=np.array([[v.length_m, v.width_m] for v in scenario.vehicles],
-                                              dtype=float).reshape(-1, 2))
+                                              dtype=float).reshape(-1, 2),
+                      scenario=scenario)
 
 
-def _contacts(samples: hybrid.TrackingTrajectory, tx: np.ndarray, ty: np.ndarray, scenario: HighwayScenario, length_m: float,
-              width_m: float) -> tuple[bool, float | None, float]:
-    """Exact footprint contacts with the actual vehicles and the smallest separating-axis gap."""
-    lengths = np.array([v.length_m for v in scenario.vehicles])
-    widths = np.array([v.width_m for v in scenario.vehicles])
-    yaw = samples.lateral[:, 1]
-    dx = tx - samples.x_m[:, None]
-    dy = ty - samples.lateral[:, 0][:, None]
+def footprint_contacts(time_s: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, yaw_rad: np.ndarray, tx: np.ndarray,
+                       ty: np.ndarray, vehicles: tuple[Vehicle, ...], length_m: float,
+                       width_m: float) -> tuple[bool, float | None, float]:
+    """Exact contacts of the ego's footprint with the vehicles' and the smallest separating-axis gap.
+
+    Parameters
+    ----------
+    time_s, x_m, y_m, yaw_rad : ndarray, shape (T,)
+        The ego's samples: time [s], position [m], heading [rad].
+    tx, ty : ndarray, shape (T, V)
+        The vehicles' centres [m] at the same times (axis-aligned bodies).
+    vehicles : tuple of Vehicle
+        Their bodies (``length_m`` x ``width_m``).
+    length_m, width_m : float
+        The ego's body [m].
+
+    Returns
+    -------
+    tuple
+        Whether any footprint met, the first time [s] one did (None), and the smallest gap [m]
+        (negative: overlapping; ``inf`` without vehicles).
+    """
+    lengths = np.array([v.length_m for v in vehicles])
+    widths = np.array([v.width_m for v in vehicles])
+    yaw = np.asarray(yaw_rad, dtype=float)
+    dx = tx - x_m[:, None]
+    dy = ty - y_m[:, None]
     c, s = np.abs(np.cos(yaw))[:, None], np.abs(np.sin(yaw))[:, None]
     cs, sn = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     hl, hw = length_m / 2, width_m / 2
@@ -800,7 +830,7 @@ def _contacts(samples: hybrid.TrackingTrajectory, tx: np.ndarray, ty: np.ndarray
     ])
     gap = gaps.max(axis=0)                          # (T, V): > 0 separated, <= 0 overlapping
     hit = gap <= 0
-    first = float(samples.time_s[np.argmax(hit.any(axis=1))]) if hit.any() else None
+    first = float(time_s[np.argmax(hit.any(axis=1))]) if hit.any() else None
     return bool(hit.any()), first, float(gap.min(initial=np.inf))
 
 
