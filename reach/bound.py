@@ -61,13 +61,15 @@ so one tube serves every ego plan.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
 
 from reach._validate import check_count, check_nonnegative, check_positive
+from reach.driver import DriverModel
 from reach.errors import ReachConfigError
+from reach.path import Path
 from reach.prediction import Participant, PredictionSettings
 
 __all__ = ["TubeSettings", "HypothesisTube", "ReachTube", "reach_tube"]
@@ -210,7 +212,7 @@ class ReachTube:
         """Edges of the position bins [m] (from the partition's lower position bound)."""
         lo, hi = self.settings.partition.s_range_m
         n = int(np.ceil((hi - lo) / self.tube_settings.bin_m - 1e-9))
-        return lo + self.tube_settings.bin_m * np.arange(n + 1)
+        return lo + self.tube_settings.bin_m * np.arange(n + 1, dtype=np.float64)
 
     def lateral_cells(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Sub-strips of the contact test: lower and upper lateral bounds [m] and exact probabilities.
@@ -238,7 +240,7 @@ class ReachTube:
             raise ReachConfigError("hits", len(hits), f"{len(self.hypotheses)} tables (one per hypothesis)")
         p_strip = self.lateral_cells()[2]
         total = sum(h.p_weight * t.bound(table, p_strip)
-                    for h, t, table in zip(self.participant.hypotheses, self.hypotheses, hits))
+                    for h, t, table in zip(self.participant.hypotheses, self.hypotheses, hits, strict=True))
         return np.clip(np.asarray(total, dtype=float), 0.0, 1.0)
 
 
@@ -333,13 +335,28 @@ class _InputSplits:
                     b_hi[idx, : q.size] = np.minimum((f_min[None, :] < q[:, None]).sum(axis=1), n_u - 1)
         return cls(mass, b_lo, b_hi)
 
+    @overload
     @staticmethod
-    def combo(a_lo, a_hi, status, n_u: int):
-        """Row of the tables for input-cell range ``[a_lo, a_hi]`` and restriction status."""
+    def combo(a_lo: int, a_hi: int, status: int, n_u: int) -> int: ...
+
+    @overload
+    @staticmethod
+    def combo(
+        a_lo: NDArray[np.int64], a_hi: NDArray[np.int64], status: NDArray[np.int64], n_u: int
+    ) -> NDArray[np.int64]: ...
+
+    @staticmethod
+    def combo(
+        a_lo: int | NDArray[np.int64], a_hi: int | NDArray[np.int64], status: int | NDArray[np.int64], n_u: int
+    ) -> int | NDArray[np.int64]:
+        """Row of the tables for input-cell range ``[a_lo, a_hi]`` and restriction status (elementwise on arrays)."""
         return (a_lo * n_u + a_hi) * 3 + status
 
     @classmethod
-    def statuses(cls, driver, path, s_lo, s_hi, v_lo, v_hi) -> NDArray[np.int64]:
+    def statuses(
+        cls, driver: DriverModel, path: Path, s_lo: NDArray[np.float64], s_hi: NDArray[np.float64],
+        v_lo: NDArray[np.float64], v_hi: NDArray[np.float64],
+    ) -> NDArray[np.int64]:
         """Restriction status of every level over each box: shape (n_levels, n_boxes)."""
         v_min, v_max = driver.speed_limit_range_mps(path, s_lo, s_hi)
         some = v_hi[None] + ROUNDING_SLACK > v_min  # some state of the box too fast for the level
@@ -347,7 +364,7 @@ class _InputSplits:
         return np.where(every, cls.RESTRICTED, np.where(some, cls.BOTH, cls.FREE))
 
 
-def _hypothesis_tube(participant: Participant, path, settings: PredictionSettings, tube: TubeSettings) -> HypothesisTube:
+def _hypothesis_tube(participant: Participant, path: Path, settings: PredictionSettings, tube: TubeSettings) -> HypothesisTube:
     model, driver, inputs, part = participant.model, participant.driver, settings.inputs, settings.partition
     free, restricted = driver.free_and_restricted(inputs)
     splits = _InputSplits.build(free, restricted)
@@ -402,10 +419,9 @@ def _hypothesis_tube(participant: Participant, path, settings: PredictionSetting
         light = wb < tube.prune_below
         pruned += float(wb[light].sum())
         keep = ~light
-        shape = wb.shape
-        box = lambda x: np.broadcast_to(x[:, None], shape)[keep]  # noqa: E731
+        # the end box of each kept (box, level, piece) child
+        cs_lo, cs_hi, cv_lo, cv_hi = (np.broadcast_to(x[:, None], wb.shape)[keep] for x in (e_sl, e_sh, e_vl, e_vh))
         nb_lo, nb_hi, wb = nb_lo[keep], nb_hi[keep], wb[keep]
-        cs_lo, cs_hi, cv_lo, cv_hi = box(e_sl), box(e_sh), box(e_vl), box(e_vh)
         keys = (((nb_lo * n_u + nb_hi) * n_qs + np.floor((cs_lo - s0) / qs).astype(np.int64)) * n_qv
                 + np.floor(cv_lo / qv).astype(np.int64))
         a_lo, a_hi, s_lo, s_hi, v_lo, v_hi, m = _merge(keys, nb_lo, nb_hi, cs_lo, cs_hi, cv_lo, cv_hi, wb)
@@ -415,14 +431,13 @@ def _hypothesis_tube(participant: Participant, path, settings: PredictionSetting
 
 
 def _hypothesis_tube_per_cell(
-    participant: Participant, path, settings: PredictionSettings, tube: TubeSettings
+    participant: Participant, path: Path, settings: PredictionSettings, tube: TubeSettings
 ) -> HypothesisTube:
     """Boxes with one weight per input cell (``coupling="per_cell"``, module docstring)."""
     model, driver, inputs, part = participant.model, participant.driver, settings.inputs, settings.partition
     free, restricted = driver.free_and_restricted(inputs)
     # columns by restriction status of a level over the box: free, restricted, or either (elementwise max)
     by_status = np.stack([free, restricted, np.maximum(free, restricted)])  # (status, b, a)
-    n_u = inputs.n_u
     p_level = np.asarray(driver.p_lat_accel)
     u_edges = inputs.edges
     u_width = float(u_edges[1] - u_edges[0])

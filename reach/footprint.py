@@ -284,7 +284,7 @@ def collision_estimate(
     stacked = sp.csr_array(sp.vstack([sp.hstack(instants[j], format="csc") for j in range(1, n_sub + 1)], format="csr"))
     total = np.zeros(n_steps * n_sub + 1)
     p0 = participant.initial_distribution(settings)
-    for h, c in zip(participant.hypotheses, chains):
+    for h, c in zip(participant.hypotheses, chains, strict=True):
         prop = c.chain.propagate(p0, n_steps, settings.prune_below)
         frac = _estimate_fractions(participant, h.path, settings, ego)  # (n_instants, n_s)
         inst = (stacked @ prop.p_time[:-1].T).T.reshape(n_steps, n_sub, n)  # instants j = 1..n_sub of each step
@@ -346,7 +346,7 @@ def footprint_collision(
     if not (len(participants) == len(chains) == len(tubes)):
         raise ReachConfigError("chains, tubes", (len(chains), len(tubes)), f"{len(participants)} of each (one per participant)")
     rows = []
-    for p, ch, tube in zip(participants, chains, tubes):
+    for p, ch, tube in zip(participants, chains, tubes, strict=True):
         if tube.participant is not p and tube.participant.name != p.name:
             raise ReachConfigError("tubes", tube.participant.name, f"the tube of {p.name!r}")
         rows.append(collision_estimate(p, settings, ch, ego) + collision_upper_bound(tube, ego))

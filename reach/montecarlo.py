@@ -63,7 +63,7 @@ def simulated_trajectories(
     times = settings.dt_s * np.arange(settings.n_substeps + 1) / settings.n_substeps
     u_edges = inputs.edges
     p_input0 = participant.input_distribution()
-    for h, m in zip(participant.hypotheses, counts):
+    for h, m in zip(participant.hypotheses, counts, strict=True):
         s = rng.uniform(*participant.initial_s_m, size=m)
         v = rng.uniform(*participant.initial_v_mps, size=m)
         alpha = rng.choice(inputs.n_u, size=m, p=p_input0)

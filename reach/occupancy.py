@@ -105,7 +105,7 @@ class OccupancyMap:
             raise ReachConfigError("prediction.hypotheses", len(prediction.hypotheses), f"{len(self.matrices)} hypotheses")
         part = prediction.settings.partition
         total: NDArray[np.float64] | float = 0.0
-        for h, m in zip(prediction.hypotheses, self.matrices):
+        for h, m in zip(prediction.hypotheses, self.matrices, strict=True):
             p = h.p_state_time if kind == "time" else h.p_state_interval
             total = total + h.p_weight * (m @ part.position_marginal(p).T).T
         out = np.clip(np.asarray(total), 0.0, 1.0)

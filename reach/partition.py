@@ -124,12 +124,12 @@ class StatePartition:
     @property
     def s_edges_m(self) -> NDArray[np.float64]:
         """Position cell edges [m], shape (n_s + 1,)."""
-        return self.s_range_m[0] + self.ds_m * np.arange(self.n_s + 1)
+        return self.s_range_m[0] + self.ds_m * np.arange(self.n_s + 1, dtype=np.float64)
 
     @property
     def v_edges_mps(self) -> NDArray[np.float64]:
         """Speed cell edges [m/s], shape (n_v + 1,)."""
-        return self.v_range_mps[0] + self.dv_mps * np.arange(self.n_v + 1)
+        return self.v_range_mps[0] + self.dv_mps * np.arange(self.n_v + 1, dtype=np.float64)
 
     def index(self, i_s: ArrayLike, i_v: ArrayLike) -> NDArray[np.int64]:
         """Cell index ``i_s * n_v + i_v``."""
@@ -282,5 +282,5 @@ class LateralStrips:
     def bounds_m(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Lateral bounds ``(d_lo, d_hi)`` [m] of every strip, left strip first."""
         top = self.offset_m + 0.5 * self.n_strips * self.width_m
-        k = np.arange(self.n_strips)
+        k = np.arange(self.n_strips, dtype=np.float64)
         return top - (k + 1) * self.width_m, top - k * self.width_m

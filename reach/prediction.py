@@ -443,7 +443,7 @@ def predict(
     p0 = participant.initial_distribution(settings)
     n = settings.partition.n_cells + 1
     out = []
-    for h, c in zip(participant.hypotheses, chains):
+    for h, c in zip(participant.hypotheses, chains, strict=True):
         if settings.conventions == "cora":
             p_comb, p_int, pruned = _propagate_cora(c, p0, settings)
         else:

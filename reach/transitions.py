@@ -478,7 +478,7 @@ def save_transition_matrices(
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".npz")
     try:
         with os.fdopen(fd, "wb") as handle:
-            np.savez(handle, **arrays)
+            np.savez(handle, allow_pickle=True, **arrays)  # numpy's default, named: no key of **arrays can stand for it
         os.replace(tmp, target)
     except BaseException:
         if os.path.exists(tmp):
@@ -517,9 +517,9 @@ def _verify(spec: TransitionSpec, path: Path | None, matrices: TransitionMatrice
             stored = getattr(matrices, name)[a]
             for c in np.unique(cols):
                 lo, hi = stored.indptr[c], stored.indptr[c + 1]
-                got = dict(zip(stored.indices[lo:hi].tolist(), stored.data[lo:hi].tolist()))
+                got = dict(zip(stored.indices[lo:hi].tolist(), stored.data[lo:hi].tolist(), strict=True))
                 sel = cols == c
-                want = dict(zip(rows[sel].tolist(), np.clip(vals[sel], 0.0, 1.0).tolist()))
+                want = dict(zip(rows[sel].tolist(), np.clip(vals[sel], 0.0, 1.0).tolist(), strict=True))
                 if got.keys() != want.keys() or any(abs(got[r] - want[r]) > 1e-12 for r in want):
                     return f"{name}[{a}] column {int(c)} differs from a rebuild"
     return None
@@ -606,7 +606,7 @@ def cached_transition_matrices_with_record(
     (TransitionMatrices, CacheRecord)
         The record is also the matrices' ``provenance``.
     """
-    loaded, file, rejected = _load(spec, path, cache_dir)
+    loaded, _, rejected = _load(spec, path, cache_dir)
     if loaded is not None and loaded.provenance is not None:
         return loaded, loaded.provenance
     built = build_transition_matrices(spec, path)
