@@ -17,11 +17,14 @@ either disagreement (test below).
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
-from reach_helpers import coarse_positions, refined
 from reach import PredictionSettings, ReachConfigError, StatePartition, l1_disagreement, predict, simulate_monte_carlo
+
+from .reach_helpers import coarse_positions, refined
 
 N_SAMPLES = 100_000
 SEED = 2026
@@ -59,10 +62,10 @@ def test_chain_agrees_with_monte_carlo_on_fine_cells(runs, name: str) -> None:
 def test_disagreement_shrinks_as_cells_are_refined(runs, name: str) -> None:
     mean_l1 = [float(l1_disagreement(*runs[(name, ds)]).mean()) for ds, _ in RESOLUTIONS]
     # each halving of both cell sizes removes at least 10 % of the disagreement (measured: 14-60 %)
-    assert all(b <= 0.9 * a for a, b in zip(mean_l1, mean_l1[1:])), mean_l1
+    assert all(b <= 0.9 * a for a, b in pairwise(mean_l1)), mean_l1
     position_l1 = [float(np.abs(coarse_joint(c) - coarse_joint(m)).sum(axis=1).mean()) for c, m in
                    (runs[(name, ds)] for ds, _ in RESOLUTIONS)]
-    assert all(b < a for a, b in zip(position_l1, position_l1[1:])), position_l1
+    assert all(b < a for a, b in pairwise(position_l1)), position_l1
 
 
 def test_side_car_hypotheses_are_sampled_by_weight(runs, scenario) -> None:
@@ -82,7 +85,7 @@ def test_sampling_noise_is_far_below_the_abstraction_error(runs, scenario) -> No
 
 
 def test_monte_carlo_distributions_are_probabilities(runs) -> None:
-    for (name, _), (_, mc) in runs.items():
+    for _, mc in runs.values():
         for h in mc.hypotheses:
             np.testing.assert_allclose(h.p_state_time.sum(axis=1), 1.0, atol=1e-12)
             np.testing.assert_allclose(h.p_state_interval.sum(axis=1), 1.0, atol=1e-12)

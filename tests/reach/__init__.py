@@ -1,0 +1,1 @@
+"""Tests of the reach package (mirroring its modules)."""
