@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal, TypeGuard
 
 import numpy as np
 import pytest
@@ -31,10 +32,20 @@ from reach import (
 )
 from reach.bound import _InputSplits
 
+Turn = Literal["left", "right"]
+"""Direction of a path's arc (:class:`reach.Arc`)."""
+
 COARSE = TubeSettings(n_input_splits=4, initial_splits=(10, 4), s_quantum_m=1.0, v_quantum_mps=0.25, prune_below=1e-8)
 
 
+def _is_turn(turn: str) -> TypeGuard[Turn]:
+    return turn in ("left", "right")
+
+
 def _curved_path(straight_m: float, radius_m: float, angle_rad: float, turn: str) -> Path:
+    # a plain str: the property test below draws it; its source stays as it is, since hypothesis
+    # derives the derandomized examples from a digest of the test function's source
+    assert _is_turn(turn), turn
     arc = Arc(radius_m, angle_rad, turn)
     return Path.from_pieces((0.0, 0.0), 0.0, [Line(straight_m), arc, Line(220.0 - straight_m - arc.length_m)])
 
@@ -169,7 +180,7 @@ def _participant(path: Path, v0: float, car: Participant) -> Participant:
 
 
 def _crossing_case(
-    curved: bool, straight_m: float, radius_m: float, turn: str, v0: float, ego_speed: float, crossing_s: float,
+    curved: bool, straight_m: float, radius_m: float, turn: Turn, v0: float, ego_speed: float, crossing_s: float,
     ego_angle: float,
 ) -> tuple[Participant, PredictionSettings, EgoTrajectory]:
     """A car on a straight or curved path; the ego crosses it at ``crossing_s`` after 2.5 s (10 steps)."""
@@ -267,7 +278,7 @@ def test_both_couplings_cover_monte_carlo_on_a_curve_and_only_per_cell_duplicate
 
 def test_tube_settings_reject_an_unknown_coupling() -> None:
     with pytest.raises(ReachConfigError, match="coupling"):
-        TubeSettings(coupling="centre")
+        TubeSettings(coupling="centre")  # type: ignore[arg-type]  # an unknown coupling on purpose: it must be refused
     with pytest.raises(ReachConfigError, match="lateral_splits"):
         TubeSettings(lateral_splits=0)
 
@@ -304,7 +315,7 @@ def test_side_car_estimate_converges_under_refinement(side_car_at_16_mps) -> Non
 def test_side_car_upper_bound_is_above_monte_carlo(side_car_at_16_mps) -> None:
     scene, settings, ego, mc = side_car_at_16_mps
     tube = reach_tube(scene.side_car, settings, COARSE)
-    ub_time, ub = collision_upper_bound(tube, ego)
+    _, ub = collision_upper_bound(tube, ego)
     assert np.all(ub >= mc.interval_upper_confidence(0.999) - 1e-12)
     assert ub.sum() > mc.interval.sum()
 
@@ -314,12 +325,12 @@ def test_gamma_evaluation_defaults_by_method_and_rejects_unknown_names() -> None
     assert PredictionSettings(method="overapprox").gamma_evaluation_used == "bound"
     assert PredictionSettings(gamma_evaluation="mean").gamma_evaluation_used == "mean"
     with pytest.raises(ReachConfigError, match="gamma_evaluation"):
-        PredictionSettings(gamma_evaluation="corner")
+        PredictionSettings(gamma_evaluation="corner")  # type: ignore[arg-type]  # an unknown name on purpose: it must be refused
     car = t_intersection().side_car
     settings = PredictionSettings()
     path = car.hypotheses[0].path
     with pytest.raises(ReachConfigError, match="evaluate"):
-        car.driver.input_matrices(path, settings.partition, settings.inputs, "corner")
+        car.driver.input_matrices(path, settings.partition, settings.inputs, "corner")  # type: ignore[arg-type]  # refused on purpose
     # the mean lies between the whole-cell extremes of the restriction, cell by cell
     free, restricted = car.driver.free_and_restricted(settings.inputs)
     mean = car.driver.input_matrices(path, settings.partition, settings.inputs, "mean")[:-1]

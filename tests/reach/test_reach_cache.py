@@ -19,7 +19,7 @@ from reach import (
     input_digest,
     load_transition_matrices,
 )
-from reach.transitions import TransitionMatrices
+from reach.transitions import CacheRecord, TransitionMatrices
 
 SPEC = TransitionSpec(AlthoffLongitudinalModel.bicycle())
 
@@ -40,13 +40,25 @@ def _rewrite(file: FsPath, change, recompute_digest: bool) -> None:
         np.savez(handle, **arrays)
 
 
+def _file_of(record: CacheRecord | None) -> FsPath:
+    """The cache file of a record (every record of these tests names the file written or read)."""
+    assert record is not None and record.file is not None, record
+    return FsPath(record.file)
+
+
+def _rejected(record: CacheRecord) -> str:
+    """Why the record's cache entry was rejected (it must have been)."""
+    assert record.status == "rebuilt" and record.rejected is not None, record
+    return record.rejected
+
+
 def _put_matrix(arrays: dict, name: str, a: int, matrix: sp.csc_array) -> None:
     m = sp.csc_array(matrix)
     arrays[f"{name}_{a}_data"], arrays[f"{name}_{a}_indices"], arrays[f"{name}_{a}_indptr"] = m.data, m.indices, m.indptr
 
 
 def test_first_use_builds_then_loads_with_the_same_digests(tmp_path: FsPath) -> None:
-    first, rec1 = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)
+    _, rec1 = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)
     second, rec2 = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)
     assert (rec1.status, rec2.status) == ("built", "loaded")
     assert rec1.content_digest == rec2.content_digest == content_digest(build_transition_matrices(SPEC))
@@ -60,7 +72,7 @@ def test_a_planted_stochastic_matrix_is_rejected_and_rebuilt(tmp_path: FsPath, f
     _, built = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)
     n = SPEC.partition.n_cells + 1
     # the identity is column-stochastic and translation invariant: only the digests and the rebuild catch it
-    _rewrite(FsPath(built.file), lambda arr: _put_matrix(arr, "phi_time", 3, sp.eye_array(n, format="csc")), forger)
+    _rewrite(_file_of(built), lambda arr: _put_matrix(arr, "phi_time", 3, sp.eye_array(n, format="csc")), forger)
     assert load_transition_matrices(SPEC, cache_dir=tmp_path) is None
     again, record = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)
     assert record.status == "rebuilt" and record.rejected
@@ -76,25 +88,25 @@ def test_a_change_in_a_shifted_column_is_caught_by_the_invariance_check(tmp_path
     col = 17 * SPEC.partition.n_v + 3  # not a first-position column
     good[:, col] = 0.0
     good[col, col] = 1.0  # still stochastic
-    _rewrite(FsPath(built.file), lambda arr: _put_matrix(arr, "phi_interval", 2, good.tocsc()), True)
+    _rewrite(_file_of(built), lambda arr: _put_matrix(arr, "phi_interval", 2, good.tocsc()), True)
     record = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)[1]
-    assert record.status == "rebuilt" and "translation invariant" in record.rejected
+    assert "translation invariant" in _rejected(record)
 
 
 def test_an_entry_of_other_inputs_is_rejected(tmp_path: FsPath) -> None:
     other = TransitionSpec(AlthoffLongitudinalModel.car())
     _, rec_other = cached_transition_matrices_with_record(other, cache_dir=tmp_path)
     target = tmp_path / f"transitions-{cache_key(SPEC)}.npz"
-    FsPath(rec_other.file).rename(target)  # the car's file under the bicycle's name
+    _file_of(rec_other).rename(target)  # the car's file under the bicycle's name
     _rewrite(target, lambda arr: arr.update(key=np.array(cache_key(SPEC))), False)
     assert load_transition_matrices(SPEC, cache_dir=tmp_path) is None
     record = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)[1]
-    assert record.status == "rebuilt" and "input digest" in record.rejected
+    assert "input digest" in _rejected(record)
 
 
 def test_a_truncated_entry_is_rebuilt(tmp_path: FsPath) -> None:
     matrices = cached_transition_matrices(SPEC, cache_dir=tmp_path)
-    file = FsPath(matrices.provenance.file)
+    file = _file_of(matrices.provenance)
     file.write_bytes(file.read_bytes()[:200])
     record = cached_transition_matrices_with_record(SPEC, cache_dir=tmp_path)[1]
-    assert record.status == "rebuilt" and "unreadable" in record.rejected
+    assert "unreadable" in _rejected(record)

@@ -19,12 +19,14 @@ from reach import (
     simulate_monte_carlo,
     t_intersection,
 )
+from reach.transitions import Conventions
 
 CAR = AlthoffLongitudinalModel.car()
 
 
 def test_time_interval_uses_the_instants_after_zero() -> None:
-    for conventions, first in (("default", 0), ("cora", 1)):
+    cases: tuple[tuple[Conventions, int], ...] = (("default", 0), ("cora", 1))  # (conventions, first instant)
+    for conventions, first in cases:
         spec = TransitionSpec(CAR, conventions=conventions)
         built = build_transition_matrices(spec)
         instants = build_instant_matrices(spec)
@@ -63,7 +65,7 @@ def test_cora_scenario_starts_in_input_cell_four_and_the_bicycle_brakes_with_sev
     with pytest.raises(ReachConfigError, match="conventions"):
         t_intersection(conventions="CORA")
     with pytest.raises(ReachConfigError, match="conventions"):
-        TransitionSpec(CAR, conventions="matlab")
+        TransitionSpec(CAR, conventions="matlab")  # type: ignore[arg-type]  # unknown conventions on purpose: they must be refused
 
 
 def test_cora_pruning_matches_an_independent_dense_loop() -> None:
@@ -75,7 +77,7 @@ def test_cora_pruning_matches_an_independent_dense_loop() -> None:
     n_u, n = settings.inputs.n_u, settings.partition.n_cells + 1
     threshold = 10.0 / (n_u * n)
     assert settings.cora_prune_threshold == threshold
-    for h, c in zip(pred.hypotheses, chains):
+    for h, c in zip(pred.hypotheses, chains, strict=True):
         p = car.initial_distribution(settings).reshape(n_u, n)
         phi = [m.toarray() for m in c.matrices.phi_time]
         total_pruned = 0.0

@@ -79,6 +79,7 @@ def test_propagation_keeps_probabilities_and_accounts_pruned_mass(m: np.ndarray,
     assert np.all(prop.p_time >= 0.0) and np.all(prop.p_time <= 1.0)
     cumulative = np.concatenate([[0.0], np.cumsum(prop.pruned_mass)])
     np.testing.assert_allclose(prop.p_time.sum(axis=1) + cumulative, 1.0, atol=1e-12)
+    assert prop.p_interval is not None  # the chain has an interval matrix
     np.testing.assert_allclose(prop.p_interval.sum(axis=1) + cumulative[:-1], 1.0, atol=1e-12)
     if prune > 0.0:
         assert np.all((prop.p_time[1:] == 0.0) | (prop.p_time[1:] >= prune))

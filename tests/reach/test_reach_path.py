@@ -12,7 +12,7 @@ def test_pieces_give_length_radius_and_end_pose() -> None:
     path = Path.from_pieces((0.0, 0.0), 0.0, [Line(10.0), Arc(9.5, np.pi / 2, "right"), Line(10.0)], step_m=0.1)
     assert path.length_m == pytest.approx(20.0 + 9.5 * np.pi / 2, rel=1e-5)
     np.testing.assert_allclose(path.xy_m[-1], [19.5, -19.5], atol=1e-9)
-    xy, heading = path.pose(path.length_m)
+    _, heading = path.pose(path.length_m)
     assert heading == pytest.approx(-np.pi / 2)
     assert np.isinf(path.radius_m(5.0))
     assert path.radius_m(10.0 + 9.5 * np.pi / 4) == pytest.approx(9.5, rel=1e-3)

@@ -59,7 +59,7 @@ def test_union_bound_is_capped_at_one() -> None:
 @pytest.mark.parametrize(
     ("make", "field"),
     [
-        (lambda: IntervalQuantity("mean", ("a",), np.zeros((1, 2)), np.zeros((1, 3))), "name"),
+        (lambda: IntervalQuantity("mean", ("a",), np.zeros((1, 2)), np.zeros((1, 3))), "name"),  # type: ignore[arg-type]  # refused on purpose
         (lambda: IntervalQuantity("estimate", ("a",), np.zeros((2, 2)), np.zeros((2, 3))), "per_interval"),
         (lambda: IntervalQuantity("estimate", ("a",), np.full((1, 2), 1.5), np.zeros((1, 3))), "per_interval"),
         (lambda: IntervalQuantity("estimate", ("a",), np.zeros((1, 2)), np.zeros((1, 2))), "per_time"),
@@ -70,8 +70,8 @@ def test_union_bound_is_capped_at_one() -> None:
                                      IntervalQuantity("upper_bound", ("b",), np.zeros((1, 2)), np.zeros((1, 3)))),
          "upper_bound"),
         (lambda: collision_quantities(_result(np.zeros((2, 2)), np.zeros((2, 2)))).below(2.0), "threshold"),
-        (lambda: collision_quantities(_result(np.zeros((2, 2)), np.zeros((2, 2)))).quantity("mean"), "basis"),
-        (lambda: collision_quantities("not a result"), "result"),
+        (lambda: collision_quantities(_result(np.zeros((2, 2)), np.zeros((2, 2)))).quantity("mean"), "basis"),  # type: ignore[arg-type]  # refused on purpose
+        (lambda: collision_quantities("not a result"), "result"),  # type: ignore[arg-type]  # refused on purpose
     ],
 )
 def test_bad_input_names_the_field(make, field: str) -> None:

@@ -58,7 +58,7 @@ def test_columns_are_stochastic_and_outside_absorbs(built, model: str, method: s
 def test_overapprox_support_contains_simulated_support(built, model: str, partition: str) -> None:
     sim, over = built[(model, partition, "simulation")], built[(model, partition, "overapprox")]
     for kind in ("phi_time", "phi_interval"):
-        for a, (ps, po) in enumerate(zip(getattr(sim, kind), getattr(over, kind))):
+        for a, (ps, po) in enumerate(zip(getattr(sim, kind), getattr(over, kind), strict=True)):
             missing = (ps != 0).astype(int) - (po != 0).astype(int)
             assert missing.max() <= 0, f"{kind}[{a}]: simulated transitions outside the over-approximation"
     # and it is strictly larger somewhere (it also covers time-varying inputs)
@@ -112,7 +112,7 @@ def test_position_dependent_model_builds_every_cell() -> None:
     for phi in mats.phi_time:
         np.testing.assert_allclose(np.asarray(phi.sum(axis=0)).ravel(), 1.0, atol=1e-12)
     # the friction circle slows the ego in the curve: matrices differ from the straight road's
-    assert max(abs(c - s).max() for c, s in zip(mats.phi_time, straight.phi_time)) > 0.0
+    assert max(abs(c - s).max() for c, s in zip(mats.phi_time, straight.phi_time, strict=True)) > 0.0
     assert mats.key != straight.key
 
 
