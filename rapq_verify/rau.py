@@ -86,11 +86,14 @@ def categorise(p_occupancy: np.ndarray, thresholds: RiskThresholds = RiskThresho
 
 @dataclass(frozen=True, slots=True)
 class PredictedVehicle:
-    """A road user predicted at constant velocity along ``x`` with Gaussian uncertainty.
+    """A road user predicted at constant velocity with Gaussian uncertainty.
 
     The centre at time ``t`` (seconds after the observation) is normal with mean
-    ``(x_m + speed_mps * t, y_m)`` and standard deviations
-    ``sigma_x_m + sigma_speed_mps * t`` and ``sigma_y_m``.
+    ``(x_m + speed_mps * t, y_m + lateral_speed_mps * t)`` and standard deviations
+    ``sigma_x_m + sigma_speed_mps * t`` and ``sigma_y_m``. With ``y_stop_m`` the lateral
+    motion ends there (a lane change ends on the next lane's centre): the mean's ``y`` is
+    held at ``y_stop_m`` once it reaches it. ``lateral_speed_mps = 0`` (default) is the
+    paper's prediction along ``x`` only.
     """
 
     x_m: float
@@ -101,10 +104,14 @@ class PredictedVehicle:
     sigma_x_m: float = 0.25
     sigma_y_m: float = 0.25
     sigma_speed_mps: float = 0.3
+    lateral_speed_mps: float = 0.0
+    y_stop_m: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("x_m", "y_m", "speed_mps"):
+        for name in ("x_m", "y_m", "speed_mps", "lateral_speed_mps"):
             object.__setattr__(self, name, real(f"vehicle.{name}", getattr(self, name)))
+        if self.y_stop_m is not None:
+            object.__setattr__(self, "y_stop_m", real("vehicle.y_stop_m", self.y_stop_m))
         for name in ("length_m", "width_m", "sigma_x_m", "sigma_y_m"):
             object.__setattr__(self, name, positive(f"vehicle.{name}", getattr(self, name)))
         object.__setattr__(self, "sigma_speed_mps", std_dev("vehicle.sigma_speed_mps", self.sigma_speed_mps))
@@ -160,14 +167,37 @@ def cv_occupancy_strips(grid: GridSpec, times_s: np.ndarray, dt_s: float, vehicl
                                    x_lo[None, :] + grid.cell_length_m + v.length_m / 2 + sweep,
                                    mean_x[:, None], std_x[:, None])    # (T, cols)
         for out, (y_lo, width) in zip(free, bands):
-            py = _interval_probability(y_lo - v.width_m / 2, y_lo + width + v.width_m / 2,
-                                       np.full(y_lo.size, v.y_m), np.full(y_lo.size, v.sigma_y_m))  # (rows,)
+            if v.lateral_speed_mps == 0.0:
+                py = _interval_probability(y_lo - v.width_m / 2, y_lo + width + v.width_m / 2,
+                                           np.full(y_lo.size, v.y_m), np.full(y_lo.size, v.sigma_y_m))  # (rows,)
+                py_t = py[None, :]
+            else:                                                     # (T, rows): the lateral motion
+                py_t = _lateral_probability(v, t, dt, y_lo, width)
+                py = py_t.max(axis=0)
             rows, cols = _reach(py, float(px.max())), _reach(px.max(axis=0), float(py.max()))
             if rows.stop > rows.start and cols.stop > cols.start:
-                out[:, rows, cols] *= 1.0 - py[None, rows, None] * px[:, None, cols]
+                out[:, rows, cols] *= 1.0 - py_t[:, rows, None] * px[:, None, cols]
     for f in free:                          # p = clip(1 - free, 0, 1), in place
         np.clip(np.subtract(1.0, f, out=f), 0.0, 1.0, out=f)
     return free[0], (free[1] if m > 1 else None)
+
+
+def _lateral_probability(v: PredictedVehicle, t: np.ndarray, dt: float, y_lo: np.ndarray, width: float,
+                         ) -> np.ndarray:
+    """P(the footprint of ``v`` meets band ``[y_lo, y_lo + width]`` during each interval), shape (T, bands).
+
+    The mean's ``y`` moves at ``lateral_speed_mps`` (held at ``y_stop_m`` once there); the band
+    is grown by half the footprint and by the lateral distance covered in half an interval.
+    """
+    mean_y = v.y_m + v.lateral_speed_mps * t
+    sweep = np.full(t.shape, 0.5 * abs(v.lateral_speed_mps) * dt)
+    if v.y_stop_m is not None:
+        past = (mean_y - v.y_stop_m) * np.sign(v.lateral_speed_mps) > 0
+        mean_y = np.where(past, v.y_stop_m, mean_y)
+        sweep = np.where(past, 0.0, sweep)
+    return _interval_probability(y_lo[None, :] - v.width_m / 2 - sweep[:, None],
+                                 y_lo[None, :] + width + v.width_m / 2 + sweep[:, None],
+                                 mean_y[:, None], np.full((t.size, 1), v.sigma_y_m))
 
 
 _NO_CHANGE = 2.0**-54
