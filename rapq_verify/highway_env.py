@@ -43,6 +43,7 @@ import numpy as np
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .fcu import FeasibilityChecker
+from . import traffic
 from .rau import RiskThresholds
 from .traffic import (EgoState, Lane, LocalTraffic, TrafficSettings, TrafficVehicle, check_intended,
                       intended_footprints, plan_traffic, traffic_local_mdp)

@@ -1,0 +1,132 @@
+"""The highway-env plug-in, headless, on short seeded episodes."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+pytest.importorskip("highway_env")
+
+from rapq_verify import highway_env as he  # noqa: E402
+from rapq_verify.errors import ConfigError  # noqa: E402
+from rapq_verify.fcu import FeasibilityResult  # noqa: E402
+
+SHORT = he.HighwayEnvConfig(duration_s=2.0)
+IDLE_CRASH_SEED = 2
+"""A seed whose constant-IDLE episode (highway-fast-v0, 4 lanes, 50 vehicles, density 1) crashes at 8.8 s."""
+
+
+@pytest.mark.parametrize("policy", he.POLICIES)
+def test_every_policy_runs_a_short_episode_headless(policy: str) -> None:
+    config = he.HighwayEnvConfig(duration_s=2.0, policy=policy)
+    episode = he.run_episode(config, 5)
+    # 2 s at 5 Hz (highway-env adds 0.2 s per step in floating point: the 10th step may end just short of 2 s)
+    assert episode.steps in (10, 11) and len(episode.trace["t_s"]) == episode.steps
+    assert episode.duration_s == pytest.approx(0.2 * episode.steps) and episode.duration_s >= 2.0 - 1e-9
+    assert episode.monitored and not episode.crashed
+    assert episode.mean_speed_mps > 15.0
+    if policy == "planner":
+        assert len(episode.planner_s) == episode.steps and episode.certificate_max < 1e-6
+        assert all(a in he.META_ACTIONS.values() for a in episode.trace["action"])
+    else:
+        assert episode.planner_s == ()
+    if policy == "idm":
+        assert set(episode.trace["action"]) == {None}     # the IDM ego drives itself
+    json.loads(he.episode_trace_json(episode))
+
+
+def test_a_recorded_episode_replays_byte_for_byte_from_its_seed() -> None:
+    config = he.HighwayEnvConfig(duration_s=3.0)
+    first = he.run_episode(config, 3)
+    again = he.run_episode(config, 3)
+    assert he.episode_trace_json(first) == he.episode_trace_json(again)
+    actions = iter(first.trace["action"])                 # the recorded actions, open loop, from the same seed
+    replayed = he.run_episode(config, 3, policy=lambda _env, _info: next(actions))
+    for key in ("t_s", "x_m", "y_m", "speed_mps", "heading_rad", "lane", "action", "flagged"):
+        assert json.dumps(replayed.trace[key]) == json.dumps(first.trace[key]), key
+    other = he.run_episode(config, 4)
+    assert he.episode_trace_json(other) != he.episode_trace_json(first)
+
+
+def test_the_road_frame_turns_highway_env_left_into_plus_y() -> None:
+    config = he.HighwayEnvConfig(duration_s=4.0, vehicles_count=0, lanes_count=3)
+    env = he.make_env(config)
+    env.reset(seed=0)
+    u = env.unwrapped
+    ego, others, lanes = he.observe(env, config.preview_m)
+    assert others == ()
+    assert [ln.centre_y_m for ln in lanes] == [0.0, -4.0, -8.0]            # highway-env lane i: y_env = 4 i
+    assert ego.y_m == pytest.approx(-float(u.vehicle.position[1]))
+    lane = u.vehicle.lane_index[2]
+    action = he.META_ACTIONS["LANE_LEFT"] if lane > 0 else he.META_ACTIONS["LANE_RIGHT"]
+    for _ in range(5):
+        env.step(action)
+    after, _, _ = he.observe(env, config.preview_m)
+    sign = 1.0 if lane > 0 else -1.0
+    assert sign * (after.y_m - ego.y_m) > 3.0                               # LANE_LEFT: towards +y
+    assert he.planner_action(lane, lane - 1, 25.0, 25.0) == he.META_ACTIONS["LANE_LEFT"]
+    env.close()
+
+
+def test_planner_action_slows_first_then_changes_lane_then_speeds_up() -> None:
+    a = he.META_ACTIONS
+    assert he.planner_action(1, 0, 25.0, 20.0) == a["SLOWER"]
+    assert he.planner_action(1, 0, 25.0, 25.0) == a["LANE_LEFT"]
+    assert he.planner_action(1, 2, 25.0, 30.0) == a["LANE_RIGHT"]
+    assert he.planner_action(1, 1, 25.0, 30.0) == a["FASTER"]
+    assert he.planner_action(1, 1, 25.0, 25.0) == a["IDLE"]
+
+
+def test_the_monitor_flags_a_constant_idle_crash_before_it_happens() -> None:
+    config = he.HighwayEnvConfig(duration_s=10.0, policy="idle")
+    episode = he.run_episode(config, IDLE_CRASH_SEED)
+    assert episode.crashed and episode.crash_time_s < 10.0
+    assert episode.flagged_before_crash
+    assert episode.lead_time_s >= 1.0                     # flagged for a second or more before the crash
+    first = episode.flags[0]
+    assert first.time_s < episode.crash_time_s
+    x0, x1, y0, y1 = first.box_m
+    touch = he.traffic.REFERENCE_POINT_M                   # the ego's point meets the box: inside or on its edge
+    assert x0 - touch <= first.ego_xy_m[0] <= x1 + touch and y0 - touch <= first.ego_xy_m[1] <= y1 + touch
+    assert first.p_collision >= config.tau_p
+    assert first.box_s[0] <= first.witness_time_s <= first.box_s[1] + 1e-9
+
+
+def test_a_monitor_whose_fcu_never_objects_misses_the_crash(monkeypatch) -> None:
+    """The test above depends on the FCU's verdicts: with a stub that passes every check, the flag is gone."""
+    def passes(_local, _feet, _checker=None):
+        return FeasibilityResult(True, 0.0, None, 0, np.zeros((0, 2), dtype=np.int64))
+    monkeypatch.setattr(he, "check_intended", passes)
+    episode = he.run_episode(he.HighwayEnvConfig(duration_s=10.0, policy="idle"), IDLE_CRASH_SEED)
+    assert episode.crashed and episode.flagged_before_crash is False and episode.flags == ()
+
+
+def test_lane_change_time_is_measured_from_highway_env() -> None:
+    times = [he.lane_change_s(v) for v in (20.0, 25.0, 30.0)]
+    assert all(1.0 < t < 2.5 for t in times)
+    assert times[0] >= times[1] >= times[2]              # its heading controller turns faster at speed
+
+
+@pytest.mark.parametrize("table, match", [
+    ({"env_id": "merge-v0"}, r"highway_env\.env_id = 'merge-v0'"),
+    ({"policy": "random"}, r"highway_env\.policy = 'random'"),
+    ({"lanes": 3}, r"highway_env\.lanes = 3: expected one of the keys"),
+    ({"lanes_count": 2.5}, r"highway_env\.lanes_count = 2\.5: expected an integer"),
+    ({"target_speeds_mps": [30, 20]}, r"highway_env\.target_speeds_mps = \[30\.0, 20\.0\]"),
+    ({"vehicles_density": -1}, r"highway_env\.vehicles_density = -1"),
+    ({"monitor": 1}, r"highway_env\.monitor = 1: expected true or false"),
+])
+def test_bad_config_names_the_key(table, match) -> None:
+    with pytest.raises(ConfigError, match=match):
+        he.parse_config(table)
+
+
+def test_config_round_trips_through_its_mapping() -> None:
+    config = he.HighwayEnvConfig(policy="idm", vehicles_density=2.0, target_speeds_mps=(18.0, 24.0, 30.0))
+    assert he.parse_config(config.to_mapping()) == config
+    assert he.parse_config(config.to_mapping(), alpha=0.0).alpha == 0.0
+    assert config.env_config()["action"] == {"type": "DiscreteMetaAction", "target_speeds": [18.0, 24.0, 30.0]}
