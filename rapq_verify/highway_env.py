@@ -107,8 +107,6 @@ class HighwayEnvConfig:
         Plan moves starting this soon [s] set the planner's target lane.
     cell_length_m, preview_m : float
         The local grid: cell length [m] and the distance ahead it covers [m].
-    strips_per_row : int
-        Lateral strips per row at which partly covered cells and the FCU's boxes are read.
     tau_p : float
         The RAU's risk threshold (:class:`~rapq_verify.rau.RiskThresholds`).
     gamma : float
@@ -130,7 +128,6 @@ class HighwayEnvConfig:
     lookahead_s: float = 1.0
     cell_length_m: float = 5.0
     preview_m: float = 200.0
-    strips_per_row: int = 1
     tau_p: float = 0.1
     gamma: float = 0.3
 
@@ -139,7 +136,7 @@ class HighwayEnvConfig:
             raise ConfigError("highway_env.env_id", self.env_id, f"one of {list(ENV_IDS)}")
         if self.policy not in POLICIES:
             raise ConfigError("highway_env.policy", self.policy, f"one of {list(POLICIES)}")
-        for name in ("lanes_count", "vehicles_count", "strips_per_row"):
+        for name in ("lanes_count", "vehicles_count"):
             if name == "vehicles_count" and getattr(self, name) == 0:
                 continue
             object.__setattr__(self, name, positive_int(f"highway_env.{name}", getattr(self, name)))
@@ -186,7 +183,7 @@ class HighwayEnvConfig:
     def traffic_settings(self, lane_change_time_s: float | None = None) -> TrafficSettings:
         """The :class:`~rapq_verify.traffic.TrafficSettings` of the planner and monitor."""
         return TrafficSettings(cell_length_m=self.cell_length_m, preview_m=self.preview_m,
-                               strips_per_row=self.strips_per_row, thresholds=RiskThresholds(tau_p=self.tau_p),
+                               thresholds=RiskThresholds(tau_p=self.tau_p),
                                gamma=self.gamma, lane_change_s=lane_change_time_s)
 
     def to_mapping(self) -> dict[str, Any]:
@@ -209,7 +206,7 @@ def parse_config(table: object, alpha: float | None = None) -> HighwayEnvConfig:
     if unknown:
         raise ConfigError(f"highway_env.{unknown[0]}", table[unknown[0]], f"one of the keys {sorted(fields)}")
     kinds = {"env_id": str, "policy": str, "monitor": bool, "lanes_count": int, "vehicles_count": int,
-             "strips_per_row": int, "target_speeds_mps": list}
+             "target_speeds_mps": list}
     values = {}
     for key, value in table.items():
         want = kinds.get(key, float)
@@ -518,8 +515,7 @@ def run_episode(config: HighwayEnvConfig, seed: int,
             row = local.start[0]
             if local.occupancy[0, row, 0] >= config.tau_p:
                 exposure += period
-            feet = intended_footprints(ego, lanes[target].centre_y_m, now, config.monitor_horizon_s,
-                                       config.monitor_dt_s, settings.lane_change_s, lanes[target].width_m)
+            feet = intended_footprints(local, lanes[target].centre_y_m, config.monitor_horizon_s, config.monitor_dt_s)
             result = check_intended(local, feet, checker)
             if not result.feasible:
                 flagged = True

@@ -29,7 +29,10 @@ How the instant becomes the MDP:
   on its row's centre line, so the vehicle's inflated width is reduced by the row's width
   (the RAU grows a row by the footprint): a vehicle occupies a row exactly when its body
   meets the ego's body centred on the row (at least a point, for rows wider than both
-  bodies together).
+  bodies together). A lane change therefore sweeps a full row's width around its centre
+  line: while the centre is between two rows' centres the manoeuvre is charged for both
+  rows (the union of their occupancies covers every position in between), and the FCU's
+  footprint of the ego is as wide as a row for the same reason.
 * **Prediction**: constant velocity, lateral part included, with Gaussian uncertainty
   (:class:`~rapq_verify.rau.PredictedVehicle`); a vehicle moving sideways stops on the
   centre of the next lane in its direction (lane changes end there; vehicles stay on the
@@ -168,9 +171,6 @@ class TrafficSettings:
         Distance ahead of the ego the grid covers [m]: ``ceil(preview_m / cell_length_m)`` columns.
     rows_per_lane : int
         Rows across the narrowest lane (a lane change of the MDP moves one row).
-    strips_per_row : int
-        Strips per row at which partly covered cells and the FCU's boxes are read
-        (:func:`rapq_verify.highway.highway_local_mdp`); 1: whole cells.
     thresholds : RiskThresholds
         Occupancy thresholds of the safety states.
     rewards : RewardModel
@@ -191,7 +191,6 @@ class TrafficSettings:
     cell_length_m: float = 5.0
     preview_m: float = 200.0
     rows_per_lane: int = 1
-    strips_per_row: int = 1
     thresholds: RiskThresholds = RiskThresholds()
     rewards: RewardModel = field(default_factory=paper_reward_model)
     gamma: float = 0.3
@@ -207,8 +206,7 @@ class TrafficSettings:
         for name in ("cell_length_m", "preview_m", "sigma_x_m", "sigma_y_m"):
             object.__setattr__(self, name, positive(f"traffic.{name}", getattr(self, name)))
         object.__setattr__(self, "sigma_speed_mps", std_dev("traffic.sigma_speed_mps", self.sigma_speed_mps))
-        for name in ("rows_per_lane", "strips_per_row"):
-            object.__setattr__(self, name, positive_int(f"traffic.{name}", getattr(self, name)))
+        object.__setattr__(self, "rows_per_lane", positive_int("traffic.rows_per_lane", self.rows_per_lane))
         gamma = real("traffic.gamma", self.gamma)
         if not 0.0 < gamma <= 1.0:
             raise ConfigError("traffic.gamma", gamma, "a discount factor in (0, 1]")
@@ -346,6 +344,10 @@ class LocalTraffic:
     ego : EgoState
     time_s : float
         The instant [s].
+    tau_p : float
+        The RAU's risk threshold the states and :math:`R_h` were cut at.
+    lane_change_s : float or None
+        The settings' lane-change time [s] (:attr:`TrafficSettings.lane_change_s`).
     """
 
     mdp: LocalMDP
@@ -360,6 +362,8 @@ class LocalTraffic:
     predicted: tuple[PredictedVehicle, ...] = field(repr=False)
     ego: EgoState
     time_s: float = 0.0
+    tau_p: float = 0.1
+    lane_change_s: float | None = None
 
     def lane_of_row(self, row: int) -> int:
         """The lane of ``row``; a row in no lane (an edge) maps to the lane nearest its centre."""
@@ -437,14 +441,13 @@ def _local_mdp(predicted: tuple[PredictedVehicle, ...], lanes: tuple[Lane, ...],
         raise ConfigError("ego.y_m", ego.y_m, f"a lateral position on the lanes [{layout.y_min_m:g}, "
                                               f"{layout.y_min_m + layout.rows * layout.cell_width_m:g}) m")
     scenario = _scenario(grid, ego.x_m, ego.y_m, ego.speed_mps, settings, layout)
-    strips = settings.strips_per_row
     mdp, start = highway_local_mdp(scenario, ego.x_m, ego.y_m, ego.speed_mps, predicted, settings.thresholds,
-                                   ego_width_m=REFERENCE_POINT_M, strips=strips)
-    local_grid, p, p_strips, times, dt_col = highway_occupancy_strips(scenario, ego.x_m, ego.speed_mps, predicted,
-                                                                      strips)
-    risk = risk_set(local_grid, t0 + times, dt_col, p, settings.thresholds, p_strips) if high_risk else None
+                                   ego_width_m=layout.cell_width_m)
+    local_grid, p, _strips, times, dt_col = highway_occupancy_strips(scenario, ego.x_m, ego.speed_mps, predicted, 1)
+    risk = risk_set(local_grid, t0 + times, dt_col, p, settings.thresholds) if high_risk else None
     return LocalTraffic(mdp=mdp, start=start, grid=local_grid, layout=layout, lanes=lanes, risk=risk, occupancy=p,
-                        times_s=times, dt_col_s=dt_col, predicted=predicted, ego=ego, time_s=t0)
+                        times_s=times, dt_col_s=dt_col, predicted=predicted, ego=ego, time_s=t0,
+                        tau_p=settings.thresholds.tau_p, lane_change_s=settings.lane_change_s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -544,22 +547,27 @@ def _at_speed(ego: EgoState, speed_mps: float) -> EgoState:
     return EgoState(ego.x_m, ego.y_m, speed_mps, ego.heading_rad, ego.length_m, ego.width_m)
 
 
-def intended_footprints(ego: EgoState, target_y_m: float, time_s: float, horizon_s: float, dt_s: float,
-                        lane_change_s: float, lane_width_m: float) -> Footprints:
-    """The ego's intended motion as FCU footprints (its centre point: the vehicles carry its body).
+def intended_footprints(local: LocalTraffic, target_y_m: float, horizon_s: float, dt_s: float) -> Footprints:
+    """The ego's intended motion at the instant of ``local``, as the FCU's footprints.
 
     The ego keeps its speed along ``x`` and moves to ``target_y_m`` (its target lane's
-    centre) along the quintic smoothstep over ``lane_change_s`` per ``lane_width_m`` of
-    lateral distance; samples every ``dt_s`` from ``time_s`` to ``time_s + horizon_s`` [s].
+    centre) along the quintic smoothstep, taking ``settings.lane_change_s`` per lane width
+    of lateral distance (1 s without it); samples every ``dt_s`` from the instant to
+    ``horizon_s`` later [s]. Each footprint is the ego's centre point, as wide as a row
+    less a hair (:data:`REFERENCE_POINT_M` each side): between two rows' centres it meets
+    both rows' boxes, on a row's centre that row's only (see the module docstring).
     """
+    ego = local.ego
     dt = positive("dt_s", dt_s)
     steps = max(1, round(positive("horizon_s", horizon_s) / dt))
     t = np.arange(steps + 1) * dt
     dy = real("target_y_m", target_y_m) - ego.y_m
-    duration = positive("lane_change_s", lane_change_s) * max(abs(dy) / positive("lane_width_m", lane_width_m), 1e-9)
+    lane = min(local.lanes, key=lambda ln: abs(ln.centre_y_m - target_y_m))
+    per_lane = 1.0 if local.lane_change_s is None else local.lane_change_s
+    duration = per_lane * max(abs(dy) / lane.width_m, 1e-9)
     y = ego.y_m + dy * smoothstep(np.clip(t / duration, 0.0, 1.0))
-    return Footprints(t_s=real("time_s", time_s) + t, x_m=ego.x_m + ego.speed_mps * t, y_m=y,
-                      yaw_rad=np.zeros_like(t), length_m=REFERENCE_POINT_M, width_m=REFERENCE_POINT_M)
+    return Footprints(t_s=local.time_s + t, x_m=ego.x_m + ego.speed_mps * t, y_m=y, yaw_rad=np.zeros_like(t),
+                      length_m=REFERENCE_POINT_M, width_m=local.grid.cell_width_m - 2 * REFERENCE_POINT_M)
 
 
 def check_intended(local: LocalTraffic, footprints: Footprints,
@@ -569,6 +577,8 @@ def check_intended(local: LocalTraffic, footprints: Footprints,
     ``checker`` (reuse one across checks: it pools its collision objects) defaults to a
     fresh :class:`~rapq_verify.fcu.FeasibilityChecker` whose threshold is the RAU's ``tau_p``.
     """
+    if local.risk is None:
+        raise ConfigError("local.risk", None, "a LocalTraffic built with high_risk=True")
     if checker is None:
-        checker = FeasibilityChecker(float(local.risk.p_collision.min(initial=0.1)))
+        checker = FeasibilityChecker(local.tau_p)
     return checker.check(footprints, local.risk)

@@ -175,13 +175,14 @@ def test_without_lateral_speed_the_occupancy_is_unchanged_to_the_bit() -> None:
 def test_risk_set_and_the_fcu_find_the_vehicle_ahead() -> None:
     lanes = _lanes(3)
     ego = EgoState(0.0, -4.0, 25.0)
-    local = traffic_local_mdp([TrafficVehicle(30.0, -4.0, 15.0)], lanes, ego, time_s=10.0)
+    local = traffic_local_mdp([TrafficVehicle(30.0, -4.0, 15.0)], lanes, ego, TrafficSettings(lane_change_s=1.5),
+                              time_s=10.0)
     assert len(local.risk) > 0 and local.risk.t_start_s.min() >= 10.0 - local.dt_col_s
-    keep = check_intended(local, intended_footprints(ego, -4.0, 10.0, 2.0, 0.1, 1.5, 4.0))
+    keep = check_intended(local, intended_footprints(local, -4.0, 2.0, 0.1))
     assert not keep.feasible                        # 25 m/s into a car at 15 m/s, 30 m ahead: met within 2 s
     assert 10.0 < keep.witness.time_s <= 12.0
     assert keep.witness.ego_xy_m[1] == pytest.approx(-4.0)
-    swerve = check_intended(local, intended_footprints(ego, 0.0, 10.0, 2.0, 0.1, 1.5, 4.0))
+    swerve = check_intended(local, intended_footprints(local, 0.0, 2.0, 0.1))
     assert swerve.feasible                          # to the free lane on the left, out of its way in time
 
 
@@ -211,3 +212,19 @@ def test_plan_traffic_slows_behind_a_wall_and_changes_lane_to_a_free_one() -> No
 def test_bad_input_names_the_field(make, match) -> None:
     with pytest.raises(ConfigError, match=match):
         make()
+
+
+def test_a_lane_change_pays_both_rows_while_between_them() -> None:
+    """A car alongside in the target lane (2 m behind, 12 m/s slower): the centre line alone would reach the
+    target row only once the ego is well past it, but the ego's body is in both lanes from the start."""
+    from rapq_verify.planner import shield_of
+
+    lanes = _lanes(3)
+    ego = EgoState(0.0, -4.0, 30.0)
+    settings = TrafficSettings(lane_change_s=1.5)
+    local = traffic_local_mdp([TrafficVehicle(-2.0, 0.0, 18.0)], lanes, ego, settings)
+    s = local.grid.state(*local.start)
+    assert not shield_of(local.mdp).allowed[s, Action.LEFT.index]
+    assert shield_of(local.mdp).allowed[s, Action.RIGHT.index]
+    swept = local.mdp.swept_safety[s, Action.LEFT.index, int(np.argmax(local.mdp.transitions.prob[s, Action.LEFT.index]))]
+    assert set(swept.tolist()) & HIGH
