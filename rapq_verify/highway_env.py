@@ -103,8 +103,9 @@ class HighwayEnvConfig:
     monitor_horizon_s, monitor_dt_s : float
         How far ahead [s] the FCU checks the intended motion, and its sampling step [s]
         (default 2 s: the two-second rule of following distance).
-    lookahead_s : float
-        Plan moves starting this soon [s] set the planner's target lane.
+    lookahead_s : float or None
+        Plan moves starting less than this from now [s] set the planner's target lane
+        (default: one decision period, the moves that start before the next decision).
     cell_length_m, preview_m : float
         The local grid: cell length [m] and the distance ahead it covers [m].
     tau_p : float
@@ -125,7 +126,7 @@ class HighwayEnvConfig:
     monitor: bool = True
     monitor_horizon_s: float = 2.0
     monitor_dt_s: float = 0.1
-    lookahead_s: float = 1.0
+    lookahead_s: float | None = None
     cell_length_m: float = 5.0
     preview_m: float = 200.0
     tau_p: float = 0.1
@@ -159,10 +160,11 @@ class HighwayEnvConfig:
         object.__setattr__(self, "alpha", alpha)
         if not isinstance(self.monitor, bool):
             raise ConfigError("highway_env.monitor", self.monitor, "true or false")
-        look = real("highway_env.lookahead_s", self.lookahead_s)
-        if look < 0:
-            raise ConfigError("highway_env.lookahead_s", look, "a time >= 0 s")
-        object.__setattr__(self, "lookahead_s", look)
+        if self.lookahead_s is not None:
+            look = real("highway_env.lookahead_s", self.lookahead_s)
+            if look < 0:
+                raise ConfigError("highway_env.lookahead_s", look, "a time >= 0 s")
+            object.__setattr__(self, "lookahead_s", look)
         tau = probability("highway_env.tau_p", self.tau_p)
         if not 0.0 < tau < 0.5:
             raise ConfigError("highway_env.tau_p", tau, "a risk threshold with 0 < tau_p < 0.5")
@@ -187,8 +189,8 @@ class HighwayEnvConfig:
                                gamma=self.gamma, lane_change_s=lane_change_time_s)
 
     def to_mapping(self) -> dict[str, Any]:
-        """The config as a scenario file's ``[highway_env]`` table (TOML- and JSON-ready)."""
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        """The config as a scenario file's ``[highway_env]`` table (TOML- and JSON-ready; a ``None`` is left out)."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if getattr(self, f.name) is not None}
         out["target_speeds_mps"] = list(self.target_speeds_mps)
         return out
 
@@ -495,7 +497,7 @@ def run_episode(config: HighwayEnvConfig, seed: int,
             action = policy(env, info)
         elif config.policy == "planner":
             decision = plan_traffic(others, lanes, ego, config.alpha, config.target_speeds_mps, settings,
-                                    config.lookahead_s, now)
+                                    period if config.lookahead_s is None else config.lookahead_s, now)
             planner_s.append(decision.planner_s)
             certificate = max(certificate, float(decision.result.certificate.relative))
             action = planner_action(vehicle.target_lane_index[2], decision.target_lane,

@@ -459,8 +459,8 @@ class TrafficPlan:
     speed_mps : float
         The chosen speed [m/s]: the fastest candidate with a high-risk-free path (else the slowest).
     target_lane : int
-        The lane (index into the lanes given) the plan is in at the end of its moves that
-        start within the look-ahead.
+        The lane (index into the lanes given) the plan is in at the end of its first move
+        (or of its moves that start within the look-ahead).
     local : LocalTraffic
         The local MDP at the chosen speed.
     result : QResult
@@ -484,7 +484,7 @@ class TrafficPlan:
 
 def plan_traffic(vehicles: tuple[TrafficVehicle, ...] | list[TrafficVehicle], lanes: tuple[Lane, ...] | list[Lane],
                  ego: EgoState, alpha: float, speeds_mps: tuple[float, ...] | None = None,
-                 settings: TrafficSettings = TrafficSettings(), lookahead_s: float = 1.0,
+                 settings: TrafficSettings = TrafficSettings(), lookahead_s: float = 0.0,
                  time_s: float = 0.0) -> TrafficPlan:
     """The risk-averse planner's decision at one instant: a speed, a plan and its target lane.
 
@@ -495,7 +495,9 @@ def plan_traffic(vehicles: tuple[TrafficVehicle, ...] | list[TrafficVehicle], la
     slowest. Its MDP is solved at risk factor ``alpha`` (:func:`~rapq_verify.planner.solve`)
     and the greedy path is followed under the shield
     (:func:`~rapq_verify.planner.plan_path`). The target lane is the lane of the end row of
-    the last move that starts within ``lookahead_s`` of now (the ego's lane if none moves).
+    the plan's first move, or of the last move that starts less than ``lookahead_s`` from
+    now (e.g. before the next decision): a lane change the plan puts later is left to a
+    later decision (started early, it would sweep cells the plan did not check).
 
     Parameters
     ----------
@@ -506,7 +508,7 @@ def plan_traffic(vehicles: tuple[TrafficVehicle, ...] | list[TrafficVehicle], la
     speeds_mps : tuple of float, optional
         Candidate speeds [m/s] (default: the ego's speed only).
     lookahead_s : float
-        Moves starting this soon [s] set the target lane.
+        Moves starting less than this from now [s] set the target lane (0: the first move only).
 
     Returns
     -------
@@ -533,8 +535,8 @@ def plan_traffic(vehicles: tuple[TrafficVehicle, ...] | list[TrafficVehicle], la
     result = solve(chosen.mdp, alpha)
     path = plan_path(chosen.mdp, result, chosen.start, shield=shield)
     row = chosen.start[0]
-    for move in path.moves:
-        if move.col * chosen.dt_col_s < look:
+    for i, move in enumerate(path.moves):
+        if i == 0 or (move.col - chosen.start[1]) * chosen.dt_col_s < look:
             row = move.end_row
     return TrafficPlan(speed_mps=chosen.ego.speed_mps, target_lane=chosen.lane_of_row(row), local=chosen,
                        result=result, plan=path, rejected_speeds_mps=tuple(rejected),

@@ -194,9 +194,13 @@ def test_plan_traffic_slows_behind_a_wall_and_changes_lane_to_a_free_one() -> No
     slow = plan_traffic(wall, lanes, ego, 0.2, (20.0, 25.0, 30.0), settings)
     assert slow.speed_mps == 20.0 and slow.rejected_speeds_mps == (30.0, 25.0)
     free_left = [TrafficVehicle(30.0, y, 15.0) for y in (-4.0, -8.0)]
-    move = plan_traffic(free_left, lanes, ego, 0.2, (20.0, 25.0, 30.0), settings)
+    move = plan_traffic(free_left, lanes, ego, 0.2, (20.0, 25.0, 30.0), settings, lookahead_s=1.0)
     assert move.target_lane == 0                   # lane 0 is the left one (y = 0)
-    assert Action.LEFT in move.plan.actions and move.plan.shielded
+    assert move.plan.shielded
+    first = [m for m in move.plan.moves if m.col * move.local.dt_col_s < 1.0 and m.action is Action.LEFT]
+    assert first                                   # the plan moves left within the second
+    now = plan_traffic(free_left, lanes, ego, 0.2, (20.0, 25.0, 30.0), settings)       # the first move only
+    assert now.target_lane == now.local.lane_of_row(now.plan.moves[0].end_row)
     assert move.result.certificate.relative < 1e-6
 
 
