@@ -454,6 +454,8 @@ def _run_seconds(scenario: "ScenarioFile | None") -> float:
         return 0.0
     if scenario.kind == "highway":
         return 2.0 * scenario.runs * scenario.settings.horizon_s
+    if scenario.kind == "highway-env":
+        return scenario.runs * scenario.highway_env.duration_s
     return 3.0 * scenario.overtaking.horizon_s
 
 

@@ -11,6 +11,9 @@ kind           scenario                                   result
 ``overtaking`` Example 2, the bicycle and the T-junction   :class:`~rapq_verify.overtaking.OvertakingResult`
 =============  =========================================  ===============================
 
+and the plug-in kind ``highway-env`` (highway-env episodes, :class:`~rapq_verify.highway_env.HighwayEnvResult`;
+docs/highway-env.md), whose functions all live in :mod:`rapq_verify.highway_env`.
+
 Output code finds the kind of a result with :func:`kind_of` (by its type, never by the
 shape of a dict) and calls the kind's functions; the report and the recording load
 matplotlib and Rerun only when one of their functions is called.
@@ -24,6 +27,7 @@ from types import MappingProxyType
 from typing import Any, Callable, Mapping
 
 from .errors import ConfigError
+from .highway_env import HighwayEnvResult
 from .overtaking import OvertakingResult, build_overtaking, run_overtaking
 from .pipeline import HighwayRuns, run_many
 
@@ -179,6 +183,14 @@ KINDS: Mapping[str, ScenarioKind] = MappingProxyType({
         judge=_lazy("rapq_verify.verdict", "judge_overtaking"), summary=_overtaking_summary,
         report=_lazy("rapq_verify.report", "overtaking_report"),
         recording=_lazy("rapq_verify.recording", "overtaking_recording")),
+    # plug-in kind: everything it runs, judges and prints lives in rapq_verify.highway_env
+    "highway-env": ScenarioKind(
+        name="highway-env", title="highway-env (Gymnasium) episodes", result_type=HighwayEnvResult,
+        steps=_lazy("rapq_verify.highway_env", "kind_steps"), run=_lazy("rapq_verify.highway_env", "kind_run"),
+        judge=_lazy("rapq_verify.highway_env", "judge_highway_env"),
+        summary=_lazy("rapq_verify.highway_env", "kind_summary"),
+        report=_lazy("rapq_verify.highway_env", "kind_no_output"),
+        recording=_lazy("rapq_verify.highway_env", "kind_no_output")),
 })
 
 

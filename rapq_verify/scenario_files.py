@@ -80,8 +80,8 @@ from .rewards import RewardModel
 __all__ = ["Kind", "KINDS", "SHIPPED", "ScenarioFile", "ScenarioFileError", "resolve", "load", "parse", "not_a_file",
            "from_mapping", "shipped", "locate", "parse_value", "template", "OPTIONAL_KEYS", "RANGES", "range_of"]
 
-Kind = Literal["highway", "overtaking"]
-KINDS: tuple[Kind, ...] = ("highway", "overtaking")
+Kind = Literal["highway", "overtaking", "highway-env"]
+KINDS: tuple[Kind, ...] = ("highway", "overtaking", "highway-env")
 SHIPPED: tuple[str, ...] = SHIPPED_SCENARIOS
 """Names of the scenario files shipped in :mod:`rapq_verify.scenarios`."""
 
@@ -137,6 +137,9 @@ class ScenarioFile:
         Example 1's scenario and run settings (``kind = "highway"``).
     overtaking : OvertakingConfig or None
         Example 2's configuration (``kind = "overtaking"``).
+    highway_env : HighwayEnvConfig or None
+        The highway-env plug-in's configuration (``kind = "highway-env"``, its ``[highway_env]``
+        table, :func:`rapq_verify.highway_env.parse_config`).
     """
 
     kind: Kind
@@ -149,6 +152,7 @@ class ScenarioFile:
     highway: HighwayScenario | None = None
     settings: HighwaySettings | None = None
     overtaking: OvertakingConfig | None = None
+    highway_env: Any = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -161,13 +165,20 @@ class ScenarioFile:
                 or not math.isfinite(self.alpha) or self.alpha < 0:
             raise ConfigError("alpha", self.alpha, "a finite risk factor >= 0")
         object.__setattr__(self, "alpha", float(self.alpha))
-        if self.kind == "highway":
+        if self.kind == "highway-env":            # plug-in kind: its config is rapq_verify.highway_env's
+            from .highway_env import HighwayEnvConfig
+            if not (isinstance(self.highway_env, HighwayEnvConfig) and self.highway is None
+                    and self.settings is None and self.overtaking is None):
+                raise ConfigError("highway_env", self.highway_env, "a HighwayEnvConfig (and no other config)")
+            alphas = (self.highway_env.alpha,)
+        elif self.kind == "highway":
             if not (isinstance(self.highway, HighwayScenario) and isinstance(self.settings, HighwaySettings)
                     and self.overtaking is None):
                 raise ConfigError("highway", self.highway, "a HighwayScenario and HighwaySettings (and no overtaking)")
             alphas = (self.highway.alpha, self.settings.alpha)
         else:
-            if not (isinstance(self.overtaking, OvertakingConfig) and self.highway is None and self.settings is None):
+            if not (isinstance(self.overtaking, OvertakingConfig) and self.highway is None and self.settings is None
+                    and self.highway_env is None):
                 raise ConfigError("overtaking", self.overtaking, "an OvertakingConfig (and no highway)")
             alphas = (self.overtaking.alpha,)
         if any(a != self.alpha for a in alphas):
@@ -183,6 +194,9 @@ class ScenarioFile:
         if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or alpha < 0:
             raise ConfigError("alpha", alpha, "a finite risk factor >= 0")
         alpha = float(alpha)
+        if self.kind == "highway-env":
+            return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
+                                       highway_env=dataclasses.replace(self.highway_env, alpha=alpha))
         if self.kind == "highway":
             return dataclasses.replace(self, runs=runs, seed=seed, alpha=alpha,
                                        highway=dataclasses.replace(self.highway, alpha=alpha),
@@ -234,6 +248,9 @@ class ScenarioFile:
                                "seed": self.seed, "runs": self.runs, "alpha": self.alpha}
         if self.kind == "overtaking":
             out["overtaking"] = _plain(self.overtaking, exclude=("alpha",))
+            return out
+        if self.kind == "highway-env":
+            out["highway_env"] = {k: v for k, v in self.highway_env.to_mapping().items() if k != "alpha"}
             return out
         hw = self.highway
         out["grid"] = _plain(hw.grid)
@@ -498,7 +515,7 @@ def from_mapping(data: Mapping[str, Any], source: str, limits: Limits = DEFAULT_
     kind = data.get("kind", _MISSING)
     if kind not in KINDS:
         r.fail("kind", kind, " or ".join(repr(k) for k in KINDS))
-    tables = _HIGHWAY_TABLES if kind == "highway" else ("overtaking",)
+    tables = {"highway": _HIGHWAY_TABLES, "overtaking": ("overtaking",), "highway-env": ("highway_env",)}[kind]
     r.keys(data, "", _TOP + tables)
     top = {"name": str, "description": str, "seed": int, "runs": int, "alpha": float}
     head = {key: r.value(tp, data[key], key) for key, tp in top.items()}
@@ -511,6 +528,13 @@ def from_mapping(data: Mapping[str, Any], source: str, limits: Limits = DEFAULT_
     alpha = head["alpha"]
     if alpha < 0:
         r.fail("alpha", alpha, "a risk factor >= 0")
+    if kind == "highway-env":                     # plug-in kind: its own parser (rapq_verify.highway_env)
+        from .highway_env import parse_config
+        try:
+            config = parse_config(data["highway_env"], alpha)
+        except ConfigError as err:
+            r.fail(err.field, err.value, err.expected)
+        return ScenarioFile(kind=kind, source=source, highway_env=config, **head)
     if kind == "overtaking":
         config = r.dataclass(OvertakingConfig, data["overtaking"], "overtaking", fixed={"alpha": ("alpha", alpha)})
         r.ranges(data)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -130,3 +131,37 @@ def test_config_round_trips_through_its_mapping() -> None:
     assert he.parse_config(config.to_mapping()) == config
     assert he.parse_config(config.to_mapping(), alpha=0.0).alpha == 0.0
     assert config.env_config()["action"] == {"type": "DiscreteMetaAction", "target_speeds": [18.0, 24.0, 30.0]}
+
+
+def _cli(*args: str) -> "subprocess.CompletedProcess[str]":
+    import subprocess
+    import sys
+
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy")
+    return subprocess.run([sys.executable, "-m", "rapq_verify", *args], capture_output=True, text=True, env=env,
+                          timeout=600)
+
+
+SCENARIO = str(Path(he.__file__).parent / "scenarios" / "highway-env.toml")
+
+
+def test_the_scenario_file_loads_and_its_keys_are_checked() -> None:
+    from rapq_verify.scenario_files import ScenarioFileError, load
+
+    sf = load(SCENARIO)
+    assert sf.kind == "highway-env" and sf.highway_env == he.HighwayEnvConfig()
+    assert sf.with_overrides(alpha=0.0).highway_env.alpha == 0.0
+    assert sf.with_settings([("highway_env.vehicles_density", 2.0)]).highway_env.vehicles_density == 2.0
+    with pytest.raises(ScenarioFileError, match=r"highway-env\.toml \(--set\): highway_env\.policy = 'x'"):
+        sf.with_settings([("highway_env.policy", "x")])
+
+
+def test_rapq_verify_run_judges_highway_env_episodes() -> None:
+    calm = _cli("run", SCENARIO, "--runs", "1", "--set", "highway_env.duration_s=2")
+    assert calm.returncode == 0, calm.stderr
+    assert "0/1 episodes crash" in calm.stdout and "VERIFIED" in calm.stdout
+    crash = _cli("run", SCENARIO, "--runs", "1", "--seed", str(IDLE_CRASH_SEED), "--set", "highway_env.policy=idle",
+                 "--set", "highway_env.duration_s=10")
+    assert crash.returncode == 1, crash.stderr
+    assert "VIOLATED: 1/1 episodes crash; the first, seed 2, at 8.8 s" in crash.stdout
+    assert "1/1 crashes flagged before" in crash.stdout

@@ -217,7 +217,7 @@ def test_probabilities_are_found() -> None:
 
 
 @pytest.mark.parametrize(("path", "value", "key", "expected"), [
-    (("kind",), "city", "kind", "'highway' or 'overtaking'"),
+    (("kind",), "city", "kind", "'highway' or 'overtaking' or 'highway-env'"),
     (("seed",), -1, "seed", "an integer seed >= 0"),
     (("runs",), 0, "runs", "an integer number of runs >= 1"),
     (("alpha",), -0.5, "alpha", "a risk factor >= 0"),
