@@ -102,6 +102,8 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=40.0)
     parser.add_argument("--speed-seeds", type=int, default=5, help="IDM episodes timed with and without the monitor")
     parser.add_argument("--jsonl", type=Path, default=Path("out/bench-highway-env.jsonl"))
+    parser.add_argument("--only", nargs="+", default=None, help="run only these rows (e.g. 'planner a=0.2' IDLE); "
+                                                                 "no summary")
     args = parser.parse_args()
     args.jsonl.parent.mkdir(parents=True, exist_ok=True)
     done = _load(args.jsonl)
@@ -110,10 +112,15 @@ def main() -> None:
     for density in args.densities:
         for label, (policy, alpha) in POLICIES.items():
             monitor = policy == "idm"             # the monitor's false alarms are judged on IDM + MOBIL
-            table[(label, density)] = _run(args.jsonl, done, label, policy, alpha, density, seeds, args.duration_s,
-                                           monitor)
-        idm += table[("IDM+MOBIL", density)]
-        idle += _run(args.jsonl, done, "IDLE", "idle", 0.2, density, seeds, args.duration_s, True)
+            if args.only is None or label in args.only:
+                table[(label, density)] = _run(args.jsonl, done, label, policy, alpha, density, seeds,
+                                               args.duration_s, monitor)
+        if args.only is None or "IDLE" in args.only:
+            idle += _run(args.jsonl, done, "IDLE", "idle", 0.2, density, seeds, args.duration_s, True)
+        if args.only is None:
+            idm += table[("IDM+MOBIL", density)]
+    if args.only is not None:
+        return
     speed_seeds = range(args.speed_seeds)
     timed = {m: _run(args.jsonl, done, "IDM timing", "idm", 0.2, args.densities[0], speed_seeds, args.duration_s, m)
              for m in (False, True)}
@@ -133,7 +140,8 @@ def main() -> None:
         crashed = [r for r in rows if r["crashed"]]
         hit = sum(bool(r["flagged_before_crash"]) for r in crashed)
         leads = [r["lead_time_s"] for r in crashed if r["lead_time_s"] is not None]
-        lead = f", median lead {statistics.median(leads):.1f} s" if leads else ""
+        lead = (f"; flagged without a break up to the crash: {len(leads)}, median lead {statistics.median(leads):.1f} s"
+                if leads else "")
         print(f"monitor recall on {name} crashes: {_wilson(hit, len(crashed)) if crashed else '0/0'}{lead}")
     calm = [r for r in idm if not r["crashed"]]
     false = sum(bool(r["flags"]) for r in calm)

@@ -94,6 +94,8 @@ class HighwayEnvConfig:
         Decisions per second (``policy_frequency``); must divide the env's simulation frequency.
     target_speeds_mps : tuple of float
         ``DiscreteMetaAction``'s target speeds [m/s], ascending; the planner's candidate speeds.
+        Default 5 to 30 m/s in steps of 5: highway-env's own default (20, 25, 30) cannot slow
+        below 20 m/s, and its IDM traffic slows to about 14 m/s when dense.
     policy : str
         ``"planner"``, ``"idm"`` or ``"idle"`` (:data:`POLICIES`).
     alpha : float
@@ -120,7 +122,7 @@ class HighwayEnvConfig:
     vehicles_density: float = 1.0
     duration_s: float = 40.0
     policy_frequency_hz: float = 5.0
-    target_speeds_mps: tuple[float, ...] = (20.0, 25.0, 30.0)
+    target_speeds_mps: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
     policy: str = "planner"
     alpha: float = 0.2
     monitor: bool = True
