@@ -25,6 +25,7 @@ import _bench  # noqa: F401  (first: takes bench/ off sys.path, where this file 
 
 import argparse
 import json
+import math
 import os
 import statistics
 import time
@@ -57,12 +58,14 @@ def _load(path: Path) -> dict[tuple, dict]:
 
 
 def _run(path: Path, done: dict, label: str, policy: str, alpha: float, density: float, seeds: range,
-         duration_s: float, monitor: bool) -> list[dict]:
+         duration_s: float, monitor: bool, summary_only: bool = False) -> list[dict]:
     config = _config(policy, alpha, density, duration_s, monitor)
     env = None
     rows = []
     for seed in seeds:
         key = (label, density, seed, monitor)
+        if key not in done and summary_only:
+            continue
         if key not in done:
             env = make_env(config) if env is None else env
             t0 = time.perf_counter()
@@ -102,6 +105,8 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=40.0)
     parser.add_argument("--speed-seeds", type=int, default=5, help="IDM episodes timed with and without the monitor")
     parser.add_argument("--jsonl", type=Path, default=Path("out/bench-highway-env.jsonl"))
+    parser.add_argument("--summary-only", action="store_true",
+                        help="run nothing: summarise the episodes already in --jsonl")
     parser.add_argument("--only", nargs="+", default=None, help="run only these rows (e.g. 'planner a=0.2' IDLE); "
                                                                  "no summary")
     args = parser.parse_args()
@@ -114,28 +119,33 @@ def main() -> None:
             monitor = policy == "idm"             # the monitor's false alarms are judged on IDM + MOBIL
             if args.only is None or label in args.only:
                 table[(label, density)] = _run(args.jsonl, done, label, policy, alpha, density, seeds,
-                                               args.duration_s, monitor)
+                                               args.duration_s, monitor, args.summary_only)
         if args.only is None or "IDLE" in args.only:
-            idle += _run(args.jsonl, done, "IDLE", "idle", 0.2, density, seeds, args.duration_s, True)
+            idle += _run(args.jsonl, done, "IDLE", "idle", 0.2, density, seeds, args.duration_s, True,
+                         args.summary_only)
         if args.only is None:
             idm += table[("IDM+MOBIL", density)]
     if args.only is not None:
         return
     speed_seeds = range(args.speed_seeds)
-    timed = {m: _run(args.jsonl, done, "IDM timing", "idm", 0.2, args.densities[0], speed_seeds, args.duration_s, m)
-             for m in (False, True)}
+    timed = {m: _run(args.jsonl, done, "IDM timing", "idm", 0.2, args.densities[0], speed_seeds, args.duration_s, m,
+                     args.summary_only) for m in (False, True)}
 
-    print(f"\nhighway-fast-v0, 4 lanes, 50 vehicles, {args.duration_s:g} s at 5 Hz, seeds 0-{args.seeds - 1}")
+    print(f"\nhighway-fast-v0, 4 lanes, 50 vehicles, {args.duration_s:g} s at 5 Hz, seeds from 0 (n per row)")
     print(f"{'policy':14s} {'density':>7s}  {'crashes [Wilson 95 %]':26s} {'mean speed m/s':>14s} "
           f"{'lane changes/ep':>15s}")
     for (label, density), rows in table.items():
+        if not rows:
+            continue
         crashes = sum(r["crashed"] for r in rows)
         speed = statistics.mean(r["mean_speed_mps"] for r in rows)
         changes = statistics.mean(r["lane_changes"] for r in rows)
         print(f"{label:14s} {density:7g}  {_wilson(crashes, len(rows)):26s} {speed:14.2f} {changes:15.2f}")
     for density in args.densities:
-        print(f"alpha effect, density {density:g}: "
-              + _mcnemar(table[("planner a=0.2", density)], table[("planner a=0", density)]))
+        averse, neutral = table[("planner a=0.2", density)], table[("planner a=0", density)]
+        paired = {r["seed"] for r in averse} & {r["seed"] for r in neutral}
+        print(f"alpha effect, density {density:g}, {len(paired)} paired seeds: "
+              + _mcnemar([r for r in averse if r["seed"] in paired], [r for r in neutral if r["seed"] in paired]))
     for name, rows in (("IDLE", idle), ("IDM+MOBIL", idm)):
         crashed = [r for r in rows if r["crashed"]]
         hit = sum(bool(r["flagged_before_crash"]) for r in crashed)
@@ -143,6 +153,8 @@ def main() -> None:
         lead = (f"; flagged without a break up to the crash: {len(leads)}, median lead {statistics.median(leads):.1f} s"
                 if leads else "")
         print(f"monitor recall on {name} crashes: {_wilson(hit, len(crashed)) if crashed else '0/0'}{lead}")
+    if not idm:
+        return
     calm = [r for r in idm if not r["crashed"]]
     false = sum(bool(r["flags"]) for r in calm)
     print(f"monitor false alarms on non-crashing IDM+MOBIL episodes: {_wilson(false, len(calm))}")
@@ -153,9 +165,14 @@ def main() -> None:
     rates = {}
     for m, rows in timed.items():
         steps = sum(r["steps"] for r in rows)
-        rates[m] = steps / sum(r["wall_s"] for r in rows)            # the whole loop: observe, env.step, monitor
-    print(f"env steps/s: {rates[False]:.1f} alone, {rates[True]:.1f} with the monitor "
-          f"(ratio {rates[True] / rates[False]:.2f}; IDM+MOBIL, {len(speed_seeds)} seeds)")
+        rates[m] = steps / sum(r["wall_s"] for r in rows) if rows else math.nan   # the loop: observe, step, monitor
+    if all(timed.values()):
+        print(f"env steps/s: {rates[False]:.1f} alone, {rates[True]:.1f} with the monitor "
+              f"(ratio {rates[True] / rates[False]:.2f}; IDM+MOBIL, {len(timed[True])} seeds)")
+    steps = sum(r["steps"] for r in idm)
+    wall, mon = sum(r["wall_s"] for r in idm), sum(r["monitor_s"] for r in idm)
+    print(f"within the monitored IDM+MOBIL episodes: {steps / (wall - mon):.1f} steps/s without the monitor's "
+          f"share, {steps / wall:.1f} with it (ratio {(wall - mon) / wall:.2f})")
 
 
 if __name__ == "__main__":
