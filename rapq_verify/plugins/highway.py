@@ -446,9 +446,10 @@ def compiled_program(scenario: HighwayScenario, settings: HighwaySettings) -> tu
     Returns
     -------
     tuple
-        ``((program,), {})`` when it compiled, ``((), {})`` when refused (the runs fall back).
+        ``((program,), {})`` when it compiled (whatever status its first solve ended with),
+        ``((), {})`` when its range was refused before any solve (the runs fall back).
     """
-    from ..errors import SolverError
+    from ..errors import RangeError, SolverError
     from ..planner import draw_preview_samples, kernel_of, program_for
 
     mdp, _cell, _controller = plan_mdp(scenario, settings, scenario.initial_state(), scenario.predicted())
@@ -458,9 +459,12 @@ def compiled_program(scenario: HighwayScenario, settings: HighwaySettings) -> tu
     program = program_for(kernel)
     try:
         program.solve(kernel)
+    except RangeError:
+        return (), {}                 # refused before any solve: nothing compiled to share
     except SolverError:
-        pass                          # refused or failed: nothing compiled to share
-    return ((program,) if program.solves > 0 else ()), {}
+        pass                          # solved without an optimal status: compiled all the same; the runs
+                                      # meet the status themselves and fall back (recorded)
+    return (program,), {}
 
 
 def share_program(scenario: HighwayScenario, settings: HighwaySettings) -> tuple[str, Callable[[], tuple[tuple, dict]]] | None:
