@@ -12,6 +12,7 @@ plain implementation it replaced, kept as the tests' oracle (``tests/hybrid/orac
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import sys
 from pathlib import Path
@@ -138,7 +139,7 @@ def fast_paths(repeats: int, scenario: HighwayScenario, settings: HighwaySetting
 
 
 def fcu_against_sat(repeats: int, tracker: hybrid.LateralTracker, settings: HighwaySettings,
-                    reference: hybrid.LateralReference, risk) -> None:
+                    reference: hybrid.LateralReference, risk: RiskSet) -> None:
     """The FCU check (FCL engine, numpy pre-filter) against the numpy separating-axis check of the same
     boxes (same broad phase, no FCL; tests/rapq_verify/oracles.py sat_check), judged ratio FCU / SAT <= 1.2.
 
@@ -155,12 +156,12 @@ def fcu_against_sat(repeats: int, tracker: hybrid.LateralTracker, settings: High
         fp = _footprints_of(run, 0.0, 1, hybrid.EGO_LENGTH_M, hybrid.EGO_WIDTH_M)
         checker = FeasibilityChecker(settings.p_threshold)
         result = checker.check(fp, risk)
-        feasible, pairs = sat_check(fp, risk, settings.p_threshold)
+        feasible, _pairs = sat_check(fp, risk, settings.p_threshold)
         narrow = checker.n_narrow
         if {(int(f), int(b)) for f, b in result.pairs} != fresh_fcl_pairs(fp, risk):
             raise SystemExit("the FCU and fresh FCL objects disagree")
-        t_fcu = median_s(lambda: checker.check(fp, risk), repeats)
-        t_sat = median_s(lambda: sat_check(fp, risk, settings.p_threshold), repeats)
+        t_fcu = median_s(functools.partial(checker.check, fp, risk), repeats)
+        t_sat = median_s(functools.partial(sat_check, fp, risk, settings.p_threshold), repeats)
         same = "same verdict" if feasible == result.feasible else "VERDICT DIFFERS"
         print(f"{name:46s} {t_fcu * 1e3:8.3f} ms  {t_sat * 1e3:8.3f} ms {t_fcu / t_sat:8.2f}  {result.n_overlaps:5d} "
               f"{narrow:6d}  ({same}; judged FCU/SAT <= 1.2)")

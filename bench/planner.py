@@ -20,11 +20,14 @@ Usage: ``python bench/planner.py [--repeats N] [--max-states N]``.
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib
 import math
 import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any, Callable
 
 from _bench import median_s  # first: keeps bench/ off sys.path
 
@@ -33,27 +36,33 @@ from scipy.special import logsumexp
 
 import hybrid
 from rapq_verify.errors import RangeError
-from rapq_verify.highway import highway_local_mdp, paper_highway
+from rapq_verify.highway import HighwayScenario, PredictedVehicle, highway_local_mdp, paper_highway
 from rapq_verify.mdp import GridSpec, LocalMDP, _grid_transitions
 from rapq_verify.pipeline import HighwaySettings, plan_mdp
-from rapq_verify.planner import ConvexProgram, kernel_of, shifted_q, solve, value_iteration
+from rapq_verify.planner import ConvexProgram, Kernel, QResult, kernel_of, shifted_q, solve, value_iteration
+
+#: One line of the benchmark's table: what, median seconds, ratio (or None), note.
+Row = tuple[str, float, float | None, str]
 
 
-def plain_value_iteration(kernel, rtol: float = 1e-10) -> np.ndarray:
+def plain_value_iteration(kernel: Kernel, rtol: float = 1e-10) -> np.ndarray:
     """Textbook numpy value iteration of ``kernel``'s exact-form operator on its (S, A, K) arrays:
     the same stopping rule as the planner's, no certificate, a new array per operation."""
     n_s, n_a = kernel.shape
     term = kernel.terminal
     succ = np.where(kernel.cont & ~term[:, None, None], kernel.next_state, n_s)
-    g = kernel.discount[None, :, None]
+    g = kernel.fast_discount[None, :, None]
     factor = kernel.gamma * kernel.horizon_factor()
+    logw, cost = kernel.logw, kernel.cost          # a kernel has those its alpha reads
     q = np.zeros((n_s, n_a))
     while True:
         vn = np.append(q.min(axis=1), 0.0)[succ]
         if kernel.alpha > 0:
-            nq = logsumexp(kernel.logw + kernel.alpha * g * vn, axis=2) / kernel.alpha
+            assert logw is not None
+            nq = logsumexp(logw + kernel.alpha * g * vn, axis=2) / kernel.alpha
         else:
-            nq = (kernel.prob * (kernel.cost + g * vn)).sum(axis=2)
+            assert cost is not None
+            nq = (kernel.prob * (cost + g * vn)).sum(axis=2)
         nq[term] = 0.0
         step = np.abs(nq - q).max()
         q = nq
@@ -61,13 +70,15 @@ def plain_value_iteration(kernel, rtol: float = 1e-10) -> np.ndarray:
             return q
 
 
-def storm_model(kernel, folder: Path):
+def storm_model(kernel: Kernel, folder: Path) -> tuple[Callable[[], Any], int]:
     """The risk-neutral ``kernel`` as a Storm MDP (DRN): action costs, discount as the probability
     of going on, a sink for the rest; ``Rmin=? [F "sink"]`` is then the planner's V."""
-    import stormpy  # noqa: PLC0415  bench-only dependency
+    # imported by name: stormpy is a bench-only dependency without type information
+    stormpy: Any = importlib.import_module("stormpy")
 
     n_s, n_a = kernel.shape
     sink = n_s
+    assert kernel.cost is not None   # risk neutral: the kernel has costs
     cost = (kernel.prob * kernel.cost).sum(axis=2)
     lines = []
     n_choices = 1
@@ -78,7 +89,7 @@ def storm_model(kernel, folder: Path):
             n_choices += 1
             continue
         for a in range(n_a):
-            g = float(kernel.discount[a])
+            g = float(kernel.fast_discount[a])
             lines.append(f"\taction {a} [{float(cost[s, a])!r}]")
             mass: dict[int, float] = {}
             for k in np.nonzero(kernel.prob[s, a] > 0)[0]:
@@ -101,7 +112,7 @@ def storm_model(kernel, folder: Path):
     return lambda: stormpy.model_checking(model, prop, environment=env), n_s
 
 
-def paired(fast, base, repeats: int) -> tuple[float, float, float]:
+def paired(fast: Callable[[], object], base: Callable[[], object], repeats: int) -> tuple[float, float, float]:
     """Medians of ``fast`` and ``base`` timed alternately (after one untimed call each), and the median
     of the per-pair ratios fast / base: on a loaded machine a pair sees the same load, so the ratio
     is far steadier than the ratio of the two medians."""
@@ -119,15 +130,18 @@ def paired(fast, base, repeats: int) -> tuple[float, float, float]:
     return statistics.median(t_fast), statistics.median(t_base), statistics.median(ratios)
 
 
-def next_instant(scenario, speed_mps: float, columns: int = 1):
+def next_instant(scenario: HighwayScenario, speed_mps: float,
+                 columns: int = 1) -> tuple[float, tuple[PredictedVehicle, ...]]:
     """Ego and traffic ``columns`` columns of the ego's travel later (constant speeds)."""
     dt = columns * scenario.grid.cell_length_m / speed_mps
     x = np.array([v.x_m + v.speed_mps * dt for v in scenario.vehicles])
     return scenario.ego_x_m + columns * scenario.grid.cell_length_m, scenario.predicted(x_m=x)
 
 
-def replan_rows(name: str, first: LocalMDP, second: LocalMDP, repeats: int, folder: Path) -> list:
-    rows = []
+def replan_rows(name: str, first: LocalMDP, second: LocalMDP, repeats: int, folder: Path) -> list[Row]:
+    rows: list[Row] = []
+    if second.grid is None:
+        raise SystemExit(f"{name}: the second MDP has no grid to shift the warm start onto")
     for alpha in (0.0, 0.2):
         previous = solve(first, alpha)
         warm = shifted_q(previous, second.grid, 1)
@@ -145,9 +159,17 @@ def replan_rows(name: str, first: LocalMDP, second: LocalMDP, repeats: int, fold
         plain_q = plain_value_iteration(kernel)
         if np.abs(plain_q - cold.q).max() > 2 * cold.certificate.bound + 1e-9 * np.abs(cold.q).max():
             raise SystemExit("the plain value iteration disagrees with the planner")
-        replan = lambda: solve(second, alpha, warm_start=warm)  # noqa: E731
-        t_hot, t_cold, r_cold = paired(replan, lambda: solve(second, alpha), repeats)
-        _t, t_plain, r_plain = paired(replan, lambda: plain_value_iteration(kernel), repeats)
+        def replan(alpha: float = alpha, warm: np.ndarray = warm) -> QResult:
+            return solve(second, alpha, warm_start=warm)
+
+        def cold_solve(alpha: float = alpha) -> QResult:
+            return solve(second, alpha)
+
+        def plain(kernel: Kernel = kernel) -> np.ndarray:
+            return plain_value_iteration(kernel)
+
+        t_hot, t_cold, r_cold = paired(replan, cold_solve, repeats)
+        _t, t_plain, r_plain = paired(replan, plain, repeats)
         what = "risk neutral" if alpha == 0 else f"alpha = {alpha}"
         rows.append((f"{name}, {what}: replan (warm, kernel + VI + cert)", t_hot, None,
                      f"{hot.iterations} sweeps (cold {cold.iterations}); |dQ| and policies within bounds: {same} "
@@ -164,19 +186,19 @@ def replan_rows(name: str, first: LocalMDP, second: LocalMDP, repeats: int, fold
                 continue
             result = check()
             v = np.array([result.get_value(s) for s in range(n_s)])
-            agree = float(np.abs(v - cold.values).max() / np.abs(cold.values).max())
+            storm_gap = float(np.abs(v - cold.values).max() / np.abs(cold.values).max())
             _t, t_storm, r_storm = paired(replan, check, repeats)
             rows.append((f"{name}, {what}: Storm 2.0.0 optimistic VI", t_storm, r_storm,
-                         f"replan / Storm, paired (judged: <= 1); |V_storm - V| {agree:.1e} rel"))
+                         f"replan / Storm, paired (judged: <= 1); |V_storm - V| {storm_gap:.1e} rel"))
     return rows
 
 
-def grid_kernel(n_states: int, alpha: float, seed: int = 0):
+def grid_kernel(n_states: int, alpha: float, seed: int = 0) -> Kernel:
     """A risk-averse kernel on an 11-row grid of about ``n_states`` states: the paper's one-column moves
     (``grid_transitions``), random cell costs (Normal laws, costs 0-10, 2 % of cells absorbing), built
     directly (:func:`~rapq_verify.planner._kernel.build_kernel`) to keep the memory of millions of states low."""
-    from rapq_verify.mdp import grid_transitions  # noqa: PLC0415
-    from rapq_verify.planner._kernel import build_kernel  # noqa: PLC0415
+    from rapq_verify.mdp import grid_transitions
+    from rapq_verify.planner._kernel import build_kernel
 
     cols = max(39, n_states // 11)
     grid = GridSpec(rows=11, cols=cols, cell_width_m=2.0, cell_length_m=3.5, y_min_m=-11.0, x_min_m=-1.75)
@@ -192,14 +214,16 @@ def grid_kernel(n_states: int, alpha: float, seed: int = 0):
                         mean_cost=m, terminal=terminal, alpha=alpha, gamma=0.3, variant="nested", horizon=None)
 
 
-def growth_rows(max_states: int, repeats: int, report) -> None:
-    sizes, times, plain = [], [], []
+def growth_rows(max_states: int, repeats: int, report: Callable[[Row], None]) -> None:
+    sizes: list[int] = []
+    times: list[float] = []
+    plain: list[float] = []
     n = 500_000
     while n <= max_states:
         kernel = grid_kernel(n, 0.2)
         r = value_iteration(kernel)
-        t = median_s(lambda: value_iteration(kernel), repeats)
-        t_plain = median_s(lambda: plain_value_iteration(kernel), 1, warm_up=False)    # slow: once
+        t = median_s(functools.partial(value_iteration, kernel), repeats)
+        t_plain = median_s(functools.partial(plain_value_iteration, kernel), 1, warm_up=False)    # slow: once
         sweeps = r.iterations + 1                        # and the certificate's
         n_s = kernel.shape[0]
         sizes.append(n_s)
@@ -216,7 +240,7 @@ def growth_rows(max_states: int, repeats: int, report) -> None:
                 f"{slope:.3f} (judged: <= 1.1); plain numpy {slope_plain:.3f}"))
 
 
-def convex_rows(repeats: int) -> list:
+def convex_rows(repeats: int) -> list[Row]:
     alpha = 0.2
     mdp = paper_highway().mdp()
     small = mdp.with_rewards(mdp.rewards.scaled(1e-3))
@@ -267,7 +291,7 @@ def main() -> None:
     print(f"planner benchmark: gamma = {scenario.gamma}, medians of {max(3, args.repeats // 5)}-{args.repeats * 4} runs")
     print(f"{'what':62s} {'median':>11s} {'ratio':>7s}  note")
 
-    def report(row) -> None:
+    def report(row: Row) -> None:
         name, t, ratio, note = row
         shown = "-" if math.isnan(t) else f"{t * 1e3:8.3f} ms"
         r = "-" if ratio is None else f"{ratio:7.2f}"

@@ -217,7 +217,7 @@ class _RiskIndex:
     """The broad phase of one :class:`RiskSet`, built once per risk set: box centres and half
     sizes, and each box's FCL object, made when a check first needs it and kept."""
 
-    __slots__ = ("risk", "cx", "cy", "bx", "by", "objects")
+    __slots__ = ("bx", "by", "cx", "cy", "objects", "risk")
 
     def __init__(self, risk: RiskSet) -> None:
         self.risk = risk
@@ -296,7 +296,7 @@ class FeasibilityChecker:
         used: dict[tuple[float, float], int] = {}
         placed: dict[int, fcl.CollisionObject] = {}
         out = np.zeros(feet.size, dtype=bool)
-        for i, (f, b) in enumerate(zip(feet.tolist(), boxes.tolist())):
+        for i, (f, b) in enumerate(zip(feet.tolist(), boxes.tolist(), strict=True)):
             obj = placed.get(f)
             if obj is None:
                 key = (float(footprints.length_m[f]), float(footprints.width_m[f]))
@@ -336,7 +336,8 @@ def _candidate_pairs(footprints: Footprints, risk: RiskSet) -> tuple[np.ndarray,
     """
     t = footprints.t_s
     if t.size > 1 and np.any(t[1:] < t[:-1]):
-        return np.nonzero(_candidates(footprints, risk))
+        f_idx, b_idx = np.nonzero(_candidates(footprints, risk))
+        return f_idx, b_idx
     # t_start <= t + slab and t - slab <= t_end: both sides are monotone in t, so each box
     # meets a contiguous run [lo, hi) of the sorted footprints
     lo = np.searchsorted(t + _SLAB_S, risk.t_start_s, side="left")

@@ -26,7 +26,7 @@ import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 from .._atomic import write_texts
 from .._json import canonical_json
@@ -112,7 +112,8 @@ def run_campaign(spec: CampaignSpec, out: str | Path, *, backend: Backend = "poo
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise ConfigError("workers", workers, "an integer number of processes >= 1")
     timeout_s = CONNECT_TIMEOUT_S if connect_timeout_s is None else connect_timeout_s
-    client = connect(scheduler, timeout_s) if backend == "dask" else None     # before anything is written
+    # before anything is written; backend "dask" has a scheduler (checked above)
+    client = connect(scheduler, timeout_s) if backend == "dask" and scheduler else None
     try:
         with RunStore(out, spec) as store:
             return _run(spec, store, backend, workers, client, scheduler, share_artefacts, on_start, on_record)
@@ -155,7 +156,7 @@ def _run(spec: CampaignSpec, store: RunStore, backend: Backend, workers: int | N
             on_record(record)
     except VerifyError:
         raise
-    except Exception as err:      # noqa: BLE001 - a backend's own failure, told in one line
+    except Exception as err:
         raise WorkerError(f"the {backend} backend failed ({type(err).__name__}: {' '.join(str(err).split())}); "
                           f"{len(done)} of {spec.n_runs} runs are stored in {store.runs_dir}: rerun the same "
                           "command to resume") from err
@@ -269,7 +270,7 @@ _OUTCOMES = {
 }
 
 
-def runs_table(spec: CampaignSpec, records: list[Mapping[str, Any]]) -> str:
+def runs_table(spec: CampaignSpec, records: Sequence[Mapping[str, Any]]) -> str:
     """``runs.csv``: one row per run, its sweep values as columns ``sweep:KEY``, then its outcomes."""
     variants = {v.index: v for v in spec.variants}
     sweep_keys = [key for key, _ in spec.sweep]

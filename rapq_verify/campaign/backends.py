@@ -22,7 +22,7 @@ import signal
 import socket
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from typing import Any, Iterator, Literal
+from typing import Any, Iterable, Iterator, Literal
 
 from ..errors import ConfigError
 from .runs import SharedArtefacts, execute, install
@@ -56,7 +56,7 @@ def default_workers(pending_runs: int | None = None) -> int:
     return min(cores, max(1, int(pending_runs) // RUNS_PER_WORKER))
 
 
-def run_serial(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None) -> Iterator[dict]:
+def run_serial(tasks: Iterable[RunTask], artefacts: SharedArtefacts | None) -> Iterator[dict]:
     """One run after another in this process."""
     install(artefacts)
     for task in tasks:
@@ -112,7 +112,7 @@ def execute_chunk(tasks: tuple[RunTask, ...]) -> list[dict]:
     return [execute(task, None) for task in tasks]
 
 
-def run_pool(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, workers: int) -> Iterator[dict]:
+def run_pool(tasks: Iterable[RunTask], artefacts: SharedArtefacts | None, workers: int) -> Iterator[dict]:
     """A local pool of ``workers`` processes running chunks of tasks (:func:`chunk_size`); at most
     ``2 * workers`` chunks are queued at a time.
 
@@ -126,9 +126,9 @@ def run_pool(tasks: tuple[RunTask, ...], artefacts: SharedArtefacts | None, work
                                     "rapq_verify.campaign._warm"])
     executor = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_pool_worker_start,
                                    initargs=(os.getpid(), artefacts))
-    tasks = tuple(tasks)
-    size = chunk_size(len(tasks), workers)
-    queue = iter([tasks[i:i + size] for i in range(0, len(tasks), size)])
+    batch = tuple(tasks)
+    size = chunk_size(len(batch), workers)
+    queue = iter([batch[i:i + size] for i in range(0, len(batch), size)])
     running: set = set()
     try:
         while True:
@@ -220,7 +220,7 @@ def probe(scheduler: str, timeout_s: float) -> None:
             if not 16 <= total <= _MAX_HANDSHAKE:
                 raise ConnectionError(f"the server's first message is not a Dask handshake (length {total})")
             payload = read(sock, total)
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         raise ConfigError("--scheduler", scheduler, f"a Dask scheduler answering within {timeout_s:g} s (no "
                                                     "handshake came: is something else listening there?)") from None
     except OSError as err:

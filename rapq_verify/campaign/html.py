@@ -101,7 +101,7 @@ def _fig_bands(fig: Figure, report: Mapping[str, Any]) -> str:
     axes = fig.subplots(len(rows), 1, sharex=True, sharey=True, squeeze=False)[:, 0]
     medians = [(np.array(r["lateral_band"]["time_s"], dtype=float), np.array(r["lateral_band"]["y_q50_m"],
                                                                             dtype=float)) for _i, r in rows]
-    for ax, (i, r) in zip(axes, rows):
+    for ax, (i, r) in zip(axes, rows, strict=True):
         colour = palette.variant_colour(i)
         band = r["lateral_band"]
         t = np.array(band["time_s"], dtype=float)
@@ -162,7 +162,7 @@ def render_campaign_html(report: Mapping[str, Any], timings: Mapping[str, Any]) 
              f"<div class='verdict {_esc(verdict['status'])}'>Verdict: <b>{_esc(verdict['status'].upper())}</b> "
              f"&mdash; {_esc(verdict['summary'])}<br>property: {_esc(report['property'])}</div>",
              "<h2>Variants</h2>"]
-    rows = []
+    rows: list[Mapping[str, Any]] = []
     key = rate_key(report)
     for r in [{"label": "all runs", **report["overall"]}] + list(report["variants"]):
         col, q = r[key], r["quantiles"]

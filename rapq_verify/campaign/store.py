@@ -181,7 +181,10 @@ class RunStore:
             package versions than the coordinator's (e.g. a Dask worker's environment).
         """
         task = self.spec.task_of_key(record.get("key"))
-        why = "no run of this campaign has this key" if task is None else self.problem(record, task)
+        if task is None:
+            raise ConfigError("record.key", record.get("key"),
+                              "the record of one of this campaign's runs (no run of this campaign has this key)")
+        why = self.problem(record, task)
         if why is not None:
             raise ConfigError("record.key", record.get("key"), f"the record of one of this campaign's runs ({why})")
         mine = package_versions()

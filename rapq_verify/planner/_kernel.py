@@ -43,6 +43,18 @@ VARIANTS = ("nested", "paper")
 FORMS = ("exact", "relaxed")
 
 
+def _present(name: str, arr: np.ndarray | None, needed: str) -> np.ndarray:
+    """``arr``, which the operator at hand reads; a :class:`ConfigError` naming it if it is missing."""
+    if arr is None:
+        raise ConfigError(name, None, needed)
+    return arr
+
+
+def _lay(arr: np.ndarray) -> np.ndarray:
+    """The sweep layout of a per-entry array: (S, A, K) -> (K, A, S), contiguous."""
+    return np.ascontiguousarray(np.transpose(arr, (2, 1, 0)))
+
+
 @dataclass(frozen=True, slots=True)
 class Kernel:
     """Arrays of one Bellman operator; see the module docstring.
@@ -69,6 +81,7 @@ class Kernel:
     horizon: int | None
     discount: np.ndarray | None = None
     ce: np.ndarray | None = None
+    fast_discount: np.ndarray = field(init=False, repr=False, compare=False)
     fast_succ: np.ndarray = field(init=False, repr=False, compare=False)
     fast_weight: np.ndarray = field(init=False, repr=False, compare=False)
     fast_cost: np.ndarray | None = field(init=False, repr=False, compare=False)
@@ -85,33 +98,42 @@ class Kernel:
             raise ConfigError("kernel.discount", self.discount, f"{n_a} discounts in (0, gamma = {self.gamma}]")
         discount.setflags(write=False)
         object.__setattr__(self, "discount", discount)
+        object.__setattr__(self, "fast_discount", discount)   # the same array, typed as present
         term = self.terminal[:, None, None]
         first = np.zeros(self.prob.shape, dtype=bool)
         first[:, :, 0] = True
         succ = np.where(self.cont & ~term, self.next_state, n_s)
+        cost: np.ndarray | None
         if self.alpha > 0:
-            weight = np.where(term, np.where(first, 0.0, -np.inf), self.logw)
+            logw = _present("kernel.logw", self.logw, "the per-entry log weights (alpha > 0)")
+            weight = np.where(term, np.where(first, 0.0, -np.inf), logw)
             cost = None
         else:
             weight = np.where(term, first.astype(float), self.prob)
-            cost = np.where(term, 0.0, self.cost)
-        lay = lambda arr: np.ascontiguousarray(np.transpose(arr, (2, 1, 0)))  # (S, A, K) -> (K, A, S)
-        object.__setattr__(self, "fast_succ", lay(succ))
-        object.__setattr__(self, "fast_weight", lay(weight))
-        object.__setattr__(self, "fast_cost", None if cost is None else lay(weight * cost))
+            cost = np.where(term, 0.0, _present("kernel.cost", self.cost, "the per-entry costs (alpha = 0)"))
+        object.__setattr__(self, "fast_succ", _lay(succ))
+        object.__setattr__(self, "fast_weight", _lay(weight))
+        fast_cost = None if cost is None else _lay(weight * cost)
+        object.__setattr__(self, "fast_cost", fast_cost)
         if self.alpha > 0 and self.ce is None:
             raise ConfigError("kernel.ce", None, "the per-entry certainty equivalents (alpha > 0)")
-        stable = self.stable
-        object.__setattr__(self, "fast_ce", lay(np.where(term, 0.0, self.ce)) if stable else None)
-        object.__setattr__(self, "fast_p", lay(np.where(term, first.astype(float), self.prob)) if stable else None)
+        if self.stable:
+            # stable implies alpha > 0, so ce was checked present just above
+            ce = _present("kernel.ce", self.ce, "the per-entry certainty equivalents (alpha > 0)")
+            object.__setattr__(self, "fast_ce", _lay(np.where(term, 0.0, ce)))
+            object.__setattr__(self, "fast_p", _lay(np.where(term, first.astype(float), self.prob)))
+        else:
+            object.__setattr__(self, "fast_ce", None)
+            object.__setattr__(self, "fast_p", None)
         # per-sweep constants of value iteration's loop (planner.operators.Sweeper)
         object.__setattr__(self, "fast_gain", (self.alpha * discount[:, None]) if self.alpha > 0 else discount[:, None])
-        object.__setattr__(self, "fast_cost_sum", None if cost is None else self.fast_cost.sum(axis=0))
+        object.__setattr__(self, "fast_cost_sum", None if fast_cost is None else fast_cost.sum(axis=0))
         # what the rounding bound of the certificate (planner.result.rounding_bound) reads of the kernel
         live = (self.prob > 0) & ~self.terminal[:, None, None]
         if live.any():
             n = self.prob.shape[2] + 3
-            per_entry = self.ce if self.alpha > 0 else self.cost
+            per_entry = (_present("kernel.ce", self.ce, "the per-entry certainty equivalents (alpha > 0)")
+                         if self.alpha > 0 else _present("kernel.cost", self.cost, "the per-entry costs (alpha = 0)"))
             mass = self.prob.sum(axis=2)[~self.terminal]
             log_p = float(np.abs(np.log(self.prob[live])).max()) if self.alpha > 0 else 0.0
             consts = (n, float(np.abs(per_entry[live]).max()),
@@ -143,9 +165,9 @@ class Kernel:
         if not live.any():
             return 0.0, 0.0
         if self.alpha > 0:
-            ce = self.ce[live]
+            ce = _present("kernel.ce", self.ce, "the per-entry certainty equivalents (alpha > 0)")[live]
         else:
-            ce = self.cost[live]
+            ce = _present("kernel.cost", self.cost, "the per-entry costs (alpha = 0)")[live]
         return float(ce.min()), float(ce.max())
 
     def horizon_factor(self) -> float:
@@ -218,20 +240,25 @@ def build_kernel(next_state: np.ndarray, cont: np.ndarray, prob: np.ndarray, *,
     """
     with np.errstate(divide="ignore"):
         logp = np.log(prob)
-    logw = cost = ce = None
+    logw: np.ndarray | None = None
+    cost: np.ndarray | None = None
+    ce: np.ndarray | None = None
     if alpha > 0:
         if variant == "nested":
-            logw = logp + np.where(prob > 0, logmgf_alpha, 0.0)
-            ce = np.where(prob > 0, logmgf_alpha, 0.0) / alpha
+            lm = _present("logmgf_alpha", logmgf_alpha, "log E exp(alpha R) per entry (alpha > 0, nested)")
+            logw = logp + np.where(prob > 0, lm, 0.0)
+            ce = np.where(prob > 0, lm, 0.0) / alpha
         else:
-            g_alpha = logsumexp(logp + np.where(prob > 0, logmgf_alpha_gamma, 0.0), axis=2)
+            lmg = _present("logmgf_alpha_gamma", logmgf_alpha_gamma,
+                           "log E exp(alpha gamma R) per entry (alpha > 0, paper)")
+            g_alpha = logsumexp(logp + np.where(prob > 0, lmg, 0.0), axis=2)
             logw = logp + g_alpha[:, :, None]
             # g_a(s) itself is an entropic mean: of gamma CE_{alpha gamma}(R_k), at alpha
-            g = entropic_mean(np.where(prob > 0, logmgf_alpha_gamma, 0.0) / alpha, prob, alpha, axis=2)
+            g = entropic_mean(np.where(prob > 0, lmg, 0.0) / alpha, prob, alpha, axis=2)
             ce = np.broadcast_to(g[:, :, None], prob.shape).copy()
     else:
         factor = 1.0 if variant == "nested" else gamma
-        cost = factor * np.where(prob > 0, mean_cost, 0.0)
+        cost = factor * np.where(prob > 0, _present("mean_cost", mean_cost, "E R per entry (alpha = 0)"), 0.0)
     discount = None if steps is None or np.all(np.asarray(steps) == 1) else gamma ** np.asarray(steps, dtype=float)
     return Kernel(next_state=next_state, cont=cont, prob=prob, logw=logw, cost=cost, ce=ce,
                   terminal=terminal, alpha=alpha, gamma=gamma, variant=variant, horizon=horizon, discount=discount)

@@ -60,7 +60,7 @@ import cvxpy as cp
 import numpy as np
 
 from ..errors import ConfigError, RangeError, SolverError
-from ._kernel import Form, Kernel
+from ._kernel import Form, Kernel, _present
 from .result import QResult, finish
 
 __all__ = ["ConvexProgram", "ConvexSettings", "program_for", "cached_programs", "install_programs",
@@ -119,7 +119,7 @@ class ConvexProgram:
         self.settings = settings
         self.risk_averse = kernel.alpha > 0
         self.gamma = kernel.gamma
-        self.discount = tuple(float(d) for d in kernel.discount)
+        self.discount = tuple(float(d) for d in kernel.fast_discount)
         self._next = np.array(kernel.next_state, copy=True)
         n_s, n_a, n_k = kernel.next_state.shape
         self._shape = (n_s, n_a)
@@ -171,7 +171,8 @@ class ConvexProgram:
         objective = cp.Maximize(cp.sum(u) + sum((cp.sum(x) for x in aux), start=cp.Constant(0.0)))
         self._u = u
         self.problem = cp.Problem(objective, cons)
-        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - a construction bug
+        # cvxpy's compute_once decorator is typed Callable[[T], R], dropping is_dcp's own `dpp: bool = False`
+        if not self.problem.is_dcp(dpp=True):  # type: ignore[call-arg]  # pragma: no cover - a construction bug
             raise SolverError("the program is not DPP-convex", solver=self.name, status="build")
         self.build_s = time.perf_counter() - t0
         self.solves = 0
@@ -211,7 +212,7 @@ class ConvexProgram:
         return ("convex" if self.risk_averse else "lp") + f"-{self.form}/CLARABEL"
 
     def _check_structure(self, kernel: Kernel) -> None:
-        if (kernel.alpha > 0) != self.risk_averse or tuple(kernel.discount) != self.discount \
+        if (kernel.alpha > 0) != self.risk_averse or tuple(kernel.fast_discount) != self.discount \
                 or kernel.next_state.shape != self._next.shape or not np.array_equal(kernel.next_state, self._next):
             raise ConfigError("kernel", "another structure",
                               "a model with the successor pattern, gamma and alpha > 0 / = 0 this program was built for")
@@ -220,13 +221,15 @@ class ConvexProgram:
         """Load ``kernel`` into the Parameters; return the shift ``q0``."""
         term_rows = np.repeat(kernel.terminal, kernel.shape[1])
         if not self.risk_averse:
-            coef = np.where(kernel.cont, kernel.discount[:, None] * kernel.prob, 0.0).reshape(-1, kernel.prob.shape[2])
-            const = (kernel.prob * kernel.cost).sum(axis=2).ravel()
+            cost = _present("kernel.cost", kernel.cost, "the per-entry costs (alpha = 0)")
+            coef = np.where(kernel.cont, kernel.fast_discount[:, None] * kernel.prob, 0.0).reshape(-1, kernel.prob.shape[2])
+            const = (kernel.prob * cost).sum(axis=2).ravel()
             coef[term_rows] = 0.0
             const[term_rows] = 0.0
             self._load(coef, const)
             return 0.0
-        a, g = kernel.alpha, kernel.discount[:, None]
+        a, g = kernel.alpha, kernel.fast_discount[:, None]
+        logw = _present("kernel.logw", kernel.logw, "the per-entry log weights (alpha > 0)")
         lo, hi = kernel.q_bounds()
         log_range = a * (hi - lo)
         if not log_range <= self.settings.max_log_range:
@@ -237,8 +240,8 @@ class ConvexProgram:
                 solver=self.name, log_range=log_range)
         q0 = 0.5 * (lo + hi)
         with np.errstate(over="ignore"):
-            coef = np.where(kernel.cont, np.exp(kernel.logw + a * (g - 1.0) * q0), 0.0)
-            const = np.where(~kernel.cont & (kernel.prob > 0), np.exp(kernel.logw - a * q0), 0.0).sum(axis=2)
+            coef = np.where(kernel.cont, np.exp(logw + a * (g - 1.0) * q0), 0.0)
+            const = np.where(~kernel.cont & (kernel.prob > 0), np.exp(logw - a * q0), 0.0).sum(axis=2)
         coef = coef.reshape(-1, kernel.prob.shape[2])
         const = const.ravel()
         coef[term_rows] = 0.0
@@ -346,7 +349,7 @@ def program_for(kernel: Kernel, form: Form = "exact", settings: ConvexSettings =
     program on its first solve (about 0.2-0.5 s for the 11 x 39 grid); later plans of the
     same structure re-solve it (about 50 ms), with results identical to a fresh program's.
     """
-    key = _structure(kernel.next_state, tuple(kernel.discount), kernel.alpha > 0, form, settings)
+    key = _structure(kernel.next_state, tuple(kernel.fast_discount), kernel.alpha > 0, form, settings)
     with _CACHE_LOCK:                   # threads (e.g. of one Dask worker) share the cache
         program = _PROGRAMS.get(key)
         if program is None:

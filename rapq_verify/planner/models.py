@@ -17,7 +17,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from ..errors import ConfigError
-from ..mdp import _HAZARD_OF_CODE, LocalMDP
+from ..mdp import _HAZARD_OF_CODE, LocalMDP, Transitions
 from ..safety import SafetyState
 from ._kernel import Kernel, Variant, build_kernel
 
@@ -192,7 +192,7 @@ class SweepLayout:
 _LAYOUTS: dict[tuple[int, float], SweepLayout] = {}
 
 
-def sweep_layout(tr, gamma: float) -> SweepLayout:
+def sweep_layout(tr: Transitions, gamma: float) -> SweepLayout:
     """The :class:`SweepLayout` of ``tr`` at ``gamma``, computed once per them (transitions are
     shared per grid and controller, :func:`rapq_verify.mdp.grid_transitions`)."""
     key = (id(tr), float(gamma))

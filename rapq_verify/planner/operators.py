@@ -37,21 +37,24 @@ def _lse0(x: np.ndarray) -> np.ndarray:
 def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarray:
     """:math:`TQ` on the transposed layout: ``qt`` and the result have shape (A, S)."""
     a = kernel.alpha
-    g = kernel.discount[:, None]                              # (A, 1): gamma^(columns of the action)
+    g = kernel.fast_discount[:, None]                              # (A, 1): gamma^(columns of the action)
     succ, weight = kernel.fast_succ, kernel.fast_weight
     if form == "exact":
         v = np.append(qt.min(axis=0), 0.0)                    # (S + 1,), sentinel value 0
         vn = v[succ]                                          # (K, A, S)
         if kernel.stable:
+            assert kernel.fast_ce is not None and kernel.fast_p is not None   # a stable kernel has them
             return entropic_mean(kernel.fast_ce + g * vn, kernel.fast_p, a, axis=0)
         if a > 0:
             vn *= a * g
             vn += weight
             return _lse0(vn) / a
+        assert kernel.fast_cost is not None   # alpha = 0: the kernel has costs
         return kernel.fast_cost.sum(axis=0) + g * (weight * vn).sum(axis=0)
     q_ext = np.concatenate([qt, np.zeros((qt.shape[0], 1))], axis=1)   # (A', S + 1)
     qn = q_ext[:, succ]                                       # (A', K, A, S)
     if kernel.stable:
+        assert kernel.fast_ce is not None and kernel.fast_p is not None   # a stable kernel has them
         return entropic_mean(kernel.fast_ce[None] + g * qn, kernel.fast_p[None], a, axis=1).min(axis=0)
     if a > 0:
         qn *= a * g
@@ -60,6 +63,7 @@ def bellman_t(kernel: Kernel, qt: np.ndarray, form: Form = "exact") -> np.ndarra
         qn -= top[:, None]
         np.exp(qn, out=qn)
         return ((top + np.log(qn.sum(axis=1))) / a).min(axis=0)
+    assert kernel.fast_cost is not None   # alpha = 0: the kernel has costs
     return (kernel.fast_cost.sum(axis=0) + g * (weight * qn).sum(axis=1)).min(axis=0)
 
 
@@ -84,7 +88,7 @@ class Sweeper:
     form : {"exact", "relaxed"}
     """
 
-    __slots__ = ("kernel", "form", "_fast", "_v", "_vn", "_top", "_blocks")
+    __slots__ = ("_blocks", "_fast", "_top", "_v", "_vn", "form", "kernel")
 
     def __init__(self, kernel: Kernel, form: Form = "exact") -> None:
         self.kernel, self.form = kernel, form
@@ -121,6 +125,7 @@ class Sweeper:
                 dst += top
                 dst /= k.alpha
             else:
+                assert k.fast_cost_sum is not None   # alpha = 0: the kernel has costs
                 vn *= k.fast_weight[:, :, lo:hi]
                 np.add.reduce(vn, axis=0, out=dst)
                 dst *= k.fast_gain

@@ -94,8 +94,8 @@ def plan_reference(grid: GridSpec, start_row: int, moves: tuple[Move, ...], star
     offset = centre - y0
     if abs(offset) > 1e-9 * grid.cell_width_m:
         if rows and rows[0][0] - x0 < settle_columns * grid.cell_length_m:
-            x1, length, delta = rows[0]
-            rows[0] = (x0, x1 - x0 + length, delta + offset)
+            x1, first_length, first_delta = rows[0]
+            rows[0] = (x0, x1 - x0 + first_length, first_delta + offset)
         else:
             rows.insert(0, (x0, settle_columns * grid.cell_length_m, offset))
     start, length, delta = (np.array([r[i] for r in rows], dtype=float) for i in range(3))

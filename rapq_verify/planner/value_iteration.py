@@ -72,7 +72,7 @@ def value_iteration(kernel: Kernel, *, form: Form = "exact", rtol: float = 1e-10
     # an upper bound on ||Q_k||_inf, so that the exact norm is only computed when the stopping
     # test could pass with it: ||Q_k+1|| <= ||Q_k|| + step (widened by a few rounding units)
     bound = max(float(qt.max()), -float(qt.min()))
-    for it in range(1, max_iterations + 1):
+    for it in range(1, max_iterations + 1):  # noqa: B007 - `it` is read after the loop (the result's iterations)
         sweep(qt, nqt)
         np.subtract(nqt, qt, out=diff)
         step = max(float(diff.max()), -float(diff.min()))

@@ -116,6 +116,6 @@ class PlainSweeper:
         self.kernel, self.form = kernel, form
 
     def __call__(self, qt, out):
-        from rapq_verify.planner.operators import bellman_t  # noqa: PLC0415
+        from rapq_verify.planner.operators import bellman_t
         out[...] = bellman_t(self.kernel, qt, self.form)
         return out

@@ -17,7 +17,7 @@ from hypothesis import given, settings, strategies as st
 
 from rapq_verify.planner import _kernel
 from rapq_verify.planner import result as result_module
-from rapq_verify.planner._kernel import build_kernel
+from rapq_verify.planner._kernel import Variant, build_kernel
 from rapq_verify.planner.result import certify
 from rapq_verify.planner.value_iteration import value_iteration
 
@@ -45,14 +45,14 @@ def _problem(seed: int) -> dict:
     return dict(nxt=nxt, prob=prob, terminal=terminal, cont=cont, mu=mu, sigma=sigma, steps=steps, gamma=gamma)
 
 
-def _kernel_of(pb: dict, alpha: float, variant: str):
+def _kernel_of(pb: dict, alpha: float, variant: Variant) -> _kernel.Kernel:
     mu, sigma, ag = pb["mu"], pb["sigma"], alpha * pb["gamma"]
     return build_kernel(pb["nxt"], pb["cont"], pb["prob"], logmgf_alpha=alpha * mu + alpha**2 * sigma**2 / 2,
                         logmgf_alpha_gamma=ag * mu + ag**2 * sigma**2 / 2, mean_cost=mu, terminal=pb["terminal"],
                         alpha=alpha, gamma=pb["gamma"], variant=variant, horizon=None, steps=pb["steps"])
 
 
-def _exact_q(pb: dict, alpha: float, variant: str, form: str) -> np.ndarray:
+def _exact_q(pb: dict, alpha: float, variant: Variant, form: str) -> np.ndarray:
     """Q* by value iteration in DIGITS-digit decimals, to far below double precision."""
     with localcontext() as ctx:
         ctx.prec = DIGITS
@@ -72,8 +72,8 @@ def _exact_q(pb: dict, alpha: float, variant: str, form: str) -> np.ndarray:
             ce = [[[mu[s][i][k] + a * var[s][i][k] / 2 for k in range(n_k)] for i in range(n_a)] for s in range(n_s)]
         else:
             ag = a * g
-            ce = [[[(sum(p[s][i][k] * (ag * mu[s][i][k] + ag * ag * var[s][i][k] / 2).exp()
-                         for k in range(n_k) if live[s][i][k]).ln() / a)] * n_k
+            ce = [[[(sum((p[s][i][k] * (ag * mu[s][i][k] + ag * ag * var[s][i][k] / 2).exp()
+                          for k in range(n_k) if live[s][i][k]), D(0)).ln() / a)] * n_k
                    for i in range(n_a)] for s in range(n_s)]
         if alpha == 0 and variant == "paper":
             ce = [[[g * x for x in row] for row in act] for act in ce]
@@ -92,7 +92,7 @@ def _exact_q(pb: dict, alpha: float, variant: str, form: str) -> np.ndarray:
                 if pb["terminal"][s]:
                     continue
                 for i in range(n_a):
-                    def succ(k, j=None):
+                    def succ(k, j=None, s=s, i=i, v=v, q=q):
                         if not pb["cont"][s, i, k]:
                             return D(0)
                         t = int(pb["nxt"][s, i, k])

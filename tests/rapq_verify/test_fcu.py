@@ -61,12 +61,13 @@ def test_fcl_agrees_with_the_separating_axis_test(data, n_f, n_b) -> None:
 def test_witness_is_the_earliest_violation_above_the_threshold() -> None:
     # a straight drive at 10 m/s; three cells on its way, valid at different times
     t = np.linspace(0, 3, 31)
-    fp = Footprints(t_s=t, x_m=10 * t, y_m=np.zeros_like(t), yaw_rad=np.zeros_like(t), length_m=3.5, width_m=2.0)
+    fp = Footprints(t_s=t, x_m=10 * t, y_m=np.zeros_like(t), yaw_rad=np.zeros_like(t), length_m=3.5, width_m=2.0)  # type: ignore[arg-type]  # Footprints converts one size (or lists) to the arrays its fields are typed as
     risk = _risk([[4, 6, -1, 1], [14, 16, -1, 1], [24, 26, -1, 1]], p=np.array([0.05, 0.6, 0.9]),
                  t=[[0.0, 1.0], [1.2, 2.0], [2.0, 3.0]])
     res = FeasibilityChecker(p_threshold=0.1).check(fp, risk)
     assert not res.feasible and res.p_violation == pytest.approx(0.9)
     w = res.witness
+    assert w is not None
     # box 0 is met first (t ~ 0.3-0.9 s) but below threshold; box 1 needs t in [1.2, 2.0] and x in [14 - 1.75, 16 + 1.75]
     assert w.box_index == 1 and w.cell == (2, 3) and w.p_collision == pytest.approx(0.6)
     assert w.time_s == pytest.approx(1.3) and w.ego_xy_m == pytest.approx((13.0, 0.0))
@@ -79,7 +80,7 @@ def test_witness_is_the_earliest_violation_above_the_threshold() -> None:
 def test_checker_reuses_objects_between_checks() -> None:
     checker = FeasibilityChecker()
     t = np.linspace(0, 1, 5)
-    fp = Footprints(t, 10 * t, 0 * t, 0 * t, 3.5, 2.0)
+    fp = Footprints(t, 10 * t, 0 * t, 0 * t, 3.5, 2.0)  # type: ignore[arg-type]  # Footprints converts one size (or lists) to the arrays its fields are typed as
     near = _risk([[4, 6, -1, 1], [6.75 + 1e-4, 6.9, -1, 1]])       # the second box is 0.1 mm from footprint 2: FCL
     a = checker.check(fp, near)
     kept = dict(checker._index(near).objects)
@@ -89,7 +90,7 @@ def test_checker_reuses_objects_between_checks() -> None:
     assert not a.feasible and b.feasible and not c.feasible and np.array_equal(a.pairs, c.pairs)
     assert kept and all(checker._index(near).objects[i] is o for i, o in kept.items())    # the same R_h: its objects
     assert feet and all(checker._foot_pool[k][0] is v[0] for k, v in feet.items())       # footprints moved, not made
-    assert checker.check(Footprints([], [], [], [], 1.0, 1.0), RiskSet.empty()).feasible
+    assert checker.check(Footprints([], [], [], [], 1.0, 1.0), RiskSet.empty()).feasible  # type: ignore[arg-type]  # Footprints converts one size (or lists) to the arrays its fields are typed as
 
 
 @PROPERTY
@@ -114,7 +115,7 @@ def test_the_pre_filter_never_decides_against_the_exact_test(seed, n_f, n_b, gap
     exact = overlaps_exact(fp, risk)[f, b]
     assert not np.any(sure & ~exact) and not np.any(exact & ~near)
     oracle = fresh_fcl_pairs(fp, risk)
-    fcl_says = np.array([(int(i), int(j)) in oracle for i, j in zip(f, b)], dtype=bool)
+    fcl_says = np.array([(int(i), int(j)) in oracle for i, j in zip(f, b, strict=True)], dtype=bool)
     assert not np.any(sure & ~fcl_says) and not np.any(fcl_says & ~near)
     got = FeasibilityChecker(p_threshold=0.3).check(fp, risk)
     assert {(int(i), int(j)) for i, j in got.pairs} == oracle
@@ -168,6 +169,7 @@ def test_pre_filtered_pooled_check_equals_fresh_objects_without_pre_filter(seed:
         above = [(f, b) for f, b in result.pairs if risk.p_collision[b] > 0.3]
         assert result.feasible == (not above)
         if above:
+            assert result.witness is not None
             assert (result.witness.footprint_index, result.witness.box_index) == tuple(int(v) for v in above[0])
 
 
@@ -177,7 +179,7 @@ def test_pairs_near_touching_are_left_to_fcl(gap_m: float, yaw: float) -> None:
     # the separating-axis pre-filter keeps a millimetre's margin: at any gap, the checker
     # reports what fresh FCL objects for every footprint and box report
     t = np.linspace(0.0, 1.0, 11)
-    fp = Footprints(t_s=t, x_m=10.0 * t, y_m=0.3 * t, yaw_rad=np.full(11, yaw), length_m=4.5, width_m=1.8)
+    fp = Footprints(t_s=t, x_m=10.0 * t, y_m=0.3 * t, yaw_rad=np.full(11, yaw), length_m=4.5, width_m=1.8)  # type: ignore[arg-type]  # Footprints converts one size (or lists) to the arrays its fields are typed as
     c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
     reach_x, reach_y = 2.25 * c + 0.9 * s, 2.25 * s + 0.9 * c
     k = 5                                    # boxes just ahead of, beside and behind footprint k
@@ -214,8 +216,10 @@ def test_candidate_pairs_are_the_true_entries_of_the_dense_mask(seed, n_f, n_b, 
     (lambda: _risk([[4, 6, -1, 1]], t=[[2.0, 1.0]]), r"risk_set\.t_start_s\[0\] = 2\.0"),
     (lambda: _risk([[4, 6, -1, 1]], p=np.array([1.5])), r"risk_set\.p_collision\[0\] = 1\.5"),
     (lambda: _risk([[4, 6, np.nan, 1]]), r"risk_set\.y_min_m = 'non-finite entries'"),
-    (lambda: Footprints([0.0], [0.0], [0.0], [0.0], 0.0, 1.0), r"footprints\.length_m = 0\.0: expected positive"),
-    (lambda: Footprints([0.0, 1.0], [0.0], [0.0], [0.0], 1.0, 1.0), r"footprints\.x_m = \(1,\): expected 2 values"),
+    (lambda: Footprints([0.0], [0.0], [0.0], [0.0], 0.0, 1.0),  # type: ignore[arg-type]  # Footprints converts one size (or lists) to the arrays its fields are typed as
+     r"footprints\.length_m = 0\.0: expected positive"),
+    (lambda: Footprints([0.0, 1.0], [0.0], [0.0], [0.0], 1.0, 1.0),  # type: ignore[arg-type]  # Footprints converts one size (or lists) to the arrays its fields are typed as
+     r"footprints\.x_m = \(1,\): expected 2 values"),
     (lambda: FeasibilityChecker(p_threshold=2.0), r"p_threshold = 2\.0"),
 ])
 def test_bad_input(make, match) -> None:

@@ -25,6 +25,7 @@ def test_range_refusal_falls_back_to_value_iteration_and_says_so() -> None:
     mdp = paper_highway().mdp()
     r = solve(mdp, 0.2, method="convex", fallback=True)
     assert r.solver == "value-iteration" and r.certificate.relative <= 1e-8
+    assert r.fallback_reason is not None
     assert r.fallback_reason.startswith("convex-exact/CLARABEL (range)")
     with pytest.raises(RangeError):
         solve(mdp, 0.2, method="convex")
@@ -32,10 +33,11 @@ def test_range_refusal_falls_back_to_value_iteration_and_says_so() -> None:
 
 def test_inaccurate_status_and_certificate_failures_fall_back(small) -> None:
     inaccurate = solve(small, 0.2, method="convex", fallback=True, convex=ConvexSettings(clarabel=(("max_iter", 3),)))
+    assert inaccurate.fallback_reason is not None
     assert inaccurate.solver == "value-iteration" and "max_iter" not in inaccurate.fallback_reason
     assert "(optimal_inaccurate)" in inaccurate.fallback_reason or "(user_limit)" in inaccurate.fallback_reason
     strict = solve(small, 0.2, method="convex", fallback=True, convex=ConvexSettings(certificate_rtol=1e-14))
-    assert "(certificate)" in strict.fallback_reason
+    assert strict.fallback_reason is not None and "(certificate)" in strict.fallback_reason
     ok = solve(small, 0.2, method="convex", fallback=True)
     assert ok.solver == "convex-exact/CLARABEL" and ok.fallback_reason is None
 
@@ -46,6 +48,7 @@ def test_an_injected_clarabel_failure_falls_back(small, monkeypatch) -> None:
 
     monkeypatch.setattr(cp.Problem, "solve", broken)
     r = solve(small, 0.2, method="convex", fallback=True)
+    assert r.fallback_reason is not None
     assert r.solver == "value-iteration" and "(solver_error)" in r.fallback_reason and "injected" in r.fallback_reason
     with pytest.raises(SolverError, match="injected"):
         solve(small, 0.2, method="convex")
@@ -87,6 +90,7 @@ def test_gamma_one_with_absorbing_cells() -> None:
     mdp = LocalMDP.on_grid(GridSpec(rows=3, cols=5), z, paper_reward_model(), 1.0, forward_edge="stay")
     r = solve(mdp, 0.2)
     assert mdp.horizon == 3 and r.certificate.bound <= 1e-6 and r.iterations <= 6
+    assert mdp.grid is not None
     # every path reaches the goal: the value is the goal's cost plus the certainty-equivalent step costs
     assert np.all(r.values[[mdp.grid.state(row, 0) for row in range(3)]] < -9.9e3)
 

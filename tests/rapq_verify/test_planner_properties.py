@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import assume, event, given, strategies as st
@@ -130,7 +132,7 @@ def test_entropic_solution_is_continuous_as_alpha_goes_to_zero(variant) -> None:
     mdp = mdp.with_rewards(mdp.rewards.scaled(1e-3))
     neutral = solve(mdp, 0.0, variant=variant).q
     gaps = [np.abs(solve(mdp, a, variant=variant).q - neutral).max() for a in (1e-2, 1e-3, 1e-4, 1e-5)]
-    assert all(b < a for a, b in zip(gaps, gaps[1:]))
+    assert all(b < a for a, b in itertools.pairwise(gaps))
     # first order in alpha (Lemma 1): the gap shrinks ten-fold per decade
     assert gaps[-1] > 0 and gaps[-1] / gaps[-2] == pytest.approx(0.1, rel=0.05)
 

@@ -94,7 +94,7 @@ def test_value_iteration_is_the_plain_loop_and_its_certificate_is_certify(mdp, a
 
 
 def _finish_by_certify(kernel, q, *, tq=None, **kwargs):
-    from rapq_verify.planner.result import finish  # noqa: PLC0415
+    from rapq_verify.planner.result import finish
     return finish(kernel, q, **kwargs)                # the separate operator application, as before
 
 
@@ -130,11 +130,12 @@ def test_a_replan_warm_started_from_the_shifted_plan(manoeuvre_mdp) -> None:
     ego = hybrid.TABLE_II_INITIAL_STATE
     speed = ego.speed_mps
     dt = sc.grid.cell_length_m / speed
-    later = sc.predicted(x_m=[v.x_m + v.speed_mps * dt for v in sc.vehicles])
+    later = sc.predicted(x_m=np.array([v.x_m + v.speed_mps * dt for v in sc.vehicles]))
     ego1 = hybrid.VehicleState(x_m=ego.x_m + sc.grid.cell_length_m, y_m=ego.y_m, yaw_rad=0.0, sideslip_rad=0.0,
                                yaw_rate_radps=0.0, speed_mps=speed)
     second = plan_mdp(sc, HighwaySettings(), ego1, later)[0]
     assert second.transitions is manoeuvre_mdp.transitions            # one grid, one controller: one kernel layout
+    assert second.grid is not None
     for alpha in (0.0, 0.2):
         previous = solve(manoeuvre_mdp, alpha)
         warm = solve(second, alpha, warm_start=shifted_q(previous, second.grid, 1))
