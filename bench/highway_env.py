@@ -33,10 +33,10 @@ from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
-from scipy.stats import binomtest  # noqa: E402
+from scipy.stats import binomtest
 
-from rapq_verify.highway_env import HighwayEnvConfig, make_env, run_episode  # noqa: E402
-from rapq_verify.report import wilson_interval  # noqa: E402
+from rapq_verify.highway_env import HighwayEnvConfig, make_env, run_episode
+from rapq_verify.report import wilson_interval
 
 POLICIES = {"planner a=0.2": ("planner", 0.2), "planner a=0": ("planner", 0.0), "IDM+MOBIL": ("idm", 0.2)}
 
