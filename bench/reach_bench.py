@@ -25,10 +25,11 @@ import tempfile
 
 from _bench import median_s  # first: keeps bench/ off sys.path, so `import reach` is the package
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from reach import (  # noqa: E402
+from reach import (
     EgoTrajectory,
+    Participant,
     PredictionSettings,
     StatePartition,
     TubeSettings,
@@ -46,10 +47,12 @@ from reach import (  # noqa: E402
     simulate_monte_carlo,
     t_intersection,
 )
+from reach.transitions import Conventions
 
 N_REF = 200_000
 N_SEEDS = 3
 N_MC_COLLISION = 100_000
+CONVENTIONS: tuple[Conventions, ...] = ("default", "cora")
 SECTIONS = ("chain", "bound", "sources", "conventions", "cache")
 RESOLUTIONS = ((5.0, 2.0), (2.5, 1.0), (1.25, 0.5), (1.25, 0.25))
 TUBES = {
@@ -60,7 +63,8 @@ TUBES = {
 }
 
 
-def contact_table_only(participant, settings, ego, tube_settings, n_samples: int, seed: int) -> float:
+def contact_table_only(participant: Participant, settings: PredictionSettings, ego: EgoTrajectory,
+                       tube_settings: TubeSettings, n_samples: int, seed: int) -> float:
     """Interval sum of the bound with exact positions: Monte Carlo samples tested against the contact table.
 
     Each sample counts at an instant when the table flags its position bin and lateral sub-strip,
@@ -75,7 +79,7 @@ def contact_table_only(participant, settings, ego, tube_settings, n_samples: int
     tube = dataclasses.replace(reach_tube(participant, sub, tube_settings), settings=settings)
     tables = {h.name: contact_table(tube, h.path, ego) for h in participant.hypotheses}
     edges = tube.bin_edges_m
-    d_lo, d_hi, p_sub = tube.lateral_cells()
+    _, _, p_sub = tube.lateral_cells()
     rng = np.random.default_rng([seed, 1])
     n_sub = settings.n_substeps
     n_inst = settings.n_steps * n_sub + 1
@@ -113,18 +117,18 @@ def main(sections: tuple[str, ...] = SECTIONS) -> None:
             st = PredictionSettings(partition=StatePartition(ds_m=ds, dv_mps=dv))
             for part in scenario.participants:
                 spec = st.transition_spec(part.model)
-                t_build = median_s(lambda: build_transition_matrices(spec), 3)
+                t_build = median_s(lambda spec=spec: build_transition_matrices(spec), 3)
                 ch = build_participant_chains(part, st, build_transition_matrices(spec))
                 chain = predict(part, st, ch)
                 ref = simulate_monte_carlo(part, st, N_REF, 99)
                 chain_err = float(l1_disagreement(chain, ref).mean())
-                t_chain = median_s(lambda: predict(part, st, ch), 11)
+                t_chain = median_s(lambda part=part, st=st, ch=ch: predict(part, st, ch), 11)
                 n, mc_err = 4, np.inf
                 while mc_err > chain_err and n < N_REF // 4:
                     n *= 2
                     mc_err = float(np.mean([l1_disagreement(simulate_monte_carlo(part, st, n, s), ref).mean()
                                             for s in range(N_SEEDS)]))
-                t_mc = median_s(lambda: simulate_monte_carlo(part, st, n, 0), 5)
+                t_mc = median_s(lambda part=part, st=st, n=n: simulate_monte_carlo(part, st, n, 0), 5)
                 est = collision_estimate(part, st, ch, ego)[1].sum()
                 print(f"| {part.name:<11} | {f'{ds:g} m x {dv:g} m/s':<13} | {chain_err:>6.3f} | {1e3 * t_build:>8.1f} | "
                       f"{1e3 * t_chain:>8.2f} | {n:>7} | {mc_err:>6.3f} | {1e3 * t_mc:>8.2f} | {t_mc / t_chain:>8.2f} | "
@@ -138,7 +142,7 @@ def main(sections: tuple[str, ...] = SECTIONS) -> None:
         print("|" + "|".join("-" * (w + 2) for w in (11, 33, 7, 7, 7, 8, 7, 7)) + "|")
         for name, ts in TUBES.items():
             for part in scenario.participants:
-                t_tube = median_s(lambda: reach_tube(part, base, ts), 1, warm_up=False)
+                t_tube = median_s(lambda part=part, ts=ts: reach_tube(part, base, ts), 1, warm_up=False)
                 tube = reach_tube(part, base, ts)
                 ub = collision_upper_bound(tube, ego)[1]
                 mc = mc_collision[part.name]
@@ -160,14 +164,14 @@ def main(sections: tuple[str, ...] = SECTIONS) -> None:
     if "conventions" in sections:
         print("\nconventions: L1 per step of the chain's interval distributions vs Monte Carlo of the same conventions "
               f"({N_REF:,} samples), default 5 m x 2 m/s cells\n")
-        for conventions in ("default", "cora"):
+        for conventions in CONVENTIONS:
             scene = t_intersection(conventions=conventions)
             st = PredictionSettings(conventions=conventions)
             errs = [float(l1_disagreement(predict(p, st), simulate_monte_carlo(p, st, N_REF, 7)).mean())
                     for p in scene.participants]
             print(f"  {conventions:<8} bicycle {errs[0]:.3f}   side_car {errs[1]:.3f}")
         print("same scenario (default participants), only the time-interval instants and cells differ:")
-        for conventions in ("default", "cora"):
+        for conventions in CONVENTIONS:
             st = PredictionSettings(conventions=conventions)
             errs = [float(l1_disagreement(predict(p, st), simulate_monte_carlo(p, st, N_REF, 7)).mean())
                     for p in scenario.participants]

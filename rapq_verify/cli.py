@@ -727,7 +727,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if getattr(args, "debug", False):
             raise
         return _environment_error(err)
-    except Exception as err:              # noqa: BLE001 - the contract: never a traceback, never a verdict
+    except Exception as err:              # the contract: never a traceback, never a verdict
         if isinstance(err, _layer_config_errors()):          # the layers' bad input too
             return _bad_input(err)
         if getattr(args, "debug", False):

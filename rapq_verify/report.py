@@ -312,7 +312,7 @@ def _kv(data: Mapping[str, Any]) -> str:
     rows = "".join(f"<tr><th title='{_esc(k)}'>{_esc(_label(k))}</th><td>{_esc(_fmt(v))}</td></tr>"
                    for k, v in ordered
                    if not isinstance(v, (dict, list))
-                   or isinstance(v, list) and len(v) <= 4 and not any(isinstance(x, (dict, list)) for x in v))
+                   or (isinstance(v, list) and len(v) <= 4 and not any(isinstance(x, (dict, list)) for x in v)))
     return f"<div class='scroll'><table class='kv'>{rows}</table></div>"
 
 

@@ -86,7 +86,7 @@ def prepare_artefacts(variants: tuple[Variant, ...], token: str) -> SharedArtefa
         seen.add(shared[0])
         try:
             built_programs, built_matrices = shared[1]()
-        except Exception:                # noqa: BLE001 - the variant's runs fail and record why
+        except Exception:                # the variant's runs fail and record why
             continue
         programs += [p for p in built_programs if all(p is not q for q in programs)]
         matrices.update(built_matrices)
@@ -124,7 +124,7 @@ def execute(task: RunTask, artefacts: SharedArtefacts | None = None) -> dict[str
         fields, timings = kind_named(task.scenario_file().kind).campaign.record(result)
         record = {**base, **extra, **fields, "status": judged.status, "summary": judged.summary,
                   "witness": judged.witness}
-    except Exception as err:  # noqa: BLE001 - recorded, never lost: the campaign reports it
+    except Exception as err:  # recorded, never lost: the campaign reports it
         kind = "package error" if isinstance(err, VerifyError) else "unexpected error"
         record = {**base, "status": "failed", "summary": f"failed: {kind}: {type(err).__name__}: {err}",
                   "witness": {"type": "error", "error": type(err).__name__, "message": str(err),

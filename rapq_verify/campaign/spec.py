@@ -273,7 +273,7 @@ def parse_campaign(text: str, source: str, base_dir: str | os.PathLike[str] = ".
                             f"at most {MAX_VARIANTS} variants (the product of the sweep's arrays' lengths)")
     variants = []
     for index, combo in enumerate(itertools.product(*(values for _, values in sweep))):
-        overrides = tuple((key, value) for (key, _), value in zip(sweep, combo))
+        overrides = tuple((key, value) for (key, _), value in zip(sweep, combo, strict=True))
         mapping = copy.deepcopy(base_mapping)
         for key, value in overrides:
             container, last = _path(source, f"sweep.{_quoted(key)}", key, mapping)

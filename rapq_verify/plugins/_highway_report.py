@@ -22,6 +22,7 @@ import json
 from typing import Any, Callable, Mapping
 
 import numpy as np
+from matplotlib.artist import Artist
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
@@ -58,7 +59,7 @@ def highway_report(scenario_file: Any, result: HighwayResult, kind: str = "highw
     if not first.plans:
         raise ConfigError("results", f"run seed {first.seed} without a plan", "runs of run_highway (a plan at t = 0)")
     zmap = first.plans[0].safety_map          # the map the planner solved at t = 0 (the same for every seed)
-    road = {
+    road: dict[str, Any] = {
         "source": source,
         "grid": {"rows": grid.rows, "cols": grid.cols, "cell_width_m": grid.cell_width_m,
                  "cell_length_m": grid.cell_length_m, "x_min_m": grid.x_min_m, "y_min_m": grid.y_min_m},
@@ -261,7 +262,7 @@ def _quantiles_over_x(runs: list[Mapping[str, Any]], n: int = 400) -> tuple[np.n
     lo, hi = min(float(np.nanmin(x)) for x in xs), max(float(np.nanmax(x)) for x in xs)
     grid = np.linspace(lo, hi, n)
     table = np.full((len(runs), n), np.nan)
-    for i, (x, y) in enumerate(zip(xs, ys)):
+    for i, (x, y) in enumerate(zip(xs, ys, strict=True)):
         ok = np.isfinite(x) & np.isfinite(y)
         if ok.sum() >= 2:
             inside = (grid >= x[ok][0]) & (grid <= x[ok][-1])
@@ -281,7 +282,7 @@ def _fig_highway_paths(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str
     y_lo, y_hi = g["y_min_m"], g["y_min_m"] + g["rows"] * g["cell_width_m"]
     x_max = max(float(np.nanmax(_arr(run["x_m"]))) for data in paths.values() for run in data["runs"])
     x_min = min(float(np.nanmin(_arr(run["x_m"]))) for data in paths.values() for run in data["runs"])
-    for ax, (name, data) in zip(axes, paths.items()):
+    for ax, (name, data) in zip(axes, paths.items(), strict=True):
         colour = _colour(report, name)
         ax.axhspan(y_lo, y_hi, color="0.95", zorder=0)
         for y in road["lane_centres_m"]:
@@ -289,7 +290,7 @@ def _fig_highway_paths(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str
         for v in road["vehicles"]:
             _box(ax, v["x_m"], v["y_m"], v["length_m"], v["width_m"], fill=False, ec="black", lw=1.2)
         traffic = data["traffic"]
-        for j, (tx, ty) in enumerate(zip(traffic["x_m"], traffic["y_m"])):
+        for j, (tx, ty) in enumerate(zip(traffic["x_m"], traffic["y_m"], strict=True)):
             ax.plot(_arr(tx), _arr(ty), color=palette.TRAFFIC, lw=4, alpha=0.3, solid_capstyle="butt",
                     label=f"other vehicles: at t = 0 s (box) and their track (seed {traffic['seed']})"
                     if j == 0 else None)
@@ -406,7 +407,7 @@ def _fig_highway_tracking(fig: Figure, report: Mapping[str, Any]) -> tuple[str, 
 def _fig_highway_probability(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str]:
     prob = report["figures"]["collision_probability"]
     axes = fig.subplots(1, len(prob), sharey=True, squeeze=False)[0]
-    for ax, (name, data) in zip(axes, prob.items()):
+    for ax, (name, data) in zip(axes, prob.items(), strict=True):
         colour = _colour(report, name)
         for j, run in enumerate(data["runs"]):
             t = _arr(run["time_s"])
@@ -430,9 +431,9 @@ def _fig_highway_probability(fig: Figure, report: Mapping[str, Any]) -> tuple[st
         ax.set_ylabel("collision probability with R_h [-]")
         ax.set_ylim(-0.03, 1.06)
         ax.grid(alpha=0.3)
-    handles, labels = {}, []
+    handles: dict[str, Artist] = {}
     for ax in axes:
-        for h, lab in zip(*ax.get_legend_handles_labels()):
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             handles.setdefault(lab, h)
     fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)),
                fontsize=8)

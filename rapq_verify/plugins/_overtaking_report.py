@@ -129,7 +129,7 @@ def _fig_overtaking_road(fig: Figure, report: Mapping[str, Any]) -> tuple[str, s
     w = road["lane_width_m"]
     lo = max(road["p_negligible"], 1e-6)
     witness = report["verdict"].get("witness")
-    for ax, window in zip(axes, windows):
+    for ax, window in zip(axes, windows, strict=True):
         p = np.array([_arr(row) for row in window["p_conflict_max"]])
         image = ax.imshow(np.ma.masked_less(p, lo), origin="lower", extent=(s0, s1, d0, d1), aspect="auto",
                           cmap="magma_r", norm=LogNorm(vmin=lo, vmax=1.0), interpolation="nearest")

@@ -87,7 +87,7 @@ def test_the_forty_run_file_expands_in_index_order(forty_file: Path) -> None:
 def test_a_changed_value_changes_only_its_variants_keys(tmp_path: Path) -> None:
     before = parse_campaign(FORTY, "c.toml").tasks()
     after = parse_campaign(FORTY.replace("0.6]", "0.5]"), "c.toml").tasks()
-    changed = [a.key != b.key for a, b in zip(before, after)]
+    changed = [a.key != b.key for a, b in zip(before, after, strict=True)]
     assert changed == [i // 10 in (1, 3) for i in range(40)]
 
 
@@ -99,7 +99,7 @@ def test_an_optional_key_can_be_swept() -> None:
 
 def test_the_shipped_campaign_loads() -> None:
     spec = load_campaign("highway-sweep")
-    assert spec.n_runs == 100 and [v.label for v in spec.variants][0] == "alpha=0, settings.speed_walk_mps=0.15"
+    assert spec.n_runs == 100 and spec.variants[0].label == "alpha=0, settings.speed_walk_mps=0.15"
 
 
 def test_no_sweep_is_one_variant_and_scenarios_resolve_relative_to_the_file(tmp_path: Path) -> None:
@@ -325,7 +325,7 @@ def test_a_directory_is_held_by_one_coordinator_and_must_be_a_campaigns(forty_fi
     other = tmp_path / "other"
     other.mkdir()
     (other / "report.json").write_text("{}")                # e.g. a `rapq-verify run` output
-    with pytest.raises(ConfigError, match="has files but no campaign.json"):
+    with pytest.raises(ConfigError, match=r"has files but no campaign\.json"):
         run_campaign(spec, other, backend="serial")
     assert sorted(p.name for p in other.iterdir()) == ["report.json"]
     (tmp_path / "file").write_text("")
@@ -544,7 +544,7 @@ def test_an_overtaking_campaign_matches_single_runs_on_every_backend(tmp_path: P
     assert serial.timings["programs_shared"] == 0
     records = [json.loads(p.read_text()) for p in sorted((pool.out / "runs").glob("*.json"))]
     assert [r["reach_matrices_built"] for r in records] == [0, 0, 0, 0]          # the coordinator's matrices
-    for variant, record in zip(spec.variants, records):
+    for variant, record in zip(spec.variants, records, strict=True):
         alone = run_overtaking(build_overtaking(variant.scenario.config))
         judged = judge(alone)
         assert record["status"] == judged.status and record["summary"] == judged.summary

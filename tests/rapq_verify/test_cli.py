@@ -153,7 +153,7 @@ def test_scenarios_lists_the_shipped_files_with_descriptions(capsys) -> None:
     assert main(["scenarios"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert [line.split()[0] for line in lines] == list(SHIPPED)
-    for line, sf in zip(lines, shipped()):
+    for line, sf in zip(lines, shipped(), strict=True):
         assert line.endswith(sf.description) and sf.description.startswith(("Example 1", "Example 2"))
 
 

@@ -9,7 +9,6 @@ import copy
 import dataclasses
 import json
 from html.parser import HTMLParser
-from pathlib import Path
 from typing import Any, Callable
 
 import pytest
