@@ -47,7 +47,9 @@ from reach import (
     simulate_monte_carlo,
     t_intersection,
 )
-from reach.transitions import Conventions
+from reach.bound import ReachTube
+from reach.prediction import ParticipantChain, Prediction
+from reach.transitions import Conventions, TransitionMatrices, TransitionSpec
 
 N_REF = 200_000
 N_SEEDS = 3
@@ -117,18 +119,31 @@ def main(sections: tuple[str, ...] = SECTIONS) -> None:
             st = PredictionSettings(partition=StatePartition(ds_m=ds, dv_mps=dv))
             for part in scenario.participants:
                 spec = st.transition_spec(part.model)
-                t_build = median_s(lambda spec=spec: build_transition_matrices(spec), 3)
+
+                def build_matrices(spec: TransitionSpec = spec) -> TransitionMatrices:
+                    return build_transition_matrices(spec)
+
+                t_build = median_s(build_matrices, 3)
                 ch = build_participant_chains(part, st, build_transition_matrices(spec))
                 chain = predict(part, st, ch)
                 ref = simulate_monte_carlo(part, st, N_REF, 99)
                 chain_err = float(l1_disagreement(chain, ref).mean())
-                t_chain = median_s(lambda part=part, st=st, ch=ch: predict(part, st, ch), 11)
+
+                def chain_prediction(part: Participant = part, st: PredictionSettings = st,
+                                     ch: tuple[ParticipantChain, ...] = ch) -> Prediction:
+                    return predict(part, st, ch)
+
+                t_chain = median_s(chain_prediction, 11)
                 n, mc_err = 4, np.inf
                 while mc_err > chain_err and n < N_REF // 4:
                     n *= 2
                     mc_err = float(np.mean([l1_disagreement(simulate_monte_carlo(part, st, n, s), ref).mean()
                                             for s in range(N_SEEDS)]))
-                t_mc = median_s(lambda part=part, st=st, n=n: simulate_monte_carlo(part, st, n, 0), 5)
+
+                def monte_carlo(part: Participant = part, st: PredictionSettings = st, n: int = n) -> Prediction:
+                    return simulate_monte_carlo(part, st, n, 0)
+
+                t_mc = median_s(monte_carlo, 5)
                 est = collision_estimate(part, st, ch, ego)[1].sum()
                 print(f"| {part.name:<11} | {f'{ds:g} m x {dv:g} m/s':<13} | {chain_err:>6.3f} | {1e3 * t_build:>8.1f} | "
                       f"{1e3 * t_chain:>8.2f} | {n:>7} | {mc_err:>6.3f} | {1e3 * t_mc:>8.2f} | {t_mc / t_chain:>8.2f} | "
@@ -142,7 +157,10 @@ def main(sections: tuple[str, ...] = SECTIONS) -> None:
         print("|" + "|".join("-" * (w + 2) for w in (11, 33, 7, 7, 7, 8, 7, 7)) + "|")
         for name, ts in TUBES.items():
             for part in scenario.participants:
-                t_tube = median_s(lambda part=part, ts=ts: reach_tube(part, base, ts), 1, warm_up=False)
+                def tube_of(part: Participant = part, ts: TubeSettings = ts) -> ReachTube:
+                    return reach_tube(part, base, ts)
+
+                t_tube = median_s(tube_of, 1, warm_up=False)
                 tube = reach_tube(part, base, ts)
                 ub = collision_upper_bound(tube, ego)[1]
                 mc = mc_collision[part.name]

@@ -254,6 +254,7 @@ def _plan(args: argparse.Namespace) -> int:
     start = scenario.start_cell()
     plan = plan_path(mdp, result, start)
     grid = mdp.grid
+    assert grid is not None                     # the highway scenario's MDP is built on its grid
     zmap = mdp.safety_map()
     on_path = set(plan.cells)
     print(f"rapq-verify {__version__}: Example 1 highway, {grid.rows} x {grid.cols} grid, "
@@ -552,7 +553,7 @@ def _check_output_dir(option: str, out: Path) -> None:
 
 def _campaign(args: argparse.Namespace) -> int:
     from .campaign import load_campaign, run_campaign
-    from .campaign.backends import default_workers
+    from .campaign.backends import Backend, default_workers
     from .kinds import kind_named
 
     from .campaign.backends import parse_address
@@ -563,6 +564,7 @@ def _campaign(args: argparse.Namespace) -> int:
     out = Path(args.out)
     _check_output_dir("--out", out)
     _check_free_space("--out", out, CAMPAIGN_BYTES + CAMPAIGN_BYTES_PER_RUN * spec.n_runs)
+    backend: Backend
     if args.scheduler is not None:
         backend, where = "dask", f"Dask scheduler {args.scheduler}"
     elif (args.workers or default_workers(spec.n_runs)) == 1:
@@ -720,8 +722,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _bad_input(err)
     except KeyboardInterrupt as stop:
         name, code = ("SIGTERM", 143) if isinstance(stop, _Terminated) else ("SIGINT", 130)
-        done = "; completed before it: " + ", ".join(_WRITTEN) if _WRITTEN else ""
-        print(f"rapq-verify: interrupted ({name}): no partial report or recording was left{done}", file=sys.stderr)
+        completed = "; completed before it: " + ", ".join(_WRITTEN) if _WRITTEN else ""
+        print(f"rapq-verify: interrupted ({name}): no partial report or recording was left{completed}", file=sys.stderr)
         return code
     except OSError as err:
         if getattr(args, "debug", False):

@@ -184,7 +184,7 @@ class ScenarioKind:
 
     name: str
     title: str
-    config_type: type
+    config_type: type[Any]
     result_type: type
     tables: tuple[str, ...]
     parse: Callable[[Any, Mapping[str, Any], float], Any]

@@ -110,9 +110,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
+from typing import Literal
 
 import numpy as np
 import rerun as rr
+from numpy.typing import ArrayLike
 import rerun.blueprint as rrb
 from rerun.error_utils import RerunWarning
 
@@ -191,7 +193,7 @@ def write_recording(path: str | os.PathLike, scenario_file: str | os.PathLike | 
         name = Path(os.fspath(scenario_file)).stem if scenario_file is not None else kind.name
     tmp = target.parent / f".{target.name}.{uuid.uuid4().hex}.tmp"
     rec = rr.RecordingStream("rapq-verify", recording_id=f"{name}-{uuid.uuid4().hex[:12]}")
-    if not rec.is_enabled():
+    if not rr.is_enabled(rec):
         raise ConfigError("RERUN", os.environ.get("RERUN"), "Rerun logging enabled (unset RERUN=off) to write a recording")
     try:
         with warnings.catch_warnings():
@@ -279,7 +281,7 @@ _FULL_BYTES = 4 * 1024 ** 2
 def _rerun_binary() -> str | None:
     """The ``rerun`` executable shipped with the installed rerun-sdk, if there is one."""
     try:
-        import rerun_cli
+        import rerun_cli  # type: ignore[import-untyped]  # rerun-sdk's CLI package has no py.typed; only its __file__ is read
     except ImportError:  # pragma: no cover - rerun-sdk ships it
         return None
     binary = Path(rerun_cli.__file__).parent / "rerun"
@@ -322,7 +324,7 @@ def _annotation_context() -> rr.AnnotationContext:
                                  for s in SafetyState])
 
 
-def _scalars(rec: rr.RecordingStream, entity: str, indexes: list[rr.TimeColumn], values: np.ndarray,
+def _scalars(rec: rr.RecordingStream, entity: str, indexes: list[rr.TimeColumn], values: ArrayLike,
              name: str, colour: tuple[int, int, int, int]) -> None:
     rec.log(entity, rr.SeriesLines(names=name, colors=[colour]), static=True)
     rec.send_columns(entity, indexes, rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
@@ -364,11 +366,12 @@ def _grid_transforms(rec: rr.RecordingStream, entity: str, indexes: list[rr.Time
 
 
 def _images(rec: rr.RecordingStream, entity: str, indexes: list[rr.TimeColumn],
-            archetype: type[rr.Image | rr.SegmentationImage], images: list[np.ndarray], color_model: str | None,
+            archetype: type[rr.Image | rr.SegmentationImage], images: list[np.ndarray],
+            color_model: Literal["L", "RGB", "RGBA"] | None,
             opacity: float | None = None, draw_order: float | None = None) -> None:
     """One image per time: raw buffers and one format (columns), opacity and draw order static."""
     h, w = images[0].shape[:2]
-    datatype = "U8" if images[0].dtype == np.uint8 else "F32"
+    datatype: Literal["U8", "F32"] = "U8" if images[0].dtype == np.uint8 else "F32"
     fmt = rr.components.ImageFormat(w, h, color_model=color_model, channel_datatype=datatype)
     rec.log(entity, archetype.from_fields(opacity=opacity, draw_order=draw_order), static=True)
     rec.send_columns(entity, indexes, archetype.columns(buffer=[np.ascontiguousarray(i).tobytes() for i in images],

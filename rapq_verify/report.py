@@ -49,7 +49,7 @@ import math
 import os
 import platform
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -296,7 +296,7 @@ def _label(key: str) -> str:
     return LABELS.get(key, key.replace("_", " "))
 
 
-def _table(rows: list[Mapping[str, Any]], columns: list[str]) -> str:
+def _table(rows: Sequence[Mapping[str, Any]], columns: list[str]) -> str:
     head = "".join(f"<th title='{_esc(c)}'>{_esc(_label(c))}</th>" for c in columns)
     body = "".join("<tr>" + "".join(f"<td>{_esc(_fmt(r.get(c, '')))}</td>" for c in columns) + "</tr>"
                    for r in rows)
@@ -516,9 +516,9 @@ def render_html(report: Mapping[str, Any]) -> str:
                  f"{_esc(json.dumps(_timings_brief(report), indent=1, ensure_ascii=False))}</pre></details>")
     parts.append("<h2>Configuration, seeds, versions</h2>")
     parts.append("<p>Seeds: " + _esc(json.dumps(report["seeds"], sort_keys=True, ensure_ascii=False)) + "</p>")
-    status = {m.get("participant"): m for m in (report.get("timings") or {}).get("reach_matrices") or []
-              if isinstance(m, Mapping)}
-    matrices = [{**m, **{k: v for k, v in status.get(m.get("participant"), {}).items() if k != "participant"}}
+    matrix_status = {m.get("participant"): m for m in (report.get("timings") or {}).get("reach_matrices") or []
+                     if isinstance(m, Mapping)}
+    matrices = [{**m, **{k: v for k, v in matrix_status.get(m.get("participant"), {}).items() if k != "participant"}}
                 for m in report.get("reach_matrices") or [] if isinstance(m, Mapping)]
     if matrices:
         parts.append("<p>The Markov chains' transition matrices, per participant: built, loaded from the cache "

@@ -572,7 +572,7 @@ class FileReader:
                     self.fail(key, value, f"an array of {len(args)} values")
                 kinds = args
             return tuple(self.value(t, v, f"{key}[{i}]") for i, (t, v) in enumerate(zip(kinds, value, strict=True)))
-        if dataclasses.is_dataclass(tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp):
             return self.dataclass(tp, value, key)
         raise TypeError(f"scenario files cannot hold a {tp!r} ({key})")  # pragma: no cover - a config type
 

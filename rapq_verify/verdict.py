@@ -10,6 +10,7 @@ Exit codes: 0 verified, 1 violated, 2 failed.
 
 from __future__ import annotations
 
+import builtins
 from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
@@ -33,7 +34,7 @@ class Judgement:
     witness: dict | None
     extra: Mapping[str, Any] = field(default_factory=dict)
 
-    @property
+    @builtins.property  # the builtin: the field `property` (the property checked) shadows the name here
     def code(self) -> int:
         """The exit code: 0 verified, 1 violated, 2 failed."""
         return _CODES[self.status]

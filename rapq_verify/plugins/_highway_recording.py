@@ -119,6 +119,7 @@ def _log_highway_run(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
     _log_plans(rec, base, run, scenario, entries)
     _log_rau_and_fcu(rec, base, run, scenario, entries)
     if run.collided:
+        assert run.first_collision_s is not None    # a run that collided records when it first did
         entries.append((run.first_collision_s, "ERROR", f"collision with an actual vehicle at t = {run.first_collision_s:.2f} s"))
     _text_log(rec, f"{base}/events", entries, dt)
 
@@ -193,21 +194,22 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
     idx = _indexes(times, dt)
     _scalars(rec, f"{base}/series/p_violation", idx, [f.nominal.p_violation for f in run.fcu],
              f"{base[6:]} FCU p (footprint)", _WITNESS_COLOUR)
-    if all(f.tube is not None for f in run.fcu):
-        _scalars(rec, f"{base}/series/p_violation_tube", idx, [f.tube.p_violation for f in run.fcu],
+    tube_checks = [f.tube for f in run.fcu if f.tube is not None]
+    if len(tube_checks) == len(run.fcu):        # every check has its reach tube
+        _scalars(rec, f"{base}/series/p_violation_tube", idx, [check.p_violation for check in tube_checks],
                  f"{base[6:]} FCU p (reach tube)", (120, 0, 80, 255))
     cells, halves, egos, labels, counts = [], [], [], [], []
     for f in run.fcu:
         n = 0
-        risk = None if f.feasible else _rau_at(run, f.time_s).risk
+        high_risk = None if f.feasible else _rau_at(run, f.time_s).risk
         for which, res in (("footprint", f.nominal), ("reach tube", f.tube)):
             if res is None or res.witness is None:
                 continue
             w = res.witness
-            if risk is not None:
+            if high_risk is not None:
                 b = w.box_index
-                cells.append(((risk.x_min_m[b] + risk.x_max_m[b]) / 2, (risk.y_min_m[b] + risk.y_max_m[b]) / 2))
-                halves.append(((risk.x_max_m[b] - risk.x_min_m[b]) / 2, (risk.y_max_m[b] - risk.y_min_m[b]) / 2))
+                cells.append(((high_risk.x_min_m[b] + high_risk.x_max_m[b]) / 2, (high_risk.y_min_m[b] + high_risk.y_max_m[b]) / 2))
+                halves.append(((high_risk.x_max_m[b] - high_risk.x_min_m[b]) / 2, (high_risk.y_max_m[b] - high_risk.y_min_m[b]) / 2))
                 egos.append(w.ego_xy_m)
                 labels.append(f"{which}: p = {w.p_collision:.3f} at t = {w.time_s:.2f} s")
                 n += 1

@@ -370,6 +370,7 @@ def _first_infeasible(variants: Mapping[str, HighwayRuns], order: Mapping[str, i
         return None
     _t, _, name, run, rec = min(infeasible, key=lambda c: (c[0], c[1], c[3].seed))
     bad = rec.nominal if not rec.nominal.feasible else rec.tube
+    assert bad is not None                      # an infeasible check failed on its footprint or else on its tube
     w = bad.witness
     return {"variant": name, "seed": run.seed, "time_s": rec.time_s, "plan_created_s": rec.plan_created_s,
             "checked": "tracked footprint" if bad is rec.nominal else "reach tube",

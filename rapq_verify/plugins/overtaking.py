@@ -73,7 +73,7 @@ def _run(sf: Any, on_step: Callable[[str], None], on_done: Callable[[], None]) -
 
 def _summary(_sf: Any, result: OvertakingResult) -> list[str]:
     lines = [f"{policy}: largest collision probability per interval {run.max_p_collision:.4f}, "
-             f"progress {result.progress_m(policy):.1f} m" for policy, run in result.runs.items()]
+             f"progress {run.progress_m:.1f} m" for policy, run in result.runs.items()]
     if result.experiments:
         n = len(result.experiments)
         crashed = sum(e.collision_s is not None for e in result.experiments)
@@ -145,15 +145,16 @@ def _prediction_key(config: OvertakingConfig) -> str:
 
 
 def _record(result: OvertakingResult) -> tuple[dict[str, Any], dict[str, float]]:
-    plans = [e for e in result.events if e.certificate is not None]
+    plans = [(e, e.certificate) for e in result.events if e.certificate is not None]
     solvers: dict[str, int] = {}
-    for e in plans:
+    for e, _ in plans:
+        assert e.solver is not None             # a plan's event (it has a certificate) carries its solver
         solvers[e.solver] = solvers.get(e.solver, 0) + 1
     out: dict[str, Any] = {
         "n_plans": len(plans),
         "n_replans": sum(e.kind == "rpl" for e in result.events),
         "first_lane_change_s": next((e.time_s for e in result.events if e.kind == "pl"), None),
-        "max_certificate_relative": max((e.certificate.relative for e in plans), default=None),
+        "max_certificate_relative": max((cert.relative for _, cert in plans), default=None),
         "solvers": solvers,
         "fallbacks": 0,
     }

@@ -30,9 +30,13 @@ def test_plan_prints_the_plan_and_its_certificate(capsys) -> None:
     assert main(["plan"]) == 0
     out = capsys.readouterr().out
     assert "11 x 39 grid" in out and "ends: goal" in out
-    bound = float(re.search(r"\(([0-9.e+-]+) relative; operator rounding [0-9.e+-]+ included\)", out).group(1))
+    found = re.search(r"\(([0-9.e+-]+) relative; operator rounding [0-9.e+-]+ included\)", out)
+    assert found is not None
+    bound = float(found.group(1))
     assert bound <= 1e-8
-    per_entry, unresolved = re.search(r"per entry: .* <= ([0-9.e+-]+) \|Q\(s, a\)\| .*; (\d+) entries", out).groups()
+    entries = re.search(r"per entry: .* <= ([0-9.e+-]+) \|Q\(s, a\)\| .*; (\d+) entries", out)
+    assert entries is not None
+    per_entry, unresolved = entries.groups()
     assert bound <= float(per_entry) < 1.0 and int(unresolved) >= 0
 
 
@@ -369,6 +373,7 @@ def test_an_interrupted_real_run_leaves_no_partial_report(tmp_path: Path, sig, c
                              "settings.horizon_s=0.4", "--set", "settings.controller=constant", "--out", str(out),
                              "--rrd", str(tmp_path / "run.rrd")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    assert proc.stdout is not None                                    # stdout=PIPE
     try:
         assert proc.stdout.readline().strip() == "READY"
         proc.send_signal(sig)
@@ -401,7 +406,9 @@ def test_an_internal_error_exits_3_with_one_line_and_a_saved_traceback(monkeypat
     assert main(["scenarios"]) == 3                                   # never 0 or 1: an error is not a verdict
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("rapq-verify: internal error: " + type(exc).__name__)
-    saved = Path(re.search(r"saved to (\S+?);", err).group(1))
+    found = re.search(r"saved to (\S+?);", err)
+    assert found is not None
+    saved = Path(found.group(1))
     try:
         text = saved.read_text(encoding="utf-8")
         assert "Traceback" in text and type(exc).__name__ in text

@@ -62,6 +62,12 @@ class Case:
     after: Callable[[Path], None] | None = None
 
 
+def _symlink(target: Path, link: Path) -> Path:
+    """``link``, made a symbolic link to ``target`` (which need not exist)."""
+    os.symlink(target, link)
+    return link
+
+
 def _tmp_files(root: Path) -> list[Path]:
     return [p for p in root.rglob("*") if p.name.endswith(".tmp")]
 
@@ -140,7 +146,7 @@ SCENARIO_CASES = [
     Case("scenario-is-a-directory", lambda tmp: ["run", str(tmp)], 2, r"is a directory"),
     Case("scenario-missing", lambda tmp: ["run", str(tmp / "nope.toml")], 2, r"no file .*nope\.toml was found"),
     Case("scenario-dangling-link",
-         lambda tmp: (os.symlink(tmp / "gone.toml", tmp / "link.toml"), ["run", str(tmp / "link.toml")])[1], 2,
+         lambda tmp: ["run", str(_symlink(tmp / "gone.toml", tmp / "link.toml"))], 2,
          r"dangling symbolic link"),
     _set_case("seed-negative", ["seed=-1"], r"seed = -1"),
     _set_case("seed-text", ["seed=\"x\""], r"seed = 'x': expected an integer"),
@@ -246,9 +252,15 @@ ADDRESSES = ["", "localhost", "tcp://", "tcp://host", "tcp://host:", "tcp://host
              "tcp://host:abc", "http://host:8786", "udp://host:8786", "tcp://[::1:8786", "tcp://[zz]:8786",
              "tcp://ho st:8786", "tcp://host:8786/path", "tcp://-bad-:8786", "tcp://host:\uff18\uff17\uff18\uff16",
              "tcp://" + "a" * 300 + ":1", "inproc://x", "tcp://host:8786\n"]
+
+
+def _scheduler_argv(address: str) -> Callable[[Path], list[str]]:
+    """The argv of a campaign on the scheduler at ``address``."""
+    return lambda tmp: ["campaign", "highway-sweep", "--out", str(tmp / "camp"), "--scheduler", address]
+
+
 SCHEDULER_CASES = [
-    Case(f"address-{i}", lambda tmp, a=address: ["campaign", "highway-sweep", "--out", str(tmp / "camp"),
-                                                 "--scheduler", a], 2, r"--scheduler = .*tcp://HOST:PORT")
+    Case(f"address-{i}", _scheduler_argv(address), 2, r"--scheduler = .*tcp://HOST:PORT")
     for i, address in enumerate(ADDRESSES)
 ]
 
@@ -264,18 +276,18 @@ FILESYSTEM_CASES = [
          r"--out .*afile/sub: cannot be made, .*afile is a file"),
     Case("out-is-a-file", lambda tmp: ["run", "highway", *TINY, "--out", str(_afile(tmp))], 2,
          r"--out .*afile: expected a directory \(it is a file\)"),
-    Case("out-dangling-link", lambda tmp: (os.symlink(tmp / "gone", tmp / "link"),
-                                           ["run", "highway", *TINY, "--out", str(tmp / "link")])[1], 2,
+    Case("out-dangling-link", lambda tmp: ["run", "highway", *TINY, "--out", str(_symlink(tmp / "gone", tmp / "link"))],
+         2,
          r"--out .*link: expected a directory \(it is a dangling symbolic link\)"),
-    Case("out-below-dangling-link", lambda tmp: (os.symlink(tmp / "gone", tmp / "link"),
-                                                 ["run", "highway", *TINY, "--out", str(tmp / "link" / "a")])[1], 2,
+    Case("out-below-dangling-link",
+         lambda tmp: ["run", "highway", *TINY, "--out", str(_symlink(tmp / "gone", tmp / "link") / "a")], 2,
          r"dangling symbolic link"),
     Case("rrd-is-a-directory", lambda tmp: ["run", "highway", *TINY, "--rrd", str(tmp)], 2,
          r"--rrd .*: expected a file path in an existing directory"),
     Case("rrd-missing-directory", lambda tmp: ["run", "highway", *TINY, "--rrd", str(tmp / "no" / "r.rrd")], 2,
          r"--rrd .*: expected a file path in an existing directory"),
-    Case("rrd-dangling-link", lambda tmp: (os.symlink(tmp / "gone.rrd", tmp / "r.rrd"),
-                                           ["run", "highway", *TINY, "--rrd", str(tmp / "r.rrd")])[1], 2,
+    Case("rrd-dangling-link", lambda tmp: ["run", "highway", *TINY, "--rrd", str(_symlink(tmp / "gone.rrd", tmp / "r.rrd"))],
+         2,
          r"--rrd .*r\.rrd: expected a file path \(it is a dangling symbolic link\)"),
     Case("rrd-below-a-file", lambda tmp: ["run", "highway", *TINY, "--rrd", str(_afile(tmp) / "r.rrd")], 2,
          r"--rrd .*afile/r\.rrd"),
@@ -355,7 +367,9 @@ def test_an_injected_solver_fault_gets_its_code(name: str, exc: BaseException, c
                             str(tmp_path / "run.rrd")], code, says)
     assert not (tmp_path / "out").exists() and not (tmp_path / "run.rrd").exists()
     if code == 3:
-        saved = Path(re.search(r"saved to (\S+?);", line).group(1))
+        found = re.search(r"saved to (\S+?);", line)
+        assert found is not None
+        saved = Path(found.group(1))
         try:
             assert type(exc).__name__ in saved.read_text(encoding="utf-8")
         finally:
@@ -436,7 +450,10 @@ def test_a_billion_seeds_are_refused_without_materialising_a_task(tmp_path: Path
                           limits=Limits(max_time_s=1e9, max_campaign_time_s=1e12))
     lazy = spec.iter_tasks(99_998)                    # made one at a time, from anywhere
     assert [t.index for t in lazy] == [99_998, 99_999]
-    assert spec.task_of_key(spec.task(12345).key).seed == 12345
+    task = spec.task(12345)
+    assert task is not None
+    found = spec.task_of_key(task.key)
+    assert found is not None and found.seed == 12345
     assert spec.task_of_key("12345-000000000000") is None
 
 
@@ -539,7 +556,7 @@ def _edit(path: str, value: Any) -> Callable[[dict], dict]:
 
 
 _DELETE = object()
-REPORT_FAULTS: list[tuple[str, str, Callable[[dict], Any] | bytes, str]] = [
+REPORT_FAULTS: list[tuple[str, str, Callable[[dict], Any] | bytes | None, str]] = [  # None: the file removed
     ("run-not-json", "run", b"{", r"report\.json: \(document\)"),
     ("run-empty", "run", b"", r"report\.json: \(document\)"),
     ("run-not-utf8", "run", b'{"kind": "\xff"}', r"report\.json: file = not UTF-8"),

@@ -16,6 +16,7 @@ from hypothesis import given, settings, strategies as st
 
 from rapq_verify import kinds
 from rapq_verify.errors import ConfigError
+from rapq_verify.pipeline import HighwayRun
 from rapq_verify.plugins.lane_closure import LaneClosure, LaneClosureConfig, merge_distance_m
 from rapq_verify.scenario_files import SHIPPED, ScenarioFileError, load
 
@@ -173,8 +174,9 @@ def test_a_value_that_overflows_a_configs_check_is_named_by_its_range() -> None:
 
 # ------------------------------------------------------------------------------------------ the lane closure
 
-def _path(x_m: np.ndarray, y_m: np.ndarray) -> types.SimpleNamespace:
-    return types.SimpleNamespace(x_m=x_m, y_m=y_m, yaw_rad=np.zeros_like(x_m))
+def _path(x_m: np.ndarray, y_m: np.ndarray) -> HighwayRun:
+    # a stand-in on purpose: merge_distance_m reads only the run's path (x_m, y_m, yaw_rad)
+    return types.SimpleNamespace(x_m=x_m, y_m=y_m, yaw_rad=np.zeros_like(x_m))  # type: ignore[return-value]  # path-only stand-in
 
 
 CLOSURE = LaneClosure(lane_y_m=0.0, start_x_m=60.0, length_m=60.0, width_m=4.0)
