@@ -281,7 +281,7 @@ _FULL_BYTES = 4 * 1024 ** 2
 def _rerun_binary() -> str | None:
     """The ``rerun`` executable shipped with the installed rerun-sdk, if there is one."""
     try:
-        import rerun_cli  # type: ignore[import-untyped]  # rerun-sdk's CLI package has no py.typed; only its __file__ is read
+        import rerun_cli  # type: ignore[import-untyped]  # no py.typed in rerun-sdk's CLI; only __file__ is read
     except ImportError:  # pragma: no cover - rerun-sdk ships it
         return None
     binary = Path(rerun_cli.__file__).parent / "rerun"

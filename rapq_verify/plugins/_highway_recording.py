@@ -201,15 +201,15 @@ def _log_rau_and_fcu(rec: rr.RecordingStream, base: str, run: HighwayRun, scenar
     cells, halves, egos, labels, counts = [], [], [], [], []
     for f in run.fcu:
         n = 0
-        high_risk = None if f.feasible else _rau_at(run, f.time_s).risk
+        rh = None if f.feasible else _rau_at(run, f.time_s).risk
         for which, res in (("footprint", f.nominal), ("reach tube", f.tube)):
             if res is None or res.witness is None:
                 continue
             w = res.witness
-            if high_risk is not None:
+            if rh is not None:
                 b = w.box_index
-                cells.append(((high_risk.x_min_m[b] + high_risk.x_max_m[b]) / 2, (high_risk.y_min_m[b] + high_risk.y_max_m[b]) / 2))
-                halves.append(((high_risk.x_max_m[b] - high_risk.x_min_m[b]) / 2, (high_risk.y_max_m[b] - high_risk.y_min_m[b]) / 2))
+                cells.append(((rh.x_min_m[b] + rh.x_max_m[b]) / 2, (rh.y_min_m[b] + rh.y_max_m[b]) / 2))
+                halves.append(((rh.x_max_m[b] - rh.x_min_m[b]) / 2, (rh.y_max_m[b] - rh.y_min_m[b]) / 2))
                 egos.append(w.ego_xy_m)
                 labels.append(f"{which}: p = {w.p_collision:.3f} at t = {w.time_s:.2f} s")
                 n += 1

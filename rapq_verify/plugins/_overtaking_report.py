@@ -63,7 +63,8 @@ def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
                for name, run in result.runs.items()}
     timings = {"modules": dict(result.timings_s),
                "policies": {name: dict(run.timings_s) for name, run in result.runs.items()}}
-    experiments: list[dict[str, Any]] = [{"seed": e.seed, "hypotheses": list(e.traffic.hypotheses), "collision_s": e.collision_s,
+    experiments: list[dict[str, Any]] = [
+                   {"seed": e.seed, "hypotheses": list(e.traffic.hypotheses), "collision_s": e.collision_s,
                     "collided_with": e.collided_with, "overtakes": e.overtakes, "progress_m": e.progress_m,
                     "time_s": e.times_s, "s_m": e.s_m, "d_m": e.d_m, "speed_mps": e.speed_mps}
                    for e in result.experiments]

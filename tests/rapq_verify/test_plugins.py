@@ -176,7 +176,7 @@ def test_a_value_that_overflows_a_configs_check_is_named_by_its_range() -> None:
 
 def _path(x_m: np.ndarray, y_m: np.ndarray) -> HighwayRun:
     # a stand-in on purpose: merge_distance_m reads only the run's path (x_m, y_m, yaw_rad)
-    return types.SimpleNamespace(x_m=x_m, y_m=y_m, yaw_rad=np.zeros_like(x_m))  # type: ignore[return-value]  # path-only stand-in
+    return types.SimpleNamespace(x_m=x_m, y_m=y_m, yaw_rad=np.zeros_like(x_m))  # type: ignore[return-value]  # a stand-in
 
 
 CLOSURE = LaneClosure(lane_y_m=0.0, start_x_m=60.0, length_m=60.0, width_m=4.0)
