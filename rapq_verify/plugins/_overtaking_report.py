@@ -63,7 +63,8 @@ def overtaking_report(scenario_file: Any, result: OvertakingResult) -> dict:
                for name, run in result.runs.items()}
     timings = {"modules": dict(result.timings_s),
                "policies": {name: dict(run.timings_s) for name, run in result.runs.items()}}
-    experiments = [{"seed": e.seed, "hypotheses": list(e.traffic.hypotheses), "collision_s": e.collision_s,
+    experiments: list[dict[str, Any]] = [
+                   {"seed": e.seed, "hypotheses": list(e.traffic.hypotheses), "collision_s": e.collision_s,
                     "collided_with": e.collided_with, "overtakes": e.overtakes, "progress_m": e.progress_m,
                     "time_s": e.times_s, "s_m": e.s_m, "d_m": e.d_m, "speed_mps": e.speed_mps}
                    for e in result.experiments]
@@ -129,7 +130,7 @@ def _fig_overtaking_road(fig: Figure, report: Mapping[str, Any]) -> tuple[str, s
     w = road["lane_width_m"]
     lo = max(road["p_negligible"], 1e-6)
     witness = report["verdict"].get("witness")
-    for ax, window in zip(axes, windows):
+    for ax, window in zip(axes, windows, strict=True):
         p = np.array([_arr(row) for row in window["p_conflict_max"]])
         image = ax.imshow(np.ma.masked_less(p, lo), origin="lower", extent=(s0, s1, d0, d1), aspect="auto",
                           cmap="magma_r", norm=LogNorm(vmin=lo, vmax=1.0), interpolation="nearest")
