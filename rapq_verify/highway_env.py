@@ -378,7 +378,9 @@ class Episode:
     certificate_max : float
         Largest relative certificate of the planner's results (0 without planner).
     trace : dict
-        Per decision: time, ego ``x, y, speed, heading`` (road frame), lane, action; JSON-ready.
+        Per decision: time, ego ``x, y, speed, heading`` (road frame), lane, action, flagged, and
+        ``vehicles`` (the other vehicles observed, each ``[x, y, heading, length, width]``,
+        road frame); JSON-ready.
     """
 
     seed: int
@@ -479,7 +481,7 @@ def run_episode(config: HighwayEnvConfig, seed: int,
     period = 1.0 / config.policy_frequency_hz
     checker = FeasibilityChecker(config.tau_p)
     trace: dict[str, list] = {k: [] for k in ("t_s", "x_m", "y_m", "speed_mps", "heading_rad", "lane", "action",
-                                               "flagged")}
+                                               "flagged", "vehicles")}
     flags: list[Flag] = []
     planner_s: list[float] = []
     certificate = 0.0
@@ -527,7 +529,8 @@ def run_episode(config: HighwayEnvConfig, seed: int,
             monitor_s += time.perf_counter() - t0
         for key, value in (("t_s", now), ("x_m", ego.x_m), ("y_m", ego.y_m), ("speed_mps", ego.speed_mps),
                            ("heading_rad", ego.heading_rad), ("lane", int(vehicle.lane_index[2])),
-                           ("action", None if action is None else int(action)), ("flagged", flagged)):
+                           ("action", None if action is None else int(action)), ("flagged", flagged),
+                           ("vehicles", [[v.x_m, v.y_m, v.heading_rad, v.length_m, v.width_m] for v in others])):
             trace[key].append(value)
         t0 = time.perf_counter()
         _obs, _reward, terminated, truncated, info = env.step(action)
@@ -591,72 +594,3 @@ def run_episodes(config: HighwayEnvConfig, seeds: range | list[int] | tuple[int,
     finally:
         env.close()
     return HighwayEnvResult(config, tuple(out))
-
-
-# ------------------------------------------------------------------ the scenario kind (rapq_verify.kinds)
-
-def kind_steps(scenario: Any) -> int:
-    """Progress steps of a highway-env scenario run: one per episode."""
-    return scenario.runs
-
-
-def kind_run(scenario: Any, on_step: Callable[[str], None], on_done: Callable[[], None]) -> HighwayEnvResult:
-    """Run a ``kind = "highway-env"`` scenario file: ``runs`` episodes from seed ``seed`` on."""
-    config = scenario.highway_env
-    seeds = range(scenario.seed, scenario.seed + scenario.runs)
-    on_step(f"{config.policy} in {config.env_id}: episode 1 of {scenario.runs}")
-
-    def done(episode: Episode) -> None:
-        on_done()
-        if episode.seed + 1 < seeds.stop:
-            on_step(f"{config.policy} in {config.env_id}: episode {episode.seed - seeds.start + 2} of {scenario.runs}")
-
-    return run_episodes(config, seeds, done)
-
-
-def judge_highway_env(result: HighwayEnvResult) -> Any:
-    """*violated* when an episode crashed (the witness: the first, its seed, time and whether the monitor
-    flagged it before); *failed* when a planner decision carries no finite certificate; else *verified*."""
-    from .verdict import Judgement
-
-    n = len(result.episodes)
-    prop = (f"no crash of the ego ({result.config.policy} in {result.config.env_id}, highway-env's own collision "
-            f"check, info['crashed']) in any of {n} episodes; every planner decision certified")
-    crash = result.first_crash()
-    if crash is not None:
-        k = result.crashes
-        witness = {"seed": crash.seed, "time_s": crash.crash_time_s, "x_m": crash.trace["x_m"][-1],
-                   "y_m": crash.trace["y_m"][-1], "speed_mps": crash.trace["speed_mps"][-1],
-                   "flagged_before_crash": crash.flagged_before_crash, "lead_time_s": crash.lead_time_s}
-        return Judgement("violated", f"VIOLATED: {k}/{n} episodes crash; the first, seed {crash.seed}, at "
-                                     f"{crash.crash_time_s:.1f} s", prop, witness)
-    worst = max((e.certificate_max for e in result.episodes), default=0.0)
-    if not math.isfinite(worst):
-        return Judgement("failed", "FAILED: a planner decision has no finite certificate", prop, None)
-    flagged = sum(e.flagged for e in result.episodes)
-    return Judgement("verified", f"VERIFIED: 0/{n} episodes crash ({flagged} flagged by the monitor)", prop, None)
-
-
-def kind_summary(_scenario: Any, result: HighwayEnvResult) -> list[str]:
-    """One line: crashes, mean speed, lane changes, the monitor's flags and exposure."""
-    eps = result.episodes
-    n = len(eps)
-    speed = float(np.mean([e.mean_speed_mps for e in eps]))
-    changes = float(np.mean([e.lane_changes for e in eps]))
-    line = (f"{result.config.policy} (alpha {result.config.alpha:g}) in {result.config.env_id}, density "
-            f"{result.config.vehicles_density:g}: {result.crashes}/{n} episodes crash, mean speed {speed:.2f} m/s, "
-            f"{changes:.1f} lane changes per episode")
-    if result.config.monitor:
-        crashed = [e for e in eps if e.crashed]
-        line += (f"; monitor: {sum(e.flagged for e in eps)}/{n} episodes flagged, "
-                 f"{sum(bool(e.flagged_before_crash) for e in crashed)}/{len(crashed)} crashes flagged before, "
-                 f"high-risk exposure {sum(e.exposure_s for e in eps):.1f} s")
-    return [line]
-
-
-def kind_no_output(*_args: Any) -> Any:
-    """The report and the recording of a highway-env run are not drawn yet: refused in one line."""
-    raise ConfigError("--out / --rrd", "highway-env", "a scenario kind with a report and a recording "
-                                                       "(highway, overtaking); a highway-env run prints its "
-                                                       "summary and verdict, bench/highway_env.py writes "
-                                                       "its episodes as JSON lines")

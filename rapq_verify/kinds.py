@@ -19,6 +19,7 @@ kind               scenario                                        plug-in modul
 ``highway``        Example 1, the 3-lane highway                   :mod:`rapq_verify.plugins.highway`
 ``overtaking``     Example 2, the bicycle and the T-junction       :mod:`rapq_verify.plugins.overtaking`
 ``lane_closure``   a closed lane ahead on Example 1's highway      :mod:`rapq_verify.plugins.lane_closure`
+``highway-env``    highway-env (Gymnasium) episodes                :mod:`rapq_verify.plugins.highway_env`
 =================  ==============================================  =========================================
 
 A plug-in outside the package registers its kind by calling :func:`register_kind` when it
@@ -207,8 +208,9 @@ class ScenarioKind:
     html: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.name, str) or not self.name.isidentifier():
-            raise ConfigError("kind.name", self.name, "an identifier (the scenario file's kind)")
+        if not isinstance(self.name, str) or not self.name.replace("-", "_").isidentifier() \
+                or self.name.startswith("-"):
+            raise ConfigError("kind.name", self.name, "an identifier, hyphens allowed (the scenario file's kind)")
         for name in ("config_type", "result_type"):
             if not isinstance(getattr(self, name), type):
                 raise ConfigError(f"kind.{name}", getattr(self, name), "a class")

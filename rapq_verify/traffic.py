@@ -380,7 +380,7 @@ def _scenario(grid: GridSpec, ego_x_m: float, ego_y_m: float, speed_mps: float, 
     """The road, costs and controller as :func:`~rapq_verify.highway.highway_local_mdp` takes them (no vehicles:
     the predicted traffic is passed beside it)."""
     return HighwayScenario(grid=grid, ego_x_m=ego_x_m, ego_y_m=ego_y_m, ego_speed_mps=speed_mps, vehicles=(),
-                           rewards=settings.rewards, gamma=settings.gamma, alpha=0.0,
+                           rewards=settings.rewards, gamma=settings.gamma,
                            controller=settings.controller_at(speed_mps),
                            goal_rows=layout.goal_rows, edge_rows=layout.edge_rows)
 

@@ -31,7 +31,14 @@ import numpy as np
 from ..kinds import kind_named
 from .spec import CampaignSpec
 
-__all__ = ["aggregate", "timing_summary", "wilson_interval", "rate_key", "QUANTILES", "BAND_POINTS", "SCHEMA_VERSION"]
+__all__ = ["aggregate", "timing_summary", "wilson_interval", "rate_key", "singular", "QUANTILES", "BAND_POINTS", "SCHEMA_VERSION"]
+
+
+def singular(key: str) -> str:
+    """The singular of a rate key (``"collisions"`` -> ``"collision"``, ``"crashes"`` -> ``"crash"``)."""
+    if key.endswith(("shes", "ches", "xes", "sses")):
+        return key[:-2]
+    return key[:-1] if key.endswith("s") else key
 
 
 def rate_key(report: Mapping[str, Any]) -> str:
@@ -113,7 +120,7 @@ def _verdict(records: Sequence[Mapping[str, Any]], stats: Mapping[str, Any], lab
              kind: str) -> dict:
     key, did = kind_named(kind).campaign.rate
     c = stats[key]
-    interval = (f"{key[:-1]} rate {c['k']}/{c['n']}, {c['confidence']:.0%} Wilson interval "
+    interval = (f"{singular(key)} rate {c['k']}/{c['n']}, {c['confidence']:.0%} Wilson interval "
                 f"[{c['wilson_low']:.3g}, {c['wilson_high']:.3g}]")
     violated = [r for r in records if r["status"] == "violated"]
     failed = [r for r in records if r["status"] == "failed"]

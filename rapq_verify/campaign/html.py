@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from .. import palette
 from ..report import _CSS, _esc, _kv, _png, _table
 from ..kinds import kind_named
-from .aggregate import rate_key
+from .aggregate import rate_key, singular
 
 __all__ = ["render_campaign_html", "draw_campaign_figures"]
 
@@ -71,7 +71,7 @@ def _fig_rates(fig: Figure, report: Mapping[str, Any]) -> str:
     ax.set_ylim(len(rows) - 0.5, -0.5)
     ax.set_xlim(0, max(0.05, float(np.nanmax(hi)) * 1.1))
     conf = report["campaign"]["confidence"]
-    what = key[:-1]
+    what = singular(key)
     ax.set_xlabel(f"{what} rate per run [-] ({conf:.0%} Wilson interval)")
     ax.set_ylabel("variant")
     ax.grid(axis="x", alpha=0.3)

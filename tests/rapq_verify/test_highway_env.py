@@ -149,9 +149,9 @@ def test_the_scenario_file_loads_and_its_keys_are_checked() -> None:
     from rapq_verify.scenario_files import ScenarioFileError, load
 
     sf = load(SCENARIO)
-    assert sf.kind == "highway-env" and sf.highway_env == he.HighwayEnvConfig()
-    assert sf.with_overrides(alpha=0.0).highway_env.alpha == 0.0
-    assert sf.with_settings([("highway_env.vehicles_density", 2.0)]).highway_env.vehicles_density == 2.0
+    assert sf.kind == "highway-env" and sf.config == he.HighwayEnvConfig(duration_s=10.0)   # short episodes shipped
+    assert sf.with_overrides(alpha=0.0).config.alpha == 0.0
+    assert sf.with_settings([("highway_env.vehicles_density", 2.0)]).config.vehicles_density == 2.0
     with pytest.raises(ScenarioFileError, match=r"highway-env\.toml \(--set\): highway_env\.policy = 'x'"):
         sf.with_settings([("highway_env.policy", "x")])
 
