@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import importlib
+import itertools
 import json
 import math
 import time
@@ -43,7 +44,6 @@ import numpy as np
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
 from .fcu import FeasibilityChecker
-from . import traffic
 from .rau import RiskThresholds
 from .traffic import (EgoState, Lane, LocalTraffic, TrafficSettings, TrafficVehicle, check_intended,
                       intended_footprints, plan_traffic, traffic_local_mdp)
@@ -152,7 +152,7 @@ class HighwayEnvConfig:
         if not isinstance(speeds, (tuple, list)) or not speeds:
             raise ConfigError("highway_env.target_speeds_mps", speeds, "one or more speeds in m/s, ascending")
         speeds = tuple(positive(f"highway_env.target_speeds_mps[{i}]", s) for i, s in enumerate(speeds))
-        if any(b <= a for a, b in zip(speeds, speeds[1:])) or not 2.0 <= speeds[0] <= speeds[-1] <= 40.0:
+        if any(b <= a for a, b in itertools.pairwise(speeds)) or not 2.0 <= speeds[0] <= speeds[-1] <= 40.0:
             raise ConfigError("highway_env.target_speeds_mps", list(speeds),
                               "strictly ascending speeds in [2, 40] m/s (the tracked vehicle model's range)")
         object.__setattr__(self, "target_speeds_mps", speeds)
@@ -211,7 +211,7 @@ def parse_config(table: object, alpha: float | None = None) -> HighwayEnvConfig:
         raise ConfigError(f"highway_env.{unknown[0]}", table[unknown[0]], f"one of the keys {sorted(fields)}")
     kinds = {"env_id": str, "policy": str, "monitor": bool, "lanes_count": int, "vehicles_count": int,
              "target_speeds_mps": list}
-    values = {}
+    values: dict[str, Any] = {}
     for key, value in table.items():
         want = kinds.get(key, float)
         ok = (isinstance(value, want) and not (want is int and isinstance(value, bool))) if want is not float else \
@@ -442,6 +442,8 @@ def _make_idm(env: Any) -> None:
 def _flag(time_s: float, local: LocalTraffic, result: Any) -> Flag:
     w = result.witness
     r = local.risk
+    if r is None:                       # a monitor's local MDP always carries its high-risk set
+        raise ConfigError("risk", None, "the local traffic's high-risk set (traffic_local_mdp with high_risk)")
     b = w.box_index
     return Flag(time_s=time_s, witness_time_s=w.time_s,
                 box_m=(float(r.x_min_m[b]), float(r.x_max_m[b]), float(r.y_min_m[b]), float(r.y_max_m[b])),

@@ -288,7 +288,8 @@ def _box(length_m: float, width_m: float, heading_rad: float) -> tuple[float, fl
     return length_m * c + width_m * s, length_m * s + width_m * c
 
 
-def predicted_vehicles(vehicles: tuple[TrafficVehicle, ...] | list[TrafficVehicle], lanes: tuple[Lane, ...],
+def predicted_vehicles(vehicles: tuple[TrafficVehicle, ...] | list[TrafficVehicle],
+                       lanes: tuple[Lane, ...] | list[Lane],
                        ego: EgoState, settings: TrafficSettings = TrafficSettings()) -> tuple[PredictedVehicle, ...]:
     """The vehicles as the RAU predicts them: inflated by the ego's body (its width relative to the row's, see the
     module docstring), lateral motion ending on the next lane's centre."""
@@ -569,7 +570,8 @@ def intended_footprints(local: LocalTraffic, target_y_m: float, horizon_s: float
     duration = per_lane * max(abs(dy) / lane.width_m, 1e-9)
     y = ego.y_m + dy * smoothstep(np.clip(t / duration, 0.0, 1.0))
     return Footprints(t_s=local.time_s + t, x_m=ego.x_m + ego.speed_mps * t, y_m=y, yaw_rad=np.zeros_like(t),
-                      length_m=REFERENCE_POINT_M, width_m=local.grid.cell_width_m - 2 * REFERENCE_POINT_M)
+                      length_m=np.full(t.shape, REFERENCE_POINT_M),
+                      width_m=np.full(t.shape, local.grid.cell_width_m - 2 * REFERENCE_POINT_M))
 
 
 def check_intended(local: LocalTraffic, footprints: Footprints,

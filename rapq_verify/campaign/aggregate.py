@@ -74,7 +74,7 @@ def _quantiles(values: Sequence[float]) -> dict[str, Any]:
         arr = np.array([_number(v) for v in finite])
         qs = np.quantile(arr, QUANTILES) if np.all(np.isfinite(arr)) else \
             np.array([np.quantile(arr, q, method="inverted_cdf") for q in QUANTILES])
-        out.update({f"q{round(q * 100):02d}": float(v) for q, v in zip(QUANTILES, qs)})
+        out.update({f"q{round(q * 100):02d}": float(v) for q, v in zip(QUANTILES, qs, strict=True)})
         out["min"], out["max"] = float(arr.min()), float(arr.max())
     return out
 

@@ -99,7 +99,7 @@ def _fig_bands(fig: Figure, report: Mapping[str, Any]) -> str:
     axes = fig.subplots(len(rows), 1, sharex=True, sharey=True, squeeze=False)[:, 0]
     medians = [(np.array(r["lateral_band"]["time_s"], dtype=float), np.array(r["lateral_band"]["y_q50_m"],
                                                                             dtype=float)) for _i, r in rows]
-    for ax, (i, r) in zip(axes, rows):
+    for ax, (i, r) in zip(axes, rows, strict=False):
         colour = palette.variant_colour(i)
         band = r["lateral_band"]
         t = np.array(band["time_s"], dtype=float)

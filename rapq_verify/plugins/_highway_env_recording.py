@@ -39,7 +39,7 @@ def highway_env_recording(result: HighwayEnvResult, _scenario_file: object = Non
     cfg = result.config
     lines = (f"- {cfg.policy} (alpha {cfg.alpha:g}) in {cfg.env_id}, {cfg.lanes_count} lanes, "
              f"{cfg.vehicles_count} vehicles, density {cfg.vehicles_density:g}",
-             *(f"- seed {e.seed}: {'crash at %.1f s' % e.crash_time_s if e.crashed else 'no crash'}, "
+             *(f"- seed {e.seed}: {f'crash at {e.crash_time_s:.1f} s' if e.crash_time_s is not None else 'no crash'}, "
                f"{len(e.flags)} flags, high-risk exposure {e.exposure_s:.1f} s" for e in result.episodes), "")
     return RecordingParts(_blueprint(result), lines, lambda rec: _log(rec, result))
 

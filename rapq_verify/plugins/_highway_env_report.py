@@ -119,7 +119,7 @@ def _outcome_figure(fig: Figure, report: Mapping[str, Any]) -> tuple[str, str]:
     ax.legend(fontsize=8)
     rates = [("crash rate", out["crash_rate"]), ("flag rate", out["flag_rate"]),
              ("crashes flagged before", out["recall"])]
-    for i, (label, r) in enumerate(rates):
+    for i, (_label, r) in enumerate(rates):
         p = r["count"] / r["runs"] if r["runs"] else np.nan
         bx.errorbar([i], [p], yerr=[[p - r["wilson_low"] if r["runs"] else 0.0],
                                     [r["wilson_high"] - p if r["runs"] else 0.0]],
@@ -146,7 +146,7 @@ def events_html(report: Mapping[str, Any]) -> str:
     """The monitor's flags, one table per episode (the report page's events)."""
     out = []
     for e in report["figures"]["episodes"]:
-        rows = [{"time_s": f["time_s"], "witness_time_s": f["witness_time_s"], "p_collision": f["p_collision"],
+        rows: list[Mapping[str, Any]] = [{"time_s": f["time_s"], "witness_time_s": f["witness_time_s"], "p_collision": f["p_collision"],
                  "box_m": f["box_m"], "ego_xy_m": f["ego_xy_m"]} for f in e["flags"]]
         tail = f", crash at {e['crash_time_s']:.1f} s" if e["crashed"] else ""
         out.append(f"<details><summary>seed {_esc(e['seed'])}: {len(rows)} flags{_esc(tail)}</summary>"

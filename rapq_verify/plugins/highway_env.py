@@ -175,7 +175,7 @@ _RECORD_FIELDS: dict[str, Callable[[Any], bool]] = {
     "flagged_before_crash": lambda v: v is None or isinstance(v, bool),
     "crash_time_s": lambda v: _number(v, True), "lead_time_s": lambda v: _number(v, True),
     "mean_speed_mps": _number, "exposure_s": lambda v: _number(v) and v >= 0, "progress_m": _number,
-    "max_certificate_relative": lambda v: v is None or isinstance(v, (int, float)) and not isinstance(v, bool),
+    "max_certificate_relative": lambda v: v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)),
     "lane_changes": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
     "n_flags": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0,
     "steps": lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -12,9 +14,10 @@ import pytest
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 pytest.importorskip("highway_env")
 
-from rapq_verify import highway_env as he  # noqa: E402
-from rapq_verify.errors import ConfigError  # noqa: E402
-from rapq_verify.fcu import FeasibilityResult  # noqa: E402
+from rapq_verify import highway_env as he
+from rapq_verify import traffic
+from rapq_verify.errors import ConfigError
+from rapq_verify.fcu import FeasibilityResult
 
 SHORT = he.HighwayEnvConfig(duration_s=2.0)
 IDLE_CRASH_SEED = 2
@@ -85,13 +88,13 @@ def test_planner_action_slows_first_then_changes_lane_then_speeds_up() -> None:
 def test_the_monitor_flags_a_constant_idle_crash_before_it_happens() -> None:
     config = he.HighwayEnvConfig(duration_s=10.0, policy="idle")
     episode = he.run_episode(config, IDLE_CRASH_SEED)
-    assert episode.crashed and episode.crash_time_s < 10.0
+    assert episode.crashed and episode.crash_time_s is not None and episode.crash_time_s < 10.0
     assert episode.flagged_before_crash
-    assert episode.lead_time_s >= 1.0                     # flagged for a second or more before the crash
+    assert episode.lead_time_s is not None and episode.lead_time_s >= 1.0                     # flagged for a second or more before the crash
     first = episode.flags[0]
     assert first.time_s < episode.crash_time_s
     x0, x1, y0, y1 = first.box_m
-    touch = he.traffic.REFERENCE_POINT_M                   # the ego's point meets the box: inside or on its edge
+    touch = traffic.REFERENCE_POINT_M                   # the ego's point meets the box: inside or on its edge
     assert x0 - touch <= first.ego_xy_m[0] <= x1 + touch and y0 - touch <= first.ego_xy_m[1] <= y1 + touch
     assert first.p_collision >= config.tau_p
     assert first.box_s[0] <= first.witness_time_s <= first.box_s[1] + 1e-9
@@ -134,9 +137,6 @@ def test_config_round_trips_through_its_mapping() -> None:
 
 
 def _cli(*args: str) -> "subprocess.CompletedProcess[str]":
-    import subprocess
-    import sys
-
     env = dict(os.environ, SDL_VIDEODRIVER="dummy")
     return subprocess.run([sys.executable, "-m", "rapq_verify", *args], capture_output=True, text=True, env=env,
                           timeout=600)
@@ -165,3 +165,68 @@ def test_rapq_verify_run_judges_highway_env_episodes() -> None:
     assert crash.returncode == 1, crash.stderr
     assert "VIOLATED: 1/1 episodes crash; the first, seed 2, at 8.8 s" in crash.stdout
     assert "1/1 crashes flagged before" in crash.stdout
+
+
+def test_a_bad_table_value_is_one_line_naming_the_file_and_the_key() -> None:
+    from rapq_verify.scenario_files import ScenarioFileError, load
+
+    sf = load("highway-env")
+    with pytest.raises(ScenarioFileError, match=r"highway-env\.toml \(--set\): highway_env\.lanes_count = 0"):
+        sf.with_settings([("highway_env.lanes_count", 0)])
+    with pytest.raises(ScenarioFileError, match=r"highway_env\.target_speeds_mps\[1\] = 'fast': expected a number"):
+        sf.with_settings([("highway_env.target_speeds_mps[1]", "fast")])
+    bad = _cli("run", "highway-env", "--set", "highway_env.policy=x")
+    assert bad.returncode != 0 and "highway_env.policy = 'x'" in bad.stderr and len(bad.stderr.splitlines()) == 1
+
+
+def test_run_writes_the_report_and_the_recording_of_a_crash(tmp_path: Path) -> None:
+    from rapq_verify.recording import verify_rrd
+    from rapq_verify.schemas import check_run_report
+
+    out, rrd = tmp_path / "report", tmp_path / "episodes.rrd"
+    crash = _cli("run", "highway-env", "--runs", "1", "--seed", str(IDLE_CRASH_SEED), "--set",
+                 "highway_env.policy=idle", "--set", "highway_env.duration_s=10", "--out", str(out), "--rrd", str(rrd))
+    assert crash.returncode == 1, crash.stderr
+    doc = json.loads((out / "report.json").read_text(encoding="utf-8"))
+    check_run_report("report.json", doc)
+    assert doc["kind"] == "highway-env" and doc["verdict"]["status"] == "violated"
+    assert doc["verdict"]["witness"]["seed"] == IDLE_CRASH_SEED
+    q = doc["verdict"]["qualification"]["variants"]["idle"]
+    assert q["runs"] == 1 and q["collisions"] == 1 and 0 < q["wilson_low"] < q["wilson_high"] == 1.0
+    (episode,) = doc["figures"]["episodes"]
+    assert episode["crashed"] and episode["n_flags"] == len(episode["flags"]) > 0
+    assert doc["figures"]["outcomes"]["recall"]["count"] == 1
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert html.count("<figure id='fig-") == 2 and "data:image/png;base64," in html
+    verify_rrd(rrd)
+    again = _cli("report", str(out))                     # the figures re-drawn from report.json alone
+    assert again.returncode == 0, again.stderr
+
+
+def test_the_trace_holds_the_other_vehicles_per_decision() -> None:
+    episode = he.run_episode(SHORT, 0)
+    vehicles = episode.trace["vehicles"]
+    assert len(vehicles) == episode.steps and all(len(v) > 0 and all(len(b) == 5 for b in v) for v in vehicles)
+
+
+def test_a_campaign_sweeps_seeds_and_densities(tmp_path: Path) -> None:
+    from rapq_verify.kinds import kind_named
+    from rapq_verify.schemas import check_campaign_report
+
+    spec = tmp_path / "density.toml"
+    spec.write_text('name = "density"\ndescription = "two densities"\nscenario = "highway-env"\nfirst_seed = 0\n'
+                    'seeds = 2\nconfidence = 0.95\n\n[sweep]\n"highway_env.vehicles_density" = [1.0, 2.0]\n'
+                    '"highway_env.duration_s" = [1.0]\n', encoding="utf-8")
+    done = _cli("campaign", str(spec), "--out", str(tmp_path / "c"))
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "c" / "report.json").read_text(encoding="utf-8"))
+    check_campaign_report("report.json", report)
+    assert report["scenario_kind"] == "highway-env" and report["n_runs"] == 4
+    assert "crash rate" in done.stdout
+    rows = (tmp_path / "c" / "runs.csv").read_text(encoding="utf-8").splitlines()
+    assert len(rows) == 5 and "exposure_s" in rows[0]
+    part = kind_named("highway-env").campaign
+    for path in sorted((tmp_path / "c" / "runs").rglob("*.json")):
+        record = json.loads(path.read_text(encoding="utf-8"))
+        if "crashed" in record:
+            assert part.check_record(record) is None, path

@@ -177,9 +177,11 @@ def test_risk_set_and_the_fcu_find_the_vehicle_ahead() -> None:
     ego = EgoState(0.0, -4.0, 25.0)
     local = traffic_local_mdp([TrafficVehicle(30.0, -4.0, 15.0)], lanes, ego, TrafficSettings(lane_change_s=1.5),
                               time_s=10.0)
+    assert local.risk is not None
     assert len(local.risk) > 0 and local.risk.t_start_s.min() >= 10.0 - local.dt_col_s
     keep = check_intended(local, intended_footprints(local, -4.0, 2.0, 0.1))
     assert not keep.feasible                        # 25 m/s into a car at 15 m/s, 30 m ahead: met within 2 s
+    assert keep.witness is not None
     assert 10.0 < keep.witness.time_s <= 12.0
     assert keep.witness.ego_xy_m[1] == pytest.approx(-4.0)
     swerve = check_intended(local, intended_footprints(local, 0.0, 2.0, 0.1))
@@ -211,7 +213,8 @@ def test_plan_traffic_slows_behind_a_wall_and_changes_lane_to_a_free_one() -> No
     (lambda: TrafficSettings(gamma=1.5), r"traffic\.gamma = 1\.5"),
     (lambda: traffic_local_mdp([], [], EgoState(0.0, 0.0, 20.0)), r"lanes = \(\)"),
     (lambda: traffic_local_mdp([], _lanes(2), EgoState(0.0, 9.0, 20.0)), r"ego\.y_m = 9\.0"),
-    (lambda: traffic_local_mdp([(1, 2)], _lanes(2), EgoState(0.0, 0.0, 20.0)), r"vehicles = "),
+    (lambda: traffic_local_mdp([(1, 2)], _lanes(2), EgoState(0.0, 0.0, 20.0)),  # type: ignore[list-item]
+     r"vehicles = "),
 ])
 def test_bad_input_names_the_field(make, match) -> None:
     with pytest.raises(ConfigError, match=match):
