@@ -37,7 +37,7 @@ from rapq_verify.campaign import load_campaign
 from rapq_verify.campaign.store import RunStore
 from rapq_verify.errors import SolverError
 from rapq_verify.limits import DEFAULT_LIMITS, Limits, LimitError, check as check_limits
-from rapq_verify.scenario_files import RANGES, load, range_of
+from rapq_verify.scenario_files import RANGES, SHIPPED, load, range_of
 from rapq_verify.schemas import record_problem
 
 TINY = ["--set", "settings.horizon_s=0.4", "--set", "settings.controller=constant", "--runs", "1"]
@@ -389,7 +389,7 @@ def test_the_corpus_covers_every_kind_with_at_least_130_cases() -> None:
 
 # ---------------------------------------------------------------------------------------- ranges and limits
 
-def test_every_number_of_both_shipped_scenarios_has_a_physical_range() -> None:
+def test_every_number_of_every_shipped_scenario_has_a_physical_range() -> None:
     def leaves(node: Any, key: str = "") -> list[tuple[str, Any]]:
         if isinstance(node, dict):
             return [x for k, v in node.items() for x in leaves(v, f"{key}.{k}" if key else k)]
@@ -397,7 +397,8 @@ def test_every_number_of_both_shipped_scenarios_has_a_physical_range() -> None:
             return [x for i, v in enumerate(node) for x in leaves(v, f"{key}[{i}]")]
         return [(key, node)]
 
-    for name in ("highway", "overtaking"):
+    assert {"highway", "overtaking"} <= set(SHIPPED)
+    for name in SHIPPED:                        # every shipped kind, the plug-ins' too
         for key, value in leaves(load(name).to_mapping()):
             if isinstance(value, (int, float)) and not isinstance(value, bool):
                 bounds = range_of(key)
@@ -415,7 +416,7 @@ def test_a_limit_is_raised_by_its_option_and_refused_below_it() -> None:
     found = check_limits(mapping, "big.toml", Limits(max_memory_gib=1e6, max_time_s=1e12))
     assert found.memory_bytes > DEFAULT_LIMITS.max_memory_gib * 1024 ** 3
     # the shipped scenarios are well inside the defaults
-    for name in ("highway", "overtaking"):
+    for name in SHIPPED:
         small = check_limits(load(name).to_mapping(), name)
         assert small.memory_bytes < 0.1 * DEFAULT_LIMITS.max_memory_gib * 1024 ** 3
         assert small.time_s < 0.1 * DEFAULT_LIMITS.max_time_s
