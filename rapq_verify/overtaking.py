@@ -188,7 +188,7 @@ import numpy as np
 import hybrid
 import reach
 
-from .fcu import FeasibilityChecker, FeasibilityResult, Footprints, RiskSet
+from .fcu import FeasibilityChecker, Footprints, RiskSet
 from .pipeline import FcuRecord, HighwaySettings
 from ._validate import positive, positive_int, probability, real
 from .errors import ConfigError
@@ -1097,11 +1097,6 @@ def _fcu_check(checker: FeasibilityChecker, reference: hybrid.LateralReference, 
     return FcuRecord(t_s, t_s, nominal, tube, len(risk), time.perf_counter() - t0, tube_fp)
 
 
-def _first_violation(record: FcuRecord) -> FeasibilityResult:
-    """The FCU result that decides a record: the nominal run's if it meets R_h, else the tube's."""
-    return record.nominal if not record.nominal.feasible or record.tube is None else record.tube
-
-
 def _risk_set(model: OvertakingModel, rau: _Prediction) -> RiskSet:
     """The high-risk set R_h of one prediction in ego-centre space-time ``(s, d, t)``: the grid
     cells whose combined conflict probability in a prediction interval is at least ``tau_p``
@@ -1160,7 +1155,6 @@ class _Planner:
         self.dt_c = cfg.preview_s / cfg.plan_columns
         self.n_check = round(cfg.preview_s / cfg.check_dt_s)
         self.rows = np.array(model.lane_rows)
-        self.flat = rau.conflict.reshape(rau.conflict.shape[0], -1)
         self.checker = FeasibilityChecker(p_threshold=0.0)      # R_h holds the cells at or above tau_p only
         self.risk = _risk_set(model, rau)
         self.t_rau = 0.0
@@ -1170,7 +1164,6 @@ class _Planner:
         """Plan from now on with the prediction ``rau`` (an update's observation), made in ``seconds``."""
         t0 = time.perf_counter()
         self.rau = rau
-        self.flat = rau.conflict.reshape(rau.conflict.shape[0], -1)
         self.risk = _risk_set(self.model, rau)
         self.t_rau += seconds + time.perf_counter() - t0
 
@@ -1273,7 +1266,7 @@ class _Planner:
                                           max(float(ego.v[i]), _PLANT.min_speed_mps))
         record = _fcu_check(self.checker, plan.reference, plan.profile, vehicle, t, cfg.check_dt_s,
                             self.risk if risk is None else risk)
-        w = _first_violation(record).witness
+        w = record.decisive.witness
         if w is None:
             return CheckWitness(plan.manoeuvre.lane, 0.0, t, float(vehicle.x_m), float(vehicle.y_m)), record
         return CheckWitness(plan.manoeuvre.lane, w.p_collision, w.time_s, w.ego_xy_m[0], w.ego_xy_m[1]), record
@@ -1386,7 +1379,7 @@ def _run_planner(model: OvertakingModel, rau: _Prediction, traffic: RealisedTraf
         checks.append(record)
         if record.feasible:
             return hybrid.FeasibilityVerdict(True)
-        bad = _first_violation(record)
+        bad = record.decisive
         w = bad.witness
         assert w is not None                     # an infeasible result has its witness
         which = "tracked centre" if bad is record.nominal else "reach tube"

@@ -263,6 +263,12 @@ class FcuRecord:
     def feasible(self) -> bool:
         return self.nominal.feasible and (self.tube is None or self.tube.feasible)
 
+    @property
+    def decisive(self) -> FeasibilityResult:
+        """The result that decides the record: the nominal run's if it meets R_h, else the tube's
+        (the nominal's when no tube was checked)."""
+        return self.nominal if not self.nominal.feasible or self.tube is None else self.tube
+
 
 @dataclass(frozen=True, slots=True)
 class _Env:
@@ -734,8 +740,8 @@ class _Loop:
         if record.feasible:
             return FeasibilityVerdict(True, f"no overlap above p = {settings.p_threshold:g} "
                                             f"({nominal.n_overlaps} low-probability overlaps)")
-        bad = nominal if not nominal.feasible else tube_result
-        assert bad is not None and bad.witness is not None, "an infeasible check has a witness"
+        bad = record.decisive
+        assert bad.witness is not None, "an infeasible check has a witness"
         w = bad.witness
         which = "tracked footprint" if bad is nominal else "reach tube"
         return FeasibilityVerdict(False, f"{which} meets R_h at t = {w.time_s:.2f} s in cell {w.cell} "
